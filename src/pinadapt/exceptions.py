@@ -1,0 +1,85 @@
+"""pinadapt's exceptions: one base class, a few specific ones that carry their data."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class PinadaptError(Exception):
+    """Base class of every error pinadapt raises on purpose."""
+
+
+class UnknownNameError(PinadaptError, KeyError):
+    """A name (robot, controller, trajectory, frame, ...) that is not one of the valid choices.
+
+    Attributes
+    ----------
+    kind : str
+        What was named ("robot", "controller", ...).
+    name : str
+        The name given.
+    choices : list of str
+        The valid names.
+    """
+
+    def __init__(self, kind: str, name: str, choices: Iterable[str]):
+        self.kind = kind
+        self.name = name
+        self.choices = sorted(str(c) for c in choices)
+        super().__init__(f"unknown {kind} {name!r}; valid choices: {', '.join(self.choices)}")
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
+class InvalidParameterError(PinadaptError, ValueError):
+    """A parameter with the wrong shape, a non-finite value or a value out of range.
+
+    Attributes
+    ----------
+    name : str
+        The argument's name.
+    value : object
+        The value given.
+    """
+
+    def __init__(self, name: str, value: object, problem: str):
+        self.name = name
+        self.value = value
+        self.problem = problem
+        super().__init__(f"{name}: {problem}")
+
+
+class ModelError(PinadaptError):
+    """A robot description that cannot be used: missing or malformed URDF, a link without usable inertia."""
+
+    def __init__(self, message: str, path: str | None = None, link: str | None = None):
+        self.path = path
+        self.link = link
+        super().__init__(message)
+
+
+class TrajectoryError(PinadaptError, ValueError):
+    """A reference motion that cannot be followed: outside the joint limits, or beyond the effort limits."""
+
+    def __init__(self, message: str, joint: str | None = None, value: float | None = None):
+        self.joint = joint
+        self.value = value
+        super().__init__(message)
+
+
+class DivergenceError(PinadaptError):
+    """A closed-loop run that left the region where it means anything (non-finite state or a huge error).
+
+    Attributes
+    ----------
+    step : int
+        The sampling period k at which the run stopped.
+    reason : str
+        What went wrong.
+    """
+
+    def __init__(self, step: int, reason: str):
+        self.step = step
+        self.reason = reason
+        super().__init__(f"diverged at step {step}: {reason}")

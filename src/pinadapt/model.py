@@ -1,0 +1,514 @@
+"""The robot model: a URDF or an example-robot-data arm in Pinocchio, its dynamics and their linearization.
+
+Everything dynamic in pinadapt goes through :class:`RobotModel`: RNEA for the nominal torques, ABA for the
+simulated plant, ``computeABADerivatives`` for the analytic perturbation model of the paper's Eq. (5) and its
+discretization, Euler as the paper's Eq. (6) or an exact zero-order hold.
+
+States live in the tangent space: a state deviation is ``dx = [pin.difference(q_ref, q); v - v_ref]`` of size
+2 nv, so arms with continuous joints (nq != nv) work the same way as the PUMA.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+
+from . import puma_params
+from . import validation as val
+from .exceptions import InvalidParameterError, ModelError, UnknownNameError
+
+#: The repository's robots folder (the PUMA URDF); also shipped inside the package for installed use.
+_ROBOTS_DIRS = (
+    Path(__file__).resolve().parent / "robots",
+    Path(__file__).resolve().parents[2] / "robots",
+)
+
+#: example-robot-data arms pinadapt knows, with the joints it locks (fingers, grippers) and a default payload frame.
+ERD_ARMS: dict[str, dict] = {
+    "ur3": {"lock": [], "payload_frame": "tool0"},
+    "ur5": {"lock": [], "payload_frame": "tool0"},
+    "ur10": {"lock": [], "payload_frame": "tool0"},
+    "panda": {"lock": ["panda_finger_joint1", "panda_finger_joint2"], "payload_frame": "panda_hand_tcp"},
+    "z1": {"lock": ["jointGripper"], "payload_frame": "gripperStator"},
+    "kinova": {"lock": [], "payload_frame": "j2s6s200_end_effector"},
+    "xarm7": {"lock": [], "payload_frame": "link_eef"},
+    "talos_arm": {"lock": ["gripper_left_joint"], "payload_frame": "gripper_left_base_link"},
+}
+
+#: Methods of :func:`discretize`.
+DISCRETIZATIONS = ("euler", "zoh")
+
+
+def puma3_urdf_path() -> Path:
+    """Path of ``puma3.urdf`` (the repository's ``robots/`` or the copy installed with the package)."""
+    for d in _ROBOTS_DIRS:
+        p = d / "puma3.urdf"
+        if p.is_file():
+            return p
+    raise ModelError("puma3.urdf not found in " + ", ".join(str(d) for d in _ROBOTS_DIRS))
+
+
+def available_robots() -> dict[str, str]:
+    """Names :func:`load_robot` accepts, each with a one-line description."""
+    out = {"puma3": "the 3-joint PUMA of Lee & Chung (1982) (robots/puma3.urdf)"}
+    for name, spec in ERD_ARMS.items():
+        locked = f", locks {', '.join(spec['lock'])}" if spec["lock"] else ""
+        out[name] = f"example-robot-data '{name}'{locked}"
+    return out
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid payload attached to a frame.
+
+    Parameters
+    ----------
+    mass : float
+        [kg], >= 0.
+    frame : str or None
+        Frame it is attached to (None: the model's default payload frame).
+    offset : (3,) array
+        Position of its centre of mass in that frame [m].
+    inertia : (3, 3) array or None
+        Rotational inertia about its centre of mass, in the frame's axes [kg m^2]; None for a point mass.
+    """
+
+    mass: float
+    frame: str | None = None
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inertia: np.ndarray | None = field(default=None, compare=False)
+
+
+class RobotModel:
+    """A fixed-base arm: a ``pin.Model`` with its data, limits and the operations pinadapt needs.
+
+    Build one with :func:`load_robot`, :meth:`from_urdf` or :meth:`from_example_robot_data`. Derived models
+    (:meth:`with_payload`, :meth:`with_inertia_scale`) are new objects; the original is never changed.
+
+    Attributes
+    ----------
+    model : pin.Model
+    data : pin.Data
+    name : str
+    visual_model : pin.GeometryModel or None
+        For viewers.
+    payload_frame : str
+        Where an unknown payload goes by default (``tool`` for the PUMA, the chain's end otherwise).
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        name: str,
+        visual_model: pin.GeometryModel | None = None,
+        urdf_path: Path | None = None,
+        package_dirs: Sequence[str] = (),
+        payload_frame: str | None = None,
+        table_radii: Sequence[float] | None = None,
+        check: bool = True,
+    ):
+        self.model = model
+        self.data = model.createData()
+        self.name = name
+        self.visual_model = visual_model
+        self.urdf_path = urdf_path
+        self.package_dirs = tuple(str(p) for p in package_dirs)
+        self.payload_frame = payload_frame if payload_frame is not None else self._last_frame()
+        if not self.model.existFrame(self.payload_frame):
+            raise UnknownNameError("frame", self.payload_frame, self.frame_names)
+        self.table_radii = np.asarray(table_radii if table_radii is not None else np.ones(model.nv), dtype=float)
+        self.payloads: tuple[Payload, ...] = ()
+        self.inertia_scale = np.ones(model.njoints - 1)
+        if check:
+            self._check_inertias()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | Path,
+        *,
+        package_dirs: Sequence[str | Path] | None = None,
+        name: str | None = None,
+        payload_frame: str | None = None,
+        gravity: float | None = None,
+        lock_joints: Sequence[str] = (),
+    ) -> RobotModel:
+        """Load a URDF file.
+
+        Parameters
+        ----------
+        path : path to the ``.urdf``.
+        package_dirs : folders where ``package://`` mesh paths are resolved (default: the URDF's folder).
+        payload_frame : default frame of an unknown payload (default: the last frame of the chain).
+        gravity : magnitude [m/s^2] along -z (default Pinocchio's 9.81).
+        lock_joints : joints fixed at their neutral value (fingers, grippers).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelError(f"URDF file {str(path)!r} does not exist or is not a file", path=str(path))
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelError(f"URDF file {str(path)!r} cannot be read: {exc}", path=str(path)) from exc
+        _check_urdf_text(text, path)
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with the parser's message
+            raise ModelError(f"URDF file {str(path)!r} is malformed: {exc}", path=str(path)) from exc
+        if model.nv == 0:
+            raise ModelError(f"URDF file {str(path)!r} has no moving joint", path=str(path))
+        dirs = [str(p) for p in package_dirs] if package_dirs else [str(path.parent)]
+        visual = None
+        try:
+            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
+        except Exception:  # meshes not found: dynamics still work, viewers fall back to frames
+            visual = None
+        if lock_joints:
+            model, visual = _lock(model, visual, lock_joints)
+        if gravity is not None:
+            model.gravity.linear = np.array([0.0, 0.0, -val.positive("gravity", gravity)])
+        return cls(
+            model,
+            name=name or path.stem,
+            visual_model=visual,
+            urdf_path=path,
+            package_dirs=dirs,
+            payload_frame=payload_frame,
+        )
+
+    @classmethod
+    def from_example_robot_data(cls, name: str, *, payload_frame: str | None = None) -> RobotModel:
+        """Load one of example-robot-data's arms (see :data:`ERD_ARMS`), fingers and grippers locked."""
+        if name not in ERD_ARMS:
+            raise UnknownNameError("robot", name, available_robots())
+        import example_robot_data
+
+        robot = example_robot_data.load(name)
+        spec = ERD_ARMS[name]
+        model, visual = robot.model, robot.visual_model
+        if spec["lock"]:
+            model, visual = _lock(model, visual, spec["lock"])
+        frame = payload_frame or spec["payload_frame"]
+        if not model.existFrame(frame):
+            frame = None
+        return cls(model, name=name, visual_model=visual, payload_frame=frame)
+
+    @classmethod
+    def puma3(cls) -> RobotModel:
+        """The paper's 3-joint PUMA from ``robots/puma3.urdf`` with the paper's g = 9.8062 m/s^2."""
+        m = cls.from_urdf(puma3_urdf_path(), name="puma3", payload_frame="tool", gravity=puma_params.GRAVITY)
+        m.table_radii = np.array(puma_params.TABLE1_RADII)
+        return m
+
+    def copy(self) -> RobotModel:
+        """A deep copy (own ``pin.Model`` and ``pin.Data``)."""
+        new = RobotModel.__new__(RobotModel)
+        new.__dict__.update(self.__dict__)
+        new.model = pin.Model(self.model)
+        new.data = new.model.createData()
+        new.table_radii = self.table_radii.copy()
+        new.inertia_scale = self.inertia_scale.copy()
+        return new
+
+    # ------------------------------------------------------------------ derived models
+    def with_payload(
+        self,
+        mass: float,
+        frame: str | None = None,
+        offset: Sequence[float] = (0.0, 0.0, 0.0),
+        inertia: np.ndarray | None = None,
+    ) -> RobotModel:
+        """A new model carrying a rigid payload.
+
+        Parameters
+        ----------
+        mass : [kg], >= 0 (0 returns a plain copy).
+        frame : frame name (default :attr:`payload_frame`).
+        offset : (3,) centre of mass of the payload in that frame [m].
+        inertia : (3, 3) rotational inertia about its centre of mass in the frame's axes, or None (point mass).
+        """
+        mass = val.scalar("payload mass", mass, low=0.0)
+        frame = frame or self.payload_frame
+        if not self.model.existFrame(frame):
+            raise UnknownNameError("payload frame", frame, self.frame_names)
+        offset = val.vector("payload offset", offset, 3)
+        I_c = np.zeros((3, 3)) if inertia is None else val.matrix("payload inertia", inertia, (3, 3))
+        new = self.copy()
+        new.payloads = self.payloads + (Payload(mass, frame, tuple(offset), I_c),)
+        if mass == 0.0:
+            return new
+        f = new.model.frames[new.model.getFrameId(frame)]
+        body = pin.Inertia(mass, offset, I_c)  # in the frame
+        new.model.inertias[f.parentJoint] = new.model.inertias[f.parentJoint] + f.placement.act(body)
+        new.data = new.model.createData()
+        return new
+
+    def with_inertia_scale(self, scales: Sequence[float] | float) -> RobotModel:
+        """A new model with each link's rotational inertia about its centre of mass scaled.
+
+        This is the paper's "10% error in the inertia tensor": masses and centres of mass stay exact, the
+        inertia tensor of link i about its centre of mass becomes ``scales[i] * I_i``.
+
+        Parameters
+        ----------
+        scales : one factor per moving joint's body (``njoints - 1`` values), each > 0, or one for all.
+        """
+        nb = self.model.njoints - 1
+        s = np.full(nb, float(scales)) if np.ndim(scales) == 0 else val.vector("inertia scale", scales)
+        if s.shape[0] != nb:
+            raise InvalidParameterError(
+                "inertia scale", scales, f"expected {nb} values (one per link of {self.name}), got {s.shape[0]}"
+            )
+        if np.any(s <= 0):
+            raise InvalidParameterError("inertia scale", scales, "every factor must be > 0")
+        new = self.copy()
+        for j in range(1, self.model.njoints):
+            Y = self.model.inertias[j]
+            new.model.inertias[j] = pin.Inertia(Y.mass, Y.lever, s[j - 1] * Y.inertia)
+        new.inertia_scale = self.inertia_scale * s
+        new.data = new.model.createData()
+        return new
+
+    # ------------------------------------------------------------------ description
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def n(self) -> int:
+        """Number of degrees of freedom (the paper's n = nv)."""
+        return self.model.nv
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [self.model.names[j] for j in range(1, self.model.njoints)]
+
+    @property
+    def frame_names(self) -> list[str]:
+        return [f.name for f in self.model.frames]
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """(nv,) [N m]; joints without a positive limit in the URDF get inf."""
+        e = np.array(self.model.effortLimit, dtype=float)
+        e[~(e > 0)] = np.inf
+        return e
+
+    @property
+    def lower_limit(self) -> np.ndarray:
+        return np.array(self.model.lowerPositionLimit, dtype=float)
+
+    @property
+    def upper_limit(self) -> np.ndarray:
+        return np.array(self.model.upperPositionLimit, dtype=float)
+
+    def neutral(self) -> np.ndarray:
+        return pin.neutral(self.model)
+
+    def __repr__(self) -> str:
+        return f"RobotModel({self.name!r}, nq={self.nq}, nv={self.nv}, payload_frame={self.payload_frame!r})"
+
+    # ------------------------------------------------------------------ configuration space
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """q (+) dq on the configuration manifold."""
+        return pin.integrate(self.model, q, dq)
+
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """q1 (-) q0 in the tangent space (nv,)."""
+        return pin.difference(self.model, q0, q1)
+
+    def from_angles(self, theta: np.ndarray) -> np.ndarray:
+        """A configuration q (nq,) from joint angles theta (nv,) (the identity for revolute-only arms)."""
+        return pin.integrate(self.model, self.neutral(), np.asarray(theta, dtype=float))
+
+    def to_angles(self, q: np.ndarray) -> np.ndarray:
+        """Joint angles (nv,) of a configuration q (nq,)."""
+        return pin.difference(self.model, self.neutral(), q)
+
+    # ------------------------------------------------------------------ dynamics
+    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Inverse dynamics tau = M(q) a + h(q, v) [N m] (Newton-Euler), a copy."""
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
+    def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Forward dynamics a = M(q)^-1 (tau - h(q, v)) [rad/s^2] (articulated body algorithm), a copy."""
+        return pin.aba(self.model, self.data, q, v, tau).copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """The paper's D(q): joint-space inertia matrix (nv, nv), symmetric."""
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """The paper's G(q) [N m]."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """h(q, v) = H(q, v) + G(q): Coriolis, centrifugal and gravity torques [N m]."""
+        return pin.nonLinearEffects(self.model, self.data, q, v).copy()
+
+    def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """World position (3,) [m] of a frame (default: the payload frame)."""
+        fid = self._frame_id(frame or self.payload_frame)
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, fid).translation.copy()
+
+    # ------------------------------------------------------------------ linearization
+    def linearize(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous-time perturbation model about (q, v, tau): the paper's Eq. (5).
+
+        ``d/dt dx = A_c dx + B_c du`` with ``dx = [dq; dv]`` in the tangent space and
+
+        ``A_c = [[0, I], [d(aba)/dq, d(aba)/dv]]``, ``B_c = [[0], [M(q)^-1]]``.
+
+        Returns
+        -------
+        A_c : (2 nv, 2 nv)
+        B_c : (2 nv, nv)
+        """
+        n = self.nv
+        pin.computeABADerivatives(self.model, self.data, q, v, tau)
+        # The arrays are views into data: copy them before the next call overwrites them.
+        dq = np.array(self.data.ddq_dq, copy=True)
+        dv = np.array(self.data.ddq_dv, copy=True)
+        Minv = np.array(self.data.Minv, copy=True)
+        Minv = np.triu(Minv) + np.triu(Minv, 1).T  # only the upper triangle is guaranteed
+        A_c = np.zeros((2 * n, 2 * n))
+        A_c[:n, n:] = np.eye(n)
+        A_c[n:, :n] = dq
+        A_c[n:, n:] = dv
+        B_c = np.zeros((2 * n, n))
+        B_c[n:, :] = Minv
+        return A_c, B_c
+
+    def linearize_discrete(
+        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float, method: str = "zoh"
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Discrete-time perturbation model ``dx(k+1) = A dx(k) + B du(k)`` over one period T [s]."""
+        return discretize(*self.linearize(q, v, tau), period, method)
+
+    # ------------------------------------------------------------------ helpers
+    def _frame_id(self, frame: str) -> int:
+        if not self.model.existFrame(frame):
+            raise UnknownNameError("frame", frame, self.frame_names)
+        return self.model.getFrameId(frame)
+
+    def _last_frame(self) -> str:
+        last = self.model.njoints - 1
+        names = [f.name for f in self.model.frames if f.parentJoint == last]
+        return names[-1] if names else self.model.names[last]
+
+    def body_name(self, joint_id: int) -> str:
+        """Name of the link carried by joint ``joint_id``."""
+        for f in self.model.frames:
+            if f.parentJoint == joint_id and f.type == pin.FrameType.BODY:
+                return f.name
+        return self.model.names[joint_id]
+
+    def _check_inertias(self) -> None:
+        """Refuse a model whose moving links have no usable inertia (the dynamics would be meaningless)."""
+        for j in range(1, self.model.njoints):
+            Y = self.model.inertias[j]
+            I_c = np.asarray(Y.inertia)
+            eig = np.linalg.eigvalsh(0.5 * (I_c + I_c.T))
+            if not (Y.mass > 0.0 and math.isfinite(Y.mass)):
+                raise ModelError(
+                    f"link {self.body_name(j)!r} (moved by joint {self.model.names[j]!r}) has no usable mass "
+                    f"({Y.mass:g} kg): give it an <inertial> with mass > 0",
+                    link=self.body_name(j),
+                )
+            if eig.min() < -1e-12 * max(1.0, eig.max()) or eig.max() <= 0.0 or not np.all(np.isfinite(eig)):
+                raise ModelError(
+                    f"link {self.body_name(j)!r} (moved by joint {self.model.names[j]!r}) has no usable "
+                    f"inertia tensor (eigenvalues {np.round(eig, 12).tolist()} kg m^2)",
+                    link=self.body_name(j),
+                )
+
+
+def load_robot(
+    robot: str | Path,
+    *,
+    package_dirs: Sequence[str | Path] | None = None,
+    payload_frame: str | None = None,
+) -> RobotModel:
+    """Load a robot by name (``puma3`` or an example-robot-data arm) or from a URDF path.
+
+    Raises
+    ------
+    UnknownNameError
+        For a name that is neither a known robot nor an existing ``.urdf`` file; lists the valid names.
+    ModelError
+        For a missing or malformed URDF, or one without usable inertias.
+    """
+    name = str(robot)
+    if name == "puma3":
+        m = RobotModel.puma3()
+        if payload_frame:
+            m._frame_id(payload_frame)  # raises with the valid frames
+            m.payload_frame = payload_frame
+        return m
+    if name in ERD_ARMS:
+        return RobotModel.from_example_robot_data(name, payload_frame=payload_frame)
+    if name.endswith(".urdf") or Path(name).suffix or "/" in name:
+        return RobotModel.from_urdf(name, package_dirs=package_dirs, payload_frame=payload_frame)
+    raise UnknownNameError("robot", name, available_robots())
+
+
+def discretize(
+    A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "zoh"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Discretize ``d/dt x = A_c x + B_c u`` over a period T with the input held.
+
+    ``euler``: the paper's Eq. (6), ``A = I + T A_c``, ``B = T B_c``.
+    ``zoh``: exact, ``[[A, B], [0, I]] = expm(T [[A_c, B_c], [0, 0]])``.
+    """
+    T = val.positive("period", period)
+    val.choice("discretization", method, DISCRETIZATIONS)
+    p, m = B_c.shape
+    if method == "euler":
+        return np.eye(p) + T * A_c, T * B_c
+    blk = np.zeros((p + m, p + m))
+    blk[:p, :p] = A_c
+    blk[:p, p:] = B_c
+    E = scipy.linalg.expm(T * blk)
+    return E[:p, :p].copy(), E[:p, p:].copy()
+
+
+def _check_urdf_text(text: str, path: Path) -> None:
+    """Parse the URDF as XML first, so that a malformed file is named with the parser's line and column."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ModelError(f"URDF file {str(path)!r} is not well-formed XML: {exc}", path=str(path)) from exc
+    if root.tag != "robot":
+        raise ModelError(f"URDF file {str(path)!r}: root element is <{root.tag}>, expected <robot>", path=str(path))
+    if "<!ENTITY" in text or "<!DOCTYPE" in text:
+        raise ModelError(f"URDF file {str(path)!r}: DTD/entity declarations are not accepted", path=str(path))
+
+
+def _lock(model: pin.Model, visual: pin.GeometryModel | None, joints: Sequence[str]):
+    """Reduce a model by fixing ``joints`` at their neutral configuration."""
+    ids = []
+    for name in joints:
+        if not model.existJointName(name):
+            raise UnknownNameError("joint to lock", name, [model.names[j] for j in range(1, model.njoints)])
+        ids.append(model.getJointId(name))
+    q0 = pin.neutral(model)
+    if visual is not None:
+        reduced, (vis,) = pin.buildReducedModel(model, [visual], ids, q0)
+        return reduced, vis
+    return pin.buildReducedModel(model, ids, q0), None

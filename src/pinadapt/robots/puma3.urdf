@@ -1,0 +1,1 @@
+../../../robots/puma3.urdf

@@ -1,0 +1,111 @@
+"""Checks at the boundary: shapes, finiteness and ranges, each failing with the argument's name."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from .exceptions import InvalidParameterError, UnknownNameError
+
+
+def vector(name: str, value, size: int | None = None) -> np.ndarray:
+    """Return ``value`` as a finite float vector, of length ``size`` if given."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(name, value, f"expected numbers, got {value!r}") from exc
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise InvalidParameterError(name, value, f"expected a vector, got an array of shape {arr.shape}")
+    if size is not None and arr.shape[0] != size:
+        raise InvalidParameterError(name, value, f"expected {size} values, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(name, value, "must be finite (no NaN or infinity)")
+    return arr
+
+
+def matrix(name: str, value, shape: tuple[int, int]) -> np.ndarray:
+    """Return ``value`` as a finite float matrix of the given shape."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(name, value, f"expected numbers, got {value!r}") from exc
+    if arr.shape != shape:
+        raise InvalidParameterError(name, value, f"expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(name, value, "must be finite (no NaN or infinity)")
+    return arr
+
+
+def weight(name: str, value, size: int) -> np.ndarray:
+    """A weighting matrix (Q, R, P0): a scalar, a diagonal vector or a full symmetric matrix; positive definite."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.ndim == 1:
+        arr = np.diag(vector(name, arr, size))
+    arr = matrix(name, arr, (size, size))
+    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-14):
+        raise InvalidParameterError(name, value, "must be symmetric")
+    if np.linalg.eigvalsh(arr).min() <= 0.0:
+        raise InvalidParameterError(name, value, "must be positive definite")
+    return arr
+
+
+def scalar(
+    name: str,
+    value,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """Return a finite float within [low, high] (ends open where asked)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(name, value, f"expected a number, got {value!r}") from exc
+    if not math.isfinite(x):
+        raise InvalidParameterError(name, value, "must be finite (no NaN or infinity)")
+    if low is not None and (x < low or (low_open and x == low)):
+        rng = _range(low, high, low_open, high_open)
+        raise InvalidParameterError(name, value, f"must be in {rng}, got {x:g}")
+    if high is not None and (x > high or (high_open and x == high)):
+        rng = _range(low, high, low_open, high_open)
+        raise InvalidParameterError(name, value, f"must be in {rng}, got {x:g}")
+    return x
+
+
+def positive(name: str, value) -> float:
+    """A finite float > 0."""
+    return scalar(name, value, low=0.0, low_open=True)
+
+
+def integer(name: str, value, *, low: int = 0) -> int:
+    """An int >= low."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise InvalidParameterError(name, value, f"expected an integer, got {value!r}")
+    if value < low:
+        raise InvalidParameterError(name, value, f"must be >= {low}, got {value}")
+    return int(value)
+
+
+def choice(kind: str, name: str, choices: Iterable[str]) -> str:
+    """``name`` if it is one of ``choices``, else an :class:`UnknownNameError` listing them."""
+    choices = list(choices)
+    if name not in choices:
+        raise UnknownNameError(kind, name, choices)
+    return name
+
+
+def _range(low, high, low_open, high_open) -> str:
+    lo = "-inf" if low is None else f"{low:g}"
+    hi = "inf" if high is None else f"{high:g}"
+    return f"{'(' if low_open or low is None else '['}{lo}, {hi}{')' if high_open or high is None else ']'}"
