@@ -1,0 +1,68 @@
+"""The ``pinadapt`` command: argparse subcommands, each a thin layer over the public API.
+
+Every subcommand lives in its own module of this package with two functions, ``add_parser(subparsers)`` and
+``run(args) -> int``; heavy imports happen inside ``run``. Errors of the package's own types end the command
+with exit status 2 and one line on stderr, never a traceback; Ctrl-C ends it with status 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: Subcommands, in the order ``--help`` lists them.
+COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pinadapt",
+        description="Model-based and adaptive control of robot manipulators on Pinocchio (Lee & Chung 1982).",
+    )
+    parser.add_argument("--version", action="version", version=f"pinadapt {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:  # a command whose module is not there
+            if exc.name != f"{__name__}.{name}":
+                raise
+            continue
+        mod.add_parser(sub)
+    return parser
+
+
+def _version() -> str:
+    from .. import __version__
+
+    return __version__
+
+
+class _Exit(Exception):
+    pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pinadapt`` console script."""
+    from ..exceptions import PinadaptError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except PinadaptError as exc:
+        print(f"pinadapt {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pinadapt {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,100 @@
+"""Options shared by the subcommands that run a simulation (simulate, view, plot, bench)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .. import validation as val
+from ..exceptions import InvalidParameterError
+
+
+def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd") -> None:
+    """The options of one closed-loop run (see :class:`pinadapt.SimulationSettings`)."""
+    g = p.add_argument_group("run")
+    g.add_argument("--robot", default="puma3", help="puma3, an example-robot-data arm (see `pinadapt robots`)")
+    g.add_argument("--urdf", default=None, help="a URDF file instead of --robot")
+    g.add_argument("--package-dir", action="append", default=None, help="folder for package:// meshes (repeatable)")
+    g.add_argument("--controller", default=controller_default, help="pd, adaptive, onestep-analytic, ...")
+    g.add_argument("--payload", type=float, default=0.0, help="unknown payload of the plant [kg] (default 0)")
+    g.add_argument("--payload-frame", default=None, help="frame holding the payload (default: tool / chain end)")
+    g.add_argument("--period", type=float, default=1e-3, help="sampling period T [s] (default 0.001)")
+    g.add_argument("--substeps", type=int, default=1, help="RK4 steps per period in the plant")
+    g.add_argument("--trajectory", default="paper", help="paper, quintic or trapezoidal")
+    g.add_argument("--q0", type=float, nargs="+", default=None, help="start joint angles [deg]")
+    g.add_argument("--qf", type=float, nargs="+", default=None, help="goal joint angles [deg]")
+    g.add_argument("--motion-duration", type=float, default=None, help="duration of the motion [s] (default 1)")
+    g.add_argument("--duration", type=float, default=None, help="length of the run [s] (default: the motion's)")
+    g.add_argument(
+        "--inertia-scale",
+        type=float,
+        nargs="+",
+        default=None,
+        help="nominal inertia factor per link (default 1.1 0.9 1.1 for the PUMA; 1 for a perfect model)",
+    )
+    g.add_argument("--no-saturation", action="store_true", help="do not clip torques at the effort limits")
+    g.add_argument("--quantization", type=float, default=None, help="encoder resolution [rad]")
+    g.add_argument("--noise", type=float, nargs=2, default=None, metavar=("SQ", "SV"), help="noise std [rad] [rad/s]")
+    g.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    c = p.add_argument_group("controller options")
+    c.add_argument("--units", default=None, help="state units of the adaptive/LQ controllers: si or deg")
+    c.add_argument("--guard", default=None, help="RLS covariance guard: none, trace, eig")
+    c.add_argument("--forgetting", type=float, default=None, help="RLS forgetting factor r in (0, 1]")
+    c.add_argument("--Q", type=float, default=None, help="state weight (scalar x I)")
+    c.add_argument("--R", type=float, default=None, help="input weight (scalar x I)")
+    c.add_argument("--P0", type=float, default=None, help="initial RLS covariance (scalar x I)")
+    c.add_argument("--Kp", type=float, default=None, help="PD position gain")
+    c.add_argument("--Kv", type=float, default=None, help="PD velocity gain")
+    c.add_argument("--discretization", default=None, help="euler or zoh (analytic controllers)")
+
+
+_OPTION_KEYS = ("units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "discretization")
+
+
+def settings_from_args(args: argparse.Namespace):
+    """A :class:`pinadapt.SimulationSettings` from parsed options (validated by the API)."""
+    from ..controllers import CONTROLLERS
+    from ..simulate import SimulationSettings
+
+    if args.controller not in CONTROLLERS:
+        val.choice("controller", args.controller, CONTROLLERS)
+    options = {k: getattr(args, k) for k in _OPTION_KEYS if getattr(args, k, None) is not None}
+    accepted = _accepted_options(CONTROLLERS[args.controller])
+    extra = sorted(set(options) - accepted)
+    if extra:
+        raise InvalidParameterError(
+            "--" + extra[0], options[extra[0]], f"not an option of controller {args.controller!r}; "
+            f"it takes: {', '.join('--' + a for a in sorted(accepted)) or 'none'}"
+        )
+    for k in ("period", "motion_duration", "duration"):
+        x = getattr(args, k, None)
+        if x is not None:
+            val.positive("--" + k.replace("_", "-"), x)
+    if args.payload is not None and args.payload < 0:
+        raise InvalidParameterError("--payload", args.payload, "must be >= 0 [kg]")
+    robot = args.urdf if args.urdf else args.robot
+    return SimulationSettings(
+        robot=robot,
+        controller=args.controller,
+        payload=args.payload,
+        payload_frame=args.payload_frame,
+        period=args.period,
+        substeps=args.substeps,
+        trajectory=args.trajectory,
+        q0_deg=tuple(args.q0) if args.q0 else None,
+        qf_deg=tuple(args.qf) if args.qf else None,
+        motion_duration=args.motion_duration,
+        duration=args.duration,
+        inertia_scale=tuple(args.inertia_scale) if args.inertia_scale else "default",
+        saturate=not args.no_saturation,
+        quantization=args.quantization,
+        noise_std=tuple(args.noise) if args.noise else None,
+        seed=args.seed,
+        package_dirs=tuple(args.package_dir) if args.package_dir else None,
+        options=options,
+    )
+
+
+def _accepted_options(cls) -> set[str]:
+    import inspect
+
+    return {p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "model")}

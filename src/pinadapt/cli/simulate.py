@@ -1,0 +1,68 @@
+"""``pinadapt simulate``: one closed-loop run, a short table, optional JSON metrics and ``.npz`` log."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import add_run_options, settings_from_args
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="run one closed-loop simulation and print its metrics")
+    add_run_options(p)
+    p.add_argument("--json", default=None, help="write the metrics and settings to this JSON file")
+    p.add_argument("--save", default=None, help="write the whole run to this .npz file")
+    p.set_defaults(func=run)
+
+
+def metrics_payload(result, metrics) -> dict:
+    """The JSON object of ``simulate --json``: metrics per joint, scalars and the settings."""
+    m = metrics.to_dict()
+    keys = (
+        "max_error_deg", "max_error_mm", "final_error_mm", "rms_error_deg", "peak_torque_nm", "saturated_steps",
+        "diverged", "reason", "wall_time_s", "worst_case_mm", "ee_max_error_mm", "step_time_us",
+    )  # fmt: skip
+    out = {k: m[k] for k in keys}
+    out["settings"] = result.settings
+    return out
+
+
+def format_table(result, metrics) -> str:
+    """A short human-readable table of the run."""
+    n = len(metrics.max_error_deg)
+    lines = [
+        f"{result.settings.get('robot')} / {result.settings.get('controller')}  payload "
+        f"{result.settings.get('payload', 0):g} kg  T = {result.period * 1e3:g} ms  {result.steps} steps",
+        f"{'joint':>5} {'max |e| deg':>12} {'max |e| mm':>11} {'final mm':>9} {'rms deg':>9} {'peak |tau| Nm':>14}",
+    ]
+    for j in range(n):
+        lines.append(
+            f"{j + 1:>5} {metrics.max_error_deg[j]:>12.4f} {metrics.max_error_mm[j]:>11.2f} "
+            f"{metrics.final_error_mm[j]:>9.2f} {metrics.rms_error_deg[j]:>9.4f} {metrics.peak_torque_nm[j]:>14.2f}"
+        )
+    lines.append(
+        f"saturated steps {metrics.saturated_steps}   diverged {metrics.diverged}   loop {metrics.wall_time_s:.3f} s"
+        f"   controller step {metrics.step_time_us:.1f} us (median)"
+    )
+    if metrics.diverged:
+        lines.append(f"diverged: {metrics.reason}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io import atomic_write_json, check_writable
+    from ..metrics import compute_metrics
+    from ..simulate import run as run_sim
+
+    for path, name in ((args.json, "--json"), (args.save, "--save")):
+        if path:
+            check_writable(path, name)
+    settings = settings_from_args(args)
+    result = run_sim(settings)
+    metrics = compute_metrics(result)
+    print(format_table(result, metrics))
+    if args.json:
+        atomic_write_json(args.json, metrics_payload(result, metrics))
+    if args.save:
+        result.save(args.save)
+    return 0

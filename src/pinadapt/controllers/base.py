@@ -1,0 +1,114 @@
+"""The controller interface shared by every controller, and the pieces several of them use.
+
+A controller sees only its own *nominal* model and the reference, never the plant. Each sampling period the loop
+calls ``compute(k, q, v)`` with the measured state, applies the torque through the plant (which may clip it) and
+hands the applied torque back with ``observe(k, tau)``.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+
+from .. import validation as val
+from ..model import RobotModel
+from ..trajectory import Reference
+
+#: Units of the perturbation state x = [dq; dv] seen by the identification and the LQ criteria.
+UNITS = ("si", "deg")
+
+
+def state_scale(n: int, units: str) -> np.ndarray:
+    """(2n,) factors from SI (rad, rad/s) to the controller's units (``si``: 1; ``deg``: 180/pi)."""
+    val.choice("units", units, UNITS)
+    return np.full(2 * n, 1.0 if units == "si" else 180.0 / math.pi)
+
+
+class Controller(ABC):
+    """Base class: the nominal model, the reference and the nominal torques along it.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The controller's nominal model (inertia errors, no payload).
+    """
+
+    #: Registry name (``--controller``).
+    name: ClassVar[str] = ""
+
+    def __init__(self, model: RobotModel):
+        if not isinstance(model, RobotModel):
+            raise TypeError(f"model must be a RobotModel, got {type(model).__name__}")
+        self.model = model
+        self.n = model.nv
+        self.reference: Reference | None = None
+
+    # ------------------------------------------------------------------ interface
+    def reset(self, reference: Reference) -> None:
+        """Prepare a run along ``reference``: precompute what depends only on it.
+
+        The base class stores the nominal torques u_n(k) = RNEA(q_d(k), qd_d(k), qdd_d(k)) of the nominal model
+        (the paper's Figure 2, step 3), shape (N+1, n) [N m].
+        """
+        self.reference = reference
+        self.period = reference.period
+        self._same_space = self.model.nq == self.model.nv
+        self.u_n = np.array(
+            [self.model.rnea(reference.q[k], reference.v[k], reference.a[k]) for k in range(len(reference.t))]
+        )
+
+    @abstractmethod
+    def compute(self, k: int, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Torque at step k from the measured state.
+
+        Returns
+        -------
+        tau_ff : (n,) nominal (feed-forward) part [N m]
+        tau_fb : (n,) variational (feedback) part [N m]; the command is their sum.
+        """
+
+    def observe(self, k: int, tau: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """The torque actually applied at step k (after saturation). Default: ignored."""
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """Per-step arrays of the last run (leading axis N)."""
+        return {}
+
+    def settings(self) -> dict:
+        """The controller's parameters, JSON-able."""
+        return {"controller": self.name}
+
+    # ------------------------------------------------------------------ helpers
+    def deviation(self, k: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The paper's perturbation state dx(k) = x(k) - x_n(k) = [q (-) q_d; v - v_d], (2n,) in SI."""
+        ref = self.reference
+        if self._same_space:
+            dq = q - ref.q[k]
+        else:
+            dq = self.model.difference(ref.q[k], q)
+        return np.concatenate((dq, v - ref.v[k]))
+
+
+def one_step_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The paper's Eq. (23): K = (R + B' Q B)^-1 B' Q A, the minimizer of J_2 (Eq. 21) for u = -K x.
+
+    Shapes: A (2n, 2n), B (2n, n), Q (2n, 2n), R (n, n); K (n, 2n).
+    """
+    QB = Q @ B
+    return np.linalg.solve(R + B.T @ QB, QB.T @ A)
+
+
+def riccati_step(A, B, Q, R, P_next) -> tuple[np.ndarray, np.ndarray]:
+    """One backward step of the finite-horizon LQ, the paper's Eqs. (18)-(19).
+
+    K(k) = (R + B' P(k+1) B)^-1 B' P(k+1) A and P(k) = A' P(k+1) A + Q - A' P(k+1) B K(k).
+    (The printed Eq. (19) reads ``B' P(k+1) A K(k)``, whose shapes do not multiply; ``A' P(k+1) B K(k)`` is
+    the standard form.)
+    """
+    PB = P_next @ B
+    K = np.linalg.solve(R + B.T @ PB, PB.T @ A)
+    P = A.T @ P_next @ A + Q - A.T @ PB @ K
+    return K, 0.5 * (P + P.T)

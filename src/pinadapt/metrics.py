@@ -1,0 +1,120 @@
+"""Error and effort measures of a run: the paper's Table 1 columns and the rest.
+
+Paper's measures (Section 3): the maximum absolute tracking error per joint in degrees and in millimetres, the
+latter "assuming that link 2 and link 3 are each 0.5 meter long"; the printed mm equal deg x (1.0, 1.0, 0.5) m,
+so joint errors are turned into distances with radii (1.0, 1.0, 0.5) m; the final position error; and the
+worst case ``sqrt(e1^2 + (e2 + e3)^2)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .result import SimulationResult
+
+
+@dataclass
+class Metrics:
+    """Measures of one run (lists per joint, scalars otherwise).
+
+    Attributes
+    ----------
+    max_error_deg : max_k |e_j(k)| [deg]
+    max_error_mm : max_error (rad) x radius_j [mm]
+    final_error_mm : |e_j(N)| x radius_j [mm]
+    rms_error_deg : RMS of e_j over the run [deg]
+    worst_case_mm : the paper's sqrt(e1^2 + (e2 + e3)^2) of the max errors [mm] (3-joint arms; NaN otherwise)
+    ee_max_error_mm : max |p(q) - p(q_d)| of the payload frame by forward kinematics [mm] (NaN when not computed)
+    peak_torque_nm : max_k |tau_j(k)| applied [N m]; peak_torque_time_s : when
+    saturated_steps : periods in which any joint was clipped
+    tau2_integral : sum_k |tau(k)|^2 T [N^2 m^2 s]
+    diverged : bool; reason : str
+    wall_time_s : the simulation loop's wall time [s]
+    step_time_us : median controller compute time per step [us]
+    """
+
+    max_error_deg: list[float]
+    max_error_mm: list[float]
+    final_error_mm: list[float]
+    rms_error_deg: list[float]
+    worst_case_mm: float
+    ee_max_error_mm: float
+    peak_torque_nm: list[float]
+    peak_torque_time_s: list[float]
+    saturated_steps: int
+    tau2_integral: float
+    diverged: bool
+    reason: str
+    wall_time_s: float
+    step_time_us: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _radii(result: SimulationResult, radii) -> np.ndarray:
+    n = result.error.shape[1]
+    if radii is None:
+        radii = result.settings.get("table_radii") or np.ones(n)
+    r = np.asarray(radii, dtype=float)
+    return np.full(n, float(r)) if r.ndim == 0 else r
+
+
+def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics:
+    """Measures of ``result``.
+
+    Parameters
+    ----------
+    radii : (n,) [m] turning joint errors into distances (default: the run's ``table_radii``, else 1 m).
+    robot : RobotModel, optional; with it the end-effector error is computed by forward kinematics.
+    """
+    r = _radii(result, radii)
+    e = result.error  # (N+1, n) [rad]
+    good = np.all(np.isfinite(e), axis=1)
+    eg = np.abs(e[good]) if good.any() else np.full((1, e.shape[1]), np.nan)
+    max_rad = eg.max(axis=0)
+    last = np.flatnonzero(good)
+    final_rad = np.abs(e[last[-1]]) if last.size else np.full(e.shape[1], np.nan)
+    rms = np.sqrt(np.mean(eg**2, axis=0))
+    max_mm = max_rad * r * 1e3
+    worst = math.nan
+    if e.shape[1] == 3:
+        m = max_mm
+        worst = float(math.sqrt(m[0] ** 2 + (m[1] + m[2]) ** 2))
+    tau = result.tau
+    tgood = np.all(np.isfinite(tau), axis=1)
+    if tgood.any():
+        at = np.abs(np.where(tgood[:, None], tau, 0.0))
+        peak = at.max(axis=0)
+        peak_t = result.t[:-1][np.argmax(at, axis=0)]
+        tau2 = float(np.sum(tau[tgood] ** 2) * result.period)
+    else:
+        peak = np.full(tau.shape[1], np.nan)
+        peak_t = np.full(tau.shape[1], np.nan)
+        tau2 = math.nan
+    ee = math.nan
+    if robot is not None:
+        idx = np.flatnonzero(good)
+        if idx.size:
+            d = [np.linalg.norm(robot.frame_position(result.q[k]) - robot.frame_position(result.q_ref[k])) for k in idx]
+            ee = float(np.max(d) * 1e3)
+    st = result.step_time_s[np.isfinite(result.step_time_s)] if result.step_time_s.size else np.zeros(0)
+    return Metrics(
+        max_error_deg=np.degrees(max_rad).tolist(),
+        max_error_mm=max_mm.tolist(),
+        final_error_mm=(final_rad * r * 1e3).tolist(),
+        rms_error_deg=np.degrees(rms).tolist(),
+        worst_case_mm=worst,
+        ee_max_error_mm=ee,
+        peak_torque_nm=peak.tolist(),
+        peak_torque_time_s=peak_t.tolist(),
+        saturated_steps=int(np.any(result.saturated, axis=1).sum()),
+        tau2_integral=tau2,
+        diverged=bool(result.diverged),
+        reason=result.reason,
+        wall_time_s=float(result.wall_time_s),
+        step_time_us=float(np.median(st) * 1e6) if st.size else math.nan,
+    )

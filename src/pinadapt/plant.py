@@ -1,0 +1,153 @@
+"""The sampled-data plant: the *true* robot, integrated over each period with the torque held.
+
+This is steps 5-6 of the paper's Figure 2: the torque u(k) is held over [kT, (k+1)T) (zero-order hold), the
+forward dynamics (Pinocchio's ABA) are integrated with fourth-order Runge-Kutta in ``substeps`` steps, and the
+state x(k+1) is measured. The plant clips the torque at the effort limits (and counts it), and can quantize and
+perturb what it measures, with a seeded generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from . import validation as val
+from .exceptions import InvalidParameterError
+from .model import RobotModel
+
+
+class Plant:
+    """The simulated arm.
+
+    Parameters
+    ----------
+    robot : RobotModel
+        The true robot (with its payload): the controller never sees it.
+    period : float
+        Sampling period T [s].
+    substeps : int
+        RK4 steps per period (>= 1).
+    torque_limit : "urdf", None or (nv,) array
+        Saturation [N m]: the URDF's effort limits, none, or given values.
+    quantization : float or (nv,) array, optional
+        Encoder resolution [rad]: measured positions are rounded to it.
+    noise_std : (float, float), optional
+        Standard deviation of Gaussian noise on measured positions [rad] and velocities [rad/s].
+    seed : int
+        Seed of the measurement noise.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        period: float,
+        *,
+        substeps: int = 1,
+        torque_limit="urdf",
+        quantization=None,
+        noise_std=None,
+        seed: int = 0,
+    ):
+        self.robot = robot
+        self.period = val.positive("period", period)
+        self.substeps = val.integer("substeps", substeps, low=1)
+        n = robot.nv
+        if isinstance(torque_limit, str):
+            if torque_limit != "urdf":
+                raise InvalidParameterError("torque_limit", torque_limit, "expected 'urdf', None or values")
+            self.torque_limit = robot.effort_limit.copy()
+        elif torque_limit is None:
+            self.torque_limit = np.full(n, np.inf)
+        else:
+            lim = np.asarray(torque_limit, dtype=float)
+            lim = np.full(n, float(lim)) if lim.ndim == 0 else lim
+            if lim.shape != (n,) or np.any(np.isnan(lim)) or np.any(lim <= 0):
+                raise InvalidParameterError("torque_limit", torque_limit, f"expected {n} values > 0")
+            self.torque_limit = lim
+        self.quantization = None
+        if quantization is not None:
+            qz = np.asarray(quantization, dtype=float)
+            qz = np.full(n, float(qz)) if qz.ndim == 0 else val.vector("quantization", qz, n)
+            if np.any(qz <= 0) or not np.all(np.isfinite(qz)):
+                raise InvalidParameterError("quantization", quantization, "must be finite and > 0 [rad]")
+            self.quantization = qz
+        self.noise_std = None
+        if noise_std is not None:
+            ns = val.vector("noise_std", noise_std, 2)
+            if np.any(ns < 0):
+                raise InvalidParameterError("noise_std", noise_std, "must be >= 0")
+            self.noise_std = ns
+        self.seed = val.integer("seed", seed)
+        self._model = robot.model
+        self._data = robot.model.createData()
+        self.reset(robot.neutral(), np.zeros(n))
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray) -> None:
+        """Set the true state and restart the noise generator."""
+        self.q = val.vector("q0", q0, self.robot.nq).copy()
+        self.v = val.vector("v0", v0, self.robot.nv).copy()
+        self.rng = np.random.default_rng(self.seed)
+        self.saturated_steps = 0
+
+    def saturate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clip ``tau`` at the torque limits; returns the applied torque and the (nv,) mask of clipped joints."""
+        lim = self.torque_limit
+        sat = np.abs(tau) > lim
+        return np.clip(tau, -lim, lim), sat
+
+    def _f(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return pin.aba(self._model, self._data, q, v, tau)
+
+    def step(self, tau_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one period with ``tau_cmd`` held (after saturation).
+
+        Returns
+        -------
+        tau : (nv,) applied torque [N m]
+        saturated : (nv,) bool
+        """
+        tau, sat = self.saturate(tau_cmd)
+        if sat.any():
+            self.saturated_steps += 1
+        h = self.period / self.substeps
+        model, q, v = self._model, self.q, self.v
+        integrate = pin.integrate
+        for _ in range(self.substeps):
+            # RK4 on (q, v) with q on its manifold: q-increments are tangent vectors.
+            a1 = self._f(q, v, tau).copy()
+            v1 = v
+            q2 = integrate(model, q, 0.5 * h * v1)
+            v2 = v + 0.5 * h * a1
+            a2 = self._f(q2, v2, tau).copy()
+            q3 = integrate(model, q, 0.5 * h * v2)
+            v3 = v + 0.5 * h * a2
+            a3 = self._f(q3, v3, tau).copy()
+            q4 = integrate(model, q, h * v3)
+            v4 = v + h * a3
+            a4 = self._f(q4, v4, tau)
+            q = integrate(model, q, (h / 6.0) * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
+            v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        self.q, self.v = q, v
+        return tau, sat
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """The measured state: the true one, quantized and with noise where configured (copies)."""
+        q, v = self.q.copy(), self.v.copy()
+        if self.quantization is None and self.noise_std is None:
+            return q, v
+        robot = self.robot
+        theta = robot.to_angles(q) if robot.nq != robot.nv else q
+        if self.noise_std is not None:
+            theta = theta + self.rng.normal(0.0, self.noise_std[0], robot.nv)
+            v = v + self.rng.normal(0.0, self.noise_std[1], robot.nv)
+        if self.quantization is not None:
+            theta = np.round(theta / self.quantization) * self.quantization
+        q = robot.from_angles(theta) if robot.nq != robot.nv else theta
+        return q, v
+
+    def energy(self) -> float:
+        """Kinetic plus potential energy of the true state [J]."""
+        pin.computeAllTerms(self._model, self._data, self.q, self.v)
+        return float(pin.computeKineticEnergy(self._model, self._data, self.q, self.v)) + float(
+            pin.computePotentialEnergy(self._model, self._data, self.q)
+        )

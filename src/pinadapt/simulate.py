@@ -1,0 +1,273 @@
+"""The closed loop of the paper's Figure 2, and one-call runs from a settings object.
+
+Data flows one way: reference -> controller -> plant -> result. :func:`simulate` runs a given controller against a
+given plant; :func:`run` builds everything (true plant with its payload, nominal model with its inertia error,
+trajectory, controller) from :class:`SimulationSettings`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import puma_params
+from . import validation as val
+from .controllers import CONTROLLERS, Controller, make_controller
+from .exceptions import DivergenceError, InvalidParameterError
+from .model import RobotModel, load_robot
+from .plant import Plant
+from .result import SimulationResult
+from .trajectory import TRAJECTORIES, Reference, check_feasible, make_trajectory, sample_reference
+
+#: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
+ERROR_BOUND = math.pi / 2
+
+
+def simulate(
+    controller: Controller,
+    plant: Plant,
+    reference: Reference,
+    *,
+    settings: dict | None = None,
+    error_bound: float = ERROR_BOUND,
+) -> SimulationResult:
+    """Run ``controller`` on ``plant`` along ``reference`` from the reference's initial state.
+
+    The plant starts at the reference's first sample; each period k the controller gets the measured state,
+    the plant applies the (possibly clipped) torque over one period, and the controller is told what was applied.
+    A non-finite torque or state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set
+    and a ``reason``; the arrays then hold NaN after the last good step, never silently.
+    """
+    robot = plant.robot
+    N = reference.steps
+    nq, nv = robot.nq, robot.nv
+    q = np.full((N + 1, nq), np.nan)
+    v = np.full((N + 1, nv), np.nan)
+    q_true = np.full((N + 1, nq), np.nan)
+    v_true = np.full((N + 1, nv), np.nan)
+    tau = np.full((N, nv), np.nan)
+    tau_cmd = np.full((N, nv), np.nan)
+    tau_ff = np.full((N, nv), np.nan)
+    tau_fb = np.full((N, nv), np.nan)
+    sat = np.zeros((N, nv), dtype=bool)
+    step_time = np.full(N, np.nan)
+    err = np.full((N + 1, nv), np.nan)
+
+    plant.reset(reference.q[0], reference.v[0])
+    controller.reset(reference)
+    diverged, reason, k = False, "", 0
+    same = nq == nv
+    perf = time.perf_counter
+    t_start = perf()
+    try:
+        for k in range(N + 1):
+            q_true[k], v_true[k] = plant.q, plant.v
+            qm, vm = plant.measure()
+            q[k], v[k] = qm, vm
+            e = qm - reference.q[k] if same else robot.difference(reference.q[k], qm)
+            err[k] = e
+            if not (np.all(np.isfinite(plant.q)) and np.all(np.isfinite(plant.v))):
+                raise DivergenceError(k, "the plant's state is not finite")
+            worst = float(np.max(np.abs(e)))
+            if worst > error_bound:
+                j = int(np.argmax(np.abs(e)))
+                raise DivergenceError(
+                    k, f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
+                    f"{math.degrees(error_bound):.1f} deg"
+                )
+            if k == N:
+                break
+            t0 = perf()
+            ff, fb = controller.compute(k, qm, vm)
+            step_time[k] = perf() - t0
+            cmd = ff + fb
+            if not np.all(np.isfinite(cmd)):
+                raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
+            applied, s = plant.step(cmd)
+            controller.observe(k, applied)
+            tau_ff[k], tau_fb[k], tau_cmd[k], tau[k], sat[k] = ff, fb, cmd, applied, s
+    except DivergenceError as exc:
+        diverged, reason = True, f"step {exc.step} (t = {exc.step * reference.period:.4f} s): {exc.reason}"
+    except np.linalg.LinAlgError as exc:
+        diverged, reason = True, f"step {k} (t = {k * reference.period:.4f} s): linear algebra failed: {exc}"
+    wall = perf() - t_start
+    steps = k if diverged else N
+    diag = controller.diagnostics()
+    s = {"controller": controller.name, **controller.settings(), **(settings or {})}
+    return SimulationResult(
+        t=reference.t.copy(),
+        q=q,
+        v=v,
+        q_true=q_true,
+        v_true=v_true,
+        q_ref=reference.q.copy(),
+        v_ref=reference.v.copy(),
+        a_ref=reference.a.copy(),
+        tau=tau,
+        tau_cmd=tau_cmd,
+        tau_ff=tau_ff,
+        tau_fb=tau_fb,
+        saturated=sat,
+        error=err,
+        diagnostics=diag,
+        settings=s,
+        diverged=diverged,
+        reason=reason,
+        steps=steps,
+        wall_time_s=wall,
+        step_time_s=step_time,
+    )
+
+
+@dataclass
+class SimulationSettings:
+    """Every parameter of one run; defaults are the paper's set-up (and ours where it is silent).
+
+    Attributes
+    ----------
+    robot : ``puma3``, an example-robot-data arm, or a URDF path.
+    controller : a name of :data:`pinadapt.controllers.CONTROLLERS`.
+    payload : unknown payload mass [kg] carried by the plant (a point mass).
+    payload_frame : frame it sits at (default: the robot's ``payload_frame``, ``tool`` for the PUMA).
+    payload_offset : its position in that frame [m].
+    period : sampling period T [s] (the paper does not give it; default 1 ms).
+    substeps : RK4 steps per period in the plant.
+    trajectory : ``paper``, ``quintic`` or ``trapezoidal``.
+    q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
+    motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
+    inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
+        for the PUMA, 1.1 for every link otherwise); None for a perfect model.
+    saturate : clip torques at the URDF's effort limits.
+    quantization : encoder resolution [rad]; noise_std : (position [rad], velocity [rad/s]) noise.
+    seed : seed of the measurement noise.
+    options : keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
+    """
+
+    robot: str = "puma3"
+    controller: str = "pd"
+    payload: float = 0.0
+    payload_frame: str | None = None
+    payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    period: float = 1e-3
+    substeps: int = 1
+    trajectory: str = "paper"
+    q0_deg: tuple[float, ...] | None = None
+    qf_deg: tuple[float, ...] | None = None
+    motion_duration: float | None = None
+    duration: float | None = None
+    inertia_scale: tuple[float, ...] | None | str = "default"
+    saturate: bool = True
+    quantization: float | None = None
+    noise_std: tuple[float, float] | None = None
+    seed: int = 0
+    package_dirs: tuple[str, ...] | None = None
+    check_feasible: bool = True
+    options: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["options"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.options.items()}
+        return d
+
+
+@dataclass
+class Setup:
+    """What :func:`build` makes of settings: the models, the plant, the reference and the controller."""
+
+    true_robot: RobotModel
+    nominal: RobotModel
+    plant: Plant
+    reference: Reference
+    controller: Controller
+    settings: SimulationSettings
+
+
+def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """Start and goal [rad] of the default motion: the paper's for the PUMA; else a swing inside the limits.
+
+    For another arm every joint moves by 0.6 rad (about 34 deg), in alternating directions, around the middle of
+    its range (the neutral posture for unlimited joints), so that every joint is exercised.
+    """
+    if robot.name == "puma3":
+        return np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG)
+    n = robot.nv
+    centre = np.zeros(n)
+    if robot.nq == robot.nv:
+        lo, hi = robot.lower_limit, robot.upper_limit
+        ok = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 4 * math.pi)
+        centre[ok] = 0.5 * (lo[ok] + hi[ok])
+        half = np.where(ok, np.minimum(0.3, 0.4 * (hi - lo)), 0.3)
+    else:
+        half = np.full(n, 0.3)
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    return centre - sign * half, centre + sign * half
+
+
+def build(settings: SimulationSettings) -> Setup:
+    """Build the true robot, the nominal model, the plant, the reference and the controller."""
+    s = settings
+    if s.controller not in CONTROLLERS:
+        from .exceptions import UnknownNameError
+
+        raise UnknownNameError("controller", s.controller, CONTROLLERS)
+    val.choice("trajectory", s.trajectory, TRAJECTORIES)
+    robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
+    n = robot.nv
+    true_robot = robot.with_payload(s.payload, s.payload_frame, s.payload_offset) if s.payload else robot
+    if s.payload < 0:
+        true_robot = robot.with_payload(s.payload)  # raises with the argument's name
+    scale = s.inertia_scale
+    if isinstance(scale, str):
+        if scale != "default":
+            raise InvalidParameterError("inertia_scale", scale, "expected 'default', None or one factor per link")
+        scale = puma_params.INERTIA_SCALE if robot.name == "puma3" else (1.1,) * (robot.model.njoints - 1)
+    nominal = robot.with_inertia_scale(scale) if scale is not None else robot.copy()
+    q0, qf = default_motion(robot)
+    if s.q0_deg is not None:
+        q0 = np.radians(val.vector("q0", s.q0_deg, n))
+    if s.qf_deg is not None:
+        qf = np.radians(val.vector("qf", s.qf_deg, n))
+    mdur = puma_params.MOTION_DURATION if s.motion_duration is None else val.positive("motion duration", s.motion_duration)
+    traj = make_trajectory(s.trajectory, q0, qf, mdur)
+    reference = sample_reference(traj, s.period, s.duration if s.duration is not None else mdur, robot)
+    if s.check_feasible:
+        check_feasible(nominal, reference)
+    plant = Plant(
+        true_robot,
+        s.period,
+        substeps=s.substeps,
+        torque_limit="urdf" if s.saturate else None,
+        quantization=s.quantization,
+        noise_std=s.noise_std,
+        seed=s.seed,
+    )
+    controller = make_controller(s.controller, nominal, **s.options)
+    return Setup(true_robot, nominal, plant, reference, controller, s)
+
+
+def run(settings: SimulationSettings | None = None, **overrides) -> SimulationResult:
+    """Build and simulate one run; ``overrides`` replace fields of ``settings`` (e.g. ``controller="adaptive"``).
+
+    Examples
+    --------
+    >>> import pinadapt
+    >>> res = pinadapt.run(controller="pd", payload=2.3)            # doctest: +SKIP
+    >>> pinadapt.compute_metrics(res).max_error_deg                 # doctest: +SKIP
+    """
+    s = settings or SimulationSettings()
+    if overrides:
+        unknown = set(overrides) - set(SimulationSettings.__dataclass_fields__)
+        if unknown:
+            raise InvalidParameterError(
+                "settings", sorted(unknown), f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}"
+            )
+        s = SimulationSettings(**{**s.__dict__, **overrides})
+    setup = build(s)
+    res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict())
+    res.settings["controller"] = s.controller
+    res.settings["robot"] = setup.true_robot.name
+    res.settings["table_radii"] = setup.true_robot.table_radii.tolist()
+    return res

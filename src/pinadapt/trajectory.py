@@ -1,0 +1,229 @@
+"""Reference motions: rest-to-rest joint trajectories that give position, velocity and acceleration.
+
+All profiles share one shape: ``theta(t) = theta_0 + s(t / t_f) * (theta_f - theta_0)`` with a scalar profile
+``s`` rising from 0 to 1, so every joint starts and stops together. Before t = 0 the reference is theta_0 at rest,
+after t_f it holds theta_f at rest.
+
+Angles are in the tangent space (nv values, [rad]); :func:`sample_reference` turns them into configurations with
+``RobotModel.from_angles`` for arms whose nq != nv.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import puma_params
+from . import validation as val
+from .exceptions import InvalidParameterError, TrajectoryError
+
+
+class Trajectory(ABC):
+    """A rest-to-rest joint motion from ``q0`` to ``qf`` [rad] in ``duration`` [s]."""
+
+    #: Registry name.
+    name: str = ""
+
+    def __init__(self, q0, qf, duration: float):
+        self.q0 = val.vector("q0", q0)
+        self.qf = val.vector("qf", qf, self.q0.shape[0])
+        self.duration = val.positive("duration", duration)
+        self.delta = self.qf - self.q0
+
+    @abstractmethod
+    def profile(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """s, ds/dtau, d2s/dtau2 for normalized times tau in [0, 1]."""
+
+    def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at times t [s].
+
+        Returns
+        -------
+        q, qd, qdd : (len(t), n) arrays [rad], [rad/s], [rad/s^2] (or (n,) for a scalar t)
+        """
+        t_arr = np.atleast_1d(np.asarray(t, dtype=float))
+        tf = self.duration
+        tau = np.clip(t_arr / tf, 0.0, 1.0)
+        s, ds, dds = self.profile(tau)
+        inside = (t_arr >= 0.0) & (t_arr <= tf)
+        ds = np.where(inside, ds, 0.0) / tf
+        dds = np.where(inside, dds, 0.0) / tf**2
+        q = self.q0 + s[:, None] * self.delta
+        qd = ds[:, None] * self.delta
+        qdd = dds[:, None] * self.delta
+        if np.ndim(t) == 0:
+            return q[0], qd[0], qdd[0]
+        return q, qd, qdd
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(q0={np.degrees(self.q0).round(3).tolist()} deg, "
+            f"qf={np.degrees(self.qf).round(3).tolist()} deg, duration={self.duration:g} s)"
+        )
+
+
+class ConstantAcceleration(Trajectory):
+    """The paper's motion: constant acceleration that switches sign at half time (bang-bang).
+
+    ``s = 2 tau^2`` for tau < 1/2, ``s = 1 - 2 (1 - tau)^2`` after: the velocity peaks at half time (twice the
+    mean velocity) and the acceleration jumps from +4/t_f^2 to -4/t_f^2 times the distance.
+    """
+
+    name = "paper"
+
+    def profile(self, tau):
+        first = tau < 0.5
+        s = np.where(first, 2.0 * tau**2, 1.0 - 2.0 * (1.0 - tau) ** 2)
+        ds = np.where(first, 4.0 * tau, 4.0 * (1.0 - tau))
+        dds = np.where(first, 4.0, -4.0)
+        return s, ds, dds
+
+
+class Quintic(Trajectory):
+    """Minimum-jerk quintic: zero velocity and acceleration at both ends, ``s = 10 tau^3 - 15 tau^4 + 6 tau^5``."""
+
+    name = "quintic"
+
+    def profile(self, tau):
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        ds = 30 * tau**2 - 60 * tau**3 + 30 * tau**4
+        dds = 60 * tau - 180 * tau**2 + 120 * tau**3
+        return s, ds, dds
+
+
+class Trapezoidal(Trajectory):
+    """Trapezoidal velocity: constant acceleration for a fraction ``blend`` of the time, cruise, deceleration.
+
+    Parameters
+    ----------
+    blend : float in (0, 0.5]; 0.5 is the paper's bang-bang profile.
+    """
+
+    name = "trapezoidal"
+
+    def __init__(self, q0, qf, duration: float, blend: float = 0.25):
+        super().__init__(q0, qf, duration)
+        self.blend = val.scalar("blend", blend, low=0.0, high=0.5, low_open=True)
+
+    def profile(self, tau):
+        b = self.blend
+        v = 1.0 / (1.0 - b)  # cruise ds/dtau so that s(1) = 1
+        a = v / b
+        s = np.where(
+            tau < b,
+            0.5 * a * tau**2,
+            np.where(tau <= 1.0 - b, 0.5 * a * b**2 + v * (tau - b), 1.0 - 0.5 * a * (1.0 - tau) ** 2),
+        )
+        ds = np.where(tau < b, a * tau, np.where(tau <= 1.0 - b, v, a * (1.0 - tau)))
+        dds = np.where(tau < b, a, np.where(tau <= 1.0 - b, 0.0, -a))
+        return s, ds, dds
+
+
+TRAJECTORIES: dict[str, type[Trajectory]] = {
+    cls.name: cls for cls in (ConstantAcceleration, Quintic, Trapezoidal)
+}
+
+
+def make_trajectory(name: str, q0, qf, duration: float, **options) -> Trajectory:
+    """A trajectory by registry name (``paper``, ``quintic``, ``trapezoidal``)."""
+    val.choice("trajectory", name, TRAJECTORIES)
+    return TRAJECTORIES[name](q0, qf, duration, **options)
+
+
+def paper_trajectory(name: str = "paper") -> Trajectory:
+    """The paper's motion: (0, 45, 45) deg to (90, -45, 135) deg in 1 s; fully stretched at 0.5 s."""
+    return make_trajectory(
+        name, np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG), puma_params.MOTION_DURATION
+    )
+
+
+@dataclass
+class Reference:
+    """A trajectory sampled at the controller's period: k = 0 .. N.
+
+    Attributes
+    ----------
+    t : (N+1,) [s]
+    q : (N+1, nq) configurations
+    v : (N+1, nv) velocities [rad/s]
+    a : (N+1, nv) accelerations [rad/s^2]
+    theta : (N+1, nv) joint angles in the tangent space [rad]
+    period : float, T [s]
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    theta: np.ndarray
+    period: float
+
+    @property
+    def steps(self) -> int:
+        """N, the number of sampling periods."""
+        return len(self.t) - 1
+
+
+def sample_reference(trajectory: Trajectory, period: float, duration: float | None = None, robot=None) -> Reference:
+    """Sample ``trajectory`` every ``period`` seconds over ``duration`` (default: the motion's own).
+
+    Parameters
+    ----------
+    robot : RobotModel, optional
+        Maps angles to configurations (needed when nq != nv); without it q == theta.
+    """
+    T = val.positive("period", period)
+    D = trajectory.duration if duration is None else val.positive("duration", duration)
+    N = int(round(D / T))
+    if N < 1:
+        raise InvalidParameterError("period", period, f"longer than the run ({D:g} s)")
+    t = np.arange(N + 1) * T
+    theta, v, a = trajectory.sample(t)
+    if robot is not None and robot.nq != robot.nv:
+        q = np.array([robot.from_angles(th) for th in theta])
+    else:
+        q = theta.copy()
+    return Reference(t=t, q=q, v=v, a=a, theta=theta, period=T)
+
+
+def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -> None:
+    """Refuse a reference outside the joint limits, or whose nominal torques exceed the effort limits.
+
+    Raises
+    ------
+    TrajectoryError
+        Naming the offending joint, the value and the limit.
+    """
+    names = robot.joint_names
+    if robot.nq == robot.nv:
+        lo, hi = robot.lower_limit, robot.upper_limit
+        for j in range(robot.nv):
+            qmin, qmax = reference.q[:, j].min(), reference.q[:, j].max()
+            if np.isfinite(lo[j]) and qmin < lo[j] - 1e-9:
+                raise TrajectoryError(
+                    f"joint {names[j]!r} goes to {np.degrees(qmin):.2f} deg, below its lower limit "
+                    f"{np.degrees(lo[j]):.2f} deg",
+                    joint=names[j],
+                    value=float(qmin),
+                )
+            if np.isfinite(hi[j]) and qmax > hi[j] + 1e-9:
+                raise TrajectoryError(
+                    f"joint {names[j]!r} goes to {np.degrees(qmax):.2f} deg, above its upper limit "
+                    f"{np.degrees(hi[j]):.2f} deg",
+                    joint=names[j],
+                    value=float(qmax),
+                )
+    limit = robot.effort_limit * torque_margin
+    for k in range(len(reference.t)):
+        tau = robot.rnea(reference.q[k], reference.v[k], reference.a[k])
+        over = np.abs(tau) > limit
+        if np.any(over):
+            j = int(np.argmax(np.abs(tau) / limit))
+            raise TrajectoryError(
+                f"the nominal torque of joint {names[j]!r} reaches {tau[j]:.2f} N m at t = {reference.t[k]:.3f} s, "
+                f"beyond its effort limit {limit[j]:.2f} N m",
+                joint=names[j],
+                value=float(tau[j]),
+            )
