@@ -20,7 +20,8 @@ from .exceptions import DivergenceError, InvalidParameterError
 from .model import RobotModel, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .trajectory import TRAJECTORIES, Reference, check_feasible, make_trajectory, sample_reference
+from .faults import PayloadPickupPlant
+from .trajectory import TRAJECTORIES, BackAndForth, Reference, check_feasible, make_trajectory, sample_reference
 
 #: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
 ERROR_BOUND = math.pi / 2
@@ -143,6 +144,9 @@ class SimulationSettings:
     saturate : clip torques at the URDF's effort limits.
     quantization : encoder resolution [rad]; noise_std : (position [rad], velocity [rad/s]) noise.
     seed : seed of the measurement noise.
+    cycles : 0 for one motion; k > 0 for k forth-and-back cycles of it, resting ``dwell`` [s] at each end.
+    payload_pickup_time : None (the payload is carried from the start, as in the paper) or the time [s] at which
+        the plant picks it up.
     options : keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
     """
 
@@ -163,6 +167,9 @@ class SimulationSettings:
     quantization: float | None = None
     noise_std: tuple[float, float] | None = None
     seed: int = 0
+    cycles: int = 0
+    dwell: float = 0.5
+    payload_pickup_time: float | None = None
     package_dirs: tuple[str, ...] | None = None
     check_feasible: bool = True
     options: dict = field(default_factory=dict)
@@ -232,18 +239,24 @@ def build(settings: SimulationSettings) -> Setup:
         qf = np.radians(val.vector("qf", s.qf_deg, n))
     mdur = puma_params.MOTION_DURATION if s.motion_duration is None else val.positive("motion duration", s.motion_duration)
     traj = make_trajectory(s.trajectory, q0, qf, mdur)
-    reference = sample_reference(traj, s.period, s.duration if s.duration is not None else mdur, robot)
+    if s.cycles:
+        traj = BackAndForth(traj, s.cycles, s.dwell)
+    run_time = s.duration if s.duration is not None else traj.duration
+    reference = sample_reference(traj, s.period, run_time, robot)
     if s.check_feasible:
         check_feasible(nominal, reference)
-    plant = Plant(
-        true_robot,
-        s.period,
+    plant_options = dict(
+        period=s.period,
         substeps=s.substeps,
         torque_limit="urdf" if s.saturate else None,
         quantization=s.quantization,
         noise_std=s.noise_std,
         seed=s.seed,
     )
+    if s.payload_pickup_time is not None:
+        plant = PayloadPickupPlant(robot, true_robot, s.payload_pickup_time, **plant_options)
+    else:
+        plant = Plant(true_robot, **plant_options)
     controller = make_controller(s.controller, nominal, **s.options)
     return Setup(true_robot, nominal, plant, reference, controller, s)
 

@@ -227,3 +227,40 @@ def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -
                 joint=names[j],
                 value=float(tau[j]),
             )
+
+
+class BackAndForth(Trajectory):
+    """A motion repeated forth and back: ``base`` from q0 to qf, a rest of ``dwell`` seconds, back, rest, ...
+
+    Parameters
+    ----------
+    base : Trajectory, one leg (its q0, qf and duration).
+    cycles : number of forth-and-back cycles (each two legs).
+    dwell : rest at each end [s], >= 0.
+    """
+
+    name = "back-and-forth"
+
+    def __init__(self, base: Trajectory, cycles: int = 1, dwell: float = 0.5):
+        self.base = base
+        self.cycles = val.integer("cycles", cycles, low=1)
+        self.dwell = val.scalar("dwell", dwell, low=0.0)
+        self.leg = base.duration + self.dwell
+        super().__init__(base.q0, base.q0, 2 * self.cycles * self.leg)
+
+    def profile(self, tau):  # pragma: no cover - sample() is overridden
+        raise NotImplementedError
+
+    def sample(self, t):
+        t_arr = np.atleast_1d(np.asarray(t, dtype=float))
+        tc = np.clip(t_arr, 0.0, self.duration)
+        leg = np.minimum(np.floor(tc / self.leg), 2 * self.cycles - 1)
+        local = tc - leg * self.leg
+        q, qd, qdd = self.base.sample(local)
+        back = (leg % 2 == 1)[:, None]
+        q = np.where(back, self.base.q0 + self.base.qf - q, q)
+        qd = np.where(back, -qd, qd)
+        qdd = np.where(back, -qdd, qdd)
+        if np.ndim(t) == 0:
+            return q[0], qd[0], qdd[0]
+        return q, qd, qdd
