@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pinadapt import puma_params as P
+from pinadapt import puma_params as P  # noqa: N812
 
 #: J entries (link, row, col; 1-based as in the paper) the printed coefficients assume to be zero.
 _DROPPED = ((2, 1, 2), (2, 2, 3), (2, 2, 4), (3, 1, 2), (3, 1, 3), (3, 1, 4), (3, 2, 3), (3, 2, 4))

@@ -245,9 +245,8 @@ class RobotModel:
         new.payloads = self.payloads + (Payload(mass, frame, tuple(offset), I_c),)
         if mass == 0.0:
             return new
-        f = new.model.frames[new.model.getFrameId(frame)]
-        body = pin.Inertia(mass, offset, I_c)  # in the frame
-        new.model.inertias[f.parentJoint] = new.model.inertias[f.parentJoint] + f.placement.act(body)
+        joint, body = _payload_inertia(new.model, new.payloads[-1])
+        new.model.inertias[joint] = new.model.inertias[joint] + body
         new.data = new.model.createData()
         return new
 
@@ -270,9 +269,15 @@ class RobotModel:
         if np.any(s <= 0):
             raise InvalidParameterError("inertia scale", scales, "every factor must be > 0")
         new = self.copy()
+        # Payloads are merged into their joint's body: take them out, scale the link alone, put them back.
+        loads: dict[int, pin.Inertia] = {}
+        for p in self.payloads:
+            joint, body = _payload_inertia(self.model, p)
+            loads[joint] = loads[joint] + body if joint in loads else body
         for j in range(1, self.model.njoints):
-            Y = self.model.inertias[j]
-            new.model.inertias[j] = pin.Inertia(Y.mass, Y.lever, s[j - 1] * Y.inertia)
+            Y = self.model.inertias[j] - loads[j] if j in loads else self.model.inertias[j]
+            Y = pin.Inertia(Y.mass, Y.lever, s[j - 1] * Y.inertia)
+            new.model.inertias[j] = Y + loads[j] if j in loads else Y
         new.inertia_scale = self.inertia_scale * s
         new.data = new.model.createData()
         return new
@@ -484,6 +489,13 @@ def discretize(
     blk[:p, p:] = B_c
     E = scipy.linalg.expm(T * blk)
     return E[:p, :p].copy(), E[:p, p:].copy()
+
+
+def _payload_inertia(model: pin.Model, payload: Payload) -> tuple[int, pin.Inertia]:
+    """The joint carrying ``payload`` and the payload's spatial inertia in that joint's frame."""
+    f = model.frames[model.getFrameId(payload.frame)]
+    I_c = np.zeros((3, 3)) if payload.inertia is None else payload.inertia
+    return f.parentJoint, f.placement.act(pin.Inertia(payload.mass, np.asarray(payload.offset), I_c))
 
 
 def _check_urdf_text(text: str, path: Path) -> None:

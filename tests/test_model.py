@@ -1,0 +1,370 @@
+"""Tests of ``pinadapt.model``: the PUMA against the paper's closed-form L-E model, linearization, bad input.
+
+The oracle (``tests/puma_lagrange_euler.py``) is the paper's Section 3 coefficients, corrected, computed from the
+pseudo-inertias J_i without Pinocchio; ``docs/le_corrections.md`` lists the corrections.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from pinadapt import puma_params as P  # noqa: E402, N812
+from pinadapt.exceptions import InvalidParameterError, ModelError, UnknownNameError  # noqa: E402
+from pinadapt.model import RobotModel, discretize, load_robot  # noqa: E402
+from puma_lagrange_euler import PumaLE  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "robots" / "puma3.urdf"
+
+#: Oracle vs Pinocchio: max |oracle - pinocchio| <= RTOL * max |pinocchio|, per state and per quantity.
+RTOL = 1e-10
+#: Number of random states per model variant.
+N_STATES = 200
+#: Central finite differences of ABA: step (in q, v and tau) and tolerance relative to the largest entry.
+FD_EPS = 1e-6
+FD_RTOL = 1e-6
+
+SCALE = (1.1, 0.9, 1.1)
+LOAD = P.MAX_LOAD  # 2.3 kg at the tool, (0, 0, 0.5) m in DH frame 3: on the forearm's z axis
+
+
+@pytest.fixture(scope="module")
+def puma() -> RobotModel:
+    return load_robot("puma3")
+
+
+def _variants(puma: RobotModel) -> dict[str, tuple[PumaLE, RobotModel]]:
+    return {
+        "nominal": (PumaLE.from_params(), puma),
+        "inertia scale": (PumaLE.from_params(inertia_scale=SCALE), puma.with_inertia_scale(SCALE)),
+        "payload": (PumaLE.from_params(payload=LOAD), puma.with_payload(LOAD, frame="tool")),
+        "scale then payload": (
+            PumaLE.from_params(inertia_scale=SCALE, payload=LOAD),
+            puma.with_inertia_scale(SCALE).with_payload(LOAD),
+        ),
+        "payload then scale": (
+            PumaLE.from_params(inertia_scale=SCALE, payload=LOAD),
+            puma.with_payload(LOAD).with_inertia_scale(SCALE),
+        ),
+    }
+
+
+def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def _states(seed: int, n: int = N_STATES):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        yield rng.uniform(-math.pi, math.pi, 3), rng.uniform(-4.0, 4.0, 3), rng.uniform(-5.0, 5.0, 3)
+
+
+def _h_tensor_from_pinocchio(robot: RobotModel, q: np.ndarray) -> np.ndarray:
+    """H_ijk from Pinocchio: the velocity terms are a quadratic form in v, so unit and pair velocities give it."""
+    g = robot.gravity(q)
+    h = lambda v: robot.nonlinear_effects(q, v) - g  # noqa: E731
+    E = np.eye(3)
+    H = np.zeros((3, 3, 3))
+    for j in range(3):
+        H[:, j, j] = h(E[j])
+    for j in range(3):
+        for k in range(j + 1, 3):
+            H[:, j, k] = H[:, k, j] = (h(E[j] + E[k]) - H[:, j, j] - H[:, k, k]) / 2
+    return H
+
+
+# ---------------------------------------------------------------------- the paper's L-E model vs Pinocchio
+@pytest.mark.parametrize("variant", ["nominal", "inertia scale", "payload", "scale then payload", "payload then scale"])
+def test_lagrange_euler_oracle_matches_pinocchio(puma, variant):
+    """D, the velocity vector H(q, qd) and G of the corrected Section 3 formulas = Pinocchio, rtol 1e-10."""
+    le, robot = _variants(puma)[variant]
+    worst = {"D": 0.0, "H": 0.0, "G": 0.0, "tau": 0.0, "qdd": 0.0}
+    for q, qd, qdd in _states(seed=1982):
+        G = robot.gravity(q)
+        worst["D"] = max(worst["D"], _rel_err(le.mass_matrix(q), robot.mass_matrix(q)))
+        worst["H"] = max(worst["H"], _rel_err(le.velocity_terms(q, qd), robot.nonlinear_effects(q, qd) - G))
+        worst["G"] = max(worst["G"], _rel_err(le.gravity(q), G))
+        tau = robot.rnea(q, qd, qdd)
+        worst["tau"] = max(worst["tau"], _rel_err(le.torque(q, qd, qdd), tau))
+        worst["qdd"] = max(worst["qdd"], _rel_err(le.acceleration(q, qd, tau), robot.aba(q, qd, tau)))
+    assert max(worst.values()) <= RTOL, worst
+
+
+def test_every_named_h_coefficient_matches_pinocchio(puma):
+    """Each H_ijk of the paper (incl. its symmetries H112 = -H211, H123 = H133, ...) against Pinocchio's."""
+    le = PumaLE.from_params()
+    for q, _, _ in _states(seed=7, n=50):
+        Hp = _h_tensor_from_pinocchio(puma, q)
+        scale = np.max(np.abs(Hp))
+        c = le.coefficients(q)
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    name = f"H{i + 1}{j + 1}{k + 1}"
+                    assert abs(c[name] - Hp[i, j, k]) <= RTOL * scale, (name, q)
+
+
+def test_printed_d33_makes_d_indefinite(puma):
+    """The printed D33 = "J_331 + J_333" (J_331 = J_313 = 0 here) is not positive definite near q3 = 90 deg.
+
+    It fails right at the paper's fully stretched pose (45, 0, 90) deg, which its trajectory crosses at 0.5 s;
+    the corrected D33 = J_311 + J_333 and Pinocchio's D are positive definite everywhere.
+    """
+    le = PumaLE.from_params()
+    stretched = np.radians([45.0, 0.0, 90.0])
+    assert np.linalg.eigvalsh(le.printed_mass_matrix(stretched)).min() < -0.03
+    assert np.linalg.eigvalsh(le.mass_matrix(stretched)).min() > 0.1
+    indefinite = 0
+    for q, _, _ in _states(seed=3, n=N_STATES):
+        indefinite += np.linalg.eigvalsh(le.printed_mass_matrix(q)).min() < 0.0
+        assert np.linalg.eigvalsh(puma.mass_matrix(q)).min() > 0.0
+        assert np.linalg.eigvalsh(le.mass_matrix(q)).min() > 0.0
+    assert indefinite > 0.1 * N_STATES  # about a quarter of random configurations (q3 in ~(50, 130) deg)
+
+
+def test_printed_h211_cube_is_wrong(puma):
+    """The printed "C_3^3" in H211 (and H311) disagrees with Pinocchio; C_3^2 agrees."""
+    le = PumaLE.from_params()
+    q = np.array([0.3, 0.7, 1.1])
+    Hp = _h_tensor_from_pinocchio(puma, q)
+    assert abs(le.coefficients(q)["H211"] - Hp[1, 0, 0]) <= RTOL * np.abs(Hp).max()
+    assert abs(le.printed_h211(q) - Hp[1, 0, 0]) > 1e-3
+
+
+def test_oracle_refuses_terms_the_paper_drops():
+    J = PumaLE.from_params().J.copy()
+    J[2, 0, 3] = J[2, 3, 0] = 0.1  # m_3 x_3 != 0: the printed coefficients have no J_314 terms
+    with pytest.raises(ValueError, match="J_314"):
+        PumaLE(J, d2=P.DH[1][0], a2=P.DH[1][1], g=P.GRAVITY)
+
+
+# ---------------------------------------------------------------------- linearization and discretization
+def test_linearization_matches_central_differences_of_aba(puma):
+    """A_c, B_c from computeABADerivatives vs central differences of ABA (step 1e-6, rtol 1e-6)."""
+    rng = np.random.default_rng(5)
+    for robot in (puma, puma.with_payload(LOAD)):
+        for _ in range(20):
+            q = rng.uniform(robot.lower_limit, robot.upper_limit)
+            v, tau = rng.uniform(-4.0, 4.0, 3), rng.uniform(-60.0, 60.0, 3)
+            A_c, B_c = robot.linearize(q, v, tau)
+            A_fd = np.zeros((6, 6))
+            A_fd[:3, 3:] = np.eye(3)
+            B_fd = np.zeros((6, 3))
+            for k, e in enumerate(FD_EPS * np.eye(3)):
+                A_fd[3:, k] = (robot.aba(q + e, v, tau) - robot.aba(q - e, v, tau)) / (2 * FD_EPS)
+                A_fd[3:, 3 + k] = (robot.aba(q, v + e, tau) - robot.aba(q, v - e, tau)) / (2 * FD_EPS)
+                B_fd[3:, k] = (robot.aba(q, v, tau + e) - robot.aba(q, v, tau - e)) / (2 * FD_EPS)
+            assert _rel_err(A_c, A_fd) <= FD_RTOL
+            assert _rel_err(B_c, B_fd) <= FD_RTOL
+            np.testing.assert_allclose(B_c[3:], np.linalg.inv(robot.mass_matrix(q)), rtol=1e-10, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def stretched_linearization(puma):
+    q = np.radians([45.0, 0.0, 90.0])
+    v = np.array([1.5, -2.0, 2.5])
+    return puma.linearize(q, v, puma.rnea(q, v, np.array([0.5, -1.0, 2.0])))
+
+
+def test_euler_and_zoh_differ_by_order_t_squared(stretched_linearization):
+    """ZOH - Euler = T^2/2 [A_c^2, A_c B_c] + O(T^3): the ratio to T^2 converges, halving T quarters it."""
+    A_c, B_c = stretched_linearization
+    lead_A, lead_B = A_c @ A_c / 2, A_c @ B_c / 2
+    prev = None
+    for T in (1e-2, 5e-3, 2.5e-3, 1.25e-3):
+        A_e, B_e = discretize(A_c, B_c, T, "euler")
+        A_z, B_z = discretize(A_c, B_c, T, "zoh")
+        np.testing.assert_array_equal(A_e, np.eye(6) + T * A_c)
+        np.testing.assert_array_equal(B_e, T * B_c)
+        diff = max(np.abs(A_z - A_e).max(), np.abs(B_z - B_e).max())
+        assert _rel_err((A_z - A_e) / T**2, lead_A) < 30 * T  # O(T) relative remainder
+        assert _rel_err((B_z - B_e) / T**2, lead_B) < 30 * T
+        if prev is not None:
+            assert 3.8 < prev / diff < 4.2
+        prev = diff
+
+
+def test_zoh_matches_integrated_linear_ode(stretched_linearization):
+    """ZOH = the flow of dx/dt = A_c x + B_c u over T with u held (DOP853 at rtol 1e-12)."""
+    A_c, B_c = stretched_linearization
+    T = 0.01
+    A_z, B_z = discretize(A_c, B_c, T, "zoh")
+    X0 = np.hstack([np.eye(6), np.zeros((6, 3))])  # [Phi(0), Gamma(0)]
+    drive = np.hstack([np.zeros((6, 6)), B_c])
+
+    def rhs(_t, x):
+        return (A_c @ x.reshape(6, 9) + drive).ravel()
+
+    sol = solve_ivp(rhs, (0.0, T), X0.ravel(), method="DOP853", rtol=1e-12, atol=1e-14)
+    X = sol.y[:, -1].reshape(6, 9)
+    np.testing.assert_allclose(A_z, X[:, :6], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(B_z, X[:, 6:], rtol=1e-9, atol=1e-12)
+    # and the block-matrix identity itself
+    blk = np.zeros((9, 9))
+    blk[:6, :6], blk[:6, 6:] = A_c, B_c
+    E = scipy.linalg.expm(T * blk)
+    np.testing.assert_allclose(A_z, E[:6, :6], rtol=1e-13, atol=1e-15)
+
+
+def test_linearize_discrete_is_discretize_of_linearize(puma):
+    q, v, tau = np.array([0.1, 0.4, 1.3]), np.array([0.5, -1.0, 0.3]), np.array([3.0, 20.0, 5.0])
+    for method in ("euler", "zoh"):
+        A, B = puma.linearize_discrete(q, v, tau, 0.01, method=method)
+        A2, B2 = discretize(*puma.linearize(q, v, tau), 0.01, method)
+        np.testing.assert_array_equal(A, A2)
+        np.testing.assert_array_equal(B, B2)
+
+
+# ---------------------------------------------------------------------- the URDF
+def test_committed_urdf_is_up_to_date(tmp_path):
+    script = ROOT / "scripts" / "make_puma3_urdf.py"
+    ok = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    stale = tmp_path / "puma3.urdf"
+    stale.write_text(URDF.read_text().replace('value="2.27"', 'value="2.28"'))
+    bad = subprocess.run([sys.executable, str(script), "--check", "--out", str(stale)], capture_output=True)
+    assert bad.returncode == 1
+
+
+def test_yourdfpy_loads_the_urdf_and_agrees_on_the_stretched_pose(puma):
+    """(45, 0, 90) deg: the arm fully stretched, the tool at the shoulder height 0.664 m, its z axis horizontal."""
+    import yourdfpy
+
+    urdf = yourdfpy.URDF.load(str(URDF), load_meshes=False, load_collision_meshes=False)
+    assert urdf.actuated_joint_names == ["joint1", "joint2", "joint3"]
+    q = np.radians([45.0, 0.0, 90.0])
+    urdf.update_cfg(q)
+    T_tool = urdf.get_transform("tool", "base_link")
+    p = puma.frame_position(q, "tool")
+    np.testing.assert_allclose(T_tool[:3, 3], p, atol=1e-12)
+    assert p[2] == pytest.approx(P.DH[0][0], abs=1e-12)  # 0.664 m
+    # horizontal reach: a_2 + 0.5 m along the arm, d_2 sideways
+    assert math.hypot(p[0], p[1]) == pytest.approx(math.hypot(P.DH[1][1] + P.LINK3_LENGTH, P.DH[1][0]), abs=1e-12)
+    z_tool = T_tool[:3, 2]
+    assert abs(z_tool[2]) < 1e-12
+    np.testing.assert_allclose(z_tool, [math.cos(q[0]), math.sin(q[0]), 0.0], atol=1e-12)  # along x_1: stretched
+
+
+# ---------------------------------------------------------------------- derived models do not mutate
+def _snapshot(robot: RobotModel):
+    q = np.array([0.2, -0.3, 1.0])
+    inertias = [(Y.mass, Y.lever.copy(), Y.inertia.copy()) for Y in robot.model.inertias]
+    return inertias, robot.payloads, robot.inertia_scale.copy(), robot.mass_matrix(q), robot.gravity(q)
+
+
+def _assert_same(a, b):
+    for (m1, c1, I1), (m2, c2, I2) in zip(a[0], b[0], strict=True):
+        assert m1 == m2
+        np.testing.assert_array_equal(c1, c2)
+        np.testing.assert_array_equal(I1, I2)
+    assert a[1] == b[1]
+    for x, y in zip(a[2:], b[2:], strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_derived_models_leave_the_original_alone(puma):
+    before = _snapshot(puma)
+    loaded = puma.with_payload(LOAD)
+    scaled = puma.with_inertia_scale(SCALE)
+    both = loaded.with_inertia_scale(SCALE)
+    loaded_before = _snapshot(loaded)
+    both.with_payload(1.0, offset=(0.0, 0.0, 0.1))
+    _assert_same(_snapshot(puma), before)
+    _assert_same(_snapshot(loaded), loaded_before)
+    assert loaded.model is not puma.model and scaled.model is not puma.model
+    assert puma.payloads == () and np.all(puma.inertia_scale == 1.0)
+    q = np.array([0.2, -0.3, 1.0])
+    assert not np.allclose(loaded.mass_matrix(q), puma.mass_matrix(q))
+    assert not np.allclose(scaled.mass_matrix(q), puma.mass_matrix(q))
+    np.testing.assert_array_equal(scaled.gravity(q), puma.gravity(q))  # masses and COMs exact
+    np.testing.assert_array_equal(scaled.inertia_scale, SCALE)
+
+
+# ---------------------------------------------------------------------- bad input
+def test_unknown_robot_lists_available_names():
+    with pytest.raises(UnknownNameError) as err:
+        load_robot("puma4")
+    assert "puma4" in str(err.value)
+    assert "puma3" in str(err.value) and "ur5" in str(err.value)
+
+
+def test_missing_urdf_names_the_file(tmp_path):
+    path = tmp_path / "nowhere.urdf"
+    with pytest.raises(ModelError) as err:
+        load_robot(path)
+    assert str(path) in str(err.value)
+
+
+_ONE_JOINT = (
+    '<?xml version="1.0"?>\n<robot name="r"><link name="base"/>{child}'
+    '<joint name="j1" type="revolute"><parent link="base"/><child link="{name}"/><axis xyz="0 0 1"/>'
+    '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>\n'
+)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        '<?xml version="1.0"?>\n<robot name="r"><link name="base"',  # not well-formed XML
+        '<?xml version="1.0"?>\n<html><body/></html>\n',  # XML, not a robot
+        _ONE_JOINT.format(child="", name="missing_link"),  # a robot whose joint names an undefined link
+    ],
+    ids=["broken-xml", "not-a-robot", "undefined-link"],
+)
+def test_malformed_urdf_names_the_file(tmp_path, text):
+    path = tmp_path / "broken.urdf"
+    path.write_text(text)
+    with pytest.raises(ModelError) as err:
+        load_robot(path)
+    assert str(path) in str(err.value)
+
+
+def test_massless_moving_link_is_named(tmp_path):
+    path = tmp_path / "massless.urdf"
+    inertial = '<inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>'
+    path.write_text(_ONE_JOINT.format(child=f'<link name="forearm">{inertial}</link>', name="forearm"))
+    with pytest.raises(ModelError) as err:
+        load_robot(path)
+    assert "forearm" in str(err.value) and err.value.link == "forearm"
+
+
+@pytest.mark.parametrize(
+    "call, argument",
+    [
+        (lambda r: r.with_payload(1.0, offset=(0.0, 0.0)), "payload offset"),
+        (lambda r: r.with_payload(1.0, offset=np.zeros((3, 1))), "payload offset"),
+        (lambda r: r.with_payload(1.0, offset=(0.0, math.nan, 0.0)), "payload offset"),
+        (lambda r: r.with_payload(-2.3), "payload mass"),
+        (lambda r: r.with_payload(math.nan), "payload mass"),
+        (lambda r: r.with_payload(1.0, inertia=np.eye(2)), "payload inertia"),
+        (lambda r: r.with_inertia_scale((1.1, 0.9)), "inertia scale"),
+        (lambda r: r.with_inertia_scale((1.1, -0.9, 1.1)), "inertia scale"),
+        (lambda r: r.with_inertia_scale((1.1, math.nan, 1.1)), "inertia scale"),
+        (lambda r: discretize(np.zeros((6, 6)), np.zeros((6, 3)), 0.0), "period"),
+        (lambda r: discretize(np.zeros((6, 6)), np.zeros((6, 3)), -0.01), "period"),
+        (lambda r: discretize(np.zeros((6, 6)), np.zeros((6, 3)), math.nan), "period"),
+        (lambda r: r.linearize_discrete(np.zeros(3), np.zeros(3), np.zeros(3), 0.0), "period"),
+    ],
+)
+def test_invalid_parameters_name_the_argument(puma, call, argument):
+    with pytest.raises(InvalidParameterError) as err:
+        call(puma)
+    assert err.value.name == argument
+    assert str(err.value).startswith(argument)
+
+
+def test_unknown_payload_frame_and_discretization_list_the_choices(puma):
+    with pytest.raises(UnknownNameError, match="tool"):
+        puma.with_payload(1.0, frame="gripper")
+    with pytest.raises(UnknownNameError, match="euler, zoh"):
+        discretize(np.zeros((6, 6)), np.zeros((6, 3)), 0.01, "rk4")
