@@ -17,10 +17,10 @@ from . import puma_params
 from . import validation as val
 from .controllers import CONTROLLERS, Controller, make_controller
 from .exceptions import DivergenceError, InvalidParameterError
+from .faults import PayloadPickupPlant
 from .model import RobotModel, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .faults import PayloadPickupPlant
 from .trajectory import TRAJECTORIES, BackAndForth, Reference, check_feasible, make_trajectory, sample_reference
 
 #: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
@@ -76,8 +76,9 @@ def simulate(
             if worst > error_bound:
                 j = int(np.argmax(np.abs(e)))
                 raise DivergenceError(
-                    k, f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
-                    f"{math.degrees(error_bound):.1f} deg"
+                    k,
+                    f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
+                    f"{math.degrees(error_bound):.1f} deg",
                 )
             if k == N:
                 break
@@ -237,7 +238,9 @@ def build(settings: SimulationSettings) -> Setup:
         q0 = np.radians(val.vector("q0", s.q0_deg, n))
     if s.qf_deg is not None:
         qf = np.radians(val.vector("qf", s.qf_deg, n))
-    mdur = puma_params.MOTION_DURATION if s.motion_duration is None else val.positive("motion duration", s.motion_duration)
+    mdur = (
+        puma_params.MOTION_DURATION if s.motion_duration is None else val.positive("motion duration", s.motion_duration)
+    )
     traj = make_trajectory(s.trajectory, q0, qf, mdur)
     if s.cycles:
         traj = BackAndForth(traj, s.cycles, s.dwell)
@@ -275,7 +278,9 @@ def run(settings: SimulationSettings | None = None, **overrides) -> SimulationRe
         unknown = set(overrides) - set(SimulationSettings.__dataclass_fields__)
         if unknown:
             raise InvalidParameterError(
-                "settings", sorted(unknown), f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}"
+                "settings",
+                sorted(unknown),
+                f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}",
             )
         s = SimulationSettings(**{**s.__dict__, **overrides})
     setup = build(s)

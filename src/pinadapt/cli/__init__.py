@@ -39,10 +39,6 @@ def _version() -> str:
     return __version__
 
 
-class _Exit(Exception):
-    pass
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pinadapt`` console script."""
     from ..exceptions import PinadaptError

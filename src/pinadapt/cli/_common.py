@@ -62,8 +62,10 @@ def settings_from_args(args: argparse.Namespace):
     extra = sorted(set(options) - accepted)
     if extra:
         raise InvalidParameterError(
-            "--" + extra[0], options[extra[0]], f"not an option of controller {args.controller!r}; "
-            f"it takes: {', '.join('--' + a for a in sorted(accepted)) or 'none'}"
+            "--" + extra[0],
+            options[extra[0]],
+            f"not an option of controller {args.controller!r}; "
+            f"it takes: {', '.join('--' + a for a in sorted(accepted)) or 'none'}",
         )
     for k in ("period", "motion_duration", "duration"):
         x = getattr(args, k, None)
