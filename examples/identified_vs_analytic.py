@@ -14,7 +14,10 @@ result = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
 
 # The true plant's exact (ZOH) discrete linearization along the reference, in the controller's units (deg).
 u_true = np.array(
-    [setup.true_robot.rnea(q, v, a) for q, v, a in zip(setup.reference.q, setup.reference.v, setup.reference.a)]
+    [
+        setup.true_robot.rnea(q, v, a)
+        for q, v, a in zip(setup.reference.q, setup.reference.v, setup.reference.a, strict=True)
+    ]
 )
 A, B = reference_linearization(setup.true_robot, setup.reference, u_true, "zoh")
 A, B = scale_model(A, B, state_scale(setup.true_robot.nv, "deg"))
