@@ -22,6 +22,7 @@ import scipy.linalg
 from . import puma_params
 from . import validation as val
 from .exceptions import InvalidParameterError, ModelError, UnknownNameError
+from .urdf_safety import check_urdf
 
 #: The repository's robots folder (the PUMA URDF); also shipped inside the package for installed use.
 _ROBOTS_DIRS = (
@@ -158,6 +159,7 @@ class RobotModel:
             text = path.read_text()
         except (OSError, UnicodeDecodeError) as exc:
             raise ModelError(f"URDF file {str(path)!r} cannot be read: {exc}", path=str(path)) from exc
+        check_urdf(text, path, package_dirs)  # no DTD/entities, no xacro, meshes only in the allowed folders
         _check_urdf_text(text, path)
         try:
             model = pin.buildModelFromUrdf(str(path))
@@ -261,7 +263,7 @@ class RobotModel:
         scales : one factor per moving joint's body (``njoints - 1`` values), each > 0, or one for all.
         """
         nb = self.model.njoints - 1
-        s = np.full(nb, float(scales)) if np.ndim(scales) == 0 else val.vector("inertia scale", scales)
+        s = val.vector("inertia scale", np.full(nb, float(scales)) if np.ndim(scales) == 0 else scales)
         if s.shape[0] != nb:
             raise InvalidParameterError(
                 "inertia scale", scales, f"expected {nb} values (one per link of {self.name}), got {s.shape[0]}"

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from ..exceptions import UnknownNameError
+import inspect
+
+from ..exceptions import InvalidParameterError, UnknownNameError
 from ..model import RobotModel
 from .adaptive import PaperAdaptive
 from .analytic import OneStepAnalytic, TVLQRAnalytic
@@ -25,7 +27,16 @@ def make_controller(name: str, model: RobotModel, **options) -> Controller:
     """A controller by name, on its nominal model; ``options`` go to its constructor."""
     if name not in CONTROLLERS:
         raise UnknownNameError("controller", name, CONTROLLERS)
-    return CONTROLLERS[name](model, **options)
+    cls = CONTROLLERS[name]
+    params = inspect.signature(cls.__init__).parameters
+    if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        accepted = sorted(p for p in params if p not in ("self", "model"))
+        extra = sorted(set(options) - set(accepted))
+        if extra:
+            raise InvalidParameterError(
+                extra[0], options[extra[0]], f"not an option of controller {name!r}; it takes: {', '.join(accepted)}"
+            )
+    return cls(model, **options)
 
 
 __all__ = [
