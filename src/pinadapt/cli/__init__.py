@@ -15,8 +15,15 @@ import sys
 COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (status 2), like the package's own errors."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="pinadapt",
         description="Model-based and adaptive control of robot manipulators on Pinocchio (Lee & Chung 1982).",
     )
