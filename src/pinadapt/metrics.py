@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from . import validation as val
+from .exceptions import InvalidParameterError
 from .result import SimulationResult
 
 
@@ -58,9 +60,16 @@ class Metrics:
 def _radii(result: SimulationResult, radii) -> np.ndarray:
     n = result.error.shape[1]
     if radii is None:
-        radii = result.settings.get("table_radii") or np.ones(n)
+        radii = result.settings.get("table_radii")  # a list, or an array in a hand-made result
+        if radii is None:
+            radii = np.ones(n)
     r = np.asarray(radii, dtype=float)
-    return np.full(n, float(r)) if r.ndim == 0 else r
+    if r.ndim == 0:
+        r = np.full(n, float(r))
+    r = val.vector("radii", r, n)
+    if np.any(r <= 0):
+        raise InvalidParameterError("radii", radii, "every radius must be > 0 [m]")
+    return r
 
 
 def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics:

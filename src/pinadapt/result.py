@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_write_bytes
+from .io import _json_default, atomic_write_bytes
 
 
 @dataclass
@@ -93,7 +93,7 @@ class SimulationResult:
             "steps": int(self.steps),
             "wall_time_s": float(self.wall_time_s),
         }
-        arrays["meta_json"] = np.array(json.dumps(meta))
+        arrays["meta_json"] = np.array(json.dumps(meta, default=_json_default))  # numpy values in settings too
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
         path = Path(path)
@@ -103,6 +103,8 @@ class SimulationResult:
     @classmethod
     def load(cls, path: str | Path) -> SimulationResult:
         """Read a run written by :meth:`save`."""
+        import zipfile
+
         from .exceptions import PinadaptError
 
         path = Path(path)
@@ -111,6 +113,7 @@ class SimulationResult:
                 meta = json.loads(str(z["meta_json"]))
                 kwargs = {k: z[k] for k in cls._ARRAYS}
                 diag = {k[len("diag__") :]: z[k] for k in z.files if k.startswith("diag__")}
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            # An empty file raises EOFError and a truncated one BadZipFile: neither is an OSError.
             raise PinadaptError(f"{str(path)!r} is not a pinadapt run (.npz): {exc}") from exc
         return cls(**kwargs, diagnostics=diag, **meta)

@@ -288,4 +288,7 @@ def run(settings: SimulationSettings | None = None, **overrides) -> SimulationRe
     res.settings["controller"] = s.controller
     res.settings["robot"] = setup.true_robot.name
     res.settings["table_radii"] = setup.true_robot.table_radii.tolist()
+    # Echo the values used, not their placeholders ("default" scales, None for the robot's payload frame).
+    res.settings["payload_frame"] = setup.true_robot.payload_frame
+    res.settings["inertia_scale"] = setup.nominal.inertia_scale.tolist()
     return res

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from ._common import add_run_options, settings_from_args
 
@@ -24,7 +25,18 @@ def metrics_payload(result, metrics) -> dict:
     )  # fmt: skip
     out = {k: m[k] for k in keys}
     out["settings"] = result.settings
-    return out
+    return _strict_json(out)
+
+
+def _strict_json(obj):
+    """``obj`` with every non-finite float replaced by None: ``json`` would write NaN, which is not JSON."""
+    if isinstance(obj, dict):
+        return {k: _strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict_json(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def format_table(result, metrics) -> str:
@@ -52,6 +64,7 @@ def format_table(result, metrics) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..io import atomic_write_json, check_writable
     from ..metrics import compute_metrics
+    from ..model import load_robot
     from ..simulate import run as run_sim
 
     for path, name in ((args.json, "--json"), (args.save, "--save")):
@@ -59,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
             check_writable(path, name)
     settings = settings_from_args(args)
     result = run_sim(settings)
-    metrics = compute_metrics(result)
+    # The robot's kinematics give the end-effector (payload frame) error; the payload does not change them.
+    robot = load_robot(settings.robot, package_dirs=settings.package_dirs, payload_frame=settings.payload_frame)
+    metrics = compute_metrics(result, robot=robot)
     print(format_table(result, metrics))
     if args.json:
         atomic_write_json(args.json, metrics_payload(result, metrics))

@@ -1,0 +1,54 @@
+"""Shared fixtures: the paper's PUMA (loaded once) and a hand-made run log with known contents."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pinadapt import SimulationResult, load_robot
+
+
+@pytest.fixture(scope="session")
+def puma():
+    """The 3-joint PUMA of ``robots/puma3.urdf`` (tests must not modify it: take ``.copy()`` first)."""
+    return load_robot("puma3")
+
+
+def hand_result(error_deg, tau, saturated=None, *, period: float = 0.1, settings: dict | None = None, **fields):
+    """A :class:`SimulationResult` built from an error log [deg] (N+1, n) and a torque log [N m] (N, n).
+
+    The reference is zero, so the measured q equals the error; every other array is consistent with that.
+    """
+    e = np.radians(np.asarray(error_deg, dtype=float))  # (N+1, n) [rad]
+    tau = np.asarray(tau, dtype=float)  # (N, n) [N m]
+    N, n = tau.shape
+    assert e.shape == (N + 1, n)
+    sat = np.zeros((N, n), dtype=bool) if saturated is None else np.asarray(saturated, dtype=bool)
+    zeros = np.zeros((N + 1, n))
+    base = dict(
+        t=np.arange(N + 1) * period,
+        q=e.copy(),
+        v=zeros.copy(),
+        q_true=e.copy(),
+        v_true=zeros.copy(),
+        q_ref=zeros.copy(),
+        v_ref=zeros.copy(),
+        a_ref=zeros.copy(),
+        tau=tau,
+        tau_cmd=tau.copy(),
+        tau_ff=tau.copy(),
+        tau_fb=np.zeros_like(tau),
+        saturated=sat,
+        error=e,
+        settings=dict(settings or {}),
+        steps=N,
+        step_time_s=np.full(N, 1e-5),
+    )
+    base.update(fields)
+    return SimulationResult(**base)
+
+
+@pytest.fixture
+def make_result():
+    """The factory :func:`hand_result`."""
+    return hand_result
