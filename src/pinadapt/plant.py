@@ -16,6 +16,11 @@ from .exceptions import InvalidParameterError
 from .model import RobotModel
 
 
+def _add(model: pin.Model, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """``pin.integrate`` on a vector-space configuration: q + dq."""
+    return q + dq
+
+
 class Plant:
     """The simulated arm.
 
@@ -93,7 +98,7 @@ class Plant:
         """Clip ``tau`` at the torque limits; returns the applied torque and the (nv,) mask of clipped joints."""
         lim = self.torque_limit
         sat = np.abs(tau) > lim
-        return np.clip(tau, -lim, lim), sat
+        return tau.clip(-lim, lim), sat  # the method: a third of np.clip's call overhead, same values
 
     def _f(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self._model, self._data, q, v, tau)
@@ -109,24 +114,27 @@ class Plant:
         tau, sat = self.saturate(tau_cmd)
         if sat.any():
             self.saturated_steps += 1
-        h = self.period / self.substeps
-        model, q, v = self._model, self.q, self.v
-        integrate = pin.integrate
+        h = self.period / self.substeps  # [s]
+        h2, h6 = 0.5 * h, h / 6.0
+        model, data, q, v = self._model, self._data, self.q, self.v
+        aba = pin.aba
+        # q in R^n (nq == nv, as in Controller.deviation): pin.integrate(q, dq) is exactly q + dq, without the call.
+        integrate = _add if model.nq == model.nv else pin.integrate
         for _ in range(self.substeps):
-            # RK4 on (q, v) with q on its manifold: q-increments are tangent vectors.
-            a1 = self._f(q, v, tau).copy()
+            # RK4 on (q, v) with q on its manifold: q-increments are tangent vectors. ABA returns its buffer: copy.
+            a1 = aba(model, data, q, v, tau).copy()
             v1 = v
-            q2 = integrate(model, q, 0.5 * h * v1)
-            v2 = v + 0.5 * h * a1
-            a2 = self._f(q2, v2, tau).copy()
-            q3 = integrate(model, q, 0.5 * h * v2)
-            v3 = v + 0.5 * h * a2
-            a3 = self._f(q3, v3, tau).copy()
+            q2 = integrate(model, q, h2 * v1)
+            v2 = v + h2 * a1
+            a2 = aba(model, data, q2, v2, tau).copy()
+            q3 = integrate(model, q, h2 * v2)
+            v3 = v + h2 * a2
+            a3 = aba(model, data, q3, v3, tau).copy()
             q4 = integrate(model, q, h * v3)
             v4 = v + h * a3
-            a4 = self._f(q4, v4, tau)
-            q = integrate(model, q, (h / 6.0) * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
-            v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            a4 = aba(model, data, q4, v4, tau)
+            q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
+            v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.q, self.v = q, v
         return tau, sat
 
