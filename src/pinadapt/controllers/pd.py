@@ -39,16 +39,19 @@ class PDComputedTorque(Controller):
         self.period = reference.period
         self._same_space = self.model.nq == self.model.nv
         self._m, self._d = self.model.model, self.model.data
+        self._lower = np.tril_indices(self.n, -1)  # strictly lower triangle of D(q)
 
     def compute(self, k, q, v):
         ref = self.reference
-        n = self.n
-        dx = self.deviation(k, q, v)
-        e, de = -dx[:n], -dx[n:]  # e = q_d - q, de = qd_d - qd
-        tau_ff = pin.rnea(self._m, self._d, q, v, ref.a[k]).copy()  # D(q) qdd_d + h(q, qd)
-        M = pin.crba(self._m, self._d, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        tau_fb = M @ (self.Kv * de + self.Kp * e)
+        if self._same_space:
+            e = ref.q[k] - q  # e = q_d - q [rad] (exactly -(q - q_d))
+        else:
+            e = -self.model.difference(ref.q[k], q)
+        de = ref.v[k] - v  # de = qd_d - qd [rad/s]
+        tau_ff = pin.rnea(self._m, self._d, q, v, ref.a[k]).copy()  # D(q) qdd_d + h(q, qd) [N m]
+        D = pin.crba(self._m, self._d, q)  # (n, n); CRBA fills the upper triangle
+        D[self._lower] = D.T[self._lower]  # symmetric: lower = upper' (one indexed copy, not two np.triu)
+        tau_fb = D @ (self.Kv * de + self.Kp * e)
         return tau_ff, tau_fb
 
     def settings(self) -> dict:
