@@ -61,18 +61,21 @@ def simulate(
     controller.reset(reference)
     diverged, reason, k = False, "", 0
     same = nq == nv
+    q_ref = reference.q
+    isfinite = np.isfinite
     perf = time.perf_counter
     t_start = perf()
     try:
+        # (Array methods .all() / .max() rather than np.all / np.max: the same reductions, a third of the overhead.)
         for k in range(N + 1):
             q_true[k], v_true[k] = plant.q, plant.v
             qm, vm = plant.measure()
             q[k], v[k] = qm, vm
-            e = qm - reference.q[k] if same else robot.difference(reference.q[k], qm)
+            e = qm - q_ref[k] if same else robot.difference(q_ref[k], qm)
             err[k] = e
-            if not (np.all(np.isfinite(plant.q)) and np.all(np.isfinite(plant.v))):
+            if not (isfinite(plant.q).all() and isfinite(plant.v).all()):
                 raise DivergenceError(k, "the plant's state is not finite")
-            worst = float(np.max(np.abs(e)))
+            worst = float(np.abs(e).max())
             if worst > error_bound:
                 j = int(np.argmax(np.abs(e)))
                 raise DivergenceError(
@@ -86,7 +89,7 @@ def simulate(
             ff, fb = controller.compute(k, qm, vm)
             step_time[k] = perf() - t0
             cmd = ff + fb
-            if not np.all(np.isfinite(cmd)):
+            if not isfinite(cmd).all():
                 raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
             applied, s = plant.step(cmd)
             controller.observe(k, applied)
