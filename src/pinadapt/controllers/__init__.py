@@ -10,10 +10,11 @@ from .adaptive import PaperAdaptive
 from .analytic import OneStepAnalytic, TVLQRAnalytic
 from .base import Controller, one_step_gain, riccati_step
 from .pd import PDComputedTorque
+from .residual import AdaptiveResidual
 
 #: ``--controller`` names and their classes.
 CONTROLLERS: dict[str, type[Controller]] = {
-    cls.name: cls for cls in (PDComputedTorque, PaperAdaptive, OneStepAnalytic, TVLQRAnalytic)
+    cls.name: cls for cls in (PDComputedTorque, PaperAdaptive, OneStepAnalytic, TVLQRAnalytic, AdaptiveResidual)
 }
 
 
@@ -40,6 +41,7 @@ def make_controller(name: str, model: RobotModel, **options) -> Controller:
 
 
 __all__ = [
+    "AdaptiveResidual",
     "CONTROLLERS",
     "Controller",
     "OneStepAnalytic",

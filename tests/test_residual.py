@@ -1,0 +1,232 @@
+"""Tests of controllers/residual.py: the residual RLS, the bias cancellation and the ``adaptive-residual`` loop."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pinadapt.controllers import CONTROLLERS, make_controller
+from pinadapt.controllers.analytic import stationary_gain
+from pinadapt.controllers.residual import AdaptiveResidual, ResidualRLS, cancellation_gain, cancelling_input
+from pinadapt.exceptions import InvalidParameterError, UnknownNameError
+from pinadapt.metrics import compute_metrics
+from pinadapt.simulate import SimulationSettings, build, run, simulate
+
+
+def _linear_system(rng, p=6, m=3):
+    """A stable random (A, B) pair: A = 0.9 Q (Q orthogonal), B Gaussian."""
+    Qm, _ = np.linalg.qr(rng.standard_normal((p, p)))
+    return 0.9 * Qm, rng.standard_normal((p, m))
+
+
+def _spd(rng, p):
+    X = rng.standard_normal((p, p))
+    return X @ X.T + p * np.eye(p)
+
+
+# ---------------------------------------------------------------------------- the residual RLS
+def test_rls_recovers_bias_and_B_correction_of_a_linear_system():
+    rng = np.random.default_rng(0)
+    A, B = _linear_system(rng)
+    c = rng.standard_normal(6)  # the unknown bias
+    dB = 0.3 * rng.standard_normal((6, 3))  # the unknown input-matrix error
+    rls = ResidualRLS(6, 3, P0=1e3, forgetting=0.99)
+    x = np.zeros(6)
+    for _ in range(400):
+        u = rng.standard_normal(3)  # persistently exciting input
+        x1 = A @ x + (B + dB) @ u + c  # the true system
+        y = x1 - A @ x - B @ u  # residual of the nominal (A, B)
+        rls.update(rls.regressor(u), y)
+        x = x1
+    # noise-free data: only the prior P0^-1 r^k remains, ~1e-3 * 0.99^400 = 2e-5 relative to the data
+    np.testing.assert_allclose(rls.bias, c, atol=1e-5)
+    np.testing.assert_allclose(rls.correction, dB, atol=1e-5)
+
+
+def test_rls_bias_only_tracks_a_step_with_forgetting_and_not_without():
+    rng = np.random.default_rng(1)
+    A, B = _linear_system(rng)
+    c1, c2 = rng.standard_normal(6), rng.standard_normal(6)
+    est = {}
+    for r in (0.95, 1.0):
+        rls = ResidualRLS(6, 0, P0=1e3, forgetting=r)
+        x = np.zeros(6)
+        for k in range(500):
+            c = c1 if k < 200 else c2  # the bias jumps at k = 200
+            u = rng.standard_normal(3)
+            x1 = A @ x + B @ u + c
+            rls.update(rls.regressor(), x1 - A @ x - B @ u)
+            x = x1
+        est[r] = rls.bias.copy()
+    # r = 0.95: the 200 old samples weigh 0.95^300 = 2e-7 of the new ones
+    np.testing.assert_allclose(est[0.95], c2, atol=1e-5)
+    # r = 1: the plain mean 0.4 c1 + 0.6 c2, far from c2
+    np.testing.assert_allclose(est[1.0], 0.4 * c1 + 0.6 * c2, atol=1e-2)
+    assert np.linalg.norm(est[1.0] - c2) > 0.3 * np.linalg.norm(c2 - c1)
+
+
+def test_rls_trace_guard_bounds_the_covariance():
+    rls = ResidualRLS(2, 2, P0=1.0, forgetting=0.9, trace_max=50.0)
+    phi = np.array([1.0, 0.0, 0.0])  # only the bias direction is excited: the others grow by 1/r
+    for _ in range(200):
+        rls.update(phi, np.ones(2))
+    assert rls.trace == pytest.approx(50.0, rel=1e-9)  # the guard is active and holds
+    # the guard scales P as a whole, so it also slows the bias (measured 2e-4 off after 200 samples)
+    np.testing.assert_allclose(rls.bias, 1.0, atol=1e-3)
+
+
+# ---------------------------------------------------------------------------- the cancellation
+def test_cancelling_input_leaves_a_residual_P_orthogonal_to_range_B():
+    rng = np.random.default_rng(2)
+    B = rng.standard_normal((6, 3))
+    P = _spd(rng, 6)
+    c = rng.standard_normal(6)
+    du = cancelling_input(B, P, c)
+    left = B @ du + c
+    np.testing.assert_allclose(B.T @ P @ left, 0.0, atol=1e-10 * np.linalg.norm(P) * np.linalg.norm(c))
+    # and it is the minimizer of the P-weighted cost: no perturbation does better
+    cost = left @ P @ left
+    for _ in range(20):
+        d = du + 0.1 * rng.standard_normal(3)
+        assert (B @ d + c) @ P @ (B @ d + c) >= cost
+
+
+def test_cancelling_input_cancels_a_bias_in_range_B_exactly():
+    rng = np.random.default_rng(3)
+    B = rng.standard_normal((6, 3))
+    P = _spd(rng, 6)
+    d = rng.standard_normal(3)
+    np.testing.assert_allclose(cancelling_input(B, P, B @ d), -d, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(cancellation_gain(B, P) @ B, np.eye(3), atol=1e-10)
+
+
+def test_controller_cancellation_with_B_correction_is_P_orthogonal(puma):
+    """The step's du_c with an identified (c, dB): B_e' P(k+1) (B_e du_c + c_e) = 0 with B_e = B + dB."""
+    rng = np.random.default_rng(4)
+    s = SimulationSettings(controller="adaptive-residual", period=1e-2, duration=0.2)
+    setup = build(s)
+    ctrl = setup.controller
+    ctrl.reset(setup.reference)
+    ctrl.rls.Theta[:] = 1e-3 * rng.standard_normal(ctrl.rls.Theta.shape)  # a given identified residual
+    k = 7
+    q = setup.reference.q[k] + 1e-3
+    v = setup.reference.v[k] - 1e-3
+    x = ctrl.deviation(k, q, v)  # units "si": S = 1
+    ctrl._x_prev = None  # no update at this step: keep the given Theta
+    ff, du = ctrl.compute(k, q, v)
+    du_fb = -ctrl.K[k] @ x
+    du_c = du - du_fb
+    np.testing.assert_allclose(du_c, ctrl.diagnostics()["tau_comp"][k], atol=1e-12)
+    dB = ctrl.rls.correction / ctrl.tau_s
+    c_e = ctrl.rls.bias + dB @ (ff + du_fb)
+    B_e, P = ctrl.B[k] + dB, ctrl.P_next[k]
+    left = B_e @ du_c + c_e
+    np.testing.assert_allclose(B_e.T @ P @ left, 0.0, atol=1e-9 * np.linalg.norm(B_e.T @ P @ c_e))
+
+
+# ---------------------------------------------------------------------------- the closed loop on the PUMA
+@pytest.mark.parametrize("payload", [0.0, 1.15, 2.3])
+def test_closed_loop_beats_pd_by_five_at_5ms(payload):
+    """T = 5 ms, torques saturated at the rated limits: every joint's max error <= PD's / 5.
+
+    Measured (scripts/residual_targets.py): at most 0.03 of PD's on every joint, so the bound has a margin ~7.
+    """
+    pd = compute_metrics(run(controller="pd", payload=payload, period=5e-3))
+    res = run(controller="adaptive-residual", payload=payload, period=5e-3)
+    m = compute_metrics(res)
+    assert not res.diverged, res.reason
+    assert np.all(np.array(m.max_error_deg) <= np.array(pd.max_error_deg) / 5)
+    assert m.saturated_steps == 0
+    d = res.diagnostics
+    N, n = res.tau.shape
+    assert d["c_hat"].shape == (N, 2 * n) and d["tau_comp"].shape == (N, n) and d["trace_P"].shape == (N,)
+    assert np.all(np.isfinite(d["tau_comp"])) and np.all(d["trace_P"] > 0)
+    assert np.all(np.isfinite(res.step_time_s))
+
+
+def test_bias_only_also_beats_pd_by_five_at_full_load():
+    pd = compute_metrics(run(controller="pd", payload=2.3, period=5e-3))
+    m = compute_metrics(run(controller="adaptive-residual", payload=2.3, period=5e-3, options={"correction": "none"}))
+    assert np.all(np.array(m.max_error_deg) <= np.array(pd.max_error_deg) / 5)
+
+
+def test_cancellation_carries_the_payload():
+    """With the full payload, the cancellation halves the worst error of the same LQ without it, and the applied
+    torque approaches the true plant's inverse dynamics along the reference (an oracle the controller never sees).
+    """
+    s = SimulationSettings(controller="adaptive-residual", payload=2.3, period=5e-3)
+    setup = build(s)
+    ref = setup.reference
+    res = simulate(setup.controller, setup.plant, ref)
+    off = simulate(AdaptiveResidual(setup.nominal, cancel=False), setup.plant, ref)
+    e_on = np.max(compute_metrics(res).max_error_deg)
+    e_off = np.max(compute_metrics(off).max_error_deg)
+    assert e_on <= 0.5 * e_off  # measured 0.027 vs 0.090 deg
+    N = ref.steps
+    tau_true = np.array([setup.true_robot.rnea(ref.q[k], ref.v[k], ref.a[k]) for k in range(N)])
+    payload_part = tau_true - setup.controller.u_n[:N]  # what the nominal model misses [N m]
+    miss = res.tau[10:] - tau_true[10:]  # after the first 10 samples (50 ms)
+    rms = lambda a: np.sqrt(np.mean(a**2, axis=0))  # noqa: E731
+    assert np.all(rms(miss) <= 0.25 * rms(payload_part[10:]))  # measured <= 0.16 (joint 1), 0.03 (joint 3)
+
+
+def test_stationary_gain_past_the_motion_end(puma):
+    s = SimulationSettings(controller="adaptive-residual", period=1e-2, duration=1.5)
+    setup = build(s)
+    ctrl = setup.controller
+    ctrl.reset(setup.reference)
+    K_inf, _ = stationary_gain(ctrl.A[-1], ctrl.B[-1], ctrl.Q, ctrl.R)
+    np.testing.assert_allclose(ctrl.K[-1], K_inf, rtol=1e-8, atol=1e-8 * np.abs(K_inf).max())
+    # 0.5 s of hold: the backward pass has converged to the stationary gain at the motion's end
+    k_end = int(round(1.0 / 1e-2)) + 1  # the first hold sample (at t = 1 s the reference still decelerates)
+    np.testing.assert_allclose(ctrl.K[k_end], K_inf, rtol=1e-5, atol=1e-5 * np.abs(K_inf).max())
+
+
+# ---------------------------------------------------------------------------- parameters
+def test_registered_and_settings_json(puma):
+    assert CONTROLLERS["adaptive-residual"] is AdaptiveResidual
+    ctrl = make_controller("adaptive-residual", puma.copy(), forgetting=0.98, correction="none")
+    st = ctrl.settings()
+    json.dumps(st)
+    assert st["forgetting"] == 0.98 and st["correction"] == "none"
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"forgetting": 0.0},
+        {"forgetting": 1.01},
+        {"forgetting": -0.5},
+        {"forgetting": float("nan")},
+        {"trace_max": -1.0},
+        {"trace_max": 0.0},
+        {"P0": -1.0},
+        {"P0": (1.0, 0.0)},
+        {"P0": (1.0, 2.0, 3.0)},
+        {"tau_scale": (1.0, 0.0, 1.0)},
+        {"tau_scale": (1.0, 1.0)},
+        {"Q": np.ones(5)},
+        {"R": -1.0},
+    ],
+)
+def test_bad_parameters_raise_package_errors(puma, options):
+    with pytest.raises(InvalidParameterError):
+        AdaptiveResidual(puma.copy(), **options)
+
+
+def test_unknown_choices_raise_unknown_name(puma):
+    with pytest.raises(UnknownNameError):
+        AdaptiveResidual(puma.copy(), correction="A")
+    with pytest.raises(UnknownNameError):
+        AdaptiveResidual(puma.copy(), discretization="tustin")
+    with pytest.raises(UnknownNameError):
+        AdaptiveResidual(puma.copy(), units="furlong")
+
+
+def test_rls_bad_sizes():
+    with pytest.raises(InvalidParameterError):
+        ResidualRLS(0, 1)
+    with pytest.raises(InvalidParameterError):
+        ResidualRLS(2, -1)
