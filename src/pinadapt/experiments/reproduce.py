@@ -1,0 +1,304 @@
+"""``pinadapt paper``: every experiment of the paper's Section 3 in one call, and the files it writes.
+
+:func:`run_paper` runs Table 1 and the sensitivity sweeps (:mod:`.runner`), the linearization validity of
+Figs. 3-5 and the identified-vs-analytic comparison (:mod:`pinadapt.analysis`), the PD explanation
+(:mod:`.explain`), evaluates the claims (:mod:`.claims`), draws the figures (:mod:`pinadapt.plots`) and writes,
+each file atomically, into ``out``::
+
+    table1.md  table1.csv  table1.json
+    sensitivity.md  sensitivity.csv  sensitivity.json
+    claims.json  report.md
+    figures/*.png
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..io import atomic_write_json, atomic_write_text
+from ..simulate import ERROR_BOUND
+from . import claims as claims_mod
+from . import explain, identified, report, sensitivity, table1
+from . import paper_values as pv
+from .runner import Progress, available_specs, limit_blas_threads, run_cases
+
+#: Keys of :data:`.runner.ALL_SPECS` swept for sensitivity to T and the inertia error (PD and adaptive variants).
+SWEPT_CONTROLLERS = ("pd", "adaptive", "adaptive-residual")
+
+
+@dataclass
+class PaperRun:
+    """What :func:`run_paper` produced (everything it wrote is also on disk)."""
+
+    out: Path
+    quick: bool
+    table1: dict
+    sensitivity: dict
+    validity: dict | None
+    identification: dict
+    explanation: dict
+    claims: list[dict]
+    figures: list[tuple[str, str]]  # (path relative to out, caption)
+    files: list[Path] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    runtime_s: float = 0.0
+    missing: list[str] = field(default_factory=list)
+
+
+def _settings(setup, specs, results_by_variant, *, quick: bool, jobs: int) -> dict:
+    """The ``settings`` block: everything a row depends on, and the controllers' own parameters."""
+    import pinocchio
+
+    ref = setup.reference
+    s = setup.settings
+    ctrl = {}
+    sim_fields = set(s.to_dict())
+    for sp in specs:
+        cr = results_by_variant.get(sp.key)
+        own = {k: v for k, v in (cr.settings if cr else {}).items() if k not in sim_fields and k != "table_radii"}
+        ctrl[sp.key] = {"controller": sp.controller, "label": sp.label, "origin": sp.origin, "settings": own}
+    return {
+        "robot": setup.true_robot.name,
+        "trajectory": s.trajectory,
+        "q_start_deg": np.degrees(ref.q[0]).round(9).tolist(),
+        "q_goal_deg": np.degrees(ref.q[-1]).round(9).tolist(),
+        "motion_duration_s": float(ref.t[-1]),
+        "period_s": ref.period,
+        "steps": ref.steps,
+        "plant": f"RK4, {s.substeps} step(s) per period, torque held over the period (ZOH)",
+        "inertia_scale": np.asarray(setup.nominal.inertia_scale).tolist(),
+        "payloads_kg": list(pv.PAYLOADS),
+        "payload_frame": setup.true_robot.payload_frame,
+        "payload_offset_m": list(s.payload_offset),
+        "payload": "point mass, unknown to every controller",
+        "effort_limits_nm": setup.plant.torque_limit.tolist(),
+        "saturate": bool(s.saturate),
+        "table_radii_m": setup.true_robot.table_radii.tolist(),
+        "divergence_bound_deg": math.degrees(ERROR_BOUND),
+        "controllers": ctrl,
+        "quick": quick,
+        "jobs": jobs,
+        "versions": {
+            "pinadapt": __version__,
+            "pinocchio": pinocchio.__version__,
+            "numpy": np.__version__,
+            "python": platform.python_version(),
+        },
+    }
+
+
+def run_paper(
+    out: str | Path,
+    *,
+    quick: bool = False,
+    jobs: int = 1,
+    progress: bool = True,
+    controllers: list[str] | None = None,
+    stream=None,
+) -> PaperRun:
+    """Run every experiment of Section 3 and write the tables, figures and report into ``out``.
+
+    Parameters
+    ----------
+    out : output folder (created).
+    quick : fewer sensitivity cases (for tests); Table 1 and the figures are complete.
+    jobs : worker processes for the closed-loop runs.
+    progress : a progress line on ``stream`` (default stderr).
+    controllers : keys of :data:`.runner.ALL_SPECS` to compare (default all registered; ``adaptive-residual``
+        joins when its controller is registered).
+    """
+    from .. import analysis, plots
+
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+    limit_blas_threads(1)
+    out = Path(out)
+    timings: dict[str, float] = {}
+    specs = available_specs(controllers)
+    missing = [k for k in ("adaptive-residual",) if k not in {s.key for s in specs}]
+    swept = [s for s in specs if s.controller in SWEPT_CONTROLLERS]
+    paper_specs = [s for s in specs if s.controller == "adaptive"]
+
+    t1_cases = table1.cases(specs)
+    s_cases = sensitivity.cases(swept, paper_specs, quick=quick)
+    n_fig = 20
+    bar = Progress(len(t1_cases) + len(s_cases) + 4 + n_fig, enabled=progress, stream=stream)
+    if missing:
+        bar.message(f"pinadapt paper: {', '.join(missing)} is not registered yet: its rows are left out")
+
+    # ---- Table 1 and the sweeps
+    t0 = time.perf_counter()
+    t1_res = run_cases(t1_cases, jobs=jobs, progress=bar)
+    timings["table1"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    s_res = run_cases(s_cases, jobs=jobs, progress=bar)
+    timings["sensitivity"] = time.perf_counter() - t0
+
+    from .runner import _setup_for
+
+    by_variant = {}
+    for cr in t1_res:
+        by_variant.setdefault(cr.case.spec.key, cr)
+    load_setups = {c.payload: _setup_for(c) for c in t1_cases if c.spec.key == specs[0].key}
+    settings = _settings(load_setups[pv.PAYLOADS[0]], specs, by_variant, quick=quick, jobs=jobs)
+    t1 = table1.table1_json(t1_res, settings)
+    sens = sensitivity.sensitivity_json(s_res, {**settings, "sensitive_ratio": sensitivity.SENSITIVE_RATIO})
+
+    # ---- Figs. 3-5: linearization validity on the true arm with the maximum load
+    t0 = time.perf_counter()
+    full = load_setups[pv.PAYLOADS[-1]]
+    validity = analysis.linearization_validity(full.true_robot, full.reference, dq_deg=1.0)
+    bar.step("linearization validity (Figs. 3-5)")
+    timings["linearization"] = time.perf_counter() - t0
+
+    # ---- identified vs analytic A, B of the adaptive runs at the maximum load
+    t0 = time.perf_counter()
+    ident: dict = {}
+    comparisons: dict = {}
+    for cr in t1_res:
+        if cr.result is not None and cr.case.payload == pv.PAYLOADS[-1] and "A_hat" in cr.result.diagnostics:
+            cmp = identified.comparison(cr.result, load_setups[cr.case.payload])
+            comparisons[cr.case.spec.key] = cmp
+            ident[cr.case.spec.key] = identified.summary(cmp)
+    bar.step("identified vs analytic A, B")
+    timings["identification"] = time.perf_counter() - t0
+
+    # ---- why the PD's errors are what they are
+    t0 = time.perf_counter()
+    pd_rows = {r["payload_kg"]: r["max_error_deg"] for r in t1["rows"] if r["variant"] == "pd"}
+    expl = explain.pd_explanation(
+        load_setups, pd_rows, {p: pv.paper_value("pd", p, "max_error_deg") for p in pv.PAYLOADS}
+    ) if pd_rows else {}  # fmt: skip
+    if expl:
+        mid = full.reference.q[full.reference.steps // 2]  # the stretched pose (45, 0, 90) deg at 0.5 s
+        expl["one_step_gains"] = explain.one_step_gains(full.true_robot, mid, full.reference.period)
+    bar.step("PD error explanation")
+    timings["explain"] = time.perf_counter() - t0
+
+    # ---- claims
+    claims = claims_mod.evaluate(t1["rows"], sens, validity, sensitivity.SENSITIVE_RATIO)
+    bar.step("claims")
+
+    # ---- figures
+    t0 = time.perf_counter()
+    figs = _figures(out, t1_res, sens, validity, comparisons, settings, bar, plots)
+    timings["figures"] = time.perf_counter() - t0
+
+    # ---- files
+    files = [
+        atomic_write_text(out / "table1.md", table1.markdown(t1)),
+        atomic_write_text(out / "table1.csv", table1.csv_text(t1)),
+        atomic_write_json(out / "table1.json", t1),
+        atomic_write_text(out / "sensitivity.md", sensitivity.markdown(sens)),
+        atomic_write_text(out / "sensitivity.csv", sensitivity.csv_text(sens)),
+        atomic_write_json(out / "sensitivity.json", sens),
+        atomic_write_json(out / "claims.json", {"claims": claims, "settings": settings}),
+    ]
+    runtime = time.perf_counter() - t_start
+    timings["cpu of this process"] = time.process_time() - cpu_start
+    pr = PaperRun(out, quick, t1, sens, _jsonable(validity), ident, expl, claims, figs, files, timings, runtime,
+                  missing)  # fmt: skip
+    files.append(atomic_write_text(out / "report.md", report.render(pr)))
+    pr.runtime_s = time.perf_counter() - t_start
+    return pr
+
+
+def _jsonable(validity: dict | None) -> dict | None:
+    if validity is None:
+        return None
+    return {k: np.asarray(v).tolist() for k, v in validity.items() if k in ("ratio",)} | {
+        "max_first_order": np.max(np.abs(validity["first_order"]), axis=0).tolist(),
+        "max_higher_order": np.max(np.abs(validity["higher_order"]), axis=0).tolist(),
+        **{
+            f"ratio_{p}": (
+                np.max(np.abs(validity[f"higher_order_{p}"]), axis=0)
+                / np.maximum(np.max(np.abs(validity[f"first_order_{p}"]), axis=0), 1e-300)
+            ).tolist()
+            for p in ("q", "v", "tau")
+            if f"higher_order_{p}" in validity
+        },
+    }
+
+
+def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plots) -> list[tuple[str, str]]:
+    """Draw and write every figure; returns (relative path, caption) pairs in report order."""
+    figs: list[tuple[str, str]] = []
+    fdir = out / "figures"
+
+    def save(fig, name: str, caption: str) -> None:
+        plots.save_figure(fig, fdir / name)
+        figs.append((f"figures/{name}", caption))
+        bar.step(f"figure {name}")
+
+    # Figs. 3-5
+    if validity is not None:
+        for j in range(np.asarray(validity["first_order"]).shape[1]):
+            fig = plots.plot_linearization(
+                validity["t"], validity["first_order"], validity["higher_order"], joints=[j],
+                suptitle=f"Fig. {3 + j}: first-order term vs higher-order terms, joint {j + 1} "
+                "(1 deg, 1 deg/s, 1 N m perturbation; 2.3 kg)",
+            )  # fmt: skip
+            save(fig, f"fig{3 + j:02d}_linearization_joint{j + 1}.png",
+                 f"Paper's Fig. {3 + j}: linearization validity along the motion, joint {j + 1}")  # fmt: skip
+    grid: dict[str, dict[float, object]] = {}
+    for cr in t1_res:
+        if cr.result is not None:
+            grid.setdefault(cr.case.spec.key, {})[cr.case.payload] = cr
+    # Figs. 6-11: PD and the paper's adaptive (literal), one figure per load case
+    for variant, first in (("pd", 6), ("adaptive-si", 9)):
+        if variant not in grid:
+            continue
+        for i, p in enumerate(sorted(grid[variant])):
+            cr = grid[variant][p]
+            letter = table1.CASE_LETTERS.get(p, "?")
+            title = f"Fig. {first + i}: {cr.case.spec.label}, case ({letter}) {p:g} kg"
+            save(plots.plot_errors([cr.result], [title]), f"fig{first + i:02d}_errors_{variant}_{letter}.png",
+                 f"Paper's Fig. {first + i}: tracking errors, {cr.case.spec.label}, case ({letter})")  # fmt: skip
+    # every other controller: its three loads in one figure
+    for variant, by_load in grid.items():
+        if variant in ("pd", "adaptive-si"):
+            continue
+        crs = [by_load[p] for p in sorted(by_load)]
+        titles = [f"({table1.CASE_LETTERS.get(c.case.payload, '?')}) {c.case.payload:g} kg" for c in crs]
+        fig = plots.plot_errors([c.result for c in crs], titles, suptitle=f"tracking errors: {crs[0].case.spec.label}")
+        save(fig, f"errors_{variant}.png", f"Tracking errors, {crs[0].case.spec.label} (as Figs. 6-11)")
+    # Figs. 12-14: applied torque per joint, one panel per controller, one line per load
+    limits = settings["effort_limits_nm"]
+    groups = [(grid[v][next(iter(grid[v]))].case.spec.label, [grid[v][p].result for p in sorted(grid[v])])
+              for v in grid]  # fmt: skip
+    for j in range(len(limits)):
+        fig = plots.plot_torque_joint(
+            groups, j, limit=limits[j], suptitle=f"Fig. {12 + j}: applied torque, joint {j + 1} (dashed: saturation)"
+        )
+        save(fig, f"fig{12 + j:02d}_torque_joint{j + 1}.png", f"Paper's Fig. {12 + j}: applied torque, joint {j + 1}")
+    # identified vs analytic, trace(P)
+    for variant, cmp in comparisons.items():
+        cr = grid[variant][pv.PAYLOADS[-1]]
+        fig = plots.plot_identified(
+            cmp["t"], cmp["A_hat"], cmp["B_hat"], cmp["A_ref"], cmp["B_ref"],
+            trace_P=cr.result.diagnostics.get("trace_P")[np.asarray(cmp.get("k", np.arange(len(cmp["t"]))))],
+            suptitle=f"identified (RLS) vs analytic (true arm, ZOH) A(k), B(k): {cr.case.spec.label}, 2.3 kg",
+            ref_label="analytic (true)",
+        )  # fmt: skip
+        save(
+            fig, f"identified_{variant}.png", f"Identified vs analytic A, B and trace(P): {cr.case.spec.label}, 2.3 kg"
+        )
+    adaptive = [(v, p) for v in grid for p in sorted(grid[v]) if "trace_P" in grid[v][p].result.diagnostics]
+    if adaptive:
+        fig = plots.plot_trace_P([grid[v][p].result for v, p in adaptive], [f"{v}, {p:g} kg" for v, p in adaptive])
+        save(fig, "trace_P.png", "trace(P(k)) of the RLS covariance, every adaptive run")
+    if sens["period_sign_summary"]:
+        save(plots.plot_period_sweep(sens["period_sign_summary"]), "sensitivity_period.png",
+             "Worst-case error vs T; band over the 8 inertia sign patterns (2.3 kg)")  # fmt: skip
+    if any(s["parameter"] != "QR_x10" for s in sens["tuning_summary"]):
+        save(plots.plot_tuning(sens["tuning_summary"], {"Q": pv.Q_DIAG, "R": pv.R_DIAG, "P0": pv.P0_DIAG}),
+             "sensitivity_tuning.png", "The paper's controller: worst-case error vs Q, R, P(0) (2.3 kg)")  # fmt: skip
+    bar.total = bar.done  # the figure count was an estimate
+    return figs

@@ -1,0 +1,312 @@
+"""Running many closed-loop cases fast: the controllers compared, one case, a cache of set-ups, a progress line.
+
+A :class:`Case` is one closed-loop run of :func:`pinadapt.simulate.simulate`. Cases that share a plant (robot,
+payload, inertia error, period, trajectory) share one :func:`pinadapt.simulate.build`: the true robot, the nominal
+model, the plant and the sampled reference are made once, and only the controller is made per case, on that
+nominal model. With ``jobs > 1`` the cases run in worker processes (each with its own cache).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..controllers import CONTROLLERS, make_controller
+from ..metrics import compute_metrics
+from ..result import SimulationResult
+from ..simulate import Setup, SimulationSettings, build, simulate
+
+
+# ---------------------------------------------------------------------------------------------------- controllers
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One controller as the experiments compare it.
+
+    Attributes
+    ----------
+    key : short unique name used in tables and file names (``adaptive-deg``).
+    controller : registry name (:data:`pinadapt.controllers.CONTROLLERS`).
+    options : constructor options, as sorted (name, value) pairs.
+    label : human-readable name.
+    origin : ``paper`` (the paper's controller or baseline, literally), ``paper-reading`` (the paper's controller
+        under a reading of what it leaves open), or ``ours`` (not in the paper).
+    """
+
+    key: str
+    controller: str
+    options: tuple[tuple[str, object], ...] = ()
+    label: str = ""
+    origin: str = "paper"
+
+    @property
+    def options_dict(self) -> dict:
+        return dict(self.options)
+
+    @property
+    def units(self) -> str | None:
+        """State units of the controller (None for the PD, which has none)."""
+        if self.controller == "pd":
+            return None
+        return str(self.options_dict.get("units", "si"))
+
+    @property
+    def is_paper_adaptive(self) -> bool:
+        return self.controller == "adaptive"
+
+
+#: Every controller the experiments compare, in table order. ``adaptive-residual`` is used when it is registered.
+ALL_SPECS: tuple[ControllerSpec, ...] = (
+    ControllerSpec("pd", "pd", (), "PD computed torque (paper's baseline)", "paper"),
+    ControllerSpec("adaptive-si", "adaptive", (("units", "si"),), "paper's adaptive, literal (SI state)", "paper"),
+    ControllerSpec(
+        "adaptive-deg", "adaptive", (("units", "deg"),), "paper's adaptive, state in degrees", "paper-reading"
+    ),
+    ControllerSpec("onestep-analytic", "onestep-analytic", (), "one-step gain on the nominal model (ours)", "ours"),
+    ControllerSpec("tvlqr-analytic", "tvlqr-analytic", (), "TV-LQR on the nominal model (ours)", "ours"),
+    ControllerSpec(
+        "adaptive-residual", "adaptive-residual", (), "adaptive-residual (the project's own, not the paper's)", "ours"
+    ),
+)
+
+
+def available_specs(keys: Iterable[str] | None = None) -> list[ControllerSpec]:
+    """The specs among ``keys`` (default: all) whose controller is registered, in table order.
+
+    Raises
+    ------
+    UnknownNameError
+        For a key that is not a spec.
+    """
+    from ..exceptions import UnknownNameError
+
+    by_key = {s.key: s for s in ALL_SPECS}
+    if keys is None:
+        keys = list(by_key)
+    out = []
+    for k in keys:
+        if k not in by_key:
+            raise UnknownNameError("experiment controller", k, by_key)
+        if by_key[k].controller in CONTROLLERS:
+            out.append(by_key[k])
+    return out
+
+
+def spec(key: str) -> ControllerSpec:
+    return {s.key: s for s in ALL_SPECS}[key]
+
+
+# ---------------------------------------------------------------------------------------------------- cases
+@dataclass(frozen=True)
+class Case:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    spec : the controller and its options; ``extra`` adds or overrides options (``Q``, ``R``, ``P0``, ...).
+    payload : unknown payload of the plant [kg].
+    period : sampling period T [s].
+    inertia_scale : the nominal model's per-link inertia factors (``"default"``: the paper's 10% pattern).
+    payload_frame, payload_offset : where the payload sits (default: the robot's tool frame, no offset).
+    experiment : which experiment the case belongs to (``table1``, ``period``, ...); tag : a free label.
+    keep : keep the whole :class:`SimulationResult` (for figures), not only its metrics.
+    """
+
+    spec: ControllerSpec
+    payload: float = 0.0
+    period: float = 1e-3
+    inertia_scale: tuple[float, ...] | str | None = "default"
+    payload_frame: str | None = None
+    payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    extra: tuple[tuple[str, object], ...] = ()
+    experiment: str = ""
+    tag: str = ""
+    keep: bool = False
+
+    def settings(self) -> SimulationSettings:
+        return SimulationSettings(
+            controller=self.spec.controller,
+            payload=self.payload,
+            payload_frame=self.payload_frame,
+            payload_offset=self.payload_offset,
+            period=self.period,
+            inertia_scale=self.inertia_scale,
+            options={**self.spec.options_dict, **dict(self.extra)},
+        )
+
+    @property
+    def plant_key(self) -> tuple:
+        """What the plant, the nominal model and the reference depend on (everything but the controller)."""
+        return (self.payload, self.period, self.inertia_scale, self.payload_frame, self.payload_offset)
+
+    def describe(self) -> str:
+        parts = [self.experiment, self.spec.key, f"{self.payload:g} kg", f"T={self.period * 1e3:g} ms"]
+        if self.tag:
+            parts.append(self.tag)
+        return " ".join(p for p in parts if p)
+
+
+@dataclass
+class CaseResult:
+    """What a case produced: its metrics (a dict of :class:`pinadapt.metrics.Metrics` fields plus
+    ``max_velocity_error_deg_s``), its settings, and the whole run when the case asked to keep it."""
+
+    case: Case
+    metrics: dict
+    settings: dict
+    result: SimulationResult | None = None
+    seconds: float = 0.0
+
+
+def velocity_error_deg_s(result: SimulationResult) -> list[float]:
+    """max_k |qd_j(k) - qd_d,j(k)| per joint [deg/s] over the good samples."""
+    dv = result.v - result.v_ref  # (N+1, nv) [rad/s]
+    good = np.all(np.isfinite(dv), axis=1)
+    if not good.any():
+        return [math.nan] * dv.shape[1]
+    return np.degrees(np.abs(dv[good]).max(axis=0)).tolist()
+
+
+# ---------------------------------------------------------------------------------------------------- running
+_SETUPS: dict[tuple, Setup] = {}
+
+
+def _setup_for(case: Case) -> Setup:
+    key = case.plant_key
+    if key not in _SETUPS:
+        if len(_SETUPS) > 64:  # bounded: a sweep visits each plant once or twice
+            _SETUPS.clear()
+        _SETUPS[key] = build(replace(case, spec=ALL_SPECS[0], extra=()).settings())  # built with the PD
+    return _SETUPS[key]
+
+
+def run_case(case: Case) -> CaseResult:
+    """Simulate one case on the cached plant of its kind; the result's settings are those of ``pinadapt.run``."""
+    t0 = time.perf_counter()
+    setup = _setup_for(case)
+    s = case.settings()
+    controller = make_controller(s.controller, setup.nominal, **s.options)
+    res = simulate(controller, setup.plant, setup.reference, settings=s.to_dict())
+    # The same bookkeeping as pinadapt.simulate.run: the values used, not their placeholders.
+    res.settings["controller"] = s.controller
+    res.settings["robot"] = setup.true_robot.name
+    res.settings["table_radii"] = setup.true_robot.table_radii.tolist()
+    res.settings["payload_frame"] = setup.true_robot.payload_frame if case.payload_frame is None else case.payload_frame
+    res.settings["inertia_scale"] = np.asarray(setup.nominal.inertia_scale).tolist()
+    m = compute_metrics(res).to_dict()
+    m["max_velocity_error_deg_s"] = velocity_error_deg_s(res)
+    return CaseResult(case, m, res.settings, res if case.keep else None, time.perf_counter() - t0)
+
+
+class Progress:
+    """A progress line on stderr without extra dependencies: a bar redrawn in place on a terminal, one line
+    per case otherwise (logs, pipes); nothing when disabled."""
+
+    def __init__(self, total: int, *, enabled: bool = True, stream=None, width: int = 30):
+        self.total = max(int(total), 1)
+        self.done = 0
+        self.enabled = enabled
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.t0 = time.perf_counter()
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def add(self, extra: int) -> None:
+        self.total += int(extra)
+
+    def step(self, label: str) -> None:
+        self.done += 1
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.t0
+        frac = min(self.done / self.total, 1.0)
+        if self.tty:
+            bar = "#" * int(round(frac * self.width))
+            msg = f"\r[{bar:<{self.width}}] {self.done:>4}/{self.total} {el:6.1f} s  {label[:48]:<48}"
+            self.stream.write(msg)
+            if self.done >= self.total:
+                self.stream.write("\n")
+        else:
+            self.stream.write(f"[{self.done:>4}/{self.total}] {el:6.1f} s  {label}\n")
+        self.stream.flush()
+
+    def message(self, text: str) -> None:
+        if self.enabled:
+            self.stream.write(("\n" if self.tty and 0 < self.done < self.total else "") + text + "\n")
+            self.stream.flush()
+
+
+def run_cases(
+    cases: Sequence[Case], *, jobs: int = 1, progress: Progress | None = None, on_done: Callable | None = None
+) -> list[CaseResult]:
+    """Run ``cases`` (in order of their plants, results returned in the order given).
+
+    Parameters
+    ----------
+    jobs : worker processes (1: in this process).
+    progress : advanced once per case.
+    """
+    order = sorted(range(len(cases)), key=lambda i: (repr(cases[i].plant_key), i))
+    out: list[CaseResult | None] = [None] * len(cases)
+    if jobs <= 1 or len(cases) < 2:
+        for i in order:
+            out[i] = run_case(cases[i])
+            if progress is not None:
+                progress.step(f"{cases[i].describe()}  {out[i].seconds:.2f} s")
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=limit_blas_threads) as pool:
+            futures = {pool.submit(run_case, cases[i]): i for i in order}
+            for f in as_completed(futures):
+                i = futures[f]
+                out[i] = f.result()
+                if progress is not None:
+                    progress.step(f"{cases[i].describe()}  {out[i].seconds:.2f} s")
+    return out  # type: ignore[return-value]
+
+
+def limit_blas_threads(n: int = 1) -> list[str]:
+    """Limit the OpenBLAS libraries numpy and scipy loaded to ``n`` threads; returns the libraries limited.
+
+    The controllers multiply and factorize 3x3 to 9x9 matrices: BLAS threads only contend there, and on a busy
+    2-core machine a threaded ``scipy.linalg.expm`` made a 0.1 s run take 2-5 s. The environment variables
+    (``OPENBLAS_NUM_THREADS``) act only before numpy is imported, so this calls the libraries' own setters.
+    """
+    done: list[str] = []
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {line.split()[-1] for line in fh if "openblas" in line.lower() and "/" in line}
+    except OSError:  # not Linux: nothing to do
+        return done
+    names = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads")
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in names:
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn(int(n))
+                done.append(os.path.basename(path))
+                break
+    return done
+
+
+@dataclass
+class Timer:
+    """Wall time per phase [s]."""
+
+    phases: dict[str, float] = field(default_factory=dict)
+
+    def add(self, name: str, seconds: float) -> None:
+        self.phases[name] = self.phases.get(name, 0.0) + seconds

@@ -1,0 +1,153 @@
+"""The paper's Table 1: every controller x each payload (no load, half, maximum), 10% inertia error, default T.
+
+Our rows stand beside the printed ones (:mod:`pinadapt.experiments.paper_values`). Each row has the columns of
+the paper (max tracking error per joint in degrees and mm, final position error in mm) and ours (peak torque,
+saturated steps, diverged, and the paper's worst case sqrt(e1^2 + (e2 + e3)^2) in mm).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Sequence
+
+from . import paper_values as pv
+from .runner import Case, CaseResult, ControllerSpec
+
+#: Keys of a row of ``table1.json`` (ours and the paper's), in order.
+ROW_KEYS: tuple[str, ...] = (
+    "controller",
+    "units",
+    "payload_kg",
+    "period_s",
+    "max_error_deg",
+    "max_error_mm",
+    "final_error_mm",
+    "peak_torque_nm",
+    "saturated_steps",
+    "diverged",
+)
+
+#: Letters of the paper's load cases (a) no load, (b) half load, (c) maximum load.
+CASE_LETTERS = {0.0: "a", 1.15: "b", 2.3: "c"}
+
+
+def cases(specs: Sequence[ControllerSpec], payloads: Sequence[float] = pv.PAYLOADS, period: float = 1e-3) -> list[Case]:
+    """Table 1's runs: each spec at each payload, with the default inertia error; whole results kept."""
+    return [Case(s, payload=float(p), period=period, experiment="table1", keep=True) for s in specs for p in payloads]
+
+
+def row(cr: CaseResult) -> dict:
+    """A ``table1.json`` row from a case's metrics (plus ``variant``, ``label``, ``origin`` and extras)."""
+    m, c = cr.metrics, cr.case
+    r = {
+        "controller": c.spec.controller,
+        "units": c.spec.units,
+        "payload_kg": c.payload,
+        "period_s": c.period,
+        "max_error_deg": m["max_error_deg"],
+        "max_error_mm": m["max_error_mm"],
+        "final_error_mm": m["final_error_mm"],
+        "peak_torque_nm": m["peak_torque_nm"],
+        "saturated_steps": m["saturated_steps"],
+        "diverged": m["diverged"],
+    }
+    r.update(
+        {
+            "variant": c.spec.key,
+            "label": c.spec.label,
+            "origin": c.spec.origin,
+            "worst_case_mm": m["worst_case_mm"],
+            "rms_error_deg": m["rms_error_deg"],
+            "max_velocity_error_deg_s": m["max_velocity_error_deg_s"],
+            "reason": m["reason"],
+        }
+    )
+    return r
+
+
+def table1_json(results: Sequence[CaseResult], settings: dict) -> dict:
+    """The object written to ``table1.json``: ``rows`` (ours), ``paper`` (printed), ``settings``."""
+    return {
+        "rows": [row(cr) for cr in results],
+        "paper": pv.paper_rows(),
+        "paper_source": {"citation": pv.CITATION, "notes": list(pv.NOTES)},
+        "settings": settings,
+    }
+
+
+def _fmt(x, digits: int) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "nan"
+    return f"{x:.{digits}f}"
+
+
+def markdown(table: dict) -> str:
+    """Table 1 in Markdown: one line per controller, load and joint, the paper's printed values beside ours."""
+    lines = [
+        "| load | controller | joint | max error deg | paper deg | max error mm | paper mm | final mm | paper final mm"
+        " | peak torque N m | saturated steps | diverged |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in table["rows"]:
+        ctrl = r["variant"] + (" (ours)" if r.get("origin") == "ours" else "")
+        load = f"({CASE_LETTERS.get(r['payload_kg'], '?')}) {r['payload_kg']:g} kg"
+        paper_key = "pd" if r["variant"] == "pd" else ("adaptive" if r["controller"] == "adaptive" else None)
+        p = {k: (pv.paper_value(paper_key, r["payload_kg"], k) if paper_key else None) for k in
+             ("max_error_deg", "max_error_mm", "final_error_mm")}  # fmt: skip
+        for j in range(len(r["max_error_deg"])):
+            first = j == 0
+
+            def pj(key, digits, j=j, p=p):
+                v = p[key]
+                return _fmt(v[j], digits) if v is not None else "-"
+
+            lines.append(
+                f"| {load if first else ''} | {ctrl if first else ''} | {j + 1} | {_fmt(r['max_error_deg'][j], 4)} | "
+                f"{pj('max_error_deg', 4)} | {_fmt(r['max_error_mm'][j], 2)} | {pj('max_error_mm', 2)} | "
+                f"{_fmt(r['final_error_mm'][j], 2)} | {pj('final_error_mm', 2)} | {_fmt(r['peak_torque_nm'][j], 1)} | "
+                f"{r['saturated_steps'] if first else ''} | {('yes' if r['diverged'] else 'no') if first else ''} |"
+            )
+    s = table["settings"]
+    head = (
+        f"Table 1, reproduced: {s['robot']}, paper trajectory in {s['motion_duration_s']:g} s, T = "
+        f"{s['period_s'] * 1e3:g} ms, nominal inertia scales {tuple(s['inertia_scale'])}, payload a point mass at "
+        f"'{s['payload_frame']}' (0.5 m along link 3 beyond the elbow) + {tuple(s['payload_offset_m'])} m, torque "
+        f"saturation at {tuple(s['effort_limits_nm'])} N m. 'paper' columns: Lee & Chung (1982), Table 1 (the "
+        "paper's adaptive controller beside both of our readings of it; '-' where the paper has no value). "
+        "mm = error x (1.0, 1.0, 0.5) m; '(ours)': not the paper's controller.\n"
+    )
+    notes = "\n".join(f"- {n}" for n in table["paper_source"]["notes"])
+    return head + "\n" + "\n".join(lines) + "\n\nNotes on the printed table:\n\n" + notes + "\n"
+
+
+CSV_COLUMNS = (
+    "variant", "controller", "units", "origin", "payload_kg", "period_s", "joint", "max_error_deg", "max_error_mm",
+    "final_error_mm", "peak_torque_nm", "saturated_steps", "diverged", "paper_max_error_deg", "paper_max_error_mm",
+    "paper_final_error_mm",
+)  # fmt: skip
+
+
+def csv_text(table: dict) -> str:
+    """Table 1 as CSV, one line per controller, load and joint (paper columns empty where not printed)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for r in table["rows"]:
+        paper_key = r["variant"] if r["variant"] == "pd" else ("adaptive" if r["controller"] == "adaptive" else None)
+        for j in range(len(r["max_error_deg"])):
+            pvals = []
+            for k in ("max_error_deg", "max_error_mm", "final_error_mm"):
+                v = pv.paper_value(paper_key, r["payload_kg"], k) if paper_key else None
+                pvals.append("" if v is None else v[j])
+            w.writerow(
+                [
+                    r["variant"], r["controller"], r["units"] or "", r["origin"], r["payload_kg"], r["period_s"], j + 1,
+                    f"{r['max_error_deg'][j]:.6g}", f"{r['max_error_mm'][j]:.6g}", f"{r['final_error_mm'][j]:.6g}",
+                    f"{r['peak_torque_nm'][j]:.6g}", r["saturated_steps"], r["diverged"], *pvals,
+                ]
+            )  # fmt: skip
+    return buf.getvalue()
