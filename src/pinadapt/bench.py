@@ -44,7 +44,7 @@ import pinocchio as pin
 
 from . import validation as val
 from .controllers import CONTROLLERS
-from .exceptions import PinadaptError
+from .exceptions import PinadaptError, UnknownNameError
 from .simulate import Setup, SimulationSettings, build, simulate
 
 #: Controllers benchmarked by default (those not registered are reported as missing).
@@ -253,6 +253,18 @@ class BenchConfig:
     paper_timeout: float = 900.0
     duration: float | None = None
     payload: dict = field(default_factory=lambda: {"puma3": 2.3})
+
+    def __post_init__(self) -> None:
+        # Refuse a bad value before any timing (unregistered controllers stay: they are reported as missing).
+        from .model import available_robots
+
+        for r in self.robots:
+            if r not in available_robots() and not (Path(r).suffix or "/" in r):
+                raise UnknownNameError("robot", r, available_robots())
+        self.replays = val.integer("replays", self.replays, low=1)
+        self.scaling_n = tuple(val.integer("scaling n", n, low=1) for n in self.scaling_n)
+        if self.duration is not None:
+            self.duration = val.positive("duration", self.duration)
 
     @classmethod
     def quick(cls, **overrides) -> BenchConfig:
