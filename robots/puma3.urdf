@@ -30,7 +30,7 @@
   <link name="link3">
     <inertial><origin xyz="0 -0.10000000000000001 6.1232339957367663e-18" rpy="1.5707963267948966 0 0"/><mass value="11.359999999999999"/><inertia ixx="0.022200000000000001" ixy="0" ixz="0" iyy="0.216" iyz="0" izz="0.22450000000000001"/></inertial>
     <visual><origin xyz="0 -0.25 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.045" length="0.5"/></geometry><material name="orange"/></visual>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.065" length="0.12"/></geometry><material name="grey"/></visual>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><cylinder radius="0.065" length="0.13"/></geometry><material name="grey"/></visual>
   </link>
   <link name="dh3"/>
   <joint name="dh3_fixed" type="fixed"><parent link="link3"/><child link="dh3"/><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/></joint>

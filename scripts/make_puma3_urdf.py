@@ -83,7 +83,7 @@ def build_urdf() -> str:
             f'<geometry><cylinder radius="0.045" length="{_f(P.LINK3_LENGTH)}"/></geometry>'
             '<material name="orange"/></visual>',
             '<visual><origin xyz="0 0 0" rpy="0 0 0"/>'
-            '<geometry><cylinder radius="0.065" length="0.12"/></geometry><material name="grey"/></visual>',
+            '<geometry><cylinder radius="0.065" length="0.13"/></geometry><material name="grey"/></visual>',
         ],
     }
     parent = "base_link"

@@ -8,7 +8,20 @@ parameter matrix ``Theta = [theta_1 ... theta_p] = [A B]'`` (3n x 2n) takes one 
 Eq. (14): theta_l <- theta_l - P phi (phi' P phi + r)^-1 (phi' theta_l - y_l)
 Eq. (15): P <- (P - P phi (phi' P phi + r)^-1 phi' P) / r
 
-With r < 1 and poor excitation P grows without bound (covariance windup): ``guard`` keeps it in check.
+With r < 1 and poor excitation P grows without bound (covariance windup: by 1/r per step in every direction that
+the regressor does not visit, so by 0.95^-1000 = 1.6e22 in a 1 s motion at T = 1 ms if nothing were excited):
+``guard`` keeps it in check.
+
+Guards
+------
+``none``
+    the paper's algorithm as printed.
+``trace``
+    after Eq. (15), if trace(P) > trace_max, scale P by trace_max / trace(P). The scaling keeps P's shape (the
+    ratio of its excited and unexcited directions) and so the direction of every later correction; it only caps
+    the size of the steps. Default bound :data:`DEFAULT_TRACE_MAX` (see docs/adaptive.md for the study behind it).
+``eig``
+    clip P's eigenvalues at trace_max / m (m = dim P). Kept for comparison; it changes P's shape, see the docs.
 """
 
 from __future__ import annotations
@@ -18,21 +31,39 @@ import numpy as np
 from . import validation as val
 from .exceptions import DivergenceError, InvalidParameterError
 
-#: Covariance guards: ``none`` (the paper), ``trace`` (scale P so that trace(P) <= trace_max), ``eig``
-#: (clip P's eigenvalues at trace_max / dim; kept for comparison: fragile, see the README).
+#: Covariance guards, see the module docstring.
 GUARDS = ("none", "trace", "eig")
+
+#: Default bound of the ``trace`` guard: trace(P) <= DEFAULT_TRACE_MAX (the paper's P(0) = 1500 I, 9 x 9, has
+#: trace 1.35e4). Chosen from the study in docs/adaptive.md (scripts/adaptive_table.py --guards).
+DEFAULT_TRACE_MAX = 1.0e6
 
 
 class RecursiveLeastSquares:
-    """Multi-output RLS with a shared regressor.
+    """Multi-output RLS with a shared regressor (Eqs. 14-15 for all p outputs at once).
 
     Parameters
     ----------
     Theta0 : (m, p) initial parameters; predictions are ``Theta' phi`` with phi of length m.
-    P0 : float, (m,) or (m, m), initial covariance (positive definite).
-    forgetting : float in (0, 1], the paper's r.
+    P0 : float, (m,) or (m, m), initial covariance (symmetric positive definite).
+    forgetting : float in (0, 1], the paper's r (1: no forgetting, ordinary RLS).
     guard : one of :data:`GUARDS`.
-    trace_max : float, bound of the guard (default trace(P0)).
+    trace_max : float, bound of the guard: for ``trace`` the bound on trace(P) (default
+        :data:`DEFAULT_TRACE_MAX`), for ``eig`` the eigenvalue cap is trace_max / m (default trace_max =
+        trace(P0), i.e. the cap is P0's mean eigenvalue). Ignored by ``none``.
+
+    Attributes
+    ----------
+    Theta : (m, p) current estimate; P : (m, m) current covariance; updates : number of updates so far;
+    guard_active : whether the guard changed P in the last update; guard_count : how often it did in total.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a forgetting factor outside (0, 1], a P0 that is not positive definite, a trace_max <= 0, a
+        Theta0 that is not a finite matrix.
+    UnknownNameError
+        For an unknown guard.
     """
 
     def __init__(self, Theta0, P0, forgetting: float = 0.95, guard: str = "none", trace_max: float | None = None):
@@ -42,44 +73,78 @@ class RecursiveLeastSquares:
         m, _ = Theta0.shape
         self.Theta0 = val.matrix("Theta0", Theta0, Theta0.shape).copy()
         self.P0 = val.weight("P0", P0, m)
-        self.r = val.scalar("forgetting factor", forgetting, low=0.0, high=1.0, low_open=True)
-        self.guard = val.choice("covariance guard", guard, GUARDS)
-        self.trace_max = float(np.trace(self.P0)) if trace_max is None else val.positive("trace_max", trace_max)
+        self.r = val.scalar("forgetting", forgetting, low=0.0, high=1.0, low_open=True)
+        self.guard = val.choice("guard", guard, GUARDS)
+        if trace_max is None:
+            trace_max = DEFAULT_TRACE_MAX if self.guard == "trace" else float(np.trace(self.P0))
+        self.trace_max = val.positive("trace_max", trace_max)
         self.reset()
 
     def reset(self) -> None:
+        """Back to Theta0, P0."""
         self.Theta = self.Theta0.copy()
         self.P = self.P0.copy()
         self.updates = 0
+        self.guard_active = False
+        self.guard_count = 0
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
-        """Theta' phi: the model's output for regressor phi."""
+        """Theta' phi: the model's output for regressor phi, (p,)."""
         return self.Theta.T @ phi
 
     def update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One step of Eqs. (14)-(15) for all outputs at once; returns the prediction error (before the update)."""
+        """One step of Eqs. (14)-(15) for all outputs at once.
+
+        Parameters
+        ----------
+        phi : (m,) regressor phi_k; y : (p,) measured outputs y_{k+1}.
+
+        Returns
+        -------
+        (p,) the a-priori prediction error y - Theta' phi (before the update).
+
+        Raises
+        ------
+        DivergenceError
+            (step = the number of this update) when P or Theta is no longer finite, or P has lost positive
+            definiteness (phi' P phi + r <= 0).
+        """
         P, r = self.P, self.r
         Pphi = P @ phi  # (m,)
-        denom = phi @ Pphi + r  # phi' P phi + r
-        g = Pphi / denom  # gain vector
-        err = self.Theta.T @ phi - y  # phi' theta_l - y_l, for every l
-        self.Theta -= np.outer(g, err)  # Eq. (14)
+        denom = phi @ Pphi + r  # phi' P phi + r, a scalar (shared by every row: one division)
+        if not (denom > 0.0 and np.isfinite(denom)):  # also catches NaN
+            self.updates += 1
+            what = "lost positive definiteness" if np.isfinite(denom) else "overflowed"
+            raise DivergenceError(
+                self.updates,
+                f"RLS covariance {what} (phi' P phi + r = {denom:.3g}, trace(P) = {np.trace(P):.3g}, "
+                f"forgetting {r:g}, guard {self.guard!r})",
+            )
+        g = Pphi / denom  # (m,) gain vector P phi (phi' P phi + r)^-1
+        err = self.Theta.T @ phi - y  # (p,) phi' theta_l - y_l, for every l
+        self.Theta -= np.outer(g, err)  # Eq. (14), all p columns at once
         P = (P - np.outer(g, Pphi)) / r  # Eq. (15)
-        P = 0.5 * (P + P.T)
+        P = 0.5 * (P + P.T)  # keep it exactly symmetric against rounding
+        self.guard_active = False
         if self.guard == "trace":
             tr = np.trace(P)
             if tr > self.trace_max:
                 P *= self.trace_max / tr
+                self.guard_active = True
         elif self.guard == "eig":
             w, V = np.linalg.eigh(P)
             cap = self.trace_max / P.shape[0]
             if w.max() > cap:
                 P = (V * np.minimum(w, cap)) @ V.T
+                self.guard_active = True
+        self.guard_count += self.guard_active
         self.P = P
         self.updates += 1
-        if not np.isfinite(denom) or not np.isfinite(P[0, 0]):
+        tr = np.trace(P)
+        if not (np.isfinite(tr) and np.all(np.isfinite(self.Theta))):
             raise DivergenceError(
-                self.updates, f"RLS covariance overflowed (trace(P) = {np.trace(P):.3g}, forgetting {r:g})"
+                self.updates,
+                f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
             )
         return -err
 
@@ -97,17 +162,18 @@ def perturbation_rls(
     """The paper's identifier of x(k+1) = A x(k) + B u(k) for an n-joint arm.
 
     Defaults are the paper's: A(0) = 0.5 I (2n x 2n), B(0) = [0; I], P(0) = 1500 I (3n x 3n), r = 0.95.
+    Parameters are stacked as ``Theta = [A B]'`` (3n, 2n), see :func:`split_AB`.
     """
     p = 2 * n
-    A0 = np.eye(p) * float(A0) if np.ndim(A0) == 0 else val.matrix("A0", A0, (p, p))
+    A0 = np.eye(p) * val.scalar("A0", A0) if np.ndim(A0) == 0 else val.matrix("A0", A0, (p, p))
     if B0 is None:
         B0 = np.vstack((np.zeros((n, n)), np.eye(n)))
     B0 = val.matrix("B0", B0, (p, n))
-    Theta0 = np.vstack((A0.T, B0.T))  # (3n, 2n): column l holds row l of [A B]
+    Theta0 = np.vstack((A0.T, B0.T))  # (3n, 2n): column l holds row l of [A B], Eq. (10)
     return RecursiveLeastSquares(Theta0, P0, forgetting, guard, trace_max)
 
 
 def split_AB(Theta: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """A (2n, 2n) and B (2n, n) from the stacked parameters Theta = [A B]' (3n, 2n)."""
+    """A (2n, 2n) and B (2n, n) from the stacked parameters Theta = [A B]' (3n, 2n) (views, not copies)."""
     AB = Theta.T
     return AB[:, : 2 * n], AB[:, 2 * n :]

@@ -144,7 +144,7 @@ class SimulationSettings:
     q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
     motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
     inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
-        for the PUMA, 1.1 for every link otherwise); None for a perfect model.
+        for the PUMA, the same alternating pattern (1.1, 0.9, 1.1, 0.9, ...) otherwise); None for a perfect model.
     saturate : clip torques at the URDF's effort limits.
     quantization : encoder resolution [rad]; noise_std : (position [rad], velocity [rad/s]) noise.
     seed : seed of the measurement noise.
@@ -196,36 +196,55 @@ class Setup:
     settings: SimulationSettings
 
 
-def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    """Start and goal [rad] of the default motion: the paper's for the PUMA; else a swing inside the limits.
+def alternating_scale(links: int, error: float = 0.1) -> tuple[float, ...]:
+    """The paper's +-10% inertia error on ``links`` links: (1 + e, 1 - e, 1 + e, ...), the PUMA's (1.1, 0.9, 1.1)."""
+    return tuple(1.0 + error if i % 2 == 0 else 1.0 - error for i in range(links))
 
-    For another arm every joint moves by 0.6 rad (about 34 deg), in alternating directions, around the middle of
-    its range (the neutral posture for unlimited joints), so that every joint is exercised.
+
+def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """Start and goal angles (nv,) [rad] of the default motion: the paper's for the PUMA; else a swing in the limits.
+
+    For another arm every degree of freedom moves by 2 h_j in alternating directions (+, -, +, ...) about a centre
+    c_j: theta_0 = c - sign h, theta_f = c + sign h, so that every joint is exercised. The swing is
+    h_j = min(0.3 rad, 0.4 (upper_j - lower_j)) and the centre is the URDF's zero posture moved just inside the
+    limits, c_j = clip(0, lower_j + h_j, upper_j - h_j) (0 for continuous joints). The zero posture rather than
+    the middle of the range: it keeps the gravity torques low (TALOS's arm, lifted sideways at mid-range, would
+    exceed its effort limits). Angles are tangent-space coordinates from the neutral configuration
+    (``RobotModel.from_angles``): q = theta for revolute and prismatic joints.
     """
     if robot.name == "puma3":
         return np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG)
-    n = robot.nv
-    centre = np.zeros(n)
-    if robot.nq == robot.nv:
-        lo, hi = robot.lower_limit, robot.upper_limit
-        ok = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 4 * math.pi)
-        centre[ok] = 0.5 * (lo[ok] + hi[ok])
-        half = np.where(ok, np.minimum(0.3, 0.4 * (hi - lo)), 0.3)
-    else:
-        half = np.full(n, 0.3)
-    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    model = robot.model
+    centre = np.zeros(robot.nv)  # [rad]
+    half = np.full(robot.nv, 0.3)  # [rad]
+    lo, hi = robot.lower_limit, robot.upper_limit  # (nq,)
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq != jm.nv:  # continuous joint, q = (cos, sin): unlimited
+            continue
+        for c in range(jm.nv):
+            iq, iv = jm.idx_q + c, jm.idx_v + c
+            span = hi[iq] - lo[iq]
+            if np.isfinite(span):
+                half[iv] = min(0.3, 0.4 * span)
+                centre[iv] = min(max(0.0, lo[iq] + half[iv]), hi[iq] - half[iv])
+    sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
     return centre - sign * half, centre + sign * half
 
 
-def build(settings: SimulationSettings) -> Setup:
-    """Build the true robot, the nominal model, the plant, the reference and the controller."""
+def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setup:
+    """Build the true robot, the nominal model, the plant, the reference and the controller.
+
+    ``robot``: an already loaded model to use instead of loading ``settings.robot`` (which is then a label).
+    """
     s = settings
     if s.controller not in CONTROLLERS:
         from .exceptions import UnknownNameError
 
         raise UnknownNameError("controller", s.controller, CONTROLLERS)
     val.choice("trajectory", s.trajectory, TRAJECTORIES)
-    robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
+    if robot is None:
+        robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
     n = robot.nv
     true_robot = robot.with_payload(s.payload, s.payload_frame, s.payload_offset) if s.payload else robot
     if s.payload < 0:
@@ -234,7 +253,7 @@ def build(settings: SimulationSettings) -> Setup:
     if isinstance(scale, str):
         if scale != "default":
             raise InvalidParameterError("inertia_scale", scale, "expected 'default', None or one factor per link")
-        scale = puma_params.INERTIA_SCALE if robot.name == "puma3" else (1.1,) * (robot.model.njoints - 1)
+        scale = puma_params.INERTIA_SCALE if robot.name == "puma3" else alternating_scale(robot.model.njoints - 1)
     nominal = robot.with_inertia_scale(scale) if scale is not None else robot.copy()
     q0, qf = default_motion(robot)
     if s.q0_deg is not None:
@@ -288,8 +307,13 @@ def run(settings: SimulationSettings | None = None, **overrides) -> SimulationRe
         s = SimulationSettings(**{**s.__dict__, **overrides})
     setup = build(s)
     res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict())
+    from . import analysis  # identified A, B beside the analytic ones (issue 4); off: analysis.AUTO_COMPARE = False
+
+    if analysis.AUTO_COMPARE and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
+        analysis.add_comparison(res, setup.true_robot, setup.nominal, setup.reference)
     res.settings["controller"] = s.controller
     res.settings["robot"] = setup.true_robot.name
+    res.settings["robot_source"] = str(s.robot)
     res.settings["table_radii"] = setup.true_robot.table_radii.tolist()
     # Echo the values used, not their placeholders ("default" scales, None for the robot's payload frame).
     res.settings["payload_frame"] = setup.true_robot.payload_frame

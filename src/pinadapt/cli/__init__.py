@@ -46,10 +46,30 @@ def _version() -> str:
     return __version__
 
 
+def _install_signal_handlers() -> None:
+    """Ctrl-C (SIGINT) and SIGTERM end a command through KeyboardInterrupt, so ``with`` blocks close servers.
+
+    A shell starting a command in the background ignores SIGINT for it; the handler is installed explicitly so
+    that ``kill -INT`` still stops it cleanly. Only in the main thread (signal handlers cannot be set elsewhere).
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def _interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pinadapt`` console script."""
     from ..exceptions import PinadaptError
 
+    _install_signal_handlers()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):

@@ -2,11 +2,17 @@
 
 Each sampling period (the paper's Figure 2):
 
-3. nominal torque u_n(k) = RNEA of the nominal model along the reference;
+3. nominal torque u_n(k) = RNEA of the nominal model along the reference (precomputed in ``reset``);
 4. applied torque u_a(k) = u_n(k) + du(k);
-7. perturbation state x(k+1) = [q(k+1) - q_d(k+1); qd(k+1) - qd_d(k+1)] (in ``units``);
-8. RLS update of A, B (Eqs. 14-15) with x(k+1), x(k) and du(k) (the torque actually applied, minus u_n);
-9. gain K = (R + B' Q B)^-1 B' Q A (Eq. 23) and du(k+1) = -K x(k+1) (Eq. 22).
+5-6. the plant integrates over one period (outside the controller);
+7. perturbation state x(k+1) = S [q(k+1) (-) q_d(k+1); qd(k+1) - qd_d(k+1)], S = 1 (``si``) or 180/pi (``deg``);
+8. RLS update of A, B (Eqs. 14-15) with phi = [x(k); du(k)] and y = x(k+1), du(k) = torque actually applied
+   (after saturation) minus u_n(k) [N m];
+9. gain K(k+1) = (R + B' Q B)^-1 B' Q A (Eq. 23) from the updated A, B, and du(k+1) = -K(k+1) x(k+1) (Eq. 22).
+
+In code, steps 7-9 for x(k+1) run at the start of ``compute(k+1)``; the torque of step 4 is returned, and the
+applied torque comes back through ``observe``. At k = 0 there is no data yet: the gain uses A(0), B(0) and, the
+plant starting on the reference, x(0) = 0 gives du(0) = 0.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from .. import validation as val
 from ..exceptions import DivergenceError
 from ..identification import perturbation_rls, split_AB
 from ..model import RobotModel
-from .base import Controller, one_step_gain, state_scale
+from .base import Controller, state_scale
 
 
 class PaperAdaptive(Controller):
@@ -26,14 +32,26 @@ class PaperAdaptive(Controller):
     Parameters
     ----------
     model : RobotModel, nominal model (gives only the nominal torques).
-    Q : (2n, 2n), (2n,) or float, state weight of Eq. (21) (paper: 0.1 I).
-    R : (n, n), (n,) or float, input weight (paper: 1e-6 I).
+    Q : (2n, 2n), (2n,) or float, state weight of Eq. (21) (paper: 0.1 I), in the units of ``units``.
+    R : (n, n), (n,) or float, input weight (paper: 1e-6 I) [1/(N m)^2].
     P0 : float, initial RLS covariance scale (paper: 1500 -> 1500 I, 3n x 3n).
     forgetting : float in (0, 1], the paper's r (0.95).
     A0 : float, initial A = A0 I (paper 0.5); B(0) = [0; I].
-    units : ``si`` (rad, rad/s; the literal reading) or ``deg`` (the state in degrees).
-    guard : RLS covariance guard, ``none`` (paper), ``trace`` or ``eig``.
-    trace_max : bound of the guard (default trace(P0)).
+    units : ``si`` (rad, rad/s; the literal reading) or ``deg`` (the state in degrees, deg/s).
+    guard : RLS covariance guard, ``none`` (paper), ``trace`` or ``eig`` (see :mod:`pinadapt.identification`).
+    trace_max : bound of the guard (default: see :class:`~pinadapt.identification.RecursiveLeastSquares`).
+
+    Diagnostics (per step k, leading axis N; NaN after a divergence)
+    -----------------------------------------------------------------
+    trace_P : trace of the RLS covariance after the update of step k.
+    P_eig_min, P_eig_max : its smallest and largest eigenvalue (their ratio is the condition number whose growth
+        to ~1/eps makes the rounding in Eq. (15) destroy positive definiteness).
+    cond_W : 2-norm condition number of W = R + B' Q B, the matrix inverted in Eq. (23).
+    K_norm : spectral norm of the gain in SI units, |K S| [N m/rad mixed with N m s/rad]: comparable between
+        ``si`` and ``deg`` runs.
+    A_hat, B_hat : (N, 2n, 2n), (N, 2n, n) the identified model used at step k, in the controller's units.
+    prediction_error : |x(k) - A x(k-1) - B du(k-1)| before the update (controller units).
+    guard_active : whether the guard changed P at step k.
     """
 
     name = "adaptive"
@@ -53,61 +71,76 @@ class PaperAdaptive(Controller):
     ):
         super().__init__(model)
         n = self.n
-        self.Q = val.weight("Q", Q, 2 * n)
-        self.R = val.weight("R", R, n)
+        self.Q = val.weight("Q", Q, 2 * n)  # (2n, 2n)
+        self.R = val.weight("R", R, n)  # (n, n)
         self.P0 = val.positive("P0", P0)
         self.A0 = val.scalar("A0", A0)
+        self.S = state_scale(n, units)  # (2n,) SI -> controller units; validates ``units``
         self.units = units
-        self.S = state_scale(n, units)  # (2n,) SI -> controller units
         self.rls = perturbation_rls(n, A0=self.A0, P0=self.P0, forgetting=forgetting, guard=guard, trace_max=trace_max)
 
     def reset(self, reference) -> None:
         super().reset(reference)
         self.rls.reset()
         N, n = reference.steps, self.n
-        self._x_prev = None
-        self._u_prev = np.zeros(n)
+        self._x_prev: np.ndarray | None = None  # x(k-1), controller units
+        self._u_prev = np.zeros(n)  # du(k-1) as applied [N m]
         self._trace = np.full(N, np.nan)
+        self._eig_P = np.full((N, 2), np.nan)  # smallest and largest eigenvalue of P
         self._cond = np.full(N, np.nan)
         self._knorm = np.full(N, np.nan)
         self._A = np.full((N, 2 * n, 2 * n), np.nan)
         self._B = np.full((N, 2 * n, n), np.nan)
         self._pred_err = np.full(N, np.nan)
+        self._guard = np.zeros(N, dtype=bool)
 
     def compute(self, k, q, v):
-        x = self.S * self.deviation(k, q, v)  # Step 7, Eq. (7): y(k) = x(k)
+        x = self.S * self.deviation(k, q, v)  # Step 7, Eq. (7): y(k) = x(k), (2n,)
         rls = self.rls
-        if self._x_prev is not None:  # Step 8: identify with x(k), x(k-1), du(k-1)
-            phi = np.concatenate((self._x_prev, self._u_prev))  # Eq. (11)
-            err = rls.update(phi, x)  # Eqs. (14)-(15)
+        if self._x_prev is not None:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
+            phi = np.concatenate((self._x_prev, self._u_prev))  # Eq. (11), (3n,)
+            try:
+                err = rls.update(phi, x)  # Eqs. (14)-(15)
+            except DivergenceError as exc:
+                raise DivergenceError(k, exc.reason) from exc
             self._pred_err[k] = float(np.linalg.norm(err))
-        A, B = split_AB(rls.Theta, self.n)
+            self._guard[k] = rls.guard_active
+        A, B = split_AB(rls.Theta, self.n)  # (2n, 2n), (2n, n)
         # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22).
-        QB = self.Q @ B
-        W = self.R + B.T @ QB
-        K = np.linalg.solve(W, QB.T @ A)
-        du = -K @ x
+        QB = self.Q @ B  # (2n, n)
+        W = self.R + B.T @ QB  # (n, n), R + B' Q B
+        K = np.linalg.solve(W, QB.T @ A)  # (n, 2n), Eq. (23)
+        du = -K @ x  # (n,) [N m], Eq. (22)
         if not np.all(np.isfinite(du)):
-            raise DivergenceError(k, f"non-finite variational torque (trace(P) = {np.trace(rls.P):.3g})")
+            state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
+            raise DivergenceError(k, f"non-finite variational torque ({state})")
         self._x_prev = x
+        # Diagnostics. W and P are symmetric: their eigenvalues (ascending) give cond(W) and P's spread cheaply.
+        w_W = np.linalg.eigvalsh(W)  # (n,)
+        w_P = np.linalg.eigvalsh(rls.P)  # (3n,)
+        K_si = K * self.S  # (n, 2n) gain on the SI state
         self._trace[k] = np.trace(rls.P)
-        self._cond[k] = np.linalg.cond(W)
-        self._knorm[k] = np.linalg.norm(K, 2)
+        self._eig_P[k] = w_P[0], w_P[-1]
+        self._cond[k] = w_W[-1] / w_W[0]
+        self._knorm[k] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.T)[-1])  # spectral norm |K S|
         self._A[k] = A
         self._B[k] = B
         return self.u_n[k].copy(), du
 
     def observe(self, k, tau):
-        self._u_prev = tau - self.u_n[k]  # du(k) as applied, after saturation
+        self._u_prev = tau - self.u_n[k]  # du(k) as applied, after saturation [N m]
 
     def diagnostics(self):
         return {
             "trace_P": self._trace,
+            "P_eig_min": self._eig_P[:, 0],
+            "P_eig_max": self._eig_P[:, 1],
             "cond_W": self._cond,
             "K_norm": self._knorm,
             "A_hat": self._A,
             "B_hat": self._B,
             "prediction_error": self._pred_err,
+            "guard_active": self._guard,
         }
 
     def settings(self):
@@ -124,4 +157,4 @@ class PaperAdaptive(Controller):
         }
 
 
-__all__ = ["PaperAdaptive", "one_step_gain"]
+__all__ = ["PaperAdaptive"]

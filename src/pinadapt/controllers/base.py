@@ -95,20 +95,31 @@ class Controller(ABC):
 def one_step_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """The paper's Eq. (23): K = (R + B' Q B)^-1 B' Q A, the minimizer of J_2 (Eq. 21) for u = -K x.
 
+    Setting dJ_2/du = B' Q (A x + B u) + R u = 0 gives u = -(R + B' Q B)^-1 B' Q A x; the Hessian R + B' Q B is
+    positive definite for Q >= 0, R > 0, so this is the unique minimizer.
+
     Shapes: A (2n, 2n), B (2n, n), Q (2n, 2n), R (n, n); K (n, 2n).
     """
     QB = Q @ B
     return np.linalg.solve(R + B.T @ QB, QB.T @ A)
 
 
+def one_step_cost(A, B, Q, R, x: np.ndarray, u: np.ndarray) -> float:
+    """The one-step criterion J_2 = 1/2 [x(k+1)' Q x(k+1) + u' R u] with x(k+1) = A x + B u (Eq. 21)."""
+    x1 = A @ x + B @ u
+    return 0.5 * float(x1 @ Q @ x1 + u @ R @ u)
+
+
 def riccati_step(A, B, Q, R, P_next) -> tuple[np.ndarray, np.ndarray]:
     """One backward step of the finite-horizon LQ, the paper's Eqs. (18)-(19).
 
-    K(k) = (R + B' P(k+1) B)^-1 B' P(k+1) A and P(k) = A' P(k+1) A + Q - A' P(k+1) B K(k).
+    K(k) = (R + B' P(k+1) B)^-1 B' P(k+1) A  (Eq. 18) and P(k) = A' P(k+1) A + Q - A' P(k+1) B K(k)  (Eq. 19).
     (The printed Eq. (19) reads ``B' P(k+1) A K(k)``, whose shapes do not multiply; ``A' P(k+1) B K(k)`` is
-    the standard form.)
+    the standard form.) Iterated from P(N) = S (Eq. 20) down to k = 0.
+
+    Returns K(k) (n, 2n) and P(k) (2n, 2n), symmetrized.
     """
     PB = P_next @ B
-    K = np.linalg.solve(R + B.T @ PB, PB.T @ A)
-    P = A.T @ P_next @ A + Q - A.T @ PB @ K
+    K = np.linalg.solve(R + B.T @ PB, PB.T @ A)  # Eq. (18)
+    P = A.T @ P_next @ A + Q - A.T @ PB @ K  # Eq. (19)
     return K, 0.5 * (P + P.T)

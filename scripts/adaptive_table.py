@@ -1,0 +1,224 @@
+"""The numbers of docs/adaptive.md: controllers x units x payloads, identification errors, and the guard study.
+
+Usage::
+
+    python scripts/adaptive_table.py                  # table of max error per joint, and identification errors
+    python scripts/adaptive_table.py --guards         # the covariance-guard study (a few minutes)
+    python scripts/adaptive_table.py --all --out docs/adaptive_numbers.md
+
+Every run is the paper's set-up with the package's defaults (PUMA, 1 s motion (0,45,45) -> (90,-45,135) deg,
+T = 1 ms, nominal inertia scales (1.1, 0.9, 1.1), torques saturated at the URDF's effort limits); only what a
+column names is changed. Nothing here is tuned: the settings are the defaults of the controllers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+import pinadapt
+from pinadapt import analysis
+from pinadapt.identification import DEFAULT_TRACE_MAX
+
+PAYLOADS = (0.0, 1.15, 2.3)
+
+#: (label, controller, options) of the table's rows.
+ROWS = (
+    ("pd", "pd", {}),
+    ("adaptive si", "adaptive", {"units": "si"}),
+    ("adaptive deg", "adaptive", {"units": "deg"}),
+    ("onestep-analytic si", "onestep-analytic", {"units": "si"}),
+    ("onestep-analytic deg", "onestep-analytic", {"units": "deg"}),
+    ("tvlqr-analytic si", "tvlqr-analytic", {"units": "si"}),
+    ("tvlqr-analytic deg", "tvlqr-analytic", {"units": "deg"}),
+)
+
+
+def _fmt(x: float) -> str:
+    if not math.isfinite(x):
+        return "nan"
+    return f"{x:.4f}" if abs(x) < 100 else f"{x:.1f}"
+
+
+def _errs(res, t0: float = 0.0, t1: float = math.inf) -> np.ndarray:
+    """max |e_j| over t0 <= t <= t1 [deg], (n,)."""
+    sel = (res.t >= t0 - 1e-12) & (res.t <= t1 + 1e-12)
+    e = res.error[sel]
+    e = e[np.all(np.isfinite(e), axis=1)]
+    return np.degrees(np.abs(e).max(axis=0)) if len(e) else np.full(res.error.shape[1], np.nan)
+
+
+def table() -> str:
+    """Max error [deg] per joint for every row and payload, and the identification errors of the adaptive runs."""
+    lines = [
+        "| controller | payload [kg] | max error j1 [deg] | j2 | j3 | diverged |",
+        "|---|---|---|---|---|---|",
+    ]
+    ident = [
+        "| run | payload [kg] | e_B true: median | max | e_A true: median | max | e_A,dyn true: median "
+        "| e_B nominal vs true | e_A nominal vs true |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, ctrl, opts in ROWS:
+        for m in PAYLOADS:
+            res = pinadapt.run(controller=ctrl, payload=m, options=dict(opts))
+            e = pinadapt.compute_metrics(res).max_error_deg
+            why = f"yes: {res.reason}" if res.diverged else "no"
+            lines.append(f"| {label} | {m:g} | " + " | ".join(_fmt(x) for x in e) + f" | {why} |")
+            d = res.diagnostics
+            if "A_rel_err_true" in d:
+                sel = d["compare_k"] >= 100  # after the first 0.1 s (the initial guess A(0) = 0.5 I is forgotten)
+                eB, eA, eAd = (d[k][sel] for k in ("B_rel_err_true", "A_rel_err_true", "A_dyn_rel_err_true"))
+                ident.append(
+                    f"| {label} | {m:g} | {np.nanmedian(eB):.3g} | {np.nanmax(eB):.3g} | {np.nanmedian(eA):.3g} "
+                    f"| {np.nanmax(eA):.3g} | {np.nanmedian(eAd):.3g} | {np.nanmedian(d['B_rel_err_nom_vs_true']):.3g} "
+                    f"| {np.nanmedian(d['A_rel_err_nom_vs_true']):.3g} |"
+                )
+    return (
+        "### Max tracking error per joint [deg], T = 1 ms, saturation on, default settings\n\n"
+        + "\n".join(lines)
+        + "\n\n### Identified vs true model along the motion (k >= 100, i.e. t in [0.1, 1) s)\n\n"
+        + "Relative Frobenius errors e_X = ||X_hat - X_true|| / ||X_true||; e_A,dyn = ||A_hat - A_true|| / "
+        "||A_true - I||; the last two columns are the nominal model's own errors (what the controller was told).\n\n"
+        + "\n".join(ident)
+        + "\n"
+    )
+
+
+def _run_adaptive(units: str, guard: str, trace_max, forgetting: float, duration: float, payload: float = 2.3,
+                  dx0: np.ndarray | None = None):  # fmt: skip
+    opts = {"units": units, "guard": guard, "forgetting": forgetting}
+    if trace_max is not None:
+        opts["trace_max"] = trace_max
+    s = pinadapt.SimulationSettings(controller="adaptive", payload=payload, duration=duration, options=opts)
+    setup = pinadapt.build(s)
+    plant = setup.plant
+    if dx0 is not None:  # a tiny change of the plant's start state (the reference is unchanged)
+        reset = plant.reset
+        plant.reset = lambda q0, v0: reset(q0 + dx0, v0)
+    return pinadapt.simulate(setup.controller, plant, setup.reference)
+
+
+GUARD_CONFIGS = (
+    ("none", "none", None),
+    ("trace 1.35e4 (= trace P0)", "trace", 1.35e4),
+    ("trace 1e5", "trace", 1e5),
+    ("trace 1e6", "trace", 1e6),
+    ("trace 1e7", "trace", 1e7),
+    ("trace 1e8", "trace", 1e8),
+    ("trace 1e10", "trace", 1e10),
+    ("eig cap 1500 (= P0)", "eig", None),
+    ("eig cap 1.1e7", "eig", 1e8),
+)
+NONE, TRACE_DEFAULT = GUARD_CONFIGS[0], (f"trace default {DEFAULT_TRACE_MAX:g}", "trace", None)
+EIG_P0, EIG_HIGH = GUARD_CONFIGS[-2], GUARD_CONFIGS[-1]
+
+
+def _peak(x: np.ndarray, upto: int) -> float:
+    x = x[:upto]
+    x = x[np.isfinite(x)]
+    return float(x.max()) if len(x) else math.nan
+
+
+def guard_study() -> str:
+    """trace(P) and errors over the motion and a 30 s hold, for each guard; then stronger forgetting; then the
+    sensitivity to tiny changes of the start state."""
+    out = [
+        "### Windup: r = 0.95, payload 2.3 kg, 1 s motion then a 30 s hold at the goal\n",
+        "max trace(P) up to t; max cond(P) = max_k eig_max/eig_min; max error [deg] in the motion (t <= 1 s), "
+        "and in the hold up to 11 s and 31 s.\n",
+        "| units | guard | tr P @1 s | tr P max 11 s | tr P max 31 s | cond P max 31 s | err motion j1, j2, j3 "
+        "| err hold <= 11 s | err hold <= 31 s | diverged |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for units in ("si", "deg"):
+        for label, guard, tmax in GUARD_CONFIGS:
+            res = _run_adaptive(units, guard, tmax, 0.95, 31.0)
+            d = res.diagnostics
+            tr = d["trace_P"]
+            condP = d["P_eig_max"] / d["P_eig_min"]
+            em, e11, e31 = _errs(res, 0, 1), _errs(res, 1, 11), _errs(res, 1, 31)
+            f3 = lambda e: ", ".join(_fmt(x) for x in e)  # noqa: E731
+            why = f"step {res.steps}: {res.reason}" if res.diverged else "no"
+            out.append(
+                f"| {units} | {label} | {_peak(tr, 1000):.3g} | {_peak(tr, 11000):.3g} | {_peak(tr, 31000):.3g} "
+                f"| {_peak(np.abs(condP), 31000):.3g} | {f3(em)} | {f3(e11)} | {f3(e31)} | {why} |"
+            )
+            print(out[-1], file=sys.stderr, flush=True)
+    out += [
+        "\n### Stronger forgetting, 1 s motion then a 10 s hold, payload 2.3 kg\n",
+        "| units | r | guard | tr P max | max error j1, j2, j3 [deg] | diverged |",
+        "|---|---|---|---|---|---|",
+    ]
+    for units in ("si", "deg"):
+        for r in (0.9, 0.8, 0.5):
+            for label, guard, tmax in (NONE, TRACE_DEFAULT, EIG_P0):
+                res = _run_adaptive(units, guard, tmax, r, 11.0)
+                e = _errs(res)
+                why = f"step {res.steps}: {res.reason}" if res.diverged else "no"
+                out.append(
+                    f"| {units} | {r:g} | {label} | {_peak(res.diagnostics['trace_P'], 11000):.3g} "
+                    f"| {', '.join(_fmt(x) for x in e)} | {why} |"
+                )
+                print(out[-1], file=sys.stderr, flush=True)
+    rng = np.random.default_rng(20240611)
+    sizes = (1e-9, 1e-6)  # [rad]
+    seeds = 6
+    out += [
+        "\n### Sensitivity to tiny changes of the start state: r = 0.95, payload 2.3 kg, 1 s motion + 4 s hold\n",
+        f"The plant starts {sizes} rad off the reference on each joint (random signs, {seeds} draws per size, "
+        "seeded); the reference is unchanged. Spread = max / min over the draws of the max error [deg] of each "
+        "joint over the whole run (1 = insensitive).\n",
+        "| units | guard | delta [rad] | max error j1 range | j2 range | j3 range | spread j1, j2, j3 "
+        "| tr P max range |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for units in ("si", "deg"):
+        for label, guard, tmax in (NONE, TRACE_DEFAULT, EIG_P0, EIG_HIGH):
+            for size in sizes:
+                errs, trs = [], []
+                for _ in range(seeds):
+                    dx0 = size * rng.choice((-1.0, 1.0), size=3)
+                    res = _run_adaptive(units, guard, tmax, 0.95, 5.0, dx0=dx0)
+                    errs.append(_errs(res))
+                    trs.append(_peak(res.diagnostics["trace_P"], res.steps))
+                E = np.array(errs)
+                lo, hi = E.min(axis=0), E.max(axis=0)
+                rngs = [f"{_fmt(a)}-{_fmt(b)}" for a, b in zip(lo, hi, strict=True)]
+                out.append(
+                    f"| {units} | {label} | {size:g} | " + " | ".join(rngs)
+                    + f" | {', '.join(f'{x:.3g}' for x in hi / lo)} | {min(trs):.3g}-{max(trs):.3g} |"
+                )  # fmt: skip
+                print(out[-1], file=sys.stderr, flush=True)
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--guards", action="store_true", help="the covariance-guard study only")
+    p.add_argument("--all", action="store_true", help="the table and the guard study")
+    p.add_argument("--out", default=None, help="write the markdown here (default: stdout)")
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    parts = [f"(default trace bound DEFAULT_TRACE_MAX = {DEFAULT_TRACE_MAX:g})\n"]
+    if not a.guards or a.all:
+        parts.append(table())
+    if a.guards or a.all:
+        analysis.AUTO_COMPARE = False  # not needed for the study
+        parts.append(guard_study())
+    parts.append(f"\n(generated by scripts/adaptive_table.py in {time.perf_counter() - t0:.0f} s)\n")
+    text = "\n".join(parts)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(text)
+    else:
+        print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

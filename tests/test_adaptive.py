@@ -1,0 +1,224 @@
+"""Tests of ``pinadapt.controllers.adaptive`` (the paper's controller) and of the one-step gain of Eq. (23).
+
+Oracles: a direct minimization of Eq. (21) (scipy.optimize.minimize, and the normal equations); an offline
+replay of Eqs. (14)-(15) from the arrays of a run (the order of Figure 2's steps 7-9, with the applied torque);
+the PD baseline on the paper's set-up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+import pinadapt
+from pinadapt import analysis
+from pinadapt.controllers.base import one_step_cost, one_step_gain
+from pinadapt.exceptions import InvalidParameterError, UnknownNameError
+from pinadapt.identification import perturbation_rls, split_AB
+
+PAYLOADS = (0.0, 1.15, 2.3)  # the paper's three loads [kg]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _no_auto_compare():
+    """The analytic comparison (tested in test_analysis.py) is not needed here: skip its 0.1 s per run."""
+    analysis.AUTO_COMPARE = False
+    yield
+    analysis.AUTO_COMPARE = True
+
+
+@pytest.fixture(scope="module")
+def pd_runs():
+    return {m: pinadapt.run(controller="pd", payload=m) for m in PAYLOADS}
+
+
+@pytest.fixture(scope="module")
+def deg_runs():
+    return {m: pinadapt.run(controller="adaptive", payload=m, options={"units": "deg"}) for m in PAYLOADS}
+
+
+# ---------------------------------------------------------------------------------------------- Eq. (23)
+def _random_problem(rng, n=3):
+    A = np.eye(2 * n) + 0.1 * rng.standard_normal((2 * n, 2 * n))
+    B = rng.standard_normal((2 * n, n))
+    L = rng.standard_normal((2 * n, 2 * n))
+    Q = L @ L.T + 0.1 * np.eye(2 * n)
+    R = np.diag(rng.uniform(0.1, 2.0, n))
+    return A, B, Q, R, rng.standard_normal(2 * n)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_one_step_gain_minimizes_eq_21(seed):
+    """u = -K x with K of Eq. (23) is the minimizer of J_2 (Eq. 21): it matches BFGS on J_2 (gradient tolerance
+    1e-10, so u to ~1e-7) and the normal equations (B'QB + R) u = -B'QA x solved directly (1e-12)."""
+    A, B, Q, R, x = _random_problem(np.random.default_rng(seed))
+    u_star = -one_step_gain(A, B, Q, R) @ x
+    res = scipy.optimize.minimize(lambda u: one_step_cost(A, B, Q, R, x, u), np.zeros(3), method="BFGS", tol=1e-12)
+    np.testing.assert_allclose(u_star, res.x, atol=1e-6 * max(1.0, np.abs(u_star).max()))
+    assert one_step_cost(A, B, Q, R, x, u_star) <= res.fun + 1e-12
+    u_normal = np.linalg.solve(B.T @ Q @ B + R, -B.T @ Q @ A @ x)
+    np.testing.assert_allclose(u_star, u_normal, rtol=1e-12, atol=1e-12)
+
+
+def test_one_step_gain_with_the_papers_tiny_R():
+    """With R = 1e-6 I and a 1 ms model (W = R + B'QB badly scaled) Eq. (23) still solves the normal equations
+    to 1e-9 relative."""
+    rng = np.random.default_rng(7)
+    T = 1e-3
+    Minv = np.linalg.inv(np.diag([3.0, 2.0, 0.5]) + 0.1 * np.ones((3, 3)))
+    A = np.eye(6) + T * np.block([[np.zeros((3, 3)), np.eye(3)], [rng.standard_normal((3, 6))]])
+    B = np.vstack((0.5 * T**2 * Minv, T * Minv))
+    Q, R, x = 0.1 * np.eye(6), 1e-6 * np.eye(3), rng.standard_normal(6)
+    u = -one_step_gain(A, B, Q, R) @ x
+    residual = (B.T @ Q @ B + R) @ u + B.T @ Q @ A @ x
+    assert np.linalg.norm(residual) <= 1e-9 * np.linalg.norm(B.T @ Q @ A @ x)
+
+
+# ---------------------------------------------------------------------------------------------- Figure 2
+def test_run_follows_figure_2_with_the_applied_torque():
+    """Replaying Eqs. (14)-(15) offline from the run's arrays, with x(k) = S (q(k) - q_d(k), v(k) - v_d(k)) and
+    du(k) = applied (saturated) torque - u_n(k), reproduces A_hat(k), B_hat(k) of every step (1e-9 relative),
+    and du(k) = -K(k) x(k) with K(k) = Eq. (23) on them reproduces the feedback torque (1e-9 relative). The run
+    is the 2.3 kg one in degrees, in which the plant saturates."""
+    s = pinadapt.SimulationSettings(controller="adaptive", payload=2.3, options={"units": "deg"})
+    setup = pinadapt.build(s)
+    res = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
+    ctrl = setup.controller
+    assert not res.diverged
+    S = np.degrees(1.0)
+    x = S * np.hstack((res.q - res.q_ref, res.v - res.v_ref))  # (N+1, 6)
+    du = res.tau - ctrl.u_n[:-1]  # (N, 3) applied minus nominal
+    np.testing.assert_array_equal(res.tau_ff, ctrl.u_n[:-1])
+    rls = perturbation_rls(3)  # the paper's defaults, as the controller
+    d = res.diagnostics
+    for k in range(res.steps):
+        if k > 0:
+            rls.update(np.concatenate((x[k - 1], du[k - 1])), x[k])  # step 8 with dX[k], dU[k-1]
+        A, B = split_AB(rls.Theta, 3)
+        np.testing.assert_allclose(d["A_hat"][k], A, rtol=1e-9, atol=1e-9 * np.abs(A).max())
+        np.testing.assert_allclose(d["B_hat"][k], B, rtol=1e-9, atol=1e-9 * np.abs(B).max())
+        fb = -one_step_gain(A, B, ctrl.Q, ctrl.R) @ x[k]  # step 9
+        np.testing.assert_allclose(res.tau_fb[k], fb, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(fb).max()))
+
+
+# ---------------------------------------------------------------------------------------------- the paper's claim
+def test_deg_units_beat_pd_on_every_joint_for_every_payload(pd_runs, deg_runs):
+    """The paper's Table 1 claim, at T = 1 ms with the torques saturated at the rated limits: the adaptive
+    controller with the state in degrees has a smaller max error than PD on every joint, for 0, 1.15, 2.3 kg."""
+    for m in PAYLOADS:
+        pd = pinadapt.compute_metrics(pd_runs[m]).max_error_deg
+        ad = pinadapt.compute_metrics(deg_runs[m]).max_error_deg
+        assert not deg_runs[m].diverged
+        assert deg_runs[m].settings["saturate"] is True
+        for j in range(3):
+            assert ad[j] < pd[j], f"payload {m} kg, joint {j + 1}: adaptive {ad[j]:.4f} deg >= PD {pd[j]:.4f} deg"
+
+
+def test_literal_si_reading_is_worse_than_deg_under_load(deg_runs):
+    """The units question: read literally in SI, the one-step criterion has almost no position action, and
+    under a load the error is larger than in degrees on every joint (the SI numbers are in docs/adaptive.md)."""
+    for m in (1.15, 2.3):
+        si = pinadapt.compute_metrics(pinadapt.run(controller="adaptive", payload=m)).max_error_deg
+        deg = pinadapt.compute_metrics(deg_runs[m]).max_error_deg
+        assert all(a > b for a, b in zip(si, deg, strict=True)), (m, si, deg)
+
+
+# ---------------------------------------------------------------------------------------------- diagnostics
+def test_diagnostics_every_step(deg_runs):
+    """trace_P, P's eigenvalue range, cond_W, K_norm, A_hat, B_hat, the prediction error and the guard flag are
+    there for every step (finite; the prediction error from step 1, when the first update happens), with the
+    paper's start: trace(P(0)) = 9 x 1500, A(0) = 0.5 I."""
+    res = deg_runs[2.3]
+    d = res.diagnostics
+    N = res.steps
+    shapes = {
+        "trace_P": (N,),
+        "P_eig_min": (N,),
+        "P_eig_max": (N,),
+        "cond_W": (N,),
+        "K_norm": (N,),
+        "A_hat": (N, 6, 6),
+        "B_hat": (N, 6, 3),
+        "prediction_error": (N,),
+        "guard_active": (N,),
+    }
+    for key, shape in shapes.items():
+        assert d[key].shape == shape, key
+        vals = d[key][1:] if key == "prediction_error" else d[key]
+        assert np.all(np.isfinite(vals)), key
+    assert d["trace_P"][0] == pytest.approx(9 * 1500.0)
+    np.testing.assert_array_equal(d["A_hat"][0], 0.5 * np.eye(6))
+    assert np.all(d["cond_W"] >= 1.0) and np.all(d["P_eig_min"] > 0) and np.all(d["P_eig_max"] <= d["trace_P"])
+    assert not d["guard_active"].any()  # guard 'none'
+    assert d["trace_P"][-1] > 1e3 * d["trace_P"][0]  # the windup the guard study is about
+
+
+def test_trace_guard_bounds_trace_P_in_the_closed_loop():
+    """With guard='trace' and its default bound, trace(P) never exceeds the bound on the paper's motion (it
+    would grow to ~1e9 without it), and the controller still beats PD at 2.3 kg on every joint."""
+    from pinadapt.identification import DEFAULT_TRACE_MAX
+
+    res = pinadapt.run(controller="adaptive", payload=2.3, options={"units": "deg", "guard": "trace"})
+    d = res.diagnostics
+    assert np.all(d["trace_P"] <= DEFAULT_TRACE_MAX * (1 + 1e-12))
+    assert d["guard_active"].any()
+    assert res.settings["trace_max"] == DEFAULT_TRACE_MAX
+    pd = pinadapt.compute_metrics(pinadapt.run(controller="pd", payload=2.3)).max_error_deg
+    ad = pinadapt.compute_metrics(res).max_error_deg
+    assert all(a < b for a, b in zip(ad, pd, strict=True))
+
+
+# ---------------------------------------------------------------------------------------------- divergence
+def test_diverging_run_stops_with_reason_and_step():
+    """Forgetting 0.5 and no guard over a hold: P doubles every step in unexcited directions until rounding in
+    Eq. (15) makes it indefinite; the run stops there, with the reason and the step, and NaN after it."""
+    res = pinadapt.run(controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5})
+    assert res.diverged
+    assert "RLS covariance" in res.reason and f"step {res.steps} " in res.reason
+    assert 1000 < res.steps < 2000  # during the hold
+    assert np.isnan(res.diagnostics["trace_P"][res.steps])
+    assert np.all(np.isfinite(res.diagnostics["trace_P"][: res.steps]))
+    assert np.all(np.isnan(res.tau[res.steps :]))
+
+
+def test_the_guard_keeps_the_same_run_alive():
+    res = pinadapt.run(
+        controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5, "guard": "trace"}
+    )
+    assert not res.diverged, res.reason
+
+
+# ---------------------------------------------------------------------------------------------- bad parameters
+@pytest.fixture(scope="module")
+def nominal():
+    return pinadapt.load_robot("puma3")
+
+
+@pytest.mark.parametrize(
+    ("options", "name"),
+    [
+        ({"forgetting": 0.0}, "forgetting"),
+        ({"forgetting": 1.5}, "forgetting"),
+        ({"Q": -0.1}, "Q"),
+        ({"Q": np.diag([1, 1, 1, 1, 1, 0.0])}, "Q"),
+        ({"R": 0.0}, "R"),
+        ({"R": np.array([[1.0, 2.0], [2.0, 1.0]])}, "R"),
+        ({"R": np.array([[1.0, 2.0, 0], [2.0, 1.0, 0], [0, 0, 1]])}, "R"),
+        ({"P0": -1.0}, "P0"),
+        ({"trace_max": -1.0, "guard": "trace"}, "trace_max"),
+    ],
+)
+def test_bad_numbers_are_refused_by_name(nominal, options, name):
+    with pytest.raises(InvalidParameterError) as exc:
+        pinadapt.make_controller("adaptive", nominal, **options)
+    assert exc.value.name == name
+
+
+@pytest.mark.parametrize(("options", "kind"), [({"guard": "clip"}, "guard"), ({"units": "rad"}, "units")])
+def test_unknown_names_are_refused_with_the_choices(nominal, options, kind):
+    with pytest.raises(UnknownNameError) as exc:
+        pinadapt.make_controller("adaptive", nominal, **options)
+    assert exc.value.kind == kind
+    with pytest.raises(UnknownNameError):
+        pinadapt.run(controller="adaptive", options=options)

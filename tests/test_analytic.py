@@ -1,0 +1,183 @@
+"""Tests of ``pinadapt.controllers.analytic`` and of the Riccati step of ``controllers.base`` (Eqs. 16-20).
+
+Oracles: scipy.linalg.solve_discrete_are for the stationary LQ; Pinocchio's linearization at the reference for
+the gains; the equivalence of a criterion in degrees with the SI criterion of weight S Q S.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import pinadapt
+from pinadapt.controllers.analytic import reference_linearization, scale_model, stationary_gain
+from pinadapt.controllers.base import one_step_gain, riccati_step
+from pinadapt.exceptions import InvalidParameterError, UnknownNameError
+from pinadapt.trajectory import make_trajectory, sample_reference
+
+DEG = 180.0 / np.pi
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return pinadapt.load_robot("puma3").with_inertia_scale((1.1, 0.9, 1.1))
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The paper's motion, then a 0.3 s hold at the goal, sampled at T = 4 ms (326 samples: the algebra checked
+    here does not depend on T, and the test stays fast)."""
+    st = pinadapt.build(pinadapt.SimulationSettings(duration=1.3, period=4e-3))
+    return st.reference
+
+
+def _random_system(rng, n=3):
+    A = np.eye(2 * n) + 0.05 * rng.standard_normal((2 * n, 2 * n))
+    B = 0.1 * rng.standard_normal((2 * n, n))
+    return A, B
+
+
+# ---------------------------------------------------------------------------------------------- Riccati
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tvlqr_converges_to_the_dare_gain_on_a_time_invariant_system(seed):
+    """Eqs. (18)-(19) iterated backward from P(N) = S = 0 over 3000 steps on a constant (A, B) give at k = 0 the
+    stationary gain of scipy's DARE (1e-8 relative), and P(0) its solution."""
+    rng = np.random.default_rng(seed)
+    A, B = _random_system(rng)
+    Q, R = 0.1 * np.eye(6), np.diag([1e-2, 2e-2, 5e-3])
+    P = np.zeros((6, 6))
+    for _ in range(3000):
+        K, P = riccati_step(A, B, Q, R, P)
+    P_dare = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K_dare = np.linalg.solve(R + B.T @ P_dare @ B, B.T @ P_dare @ A)
+    np.testing.assert_allclose(K, K_dare, rtol=1e-8, atol=1e-8 * np.abs(K_dare).max())
+    np.testing.assert_allclose(P, P_dare, rtol=1e-8, atol=1e-8 * np.abs(P_dare).max())
+    K_s, P_s = stationary_gain(A, B, Q, R)
+    np.testing.assert_allclose(K_s, K_dare, rtol=1e-12)
+
+
+def test_riccati_step_is_the_dare_fixed_point():
+    """At the DARE solution one step of Eq. (19) returns it (1e-9 relative): the A' P B K form is right."""
+    rng = np.random.default_rng(2)
+    A, B = _random_system(rng)
+    Q, R = np.eye(6), np.eye(3)
+    P_dare = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    _, P = riccati_step(A, B, Q, R, P_dare)
+    np.testing.assert_allclose(P, P_dare, rtol=1e-9, atol=1e-9 * np.abs(P_dare).max())
+
+
+def test_one_step_gain_is_the_first_riccati_step_from_Q():
+    """Eq. (23) is Eq. (18) with P(k+1) = Q: the one-step criterion is a one-stage LQ with terminal weight Q."""
+    A, B = _random_system(np.random.default_rng(3))
+    Q, R = 0.1 * np.eye(6), 1e-3 * np.eye(3)
+    K, _ = riccati_step(A, B, Q, R, Q)
+    np.testing.assert_allclose(one_step_gain(A, B, Q, R), K, rtol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------- controllers
+@pytest.mark.parametrize("units", ["si", "deg"])
+def test_onestep_gains_are_eq_23_on_pinocchios_linearization(nominal, reference, units):
+    """K(k) of onestep-analytic = Eq. (23) on the ZOH discretization of computeABADerivatives at
+    (q_d(k), qd_d(k), u_n(k)), scaled to the controller's units; checked at 5 samples (1e-12 relative)."""
+    ctrl = pinadapt.make_controller("onestep-analytic", nominal, units=units)
+    ctrl.reset(reference)
+    S = np.full(6, 1.0 if units == "si" else DEG)
+    for k in (0, 60, 125, 249, 325):
+        tau = nominal.rnea(reference.q[k], reference.v[k], reference.a[k])
+        A, B = nominal.linearize_discrete(reference.q[k], reference.v[k], tau, reference.period, "zoh")
+        A_s, B_s = scale_model(A, B, S)
+        np.testing.assert_allclose(ctrl.K[k], one_step_gain(A_s, B_s, ctrl.Q, ctrl.R), rtol=1e-12)
+        np.testing.assert_allclose(ctrl.K_si[k], ctrl.K[k] * S, rtol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic"])
+def test_degrees_equal_si_with_the_weight_scaled(nominal, reference, name):
+    """x_deg = S x: the criterion x_deg' Q x_deg = x' (S Q S) x, so units='deg' with Q equals units='si' with
+    Q S^2 (same R): the SI gains K S agree (1e-8 relative). This is the whole of the units question."""
+    a = pinadapt.make_controller(name, nominal, units="deg", Q=0.1)
+    b = pinadapt.make_controller(name, nominal, units="si", Q=0.1 * DEG**2)
+    a.reset(reference)
+    b.reset(reference)
+    np.testing.assert_allclose(a.K_si, b.K_si, rtol=1e-8, atol=1e-8 * np.abs(b.K_si).max())
+
+
+def test_tvlqr_ends_on_the_stationary_gain_of_the_final_pose(nominal, reference):
+    """The terminal weight is the DARE at the final pose: the last gain is the stationary one (1e-9), and
+    through the hold the gains have converged to it (1e-6), so a hold does not drift on a stale gain."""
+    ctrl = pinadapt.make_controller("tvlqr-analytic", nominal, units="deg")
+    ctrl.reset(reference)
+    K_stat, _ = stationary_gain(ctrl.A[-1], ctrl.B[-1], ctrl.Q, ctrl.R)
+    np.testing.assert_allclose(ctrl.K[-1], K_stat, rtol=1e-9, atol=1e-9 * np.abs(K_stat).max())
+    hold = reference.t >= 1.0 + 1e-9
+    np.testing.assert_allclose(
+        ctrl.K[hold], np.broadcast_to(K_stat, ctrl.K[hold].shape), rtol=1e-6, atol=1e-6 * np.abs(K_stat).max()
+    )
+    assert not np.allclose(ctrl.K[125], K_stat, rtol=1e-2)  # during the motion it is not stationary
+
+
+def test_tvlqr_hold_settles_and_onestep_drifts():
+    """A 1 s motion and a 4 s hold with the 2.3 kg payload, in degrees. TV-LQR (stationary gain in the hold)
+    settles: its error moves over the last second by less than 5% of what it moved in the first second of the
+    hold. The one-step gain has almost no position action: under the load it drifts at a steady rate (the last
+    second moves more than half as much as the first)."""
+    moves = {}
+    for name in ("tvlqr-analytic", "onestep-analytic"):
+        res = pinadapt.run(controller=name, payload=2.3, duration=5.0, options={"units": "deg"})
+        assert not res.diverged
+        e = np.degrees(res.error[:, 2])  # joint 3 carries the payload's moment
+        moves[name] = (abs(e[2000] - e[1000]), abs(e[5000] - e[4000]))
+    first, last = moves["tvlqr-analytic"]
+    assert last < 0.05 * first
+    first, last = moves["onestep-analytic"]
+    assert last > 0.5 * first and last > 0.5  # [deg/s]
+
+
+def test_reference_linearization_caches_only_equal_points(nominal):
+    """A hold repeats the same point: its linearization is computed once and equals a fresh one (exactly)."""
+    traj = make_trajectory("paper", np.radians([0, 45, 45]), np.radians([90, -45, 135]), 0.2)
+    ref = sample_reference(traj, 1e-3, 0.4)
+    u_n = np.array([nominal.rnea(ref.q[k], ref.v[k], ref.a[k]) for k in range(len(ref.t))])
+    A, B = reference_linearization(nominal, ref, u_n, "euler")
+    for k in (0, 100, 300, 400):
+        A_k, B_k = nominal.linearize_discrete(ref.q[k], ref.v[k], u_n[k], 1e-3, "euler")
+        np.testing.assert_array_equal(A[k], A_k)
+        np.testing.assert_array_equal(B[k], B_k)
+    A2, B2 = reference_linearization(nominal, ref, u_n, "euler", indices=[5, 300])
+    np.testing.assert_array_equal(A2, A[[5, 300]])
+    np.testing.assert_array_equal(B2, B[[5, 300]])
+
+
+def test_scale_model_round_trip():
+    rng = np.random.default_rng(4)
+    A, B = _random_system(rng)
+    S = rng.uniform(0.5, 60.0, 6)
+    A_s, B_s = scale_model(A, B, S)
+    np.testing.assert_allclose(A_s, np.diag(S) @ A @ np.diag(1 / S), rtol=1e-14)
+    np.testing.assert_allclose(B_s, np.diag(S) @ B, rtol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic"])
+def test_diagnostics(nominal, reference, name):
+    """K_norm (the SI gain's spectral norm) and cond_W for every step, finite and >= 1 for cond_W."""
+    ctrl = pinadapt.make_controller(name, nominal, units="deg")
+    ctrl.reset(reference)
+    d = ctrl.diagnostics()
+    N = reference.steps
+    assert d["K_norm"].shape == (N,) and d["cond_W"].shape == (N,)
+    assert np.all(np.isfinite(d["K_norm"])) and np.all(d["cond_W"] >= 1.0)
+    np.testing.assert_allclose(d["K_norm"][7], np.linalg.norm(ctrl.K_si[7], 2), rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic"])
+def test_bad_parameters(nominal, name):
+    with pytest.raises(UnknownNameError) as exc:
+        pinadapt.make_controller(name, nominal, discretization="tustin")
+    assert exc.value.kind == "discretization"
+    with pytest.raises(UnknownNameError) as exc:
+        pinadapt.make_controller(name, nominal, units="grad")
+    assert exc.value.kind == "units"
+    for key, value in (("Q", -1.0), ("R", np.zeros(3)), ("R", [[1, 2, 0], [2, 1, 0], [0, 0, 1]])):
+        with pytest.raises(InvalidParameterError) as exc:
+            pinadapt.make_controller(name, nominal, **{key: value})
+        assert exc.value.name == key
