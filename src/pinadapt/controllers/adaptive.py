@@ -85,12 +85,12 @@ class PaperAdaptive(Controller):
         N, n = reference.steps, self.n
         self._x_prev: np.ndarray | None = None  # x(k-1), controller units
         self._u_prev = np.zeros(n)  # du(k-1) as applied [N m]
-        self._trace = np.full(N, np.nan)
-        self._eig_P = np.full((N, 2), np.nan)  # smallest and largest eigenvalue of P
-        self._cond = np.full(N, np.nan)
-        self._knorm = np.full(N, np.nan)
-        self._A = np.full((N, 2 * n, 2 * n), np.nan)
-        self._B = np.full((N, 2 * n, n), np.nan)
+        self._steps = 0  # number of computed steps (rows of the records below that hold data)
+        # Per-step records; the diagnostics derived from them are computed once, in diagnostics(), not in the loop.
+        self._Theta = np.full((N, 3 * n, 2 * n), np.nan)  # [A B]' used at step k
+        self._P = np.full((N, 3 * n, 3 * n), np.nan)  # RLS covariance after the update of step k
+        self._W = np.full((N, n, n), np.nan)  # R + B' Q B
+        self._K = np.full((N, n, 2 * n), np.nan)  # gain of Eq. (23), controller units
         self._pred_err = np.full(N, np.nan)
         self._guard = np.zeros(N, dtype=bool)
 
@@ -115,30 +115,38 @@ class PaperAdaptive(Controller):
             state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
         self._x_prev = x
-        # Diagnostics. W and P are symmetric: their eigenvalues (ascending) give cond(W) and P's spread cheaply.
-        w_W = np.linalg.eigvalsh(W)  # (n,)
-        w_P = np.linalg.eigvalsh(rls.P)  # (3n,)
-        K_si = K * self.S  # (n, 2n) gain on the SI state
-        self._trace[k] = np.trace(rls.P)
-        self._eig_P[k] = w_P[0], w_P[-1]
-        self._cond[k] = w_W[-1] / w_W[0]
-        self._knorm[k] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.T)[-1])  # spectral norm |K S|
-        self._A[k] = A
-        self._B[k] = B
+        self._Theta[k] = rls.Theta
+        self._P[k] = rls.P
+        self._W[k] = W
+        self._K[k] = K
+        self._steps = k + 1
         return self.u_n[k].copy(), du
 
     def observe(self, k, tau):
         self._u_prev = tau - self.u_n[k]  # du(k) as applied, after saturation [N m]
 
     def diagnostics(self):
+        N, n, m = len(self._W), self.n, self._steps
+        eig_P = np.full((N, 2), np.nan)  # smallest and largest eigenvalue of P
+        cond = np.full(N, np.nan)
+        knorm = np.full(N, np.nan)
+        if m:
+            # W and P are symmetric: their eigenvalues (ascending) give cond(W) and P's spread cheaply.
+            w_P = np.linalg.eigvalsh(self._P[:m])  # (m, 3n)
+            eig_P[:m] = w_P[:, [0, -1]]
+            w_W = np.linalg.eigvalsh(self._W[:m])  # (m, n)
+            cond[:m] = w_W[:, -1] / w_W[:, 0]
+            K_si = self._K[:m] * self.S  # (m, n, 2n) gain on the SI state
+            knorm[:m] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.transpose(0, 2, 1))[:, -1])  # spectral norm |K S|
+        AB = self._Theta.transpose(0, 2, 1)  # (N, 2n, 3n) = [A B]
         return {
-            "trace_P": self._trace,
-            "P_eig_min": self._eig_P[:, 0],
-            "P_eig_max": self._eig_P[:, 1],
-            "cond_W": self._cond,
-            "K_norm": self._knorm,
-            "A_hat": self._A,
-            "B_hat": self._B,
+            "trace_P": np.trace(self._P, axis1=1, axis2=2),
+            "P_eig_min": eig_P[:, 0],
+            "P_eig_max": eig_P[:, 1],
+            "cond_W": cond,
+            "K_norm": knorm,
+            "A_hat": AB[:, :, : 2 * n].copy(),
+            "B_hat": AB[:, :, 2 * n :].copy(),
             "prediction_error": self._pred_err,
             "guard_active": self._guard,
         }
