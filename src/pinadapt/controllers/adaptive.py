@@ -25,6 +25,13 @@ from ..identification import perturbation_rls, split_AB
 from ..model import RobotModel
 from .base import Controller, state_scale
 
+#: np.linalg.solve's own LAPACK kernel (gesv) without its Python-side checks and error state: 4 us -> 1 us on a
+#: 3x3 W, the same numbers bit for bit. That matters: the closed loop amplifies a 1-ulp change of K to an O(1)
+#: change of the torques within a second (another LAPACK build's solve changed a paper run's torques by 50%).
+#: A non-finite result is recomputed with np.linalg.solve, which raises LinAlgError for a singular W as before
+#: (after numpy's RuntimeWarning "invalid value encountered in solve" from the first call).
+_solve = getattr(getattr(np.linalg, "_umath_linalg", None), "solve", np.linalg.solve)
+
 
 class PaperAdaptive(Controller):
     """Lee & Chung's adaptive perturbation controller.
@@ -109,9 +116,10 @@ class PaperAdaptive(Controller):
         # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22).
         QB = self.Q @ B  # (2n, n)
         W = self.R + B.T @ QB  # (n, n), R + B' Q B
-        K = np.linalg.solve(W, QB.T @ A)  # (n, 2n), Eq. (23)
-        du = -K @ x  # (n,) [N m], Eq. (22)
-        if not np.all(np.isfinite(du)):
+        K = _solve(W, QB.T @ A)  # (n, 2n), Eq. (23)
+        du = -(K @ x)  # (n,) [N m], Eq. (22)
+        if not np.isfinite(du).all():
+            K = np.linalg.solve(W, QB.T @ A)  # a singular W raises LinAlgError here, as it always did
             state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
         self._x_prev = x
