@@ -17,6 +17,8 @@ plant starting on the reference, x(0) = 0 gives du(0) = 0.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .. import validation as val
@@ -90,8 +92,13 @@ class PaperAdaptive(Controller):
         super().reset(reference)
         self.rls.reset()
         N, n = reference.steps, self.n
-        self._x_prev: np.ndarray | None = None  # x(k-1), controller units
-        self._u_prev = np.zeros(n)  # du(k-1) as applied [N m]
+        # Eq. (11): the regressor phi = [x(k-1); du(k-1)] (3n,), filled in place by compute and observe.
+        self._phi = np.zeros(3 * n)
+        self._x_prev: np.ndarray | None = None  # x(k-1), controller units: a view of phi once there is one
+        self._u_prev = self._phi[2 * n :]  # du(k-1) as applied [N m], a view of phi
+        self._x = np.empty(2 * n)  # x(k), reused every step
+        self._xq, self._xv = self._x[:n], self._x[n:]
+        self._si = self.units == "si"  # S = 1: no scaling to do
         self._steps = 0  # number of computed steps (rows of the records below that hold data)
         # Per-step records; the diagnostics derived from them are computed once, in diagnostics(), not in the loop.
         self._Theta = np.full((N, 3 * n, 2 * n), np.nan)  # [A B]' used at step k
@@ -102,15 +109,21 @@ class PaperAdaptive(Controller):
         self._guard = np.zeros(N, dtype=bool)
 
     def compute(self, k, q, v):
-        x = self.S * self.deviation(k, q, v)  # Step 7, Eq. (7): y(k) = x(k), (2n,)
-        rls = self.rls
+        # Step 7, Eq. (7): y(k) = x(k) = S [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
+        ref, rls, x = self.reference, self.rls, self._x
+        if self._same_space:
+            np.subtract(q, ref.q[k], out=self._xq)
+        else:
+            self._xq[:] = self.model.difference(ref.q[k], q)
+        np.subtract(v, ref.v[k], out=self._xv)
+        if not self._si:
+            x *= self.S
         if self._x_prev is not None:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
-            phi = np.concatenate((self._x_prev, self._u_prev))  # Eq. (11), (3n,)
             try:
-                err = rls.update(phi, x)  # Eqs. (14)-(15)
+                err = rls.update(self._phi, x)  # Eqs. (14)-(15), phi of Eq. (11)
             except DivergenceError as exc:
                 raise DivergenceError(k, exc.reason) from exc
-            self._pred_err[k] = float(np.linalg.norm(err))
+            self._pred_err[k] = math.sqrt(err @ err)  # |err|, computed as np.linalg.norm does
             self._guard[k] = rls.guard_active
         A, B = split_AB(rls.Theta, self.n)  # (2n, 2n), (2n, n)
         # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22).
@@ -122,7 +135,8 @@ class PaperAdaptive(Controller):
             K = np.linalg.solve(W, QB.T @ A)  # a singular W raises LinAlgError here, as it always did
             state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
-        self._x_prev = x
+        self._phi[: 2 * self.n] = x  # x(k) becomes x(k-1) of the next update's regressor
+        self._x_prev = self._phi[: 2 * self.n]
         self._Theta[k] = rls.Theta
         self._P[k] = rls.P
         self._W[k] = W
@@ -131,7 +145,7 @@ class PaperAdaptive(Controller):
         return self.u_n[k].copy(), du
 
     def observe(self, k, tau):
-        self._u_prev = tau - self.u_n[k]  # du(k) as applied, after saturation [N m]
+        np.subtract(tau, self.u_n[k], out=self._u_prev)  # du(k) as applied, after saturation [N m]
 
     def diagnostics(self):
         N, n, m = len(self._W), self.n, self._steps
