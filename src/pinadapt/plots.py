@@ -39,9 +39,15 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height: fl
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
     fig.subplots_adjust(
-        left=0.75 / width, right=1 - 0.2 / width, bottom=0.5 / H, top=1 - 0.75 / H, hspace=0.55, wspace=0.3
+        left=0.9 / width, right=1 - 0.2 / width, bottom=0.5 / H, top=1 - 0.45 / H, hspace=0.55, wspace=0.3
     )
     return fig, axes
+
+
+def _suptitle(fig: Figure, text: str) -> None:
+    """A title over all panels, with room made for it at the top."""
+    fig.suptitle(text, fontsize=10)
+    fig.subplots_adjust(top=1 - 0.75 / fig.get_figheight())
 
 
 def figure_png(fig: Figure, dpi: int = DPI) -> bytes:
@@ -103,7 +109,7 @@ def plot_errors(
     axes[0, 0].legend(fontsize=8, ncol=3, loc="best")
     axes[-1, 0].set_xlabel("time [s]")
     if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
+        _suptitle(fig, suptitle)
     return fig
 
 
@@ -140,7 +146,7 @@ def plot_torques(
     axes[0, 0].legend(fontsize=7, loc="best")
     axes[-1, 0].set_xlabel("time [s]")
     if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
+        _suptitle(fig, suptitle)
     return fig
 
 
@@ -175,7 +181,7 @@ def plot_torque_joint(
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc="best", ncol=3)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(suptitle or f"applied torque, joint {joint + 1}", fontsize=10)
+    _suptitle(fig, suptitle or f"applied torque, joint {joint + 1}")
     return fig
 
 
@@ -251,7 +257,7 @@ def plot_identified(
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
+        _suptitle(fig, suptitle)
     return fig
 
 
@@ -300,7 +306,7 @@ def plot_linearization(
     axes[0, 0].legend(fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
     if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
+        _suptitle(fig, suptitle)
     return fig
 
 
@@ -330,7 +336,7 @@ def plot_period_sweep(summary: Sequence[dict], *, suptitle: str | None = None) -
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
+        _suptitle(fig, suptitle)
     return fig
 
 

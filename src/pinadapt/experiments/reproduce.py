@@ -128,7 +128,7 @@ def run_paper(
 
     t1_cases = table1.cases(specs)
     s_cases = sensitivity.cases(swept, paper_specs, quick=quick)
-    n_fig = 20
+    n_fig = 3 + 6 + (len(specs) - 2) + 1 + 3 + len(paper_specs) + 1 + 2  # Figs. 3-14, other errors, A/B, ...
     bar = Progress(len(t1_cases) + len(s_cases) + 4 + n_fig, enabled=progress, stream=stream)
     if missing:
         bar.message(f"pinadapt paper: {', '.join(missing)} is not registered yet: its rows are left out")
@@ -269,6 +269,12 @@ def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plot
         titles = [f"({table1.CASE_LETTERS.get(c.case.payload, '?')}) {c.case.payload:g} kg" for c in crs]
         fig = plots.plot_errors([c.result for c in crs], titles, suptitle=f"tracking errors: {crs[0].case.spec.label}")
         save(fig, f"errors_{variant}.png", f"Tracking errors, {crs[0].case.spec.label} (as Figs. 6-11)")
+    # every controller at the maximum load, one panel each (the README's figure)
+    top = [grid[v][pv.PAYLOADS[-1]] for v in grid if pv.PAYLOADS[-1] in grid[v]]
+    if top:
+        fig = plots.plot_errors([c.result for c in top], [c.case.spec.label for c in top],
+                                suptitle=f"tracking errors with {pv.PAYLOADS[-1]:g} kg, every controller")  # fmt: skip
+        save(fig, "errors_max_load.png", f"Tracking errors with {pv.PAYLOADS[-1]:g} kg, every controller")
     # Figs. 12-14: applied torque per joint, one panel per controller, one line per load
     limits = settings["effort_limits_nm"]
     groups = [(grid[v][next(iter(grid[v]))].case.spec.label, [grid[v][p].result for p in sorted(grid[v])])
