@@ -94,13 +94,15 @@ def test_replay_reproduces_the_run():
 def test_floor_functions_compute_the_same_maths():
     setup, _ = bench.closed_loop("puma3", "pd", duration=0.01)
     f = bench.floor_functions(setup)
-    assert set(f) >= {"rnea", "aba", "rk4", "rls", "gain", "adaptive", "linearize", "feedback"}
+    assert set(f) >= {"rnea", "aba", "rk4", "rls", "gain", "adaptive", "linearize", "feedback", "residual"}
     ref = setup.reference
     k = len(ref.t) // 2
     np.testing.assert_allclose(f["rnea"](), setup.nominal.rnea(ref.q[k], ref.v[k], ref.a[k]), rtol=1e-12)
     Theta, P = f["rls"]()
     assert Theta.shape == (9, 6) and P.shape == (9, 9)
     assert f["gain"]().shape == (3,)
+    assert f["residual"]().shape == (3,)
+    assert np.all(np.isfinite(f["residual"]()))
 
 
 def test_report_schema(report):

@@ -378,7 +378,8 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
 
     ``rnea``, ``aba``: one Pinocchio call; ``rk4``: the four ABA of an RK4 period; ``linearize``: RNEA and
     ``computeABADerivatives``; ``rls``: Eqs. (14)-(15) as numpy expressions; ``gain``: Eq. (23) and Eq. (22);
-    ``adaptive``: ``rls`` then ``gain``; ``feedback``: dx and -K dx (the analytic controllers' step).
+    ``adaptive``: ``rls`` then ``gain``; ``feedback``: dx and -K dx (the analytic controllers' step);
+    ``residual``: the adaptive-residual step (residual, its RLS update, -K x and the cancelling n x n solve).
     """
     robot = setup.nominal
     model, data = robot.model, robot.model.createData()
@@ -434,6 +435,29 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
     def f_feedback():
         return -K @ np.concatenate((q - qd, v - vd))
 
+    # adaptive-residual (B correction): residual RLS on phi = [1; tau / tau_s] (n + 1,) with 2n outputs, TV-LQ
+    # feedback and the cancelling input du_c = -(B_e' P B_e)^-1 B_e' P c_e, all from precomputed A, B, K, P(k+1).
+    Theta_r = 1e-3 * rng.normal(size=(n + 1, 2 * n))
+    P_r = np.eye(n + 1)
+    phi_r = rng.normal(size=n + 1)
+    P_next = np.eye(2 * n) + 0.1 * (G[: 2 * n, : 2 * n] @ G[: 2 * n, : 2 * n].T)
+    PB = P_next @ B
+    tau_s = np.abs(tau) + 1.0
+    x_prev, du_prev = rng.normal(size=2 * n), rng.normal(size=n)
+
+    def f_residual():
+        y = x - A @ x_prev - B @ du_prev
+        Pphi = P_r @ phi_r
+        g = Pphi / (phi_r @ Pphi + r)
+        err = Theta_r.T @ phi_r - y
+        _ = Theta_r - np.outer(g, err), (P_r - np.outer(g, Pphi)) / r  # Eqs. (14), (15)
+        du_fb = -K @ x  # Eq. (17)
+        dB = Theta_r[1:].T / tau_s
+        c_eff = Theta_r[0] + dB @ (tau + du_fb)
+        PB_e = PB + P_next @ dB
+        W = (B + dB).T @ PB_e
+        return du_fb - np.linalg.solve(W, PB_e.T @ c_eff)
+
     return {
         "rnea": f_rnea,
         "aba": f_aba,
@@ -443,12 +467,24 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
         "gain": f_gain,
         "adaptive": f_adaptive,
         "feedback": f_feedback,
+        "residual": f_residual,
     }
 
 
 #: Which floor a controller's step and reset are measured against (per sample for the reset).
-STEP_FLOOR = {"pd": "rnea", "adaptive": "adaptive", "onestep-analytic": "feedback", "tvlqr-analytic": "feedback"}
-RESET_FLOOR = {"adaptive": "rnea", "onestep-analytic": "linearize", "tvlqr-analytic": "linearize"}
+STEP_FLOOR = {
+    "pd": "rnea",
+    "adaptive": "adaptive",
+    "onestep-analytic": "feedback",
+    "tvlqr-analytic": "feedback",
+    "adaptive-residual": "residual",
+}
+RESET_FLOOR = {
+    "adaptive": "rnea",
+    "onestep-analytic": "linearize",
+    "tvlqr-analytic": "linearize",
+    "adaptive-residual": "linearize",
+}
 
 
 # ---------------------------------------------------------------------------------------------------- suites
@@ -531,7 +567,7 @@ def paper_command() -> list[str] | None:
             return None
     except ModuleNotFoundError:
         return None
-    return [sys.executable, "-m", "pinadapt", "paper"]
+    return [sys.executable, "-m", "pinadapt", "paper", "--no-progress"]
 
 
 def bench_paper(timeout: float, repeat: int = 1, args: Sequence[str] = ()) -> Timing:
