@@ -202,3 +202,16 @@ def test_limits_are_drawn_from_the_rebuilt_run(tmp_path, capsys):
     setup = build(identified.settings_of(SimulationResult.load(npz)))
     np.testing.assert_allclose(setup.plant.torque_limit, [97.6, 186.4, 89.4])
     assert setup.reference.steps == 200
+
+
+def test_a_subset_of_controllers_leaves_the_other_claims_not_evaluated(tmp_path, capsys):
+    out = tmp_path / "pd"
+    assert main(["paper", "--out", str(out), "--quick", "--no-progress", "--controllers", "pd"]) == 0
+    captured = capsys.readouterr()
+    assert "not registered" not in captured.err
+    t1 = _json(out / "table1.json")
+    assert [(r["variant"], r["payload_kg"]) for r in t1["rows"]] == [("pd", 0.0), ("pd", 1.15), ("pd", 2.3)]
+    verdicts = {c["id"]: c["verdict"] for c in _json(out / "claims.json")["claims"]}
+    assert verdicts["better_than_pd"] == claims.NOT_EVALUATED and verdicts["stable"] == claims.NOT_EVALUATED
+    assert verdicts["linearization_valid"] in claims.VERDICTS
+    assert main(["paper", "--out", str(out), "--controllers", "nope"]) == 2

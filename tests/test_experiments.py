@@ -31,6 +31,8 @@ from pinadapt.experiments.runner import (
 from pinadapt.metrics import compute_metrics
 from pinadapt.simulate import SimulationSettings, build
 
+limit_blas_threads(1)  # threaded BLAS on 9x9 matrices only contends (see runner.limit_blas_threads)
+
 #: Table 1 of Lee & Chung (1982), typed again from the scan (independently of paper_values.TABLE1).
 PRINTED = {
     ("pd", 0.0): ((0.1858, 0.3234, 0.5214), (3.24, 5.64, 4.55), (1.59, 0.45, 0.49)),
@@ -342,3 +344,13 @@ def test_limit_blas_threads_finds_openblas():
     with open("/proc/self/maps") as fh:
         if "openblas" in fh.read().lower():
             assert libs
+
+
+def test_claims_without_their_runs_are_not_evaluated():
+    assert claims._fraction_verdict(0, 0) == claims.NOT_EVALUATED
+    only_pd = [_row("pd", p, [0.1, 0.1, 0.1]) for p in (0.0, 1.15, 2.3)]
+    assert claims.claim_better_than_pd(only_pd)["verdict"] == claims.NOT_EVALUATED
+    assert claims.claim_under_one_degree(only_pd)["verdict"] == claims.NOT_EVALUATED
+    assert claims.claim_sensitive([], 2.0)["verdict"] == claims.NOT_EVALUATED
+    assert claims.claim_stable([])["verdict"] == claims.NOT_EVALUATED
+    assert claims.claim_grows_with_load([_row("tvlqr-analytic", 0.0, [1, 1, 1])])["verdict"] == claims.NOT_EVALUATED

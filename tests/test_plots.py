@@ -12,6 +12,9 @@ from PIL import Image
 
 from pinadapt import plots
 from pinadapt import run as run_sim
+from pinadapt.experiments.runner import limit_blas_threads
+
+limit_blas_threads(1)  # threaded BLAS on 9x9 matrices only contends (the adaptive run's A, B comparison)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

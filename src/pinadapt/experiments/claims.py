@@ -19,6 +19,9 @@ from . import paper_values as pv
 REPRODUCED, PARTLY, NOT_REPRODUCED = "reproduced", "partly", "not reproduced"
 VERDICTS = (REPRODUCED, PARTLY, NOT_REPRODUCED)
 
+#: The status of a claim whose runs were not made (a ``--controllers`` subset): no verdict.
+NOT_EVALUATED = "not evaluated"
+
 #: Higher-order terms count as negligible when max_k |HOT_j| / max_k |first-order_j| is below this, per joint.
 NEGLIGIBLE_RATIO = 0.1
 
@@ -36,7 +39,10 @@ def combine(verdicts: Sequence[str]) -> str:
 
 
 def _fraction_verdict(ok: int, total: int) -> str:
-    if total and ok == total:
+    """All ``total`` checks hold -> reproduced; none -> not reproduced; some -> partly; no checks -> not evaluated."""
+    if total == 0:
+        return NOT_EVALUATED
+    if ok == total:
         return REPRODUCED
     return NOT_REPRODUCED if ok == 0 else PARTLY
 
@@ -85,9 +91,25 @@ def with_replicas(rows: Sequence[dict], replicas: Sequence[dict]) -> list[dict]:
     return out
 
 
+_BETTER = {
+    "id": "better_than_pd",
+    "claim": "The adaptive controller performs better than the PD controller for all loads.",
+    "source": "Section 3 (Table 1) and Section 4",
+    "rule": "per reading: reproduced if its worst-case error sqrt(e1^2+(e2+e3)^2) and every joint's max error are "
+    "below the PD's at every load; partly if the worst case is below at some loads (or at all but not "
+    "joint by joint); readings combined; an adaptive run with round-off replicas counts as its worst replica",
+}
+
+
+def _not_evaluated(claim: dict, why: str) -> dict:
+    return {**claim, "verdict": NOT_EVALUATED, "evidence": [f"not evaluated: {why}"]}
+
+
 def claim_better_than_pd(rows: Sequence[dict]) -> dict:
     by = _rows_by(rows)
     loads = sorted({float(r["payload_kg"]) for r in rows})
+    if not adaptive_variants(rows) or not any(v == "pd" for v, _ in by):
+        return _not_evaluated(_BETTER, "needs the PD and the paper's adaptive controller")
     per, ev = {}, []
     for v in adaptive_variants(rows):
         better_wc = [_score(by[(v, p)]) < _score(by[("pd", p)]) for p in loads]
@@ -109,12 +131,7 @@ def claim_better_than_pd(rows: Sequence[dict]) -> dict:
             f"{sum(better_all)}/{len(loads)} ({detail}) -> {verdict}"
         )
     return {
-        "id": "better_than_pd",
-        "claim": "The adaptive controller performs better than the PD controller for all loads.",
-        "source": "Section 3 (Table 1) and Section 4",
-        "rule": "per reading: reproduced if its worst-case error sqrt(e1^2+(e2+e3)^2) and every joint's max error are "
-        "below the PD's at every load; partly if the worst case is below at some loads (or at all but not "
-        "joint by joint); readings combined; an adaptive run with round-off replicas counts as its worst replica",
+        **_BETTER,
         "per_reading": per,
         "verdict": combine(list(per.values())),
         "evidence": ev,
@@ -125,6 +142,12 @@ def claim_under_one_degree(rows: Sequence[dict]) -> dict:
     by = _rows_by(rows)
     load = pv.PAYLOADS[-1]
     per, ev = {}, []
+    if not any((v, load) in by for v in adaptive_variants(rows)):
+        return _not_evaluated(
+            {"id": "under_one_degree", "claim": "With the maximum load (~2.3 kg) the adaptive controller's position "
+             "and velocity errors are below one degree at every set point.", "source": "Section 3", "rule": "-"},
+            "needs the paper's adaptive controller at 2.3 kg",
+        )  # fmt: skip
     for v in adaptive_variants(rows):
         r = by[(v, load)]
         pos = max(r["max_error_deg"])
@@ -208,6 +231,12 @@ def claim_joint_two(rows: Sequence[dict]) -> dict:
 
 def claim_sensitive(tuning_summary: Sequence[dict], ratio: float) -> dict:
     per, ev, count, total = {}, [], 0, 0
+    if not tuning_summary:
+        return _not_evaluated(
+            {"id": "sensitive_QRP0", "claim": "Given A(0) and B(0), the adaptive controller's performance is quite "
+             "sensitive to Q, R and P(0).", "source": "Section 3 (last paragraph)", "rule": "-"},
+            "needs the paper's adaptive controller",
+        )  # fmt: skip
     for s in tuning_summary:
         if s["parameter"] == "QR_x10":
             from .sensitivity import qr_sentence
@@ -238,6 +267,12 @@ def claim_sensitive(tuning_summary: Sequence[dict], ratio: float) -> dict:
 
 def claim_stable(all_adaptive: Sequence[dict]) -> dict:
     n = len(all_adaptive)
+    if n == 0:
+        return _not_evaluated(
+            {"id": "stable", "claim": "Identifying the parameters and designing the control in each sampling period "
+             "gives an asymptotically stable control system.", "source": "Section 2.4", "rule": "-"},
+            "needs the paper's adaptive controller",
+        )  # fmt: skip
     div = [r for r in all_adaptive if r["diverged"]]
     worst = max((max(r["max_error_deg"]) for r in all_adaptive if not r["diverged"]), default=math.nan)
     ev = [f"{n - len(div)}/{n} runs of the paper's controller (both readings; Table 1 and every sweep) stayed within "
@@ -294,6 +329,8 @@ def claim_grows_with_load(rows: Sequence[dict]) -> dict:
     checks, ev = [], []
     for v in ["pd", *adaptive_variants(rows)]:
         sc = [_score(by[(v, p)]) for p in pv.PAYLOADS if (v, p) in by]
+        if len(sc) < 2:
+            continue
         ok = all(a < b for a, b in zip(sc, sc[1:], strict=False))
         checks.append(ok)
         ev.append(f"{v}: worst-case error " + " -> ".join(_g(x) for x in sc) + " mm over 0, 1.15, 2.3 kg")

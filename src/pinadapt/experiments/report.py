@@ -258,7 +258,7 @@ def render(pr) -> str:
     """The whole report."""
     s = pr.table1["settings"]
     claims = pr.claims
-    counts = {v: sum(c["verdict"] == v for c in claims) for v in claims_mod.VERDICTS}
+    counts = {v: sum(c["verdict"] == v for c in claims) for v in (*claims_mod.VERDICTS, claims_mod.NOT_EVALUATED)}
     md = [
         "# Lee & Chung (1982), Section 3, reproduced",
         "",
@@ -278,7 +278,12 @@ def render(pr) -> str:
     md += [
         "## Verdicts",
         "",
-        f"{counts['reproduced']} reproduced, {counts['partly']} partly, {counts['not reproduced']} not reproduced.",
+        f"{counts['reproduced']} reproduced, {counts['partly']} partly, {counts['not reproduced']} not reproduced"
+        + (
+            f", {counts['not evaluated']} not evaluated (their controllers were not run)."
+            if counts["not evaluated"]
+            else "."
+        ),
         "",
         verdict_table(claims),
         "",

@@ -122,7 +122,11 @@ def run_paper(
     out = Path(out)
     timings: dict[str, float] = {}
     specs = available_specs(controllers)
-    missing = [k for k in ("adaptive-residual",) if k not in {s.key for s in specs}]
+    from ..controllers import CONTROLLERS
+    from .runner import ALL_SPECS
+
+    requested = controllers if controllers is not None else [s.key for s in ALL_SPECS]
+    missing = [s.key for s in ALL_SPECS if s.key in requested and s.controller not in CONTROLLERS]
     swept = [s for s in specs if s.controller in SWEPT_CONTROLLERS]
     paper_specs = [s for s in specs if s.controller == "adaptive"]
 
