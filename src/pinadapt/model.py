@@ -11,6 +11,7 @@ States live in the tangent space: a state deviation is ``dx = [pin.difference(q_
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,8 @@ _ROBOTS_DIRS = (
 
 #: example-robot-data arms pinadapt knows, with the joints it locks (fingers, grippers) and a default payload frame.
 ERD_ARMS: dict[str, dict] = {
-    "ur3": {"lock": [], "payload_frame": "tool0"},
+    # example-robot-data 5.0 maps load("ur3") to the UR5's URDF: pinadapt uses its UR3 loader class directly.
+    "ur3": {"lock": [], "payload_frame": "tool0", "loader": "UR3Loader"},
     "ur5": {"lock": [], "payload_frame": "tool0"},
     "ur10": {"lock": [], "payload_frame": "tool0"},
     "panda": {"lock": ["panda_finger_joint1", "panda_finger_joint2"], "payload_frame": "panda_hand_tcp"},
@@ -173,8 +175,19 @@ class RobotModel:
             visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
         except Exception:  # meshes not found: dynamics still work, viewers fall back to frames
             visual = None
-        if lock_joints:
-            model, visual = _lock(model, visual, lock_joints)
+        lock = list(lock_joints)
+        coupled = [j for j in _mimic_joints(text) if j not in lock and model.existJointName(j)]
+        if coupled:
+            # Pinocchio parses a <mimic> joint as an independent actuated joint (mimic=False) and its ABA refuses
+            # JointModelMimic (mimic=True): lock the coupled joints and the joints they follow (a gripper).
+            warnings.warn(
+                f"URDF file {str(path)!r}: joints {', '.join(coupled)} are coupled by <mimic>; pinadapt cannot "
+                "simulate coupled joints and locks them at their neutral value",
+                stacklevel=2,
+            )
+            lock += coupled
+        if lock:
+            model, visual = _lock(model, visual, lock)
         if gravity is not None:
             model.gravity.linear = np.array([0.0, 0.0, -val.positive("gravity", gravity)])
         return cls(
@@ -193,14 +206,19 @@ class RobotModel:
             raise UnknownNameError("robot", name, available_robots())
         import example_robot_data
 
-        robot = example_robot_data.load(name)
         spec = ERD_ARMS[name]
+        if "loader" in spec:
+            from example_robot_data import robots_loader
+
+            robot = getattr(robots_loader, spec["loader"])(verbose=False).robot
+        else:
+            robot = example_robot_data.load(name)
         model, visual = robot.model, robot.visual_model
         if spec["lock"]:
             model, visual = _lock(model, visual, spec["lock"])
-        frame = payload_frame or spec["payload_frame"]
-        if not model.existFrame(frame):
-            frame = None
+        frame = payload_frame  # a frame the user names must exist (RobotModel raises with the valid ones)
+        if frame is None:
+            frame = spec["payload_frame"] if model.existFrame(spec["payload_frame"]) else None
         return cls(model, name=name, visual_model=visual, payload_frame=frame)
 
     @classmethod
@@ -333,8 +351,26 @@ class RobotModel:
         return pin.integrate(self.model, q, dq)
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-        """q1 (-) q0 in the tangent space (nv,)."""
-        return pin.difference(self.model, q0, q1)
+        """q1 (-) q0 in the tangent space (nv,).
+
+        Continuous joints, q = (cos, sin): ``atan2(c0 s1 - s0 c1, c0 c1 + s0 s1)``, exact to rounding; Pinocchio
+        4.1's ``pin.difference`` is off by up to 5e-9 rad there for small angles, which high-gain controllers
+        amplify.
+        """
+        d = pin.difference(self.model, q0, q1)
+        for iq, iv in self._continuous:
+            c0, s0, c1, s1 = q0[iq], q0[iq + 1], q1[iq], q1[iq + 1]
+            d[iv] = math.atan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
+        return d
+
+    @property
+    def _continuous(self) -> list[tuple[int, int]]:
+        """(idx_q, idx_v) of the continuous joints (nq = 2, nv = 1), cached."""
+        if getattr(self, "_continuous_idx", None) is None:
+            self._continuous_idx = [
+                (jm.idx_q, jm.idx_v) for jm in self.model.joints[1:] if (jm.nq, jm.nv) == (2, 1)
+            ]
+        return self._continuous_idx
 
     def from_angles(self, theta: np.ndarray) -> np.ndarray:
         """A configuration q (nq,) from joint angles theta (nv,) (the identity for revolute-only arms)."""
@@ -410,7 +446,7 @@ class RobotModel:
     def _frame_id(self, frame: str) -> int:
         if not self.model.existFrame(frame):
             raise UnknownNameError("frame", frame, self.frame_names)
-        return self.model.getFrameId(frame)
+        return frame_index(self.model, frame)
 
     def _last_frame(self) -> str:
         last = self.model.njoints - 1
@@ -493,9 +529,19 @@ def discretize(
     return E[:p, :p].copy(), E[:p, p:].copy()
 
 
+def frame_index(model: pin.Model, name: str) -> int:
+    """Index of frame ``name``, the link's (BODY) frame when a link and a fixed joint share the name (z1's
+    ``gripperStator``), where ``Model.getFrameId`` raises; the two sit at the same place."""
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not ids:
+        raise UnknownNameError("frame", name, sorted({f.name for f in model.frames}))
+    bodies = [i for i in ids if model.frames[i].type == pin.FrameType.BODY]
+    return (bodies or ids)[0]
+
+
 def _payload_inertia(model: pin.Model, payload: Payload) -> tuple[int, pin.Inertia]:
     """The joint carrying ``payload`` and the payload's spatial inertia in that joint's frame."""
-    f = model.frames[model.getFrameId(payload.frame)]
+    f = model.frames[frame_index(model, payload.frame)]
     I_c = np.zeros((3, 3)) if payload.inertia is None else payload.inertia
     return f.parentJoint, f.placement.act(pin.Inertia(payload.mass, np.asarray(payload.offset), I_c))
 
@@ -512,6 +558,22 @@ def _check_urdf_text(text: str, path: Path) -> None:
         raise ModelError(f"URDF file {str(path)!r}: root element is <{root.tag}>, expected <robot>", path=str(path))
     if "<!ENTITY" in text or "<!DOCTYPE" in text:
         raise ModelError(f"URDF file {str(path)!r}: DTD/entity declarations are not accepted", path=str(path))
+
+
+def _mimic_joints(text: str) -> list[str]:
+    """Moving joints of a URDF coupled by ``<mimic>``: each mimic joint and the joint it follows, in file order."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    out: list[str] = []
+    for j in root.iter("joint"):
+        m = j.find("mimic")
+        if j.get("type", "fixed") == "fixed" or m is None:
+            continue
+        for name in (m.get("joint"), j.get("name")):
+            if name and name not in out:
+                out.append(name)
+    return out
 
 
 def _lock(model: pin.Model, visual: pin.GeometryModel | None, joints: Sequence[str]):

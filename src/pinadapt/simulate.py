@@ -206,11 +206,11 @@ def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
 
     For another arm every degree of freedom moves by 2 h_j in alternating directions (+, -, +, ...) about a centre
     c_j: theta_0 = c - sign h, theta_f = c + sign h, so that every joint is exercised. The swing is
-    h_j = min(0.3 rad, 0.4 (upper_j - lower_j)) and the centre is the URDF's zero posture moved just inside the
-    limits, c_j = clip(0, lower_j + h_j, upper_j - h_j) (0 for continuous joints). The zero posture rather than
-    the middle of the range: it keeps the gravity torques low (TALOS's arm, lifted sideways at mid-range, would
-    exceed its effort limits). Angles are tangent-space coordinates from the neutral configuration
-    (``RobotModel.from_angles``): q = theta for revolute and prismatic joints.
+    h_j = min(0.3 rad, 0.4 (upper_j - lower_j)) and the centre is the URDF's zero posture moved inside the limits
+    with a margin of h_j / 4, c_j = clip(0, lower_j + 1.25 h_j, upper_j - 1.25 h_j) (0 for continuous joints).
+    The zero posture rather than the middle of the range: it keeps the gravity torques low (TALOS's arm, lifted
+    sideways at mid-range, would exceed its effort limits). Angles are tangent-space coordinates from the neutral
+    configuration (``RobotModel.from_angles``): q = theta for revolute and prismatic joints.
     """
     if robot.name == "puma3":
         return np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG)
@@ -227,7 +227,7 @@ def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
             span = hi[iq] - lo[iq]
             if np.isfinite(span):
                 half[iv] = min(0.3, 0.4 * span)
-                centre[iv] = min(max(0.0, lo[iq] + half[iv]), hi[iq] - half[iv])
+                centre[iv] = min(max(0.0, lo[iq] + 1.25 * half[iv]), hi[iq] - 1.25 * half[iv])
     sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
     return centre - sign * half, centre + sign * half
 

@@ -196,23 +196,28 @@ def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -
     TrajectoryError
         Naming the offending joint, the value and the limit.
     """
-    names = robot.joint_names
-    if robot.nq == robot.nv:
-        lo, hi = robot.lower_limit, robot.upper_limit
-        for j in range(robot.nv):
-            qmin, qmax = reference.q[:, j].min(), reference.q[:, j].max()
-            if np.isfinite(lo[j]) and qmin < lo[j] - 1e-9:
+    model = robot.model
+    names = [model.names[j] for j in range(1, model.njoints) for _ in range(model.joints[j].nv)]  # per dof
+    lo, hi = robot.lower_limit, robot.upper_limit
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq != jm.nv:  # a continuous joint, q = (cos, sin): no position limit
+            continue
+        for c in range(jm.nq):
+            iq = jm.idx_q + c
+            qmin, qmax = reference.q[:, iq].min(), reference.q[:, iq].max()
+            if np.isfinite(lo[iq]) and qmin < lo[iq] - 1e-9:
                 raise TrajectoryError(
-                    f"joint {names[j]!r} goes to {np.degrees(qmin):.2f} deg, below its lower limit "
-                    f"{np.degrees(lo[j]):.2f} deg",
-                    joint=names[j],
+                    f"joint {model.names[j]!r} goes to {np.degrees(qmin):.2f} deg, below its lower limit "
+                    f"{np.degrees(lo[iq]):.2f} deg",
+                    joint=model.names[j],
                     value=float(qmin),
                 )
-            if np.isfinite(hi[j]) and qmax > hi[j] + 1e-9:
+            if np.isfinite(hi[iq]) and qmax > hi[iq] + 1e-9:
                 raise TrajectoryError(
-                    f"joint {names[j]!r} goes to {np.degrees(qmax):.2f} deg, above its upper limit "
-                    f"{np.degrees(hi[j]):.2f} deg",
-                    joint=names[j],
+                    f"joint {model.names[j]!r} goes to {np.degrees(qmax):.2f} deg, above its upper limit "
+                    f"{np.degrees(hi[iq]):.2f} deg",
+                    joint=model.names[j],
                     value=float(qmax),
                 )
     limit = robot.effort_limit * torque_margin
