@@ -29,7 +29,7 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
         type=float,
         nargs="+",
         default=None,
-        help="nominal inertia factor per link (default 1.1 0.9 1.1 for the PUMA; 1 for a perfect model)",
+        help="nominal inertia factor per link (default +-10%% alternating: 1.1 0.9 1.1 ...; 1 for a perfect model)",
     )
     g.add_argument("--no-saturation", action="store_true", help="do not clip torques at the effort limits")
     g.add_argument("--quantization", type=float, default=None, help="encoder resolution [rad]")
