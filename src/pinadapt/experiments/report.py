@@ -8,6 +8,7 @@ around the numbers is fixed, the verdicts are computed (:mod:`pinadapt.experimen
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -324,7 +325,8 @@ def render(pr) -> str:
                 f"{_f(v.get('ratio_tau', [math.nan] * 3)[j])} |"
             )
         md.append("")
-    md += ["## Sensitivity", "", sensitivity.markdown(pr.sensitivity), "", "## Claims: rules and evidence", ""]
+    sens_md = re.sub(r"(?m)^## ", "### ", sensitivity.markdown(pr.sensitivity))  # nested under "Sensitivity"
+    md += ["## Sensitivity", "", sens_md, "", "## Claims: rules and evidence", ""]
     md += [claim_details(claims), "## Figures", ""]
     for path, caption in pr.figures:
         md += [f"**{caption}**", "", f"![{caption}]({path})", ""]

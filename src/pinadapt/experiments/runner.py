@@ -14,7 +14,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -300,13 +300,3 @@ def limit_blas_threads(n: int = 1) -> list[str]:
                 done.append(os.path.basename(path))
                 break
     return done
-
-
-@dataclass
-class Timer:
-    """Wall time per phase [s]."""
-
-    phases: dict[str, float] = field(default_factory=dict)
-
-    def add(self, name: str, seconds: float) -> None:
-        self.phases[name] = self.phases.get(name, 0.0) + seconds
