@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
 
-from pinadapt import SimulationResult, load_robot
+# Small matrices: threaded BLAS only costs here (a 24x24 expm is ~9x slower with 2 threads on this 2-core machine).
+# Set before numpy is first imported; an explicit setting in the environment wins.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from pinadapt import SimulationResult, load_robot  # noqa: E402
 
 
 @pytest.fixture(scope="session")
