@@ -8,6 +8,7 @@ baselines, and a controller of our own that identifies only what the nominal mod
 >>> pinadapt.compute_metrics(result).max_error_deg               # doctest: +SKIP
 """
 
+from .blas import limit_blas_threads
 from .controllers import CONTROLLERS, Controller, make_controller
 from .exceptions import (
     DivergenceError,
@@ -46,6 +47,7 @@ __all__ = [
     "build",
     "compute_metrics",
     "discretize",
+    "limit_blas_threads",
     "load_robot",
     "make_controller",
     "make_trajectory",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: Subcommands, in the order ``--help`` lists them.
@@ -70,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     from ..exceptions import PinadaptError
 
     _install_signal_handlers()
+    from ..blas import limit_blas_threads
+
+    limit_blas_threads(int(os.environ.get("PINADAPT_BLAS_THREADS", "1")))
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):

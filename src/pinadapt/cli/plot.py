@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..exceptions import PinadaptError
     from ..experiments import identified
-    from ..experiments.runner import limit_blas_threads
+    from ..blas import limit_blas_threads
     from ..io import check_writable
     from ..plots import plot_run
     from ..result import SimulationResult
