@@ -63,9 +63,10 @@ THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLI
 def limit_blas_threads(threads: int = 1) -> dict:
     """Cap the BLAS thread pools of this process (and of its subprocesses) at ``threads``.
 
-    Threaded OpenBLAS is slower on the tiny matrices of a control step, and on a loaded machine its idle threads
-    spin: a reset of the analytic controllers took 3.6 s with two threads against 0.05 s with one while other
-    processes used both cores. With ``threadpoolctl`` installed it does the work; otherwise the OpenBLAS libraries
+    Threaded OpenBLAS gains nothing on the tiny matrices of a control step, and when another process keeps a core
+    busy its threads wait for each other: on this 2-core machine, with one CPU-bound process beside it, the reset
+    of ``onestep-analytic`` on the PUMA took 1.56 s with two threads against 0.17 s with one (0.053 s either way
+    on an idle machine). With ``threadpoolctl`` installed it does the work; otherwise the OpenBLAS libraries
     already loaded (numpy's and scipy's) are found in ``/proc/self/maps`` and their ``*_set_num_threads`` called
     through ctypes. The environment variables are set too, for subprocesses.
 
@@ -686,7 +687,7 @@ def plot_scaling(report: dict, path: str | Path) -> Path:
     ]
     arms = {"puma3": ("o", "PUMA (3)"), "ur5": ("s", "UR5 (6)"), "panda": ("^", "Panda (7)")}
     res = result_map(report)
-    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    fig, ax = plt.subplots(figsize=(9.0, 4.8))
     for prefix, label, color, style in series:
         n, us = scaling_points(report, prefix)
         if n.size:
@@ -708,7 +709,7 @@ def plot_scaling(report: dict, path: str | Path) -> Path:
     ax.set_ylabel("median time per call [us]")
     ax.set_title("Cost per sampling period against n")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
