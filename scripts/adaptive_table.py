@@ -52,41 +52,96 @@ def _errs(res, t0: float = 0.0, t1: float = math.inf) -> np.ndarray:
     return np.degrees(np.abs(e).max(axis=0)) if len(e) else np.full(res.error.shape[1], np.nan)
 
 
+def _identification_row(label: str, m: float, res, units: str) -> str:
+    """Medians (k >= 100) of the identification errors of one adaptive run, and where A's error sits."""
+    d = res.diagnostics
+    k = d["compare_k"]
+    sel = k >= 100  # after the first 0.1 s (the initial guess A(0) = 0.5 I is forgotten)
+    eB, eA, eAd = (d[key][sel] for key in ("B_rel_err_true", "A_rel_err_true", "A_dyn_rel_err_true"))
+    n = res.error.shape[1]
+    A_hat, A_true = d["A_hat"][k][sel], d["A_true"][sel]  # (M, 2n, 2n)
+    E = A_hat - A_true
+    share = np.sum(E[:, n:, :n] ** 2, axis=(1, 2)) / np.sum(E**2, axis=(1, 2))  # of ||E||^2 in the qdd/q block
+    S = 1.0 if units == "si" else math.degrees(1.0)
+    x_q = S * np.abs(res.error[k][sel])  # (M, n) position error, controller units
+    b_v = np.abs(d["bias_true"][sel][:, n:])  # (M, n) the affine term, velocity rows
+    vals = (
+        np.median(eB),
+        np.max(eB),
+        np.median(eA),
+        np.max(eA),
+        np.median(eAd),
+        np.median(d["B_rel_err_nom_vs_true"][sel]),
+        np.median(d["A_rel_err_nom_vs_true"][sel]),
+        np.median(share),
+        np.median(np.linalg.norm(A_hat[:, n:, :n], axis=(1, 2))),
+        np.median(np.linalg.norm(A_true[:, n:, :n], axis=(1, 2))),
+        np.median(np.linalg.norm(b_v, axis=1) / np.linalg.norm(x_q, axis=1)),
+    )
+    return f"| {label} | {m:g} | " + " | ".join(f"{v:.3g}" for v in vals) + " |"
+
+
+IDENT_HEADER = (
+    "| run | payload [kg] | e_B: median | e_B: max | e_A: median | e_A: max | e_A,dyn: median "
+    "| e_B nominal vs true | e_A nominal vs true | share of e_A^2 in qdd/q block | norm A_hat qdd/q "
+    "| norm A_true qdd/q | norm bias / norm x_q |\n" + "|---" * 13 + "|"
+)
+
+IDENT_NOTE = (
+    "Relative Frobenius errors against the true model (with the payload): e_X = ||X_hat - X_true|| / ||X_true||, "
+    "e_A,dyn = ||A_hat - A_true|| / ||A_true - I||; 'nominal vs true' are the nominal model's own errors (what the "
+    "controller was told). The qdd/q block is A's lower-left n x n block (velocity rows, position columns). bias = "
+    "B_true (u_n - tau_true), the affine term of the true perturbation dynamics about the nominal torques "
+    "(velocity rows), against the position error x_q: the size of the qdd/q entries that would explain it. "
+    "Medians over k >= 100 (t in [0.1, 1) s), controller units."
+)
+
+
 def table() -> str:
     """Max error [deg] per joint for every row and payload, and the identification errors of the adaptive runs."""
     lines = [
         "| controller | payload [kg] | max error j1 [deg] | j2 | j3 | diverged |",
         "|---|---|---|---|---|---|",
     ]
-    ident = [
-        "| run | payload [kg] | e_B true: median | max | e_A true: median | max | e_A,dyn true: median "
-        "| e_B nominal vs true | e_A nominal vs true |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    ident = [IDENT_HEADER]
     for label, ctrl, opts in ROWS:
         for m in PAYLOADS:
             res = pinadapt.run(controller=ctrl, payload=m, options=dict(opts))
             e = pinadapt.compute_metrics(res).max_error_deg
             why = f"yes: {res.reason}" if res.diverged else "no"
             lines.append(f"| {label} | {m:g} | " + " | ".join(_fmt(x) for x in e) + f" | {why} |")
-            d = res.diagnostics
-            if "A_rel_err_true" in d:
-                sel = d["compare_k"] >= 100  # after the first 0.1 s (the initial guess A(0) = 0.5 I is forgotten)
-                eB, eA, eAd = (d[k][sel] for k in ("B_rel_err_true", "A_rel_err_true", "A_dyn_rel_err_true"))
-                ident.append(
-                    f"| {label} | {m:g} | {np.nanmedian(eB):.3g} | {np.nanmax(eB):.3g} | {np.nanmedian(eA):.3g} "
-                    f"| {np.nanmax(eA):.3g} | {np.nanmedian(eAd):.3g} | {np.nanmedian(d['B_rel_err_nom_vs_true']):.3g} "
-                    f"| {np.nanmedian(d['A_rel_err_nom_vs_true']):.3g} |"
-                )
+            if "A_rel_err_true" in res.diagnostics:
+                ident.append(_identification_row(label, m, res, opts.get("units", "si")))
     return (
         "### Max tracking error per joint [deg], T = 1 ms, saturation on, default settings\n\n"
         + "\n".join(lines)
-        + "\n\n### Identified vs true model along the motion (k >= 100, i.e. t in [0.1, 1) s)\n\n"
-        + "Relative Frobenius errors e_X = ||X_hat - X_true|| / ||X_true||; e_A,dyn = ||A_hat - A_true|| / "
-        "||A_true - I||; the last two columns are the nominal model's own errors (what the controller was told).\n\n"
+        + "\n\n### Identified vs true model along the motion\n\n"
+        + IDENT_NOTE
+        + "\n\n"
         + "\n".join(ident)
         + "\n"
     )
+
+
+def validity() -> str:
+    """The paper's Figs. 3-5 as numbers: first-order term vs higher-order terms along the motion."""
+    lines = [
+        "### Linearization validity along the paper's motion (true model, 1 deg, 1 deg/s, 1 N m on every joint)\n",
+        "max_k |first-order| and max_k |higher-order| joint accelerations [rad/s^2], and their ratio.\n",
+        "| payload [kg] | perturbation | first j1, j2, j3 | higher j1, j2, j3 | ratio j1, j2, j3 |",
+        "|---|---|---|---|---|",
+    ]
+    for m in (0.0, 2.3):
+        setup = pinadapt.build(pinadapt.SimulationSettings(payload=m))
+        lv = analysis.linearization_validity(setup.true_robot, setup.reference)
+        for part, name in (("", "all"), ("_q", "position"), ("_v", "velocity"), ("_tau", "torque")):
+            f = np.abs(lv["first_order" + part]).max(axis=0)
+            h = np.abs(lv["higher_order" + part]).max(axis=0)
+            lines.append(
+                f"| {m:g} | {name} | {', '.join(f'{x:.3g}' for x in f)} | {', '.join(f'{x:.3g}' for x in h)} "
+                f"| {', '.join(f'{x:.3g}' for x in h / f)} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def _run_adaptive(units: str, guard: str, trace_max, forgetting: float, duration: float, payload: float = 2.3,
@@ -207,6 +262,7 @@ def main(argv=None) -> int:
     parts = [f"(default trace bound DEFAULT_TRACE_MAX = {DEFAULT_TRACE_MAX:g})\n"]
     if not a.guards or a.all:
         parts.append(table())
+        parts.append(validity())
     if a.guards or a.all:
         analysis.AUTO_COMPARE = False  # not needed for the study
         parts.append(guard_study())

@@ -169,6 +169,17 @@ def test_trace_guard_bounds_trace_P_in_the_closed_loop():
     assert all(a < b for a, b in zip(ad, pd, strict=True))
 
 
+def test_default_trace_guard_keeps_P_positive_definite_through_a_hold():
+    """The paper's r = 0.95 in degrees, 1 s motion + 5 s hold at 2.3 kg (without a guard this run loses P's
+    positive definiteness after about 4.7 s of hold, docs/adaptive.md): with the default trace bound trace(P)
+    stays bounded, P positive definite with eps * trace(P) far (> 1e3 x) below its smallest eigenvalue, and the run
+    completes."""
+    res = pinadapt.run(controller="adaptive", payload=2.3, duration=6.0, options={"units": "deg", "guard": "trace"})
+    d = res.diagnostics
+    assert not res.diverged, res.reason
+    assert np.all(d["P_eig_min"] > 1e3 * np.finfo(float).eps * d["trace_P"])  # measured: > 2e4
+
+
 # ---------------------------------------------------------------------------------------------- divergence
 def test_diverging_run_stops_with_reason_and_step():
     """Forgetting 0.5 and no guard over a hold: P doubles every step in unexcited directions until rounding in

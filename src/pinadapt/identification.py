@@ -36,7 +36,7 @@ GUARDS = ("none", "trace", "eig")
 
 #: Default bound of the ``trace`` guard: trace(P) <= DEFAULT_TRACE_MAX (the paper's P(0) = 1500 I, 9 x 9, has
 #: trace 1.35e4). Chosen from the study in docs/adaptive.md (scripts/adaptive_table.py --guards).
-DEFAULT_TRACE_MAX = 1.0e6
+DEFAULT_TRACE_MAX = 1.0e5
 
 
 class RecursiveLeastSquares:
