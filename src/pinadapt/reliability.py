@@ -2,74 +2,124 @@
 
 Two experiments, each returning plain data (rows of dicts) that ``pinadapt faults`` writes as tables and figures:
 
-- :func:`long_run_study`: the paper's motion forth and back for ``duration`` seconds with each adaptive variant:
-  no NaN, the RLS covariance with and without a guard (the literal run's windup), the error per cycle.
+- :func:`long_run_study`: the paper's motion forth and back (``cycles`` of forth, rest, back, rest) for
+  ``duration`` seconds with each adaptive variant: no NaN, the RLS covariance with and without a guard (the
+  literal run's windup, per rest period), the error per cycle and its creep from cycle to cycle.
 - :func:`fault_study`: each controller under a pick-up at 0.3 s, quantization, noise, and all of them at once,
   with the torques saturated at the rated limits.
+
+Cycle c of a long run spans [c 2L, (c+1) 2L) with L = t_f + dwell the length of one leg (motion then rest); the
+rest periods are [i L + t_f, (i+1) L) for legs i = 0, 1, ...
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import puma_params
 from .controllers import CONTROLLERS
 from .metrics import compute_metrics
-from .simulate import SimulationSettings, run
+from .simulate import SimulationSettings, build, run, simulate
 
 #: Encoder resolution of the quantization scenario: a 16-bit absolute encoder, 2 pi / 2^16 [rad].
 ENCODER_RESOLUTION = 2 * math.pi / 2**16
 #: Measurement noise of the noise scenario: (position [rad], velocity [rad/s]) standard deviations.
 NOISE_STD = (1e-4, 1e-2)
+#: trace(P(0)) of the paper's identifier, 1500 I (9 x 9): the bound of the lead's first trace-guard runs.
+TRACE_P0 = 1500.0 * 9
 
 
 @dataclass(frozen=True)
 class Variant:
-    """A controller configuration by name: registry name plus constructor options."""
+    """A controller configuration: a short key (``--variants``), a label, the registry name and its options."""
 
+    key: str
     label: str
     controller: str
-    options: dict
+    options: dict = field(default_factory=dict)
 
     def available(self) -> bool:
         return self.controller in CONTROLLERS
 
 
-#: The adaptive variants of the long-run study.
+#: The variants of the long-run study: the paper's adaptive controller literal (si) and in degrees, with the
+#: trace guard at trace(P0) and at the package's default bound, without forgetting; the analytic one-step
+#: controller (same criterion, Eq. 23, on the exact nominal A, B: no identification at all); adaptive-residual.
 LONG_RUN_VARIANTS: tuple[Variant, ...] = (
-    Variant("adaptive (si, no guard)", "adaptive", {"units": "si", "guard": "none"}),
-    Variant("adaptive (deg, no guard)", "adaptive", {"units": "deg", "guard": "none"}),
-    Variant("adaptive (deg, trace guard)", "adaptive", {"units": "deg", "guard": "trace"}),
-    Variant("adaptive-residual", "adaptive-residual", {}),
+    Variant("adaptive-si", "adaptive (si, no guard)", "adaptive", {"units": "si", "guard": "none"}),
+    Variant("adaptive-deg", "adaptive (deg, no guard)", "adaptive", {"units": "deg", "guard": "none"}),
+    Variant(
+        "adaptive-deg-trace-p0",
+        "adaptive (deg, trace guard = trace(P0))",
+        "adaptive",
+        {"units": "deg", "guard": "trace", "trace_max": TRACE_P0},
+    ),
+    Variant(
+        "adaptive-deg-trace",
+        "adaptive (deg, trace guard, default bound)",
+        "adaptive",
+        {"units": "deg", "guard": "trace"},
+    ),
+    Variant("adaptive-deg-r1", "adaptive (deg, no forgetting r = 1)", "adaptive", {"units": "deg", "forgetting": 1.0}),
+    Variant("onestep-deg", "onestep-analytic (deg)", "onestep-analytic", {"units": "deg"}),
+    Variant("adaptive-residual", "adaptive-residual", "adaptive-residual", {}),
 )
 
 #: The controllers of the fault study.
 FAULT_VARIANTS: tuple[Variant, ...] = (
-    Variant("pd", "pd", {}),
-    Variant("adaptive (si)", "adaptive", {"units": "si"}),
-    Variant("adaptive (deg)", "adaptive", {"units": "deg"}),
-    Variant("adaptive (deg, trace guard)", "adaptive", {"units": "deg", "guard": "trace"}),
-    Variant("tvlqr-analytic", "tvlqr-analytic", {}),
-    Variant("adaptive-residual", "adaptive-residual", {}),
+    Variant("pd", "pd", "pd", {}),
+    Variant("adaptive-si", "adaptive (si)", "adaptive", {"units": "si"}),
+    Variant("adaptive-deg", "adaptive (deg)", "adaptive", {"units": "deg"}),
+    Variant("adaptive-deg-trace", "adaptive (deg, trace guard)", "adaptive", {"units": "deg", "guard": "trace"}),
+    Variant("tvlqr", "tvlqr-analytic", "tvlqr-analytic", {}),
+    Variant("adaptive-residual", "adaptive-residual", "adaptive-residual", {}),
 )
 
-#: Fault scenarios: name -> SimulationSettings overrides (payload 2.3 kg in all of them).
-SCENARIOS: dict[str, dict] = {
-    "carried from start": {},
-    "picked up at 0.3 s": {"payload_pickup_time": 0.3},
-    "16-bit encoders": {"quantization": ENCODER_RESOLUTION},
-    "sensor noise": {"noise_std": NOISE_STD},
-    "pick-up + encoders + noise": {
-        "payload_pickup_time": 0.3,
-        "quantization": ENCODER_RESOLUTION,
-        "noise_std": NOISE_STD,
-    },
-}
+
+@dataclass(frozen=True)
+class Scenario:
+    """A fault scenario: a short key (``--scenarios``), a label and the :class:`SimulationSettings` overrides."""
+
+    key: str
+    label: str
+    overrides: dict = field(default_factory=dict)
 
 
+#: Fault scenarios (payload 2.3 kg and saturation at the rated torques in all of them).
+FAULT_SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("carried", "carried from start", {}),
+    Scenario("pickup", "picked up at 0.3 s", {"payload_pickup_time": 0.3}),
+    Scenario("encoders", "16-bit encoders", {"quantization": ENCODER_RESOLUTION}),
+    Scenario("noise", "sensor noise", {"noise_std": NOISE_STD}),
+    Scenario(
+        "all",
+        "pick-up + encoders + noise",
+        {"payload_pickup_time": 0.3, "quantization": ENCODER_RESOLUTION, "noise_std": NOISE_STD},
+    ),
+)
+
+#: Fault scenarios by label: label -> SimulationSettings overrides.
+SCENARIOS: dict[str, dict] = {s.label: dict(s.overrides) for s in FAULT_SCENARIOS}
+
+#: Length of each fault run [s]: the 1 s motion and a 0.5 s hold at the goal.
+FAULT_RUN_DURATION = 1.5
+
+
+def select(items: Sequence, keys: Sequence[str] | None, kind: str) -> list:
+    """The items (Variant or Scenario) whose ``key`` is in ``keys`` (all if None), in the order given by ``keys``."""
+    from . import validation as val
+
+    if keys is None:
+        return list(items)
+    by_key = {it.key: it for it in items}
+    return [by_key[val.choice(kind, k, by_key)] for k in keys]
+
+
+# ------------------------------------------------------------------------------------------------- long runs
 def cycle_errors(result, leg_time: float) -> np.ndarray:
     """Max |error| [deg] per joint in each forth-and-back cycle (two legs of ``leg_time`` seconds): (cycles, n)."""
     e = np.abs(np.degrees(result.error))
@@ -77,12 +127,97 @@ def cycle_errors(result, leg_time: float) -> np.ndarray:
     cycles = int(math.floor((t[-1] + 1e-9) / (2 * leg_time)))
     out = np.full((cycles, e.shape[1]), np.nan)
     for c in range(cycles):
-        sel = (t >= c * 2 * leg_time) & (t < (c + 1) * 2 * leg_time)
+        sel = (t >= c * 2 * leg_time - 1e-9) & (t < (c + 1) * 2 * leg_time - 1e-9)
         block = e[sel]
         block = block[np.all(np.isfinite(block), axis=1)]
         if block.size:
             out[c] = block.max(axis=0)
     return out
+
+
+def rest_errors(result, leg_time: float, motion_time: float) -> np.ndarray:
+    """|error| [deg] per joint at the last sample of each rest period (end of each leg): (legs, n), NaN if lost."""
+    e = np.abs(np.degrees(result.error))
+    T = result.period
+    legs = int(math.floor((result.t[-1] + 1e-9) / leg_time))
+    out = np.full((legs, e.shape[1]), np.nan)
+    for i in range(legs):
+        k = int(round((i + 1) * leg_time / T)) - 1
+        if leg_time - motion_time > 1e-12 and k < len(e):
+            out[i] = e[k]
+    return out
+
+
+def dwell_windup(trace: np.ndarray, period: float, leg_time: float, motion_time: float) -> np.ndarray:
+    """trace(P) at the end of each rest period over its value at the start: the growth while nothing moves."""
+    out = []
+    i = 0
+    while True:
+        k0 = int(round((i * leg_time + motion_time) / period))
+        k1 = int(round((i + 1) * leg_time / period)) - 1
+        if k1 >= len(trace) or k1 <= k0:
+            break
+        if np.isfinite(trace[k0]) and np.isfinite(trace[k1]) and trace[k0] > 0:
+            out.append(trace[k1] / trace[k0])
+        i += 1
+    return np.asarray(out, dtype=float)
+
+
+def _trace_of(res) -> np.ndarray | None:
+    for key in ("trace_P", "residual_trace_P"):
+        tr = res.diagnostics.get(key)
+        if tr is not None:
+            return np.asarray(tr, dtype=float)
+    return None
+
+
+def creep_slope(per_cycle: np.ndarray) -> float:
+    """Least-squares slope [deg per cycle] of the per-cycle max error, first cycle (the transient) left out."""
+    y = np.asarray(per_cycle, dtype=float)[1:]
+    y = y[np.isfinite(y)]
+    if len(y) < 2:
+        return math.nan
+    return float(np.polyfit(np.arange(len(y)), y, 1)[0])
+
+
+def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> dict:
+    """The row of :func:`long_run_study` for one finished run."""
+    m = compute_metrics(res)
+    ce = cycle_errors(res, leg)
+    worst = np.nanmax(ce, axis=1) if ce.size else np.full(0, np.nan)  # (cycles,) max over joints
+    good = ce[np.all(np.isfinite(ce), axis=1)]
+    nan_j = np.full(ce.shape[1], np.nan)
+    second = good[1] if len(good) > 1 else (good[0] if len(good) else nan_j)
+    last = good[-1] if len(good) else nan_j
+    rest = rest_errors(res, leg, motion)
+    tr = _trace_of(res)
+    finite_tr = tr is not None and bool(np.isfinite(tr).any())
+    wind = dwell_windup(tr, res.period, leg, motion) if finite_tr else np.full(0, np.nan)
+    guard = res.diagnostics.get("guard_active")
+    return {
+        "key": var.key,
+        "variant": var.label,
+        "controller": var.controller,
+        "options": var.options,
+        "duration_s": float(res.t[res.steps]),
+        "cycles": cycles,
+        "max_error_deg": m.max_error_deg,
+        "cycle_max_error_deg": [float(x) for x in worst],
+        "second_cycle_max_error_deg": np.asarray(second).tolist(),
+        "last_cycle_max_error_deg": np.asarray(last).tolist(),
+        "growth_last_over_second": float(np.max(np.asarray(last) / np.maximum(second, 1e-12))),
+        "creep_deg_per_cycle": creep_slope(worst),
+        "rest_error_deg": [float(x) for x in np.nanmax(rest, axis=1)] if len(rest) else [],
+        "trace_P_max": float(np.nanmax(tr)) if finite_tr else math.nan,
+        "trace_P_final": float(tr[np.isfinite(tr)][-1]) if finite_tr else math.nan,
+        "trace_P_dwell_growth_median": float(np.exp(np.median(np.log(wind)))) if len(wind) else math.nan,
+        "trace_P_dwell_growth_max": float(np.max(wind)) if len(wind) else math.nan,
+        "guard_active_fraction": float(np.mean(guard[: res.steps])) if guard is not None and res.steps else math.nan,
+        "nan_in_state": bool(np.isnan(res.q[: res.steps + 1]).any()),
+        "diverged": res.diverged,
+        "reason": res.reason,
+        "saturated_steps": m.saturated_steps,
+    }
 
 
 def long_run_study(
@@ -96,95 +231,95 @@ def long_run_study(
 ) -> tuple[list[dict], dict]:
     """The paper's motion forth and back for ``duration`` seconds with each variant.
 
+    The number of cycles is ``round(duration / (2 (t_f + dwell)))``, at least one: 60 s with the paper's 1 s
+    motion and a 0.5 s rest is 20 cycles.
+
     Returns
     -------
-    rows : one dict per variant: max error per joint [deg], error per cycle (first, last, growth ratio),
-        max and final trace(P), NaN seen, diverged and reason.
+    rows : one dict per variant (see :func:`long_run_row`): max error per joint [deg], max error per cycle, the
+        second and last cycles and their ratio, the creep (slope of the per-cycle max error [deg/cycle]), the
+        error at the end of each rest, max and final trace(P), the growth of trace(P) over each rest, NaN seen,
+        diverged and reason.
     results : label -> SimulationResult (for figures).
     """
-    leg = 1.0 + dwell
+    from . import validation as val
+
+    val.positive("duration", duration)
+    motion = puma_params.MOTION_DURATION
+    leg = motion + val.scalar("dwell", dwell, low=0.0)
     cycles = max(1, int(round(duration / (2 * leg))))
     rows, results = [], {}
     for var in variants:
         if not var.available():
             continue
         if progress:
-            progress(f"long run: {var.label}")
-        res = run(
-            SimulationSettings(controller=var.controller, payload=payload, period=period, cycles=cycles, dwell=dwell,
-                               options=dict(var.options))
-        )  # fmt: skip
-        m = compute_metrics(res)
-        ce = cycle_errors(res, leg)
-        tr = res.diagnostics.get("trace_P")
-        if tr is None:
-            tr = res.diagnostics.get("residual_trace_P")
-        tr = np.asarray(tr, dtype=float) if tr is not None else np.full(1, np.nan)
-        good = ce[np.all(np.isfinite(ce), axis=1)]
-        first = good[1] if len(good) > 1 else (good[0] if len(good) else np.full(ce.shape[1], np.nan))
-        last = good[-1] if len(good) else np.full(ce.shape[1], np.nan)
-        rows.append(
-            {
-                "variant": var.label,
-                "controller": var.controller,
-                "options": var.options,
-                "duration_s": float(res.t[-1]),
-                "cycles": cycles,
-                "max_error_deg": m.max_error_deg,
-                "second_cycle_max_error_deg": np.asarray(first).tolist(),
-                "last_cycle_max_error_deg": np.asarray(last).tolist(),
-                "growth_last_over_second": float(np.max(np.asarray(last) / np.maximum(first, 1e-12))),
-                "trace_P_max": float(np.nanmax(tr)) if np.isfinite(tr).any() else math.nan,
-                "trace_P_final": float(tr[np.isfinite(tr)][-1]) if np.isfinite(tr).any() else math.nan,
-                "nan_in_state": bool(np.isnan(res.q[: res.steps + 1]).any()),
-                "diverged": res.diverged,
-                "reason": res.reason,
-                "saturated_steps": m.saturated_steps,
-            }
+            progress(f"long run ({cycles} cycles): {var.label}")
+        s = SimulationSettings(
+            controller=var.controller,
+            payload=payload,
+            period=period,
+            cycles=cycles,
+            dwell=dwell,
+            options=dict(var.options),
         )
+        setup = build(s)  # build + simulate rather than run: no identified-vs-analytic comparison over 60 s
+        res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict())
+        res.settings["controller"] = s.controller
+        rows.append(long_run_row(var, res, cycles, leg, motion))
         results[var.label] = res
     return rows, results
 
 
+# ------------------------------------------------------------------------------------------------- faults
 def fault_study(
     *,
     payload: float = 2.3,
     period: float = 1e-3,
     seed: int = 0,
     variants: Sequence[Variant] = FAULT_VARIANTS,
-    scenarios: dict[str, dict] | None = None,
+    scenarios: Sequence[Scenario] | dict[str, dict] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> tuple[list[dict], dict]:
-    """Each controller under each fault scenario of :data:`SCENARIOS`, saturation on.
+    """Each controller under each fault scenario (default :data:`FAULT_SCENARIOS`), saturation on.
 
-    Returns rows (one per controller and scenario: max error per joint [deg], error after the motion, peak
-    torques, saturated steps, diverged) and the results of the pick-up scenario per controller (for a figure).
+    Returns rows (one per controller and scenario: max error per joint [deg], error at the end of the run, peak
+    torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     """
-    scenarios = SCENARIOS if scenarios is None else scenarios
+    if scenarios is None:
+        scenarios = FAULT_SCENARIOS
+    elif isinstance(scenarios, dict):
+        scenarios = [Scenario(label, label, dict(over)) for label, over in scenarios.items()]
     rows, pickup = [], {}
-    for name, over in scenarios.items():
+    for sc in scenarios:
+        over = sc.overrides
         for var in variants:
             if not var.available():
                 continue
             if progress:
-                progress(f"faults: {name} / {var.label}")
+                progress(f"faults: {sc.label} / {var.label}")
             res = run(
-                SimulationSettings(controller=var.controller, payload=payload, period=period, seed=seed,
-                                   duration=1.5, options=dict(var.options), **over)
-            )  # fmt: skip
+                SimulationSettings(
+                    controller=var.controller,
+                    payload=payload,
+                    period=period,
+                    seed=seed,
+                    duration=FAULT_RUN_DURATION,
+                    options=dict(var.options),
+                    **over,
+                )
+            )
             m = compute_metrics(res)
-            after = res.t >= 1.0
-            e_after = np.abs(np.degrees(res.error[after]))
-            e_after = e_after[np.all(np.isfinite(e_after), axis=1)]
+            e = np.abs(np.degrees(res.error[: res.steps + 1]))
+            e_end = e[-1] if len(e) and np.all(np.isfinite(e[-1])) else np.full(len(m.max_error_deg), np.nan)
             rows.append(
                 {
-                    "scenario": name,
+                    "scenario": sc.label,
+                    "scenario_key": sc.key,
                     "variant": var.label,
+                    "key": var.key,
                     "controller": var.controller,
                     "max_error_deg": m.max_error_deg,
-                    "settle_error_deg": (
-                        e_after[-1] if len(e_after) else np.full(len(m.max_error_deg), np.nan)
-                    ).tolist(),
+                    "settle_error_deg": np.asarray(e_end).tolist(),
                     "peak_torque_nm": m.peak_torque_nm,
                     "saturated_steps": m.saturated_steps,
                     "diverged": m.diverged,
@@ -196,22 +331,31 @@ def fault_study(
     return rows, pickup
 
 
-def _fmt(xs) -> str:
-    return " ".join(f"{x:.4f}" if math.isfinite(x) else "nan" for x in xs)
+# ------------------------------------------------------------------------------------------------- tables
+def _fmt(xs, digits: int = 4) -> str:
+    return " ".join(f"{x:.{digits}f}" if math.isfinite(x) else "nan" for x in xs)
+
+
+def _g(x: float) -> str:
+    return f"{x:.3g}" if math.isfinite(x) else "-"
 
 
 def long_run_markdown(rows: list[dict]) -> str:
     """A markdown table of :func:`long_run_study`'s rows."""
     out = [
-        "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | growth | "
-        "max trace(P) | final trace(P) | NaN | diverged |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | last/2nd | "
+        "creep deg/cycle | error at last rest deg | max trace(P) | final trace(P) | trace(P) growth per rest "
+        "(median, max) | NaN | diverged |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        rest = r["rest_error_deg"][-1] if r["rest_error_deg"] else math.nan
         out.append(
             f"| {r['variant']} | {r['duration_s']:.1f} | {_fmt(r['max_error_deg'])} | "
             f"{_fmt(r['second_cycle_max_error_deg'])} | {_fmt(r['last_cycle_max_error_deg'])} | "
-            f"{r['growth_last_over_second']:.2f} | {r['trace_P_max']:.3g} | {r['trace_P_final']:.3g} | "
+            f"{r['growth_last_over_second']:.2f} | {r['creep_deg_per_cycle']:+.4f} | {_fmt([rest])} | "
+            f"{_g(r['trace_P_max'])} | {_g(r['trace_P_final'])} | "
+            f"{_g(r['trace_P_dwell_growth_median'])}, {_g(r['trace_P_dwell_growth_max'])} | "
             f"{'yes' if r['nan_in_state'] else 'no'} | {r['reason'] or 'no'} |"
         )
     return "\n".join(out) + "\n"
@@ -220,8 +364,8 @@ def long_run_markdown(rows: list[dict]) -> str:
 def fault_markdown(rows: list[dict]) -> str:
     """A markdown table of :func:`fault_study`'s rows."""
     out = [
-        "| scenario | controller | max error deg (j1 j2 j3) | error at 1.5 s deg | peak torque N m | saturated steps "
-        "| diverged |",
+        f"| scenario | controller | max error deg (j1 j2 j3) | error at {FAULT_RUN_DURATION:g} s deg | "
+        "peak torque N m | saturated steps | diverged |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -233,59 +377,74 @@ def fault_markdown(rows: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def plot_errors(results: dict, path, title: str) -> None:
-    """Tracking error [deg] per joint over time, one line per controller, one panel per joint (PNG, Agg)."""
-    import matplotlib
+# ------------------------------------------------------------------------------------------------- figures
+def _figure(nrows: int, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    fig = Figure(figsize=(8, height))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _save_png(fig, path) -> None:
+    import io
 
     from .io import atomic_write_bytes
 
-    n = next(iter(results.values())).error.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), sharex=True)
-    for label, res in results.items():
-        for j in range(n):
-            axes[j].plot(res.t, np.degrees(res.error[:, j]), lw=1, label=label)
-    for j in range(n):
-        axes[j].set_ylabel(f"e{j + 1} [deg]")
-        axes[j].grid(alpha=0.3)
-    axes[0].set_title(title)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    import io
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
 
-def plot_trace(results: dict, path) -> None:
-    """trace(P) of the identifiers over a long run, log scale (PNG, Agg)."""
-    import matplotlib
+#: Floor of the log-scale error plots [deg].
+ERROR_FLOOR_DEG = 1e-4
 
-    matplotlib.use("Agg")
-    import io
 
-    import matplotlib.pyplot as plt
-
-    from .io import atomic_write_bytes
-
-    fig, ax = plt.subplots(figsize=(8, 3.2))
+def plot_errors(results: dict, path, title: str) -> None:
+    """|tracking error| [deg] per joint over time (log scale), one line per controller, one panel per joint."""
+    n = next(iter(results.values())).error.shape[1]
+    fig, axes = _figure(n, 2.2 * n)
     for label, res in results.items():
-        tr = res.diagnostics.get("trace_P", res.diagnostics.get("residual_trace_P"))
+        e = np.maximum(np.abs(np.degrees(res.error)), ERROR_FLOOR_DEG)
+        for j in range(n):
+            axes[j].semilogy(res.t, e[:, j], lw=1, label=label)
+    for j in range(n):
+        axes[j].set_ylabel(f"|e{j + 1}| [deg]")
+        axes[j].grid(alpha=0.3, which="both")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(fontsize=7, ncol=2)
+    _save_png(fig, path)
+
+
+def plot_trace(results: dict, path) -> None:
+    """trace(P) of the identifiers over a long run, log scale (PNG)."""
+    fig, (ax,) = _figure(1, 3.2)
+    for label, res in results.items():
+        tr = _trace_of(res)
         if tr is None:
             continue
-        ax.semilogy(res.t[: len(tr)], np.asarray(tr, dtype=float), lw=1, label=label)
+        ax.semilogy(res.t[: len(tr)], tr, lw=1, label=label)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("trace(P)")
     ax.set_title("RLS covariance over a long back-and-forth run")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    _save_png(fig, path)
+
+
+def plot_cycles(rows: list[dict], path) -> None:
+    """Max |error| [deg] (over the joints) per forth-and-back cycle, one line per variant, log scale (PNG)."""
+    fig, (ax,) = _figure(1, 3.4)
+    for r in rows:
+        y = np.maximum(np.asarray(r["cycle_max_error_deg"], dtype=float), ERROR_FLOOR_DEG)
+        ax.semilogy(np.arange(1, len(y) + 1), y, marker="o", ms=3, lw=1, label=r["variant"])
+    ax.set_xlabel("cycle (forth, rest, back, rest)")
+    ax.set_ylabel("max |e| in the cycle [deg]")
+    ax.set_title("Tracking error from cycle to cycle")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    _save_png(fig, path)

@@ -1,0 +1,509 @@
+"""Bad input everywhere a user types: every CLI subcommand and option, every public constructor.
+
+Two tables. ``CLI_CASES``: (argv, fragments); the command must exit with status 2 and write exactly one line to
+stderr that contains every fragment (valid choices are listed for unknown names), never a traceback.
+``API_CASES``: (call, exception class, fragments); the call must raise the package's own exception.
+
+``test_every_option_has_a_row`` keeps ``CLI_CASES`` complete: every subcommand that ``pinadapt --help`` lists and
+every option of it that takes a value must appear in some row (a new command or option fails it until a row is
+added here).
+
+Unreadable URDF: the tests run as root in CI, where ``chmod 000`` does not stop a read; the unreadable cases are a
+directory named ``*.urdf`` and a file of non-UTF-8 bytes. ``test_unreadable_by_permission`` runs only as non-root.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pinadapt import exceptions as exc
+from pinadapt.cli import build_parser, main
+
+# --------------------------------------------------------------------------------------------- input files
+GOOD_LINK = (
+    '<link name="{name}"><inertial><mass value="1"/>'
+    '<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>{visual}</link>'
+)
+JOINT = (
+    '<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>'
+    '<limit lower="-3" upper="3" effort="100" velocity="10"/></joint>'
+)
+
+
+def one_joint_urdf(mesh: str | None = None, mass: float = 1.0) -> str:
+    """A valid one-joint URDF; ``mesh``: a <mesh filename> on the moving link; ``mass`` of that link [kg]."""
+    visual = f'<visual><geometry><mesh filename="{mesh}"/></geometry></visual>' if mesh else ""
+    link = GOOD_LINK.format(name="l1", visual=visual).replace('mass value="1"', f'mass value="{mass:g}"')
+    return f'<?xml version="1.0"?>\n<robot name="one"><link name="base"/>{JOINT}{link}</robot>\n'
+
+
+def billion_laughs() -> str:
+    """The classic entity bomb: 10 levels of 10 references, 10^9 'lol's if expanded."""
+    ents = ['<!ENTITY lol "lol">'] + [
+        f'<!ENTITY lol{i} "{("&lol" + (str(i - 1) if i > 1 else "") + ";") * 10}">' for i in range(1, 10)
+    ]
+    return '<?xml version="1.0"?>\n<!DOCTYPE robot [\n' + "\n".join(ents) + "\n]>\n<robot name='x'>&lol9;</robot>\n"
+
+
+@pytest.fixture(scope="module")
+def d(tmp_path_factory) -> Path:
+    """A folder of bad inputs (names used by the tables as ``{d}/...``)."""
+    d = tmp_path_factory.mktemp("bad")
+    (d / "bad.urdf").write_text("this is not <robot")
+    (d / "bin.urdf").write_bytes(b"\xff\xfe\x00\x01 not text \x80\x81")
+    (d / "dir.urdf").mkdir()
+    (d / "laughs.urdf").write_text(billion_laughs())
+    (d / "xacro.urdf").write_text(
+        '<robot name="x" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:include filename="$(find p)/a.xacro"/>'
+        "</robot>"
+    )
+    (d / "nomass.urdf").write_text(one_joint_urdf(mass=0.0))
+    (d / "escape.urdf").write_text(one_joint_urdf(mesh="../../../../etc/passwd"))
+    (d / "absolute.urdf").write_text(one_joint_urdf(mesh="/etc/passwd"))
+    (d / "http.urdf").write_text(one_joint_urdf(mesh="http://example.invalid/m.stl"))
+    (d / "fixed.urdf").write_text('<robot name="f"><link name="base"/></robot>')
+    (d / "afile").write_text("a file, not a folder\n")
+    import pinadapt
+
+    pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
+    return d
+
+
+# --------------------------------------------------------------------------------------------- CLI table
+NAN, INF = "nan", "inf"
+CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
+    # top level
+    ("nope", ("invalid choice: 'nope'", "simulate")),
+    ("simulate --no-such-option 1", ("unrecognized arguments",)),
+    # simulate: names
+    ("simulate --robot nope", ("unknown robot 'nope'", "valid choices:", "puma3")),
+    ("simulate --controller nope", ("unknown controller 'nope'", "adaptive", "pd")),
+    ("simulate --trajectory nope", ("unknown trajectory 'nope'", "paper", "quintic", "trapezoidal")),
+    ("simulate --payload 1 --payload-frame nope", ("unknown", "frame 'nope'", "tool")),
+    ("simulate --payload-frame nope", ("frame 'nope'", "tool")),
+    ("simulate --controller adaptive --units furlongs", ("unknown units 'furlongs'", "deg", "si")),
+    ("simulate --controller adaptive --guard nope", ("'nope'", "eig", "none", "trace")),
+    ("simulate --controller tvlqr-analytic --discretization nope", ("'nope'", "euler", "zoh")),
+    ("simulate --controller pd --units deg", ("--units", "not an option of controller 'pd'", "--Kp")),
+    # simulate: URDF files
+    ("simulate --urdf {d}/missing.urdf", ("does not exist",)),
+    ("simulate --urdf {d}/dir.urdf", ("not a file",)),
+    ("simulate --urdf {d}/bin.urdf", ("cannot be read",)),
+    ("simulate --urdf {d}/bad.urdf", ("not well-formed XML",)),
+    ("simulate --robot {d}/bad.urdf", ("not well-formed XML",)),
+    ("simulate --urdf {d}/fixed.urdf", ("no moving joint",)),
+    ("simulate --urdf {d}/nomass.urdf", ("no usable mass",)),
+    ("simulate --urdf {d}/laughs.urdf", ("DTD/entity",)),
+    ("simulate --urdf {d}/xacro.urdf", ("xacro",)),
+    ("simulate --urdf {d}/escape.urdf", ("../../../../etc/passwd", "outside the allowed folders")),
+    ("simulate --urdf {d}/absolute.urdf", ("/etc/passwd", "outside the allowed folders")),
+    ("simulate --urdf {d}/http.urdf", ("http://", "not accepted")),
+    ("simulate --urdf {d}/escape.urdf --package-dir {d}/afile", ("package dir", "is not a folder")),
+    # simulate: numbers
+    ("simulate --period 0", ("--period", "(0, inf)")),
+    ("simulate --period -1", ("--period", "(0, inf)")),
+    (f"simulate --period {NAN}", ("--period", "finite")),
+    (f"simulate --period {INF}", ("--period", "finite")),
+    ("simulate --period abc", ("--period", "invalid float value")),
+    ("simulate --duration 0", ("--duration", "(0, inf)")),
+    ("simulate --duration -2", ("--duration", "(0, inf)")),
+    (f"simulate --duration {NAN}", ("--duration", "finite")),
+    ("simulate --motion-duration 0", ("--motion-duration", "(0, inf)")),
+    (f"simulate --motion-duration {INF}", ("--motion-duration", "finite")),
+    ("simulate --payload -1", ("--payload", ">= 0")),
+    (f"simulate --payload {NAN}", ("payload", "finite")),
+    (f"simulate --payload {INF}", ("payload", "finite")),
+    ("simulate --substeps 0", ("substeps", ">= 1")),
+    ("simulate --substeps 1.5", ("--substeps", "invalid int value")),
+    ("simulate --seed -1", ("seed", ">= 0")),
+    ("simulate --quantization 0", ("quantization", "> 0")),
+    (f"simulate --quantization {NAN}", ("quantization",)),
+    ("simulate --noise -1 0", ("noise", ">= 0")),
+    (f"simulate --noise {NAN} 0", ("noise", "finite")),
+    ("simulate --noise 1", ("--noise", "expected 2 arguments")),
+    ("simulate --controller adaptive --forgetting 0", ("forgetting", "(0, 1]")),
+    ("simulate --controller adaptive --forgetting 1.5", ("forgetting", "(0, 1]")),
+    ("simulate --controller adaptive --forgetting -0.5", ("forgetting", "(0, 1]")),
+    (f"simulate --controller adaptive --forgetting {NAN}", ("forgetting", "finite")),
+    ("simulate --controller adaptive --Q -1", ("Q", "positive definite")),
+    ("simulate --controller adaptive --Q 0", ("Q", "positive definite")),
+    ("simulate --controller tvlqr-analytic --Q 0", ("Q", "positive definite")),
+    ("simulate --controller onestep-analytic --R -1", ("R", "positive definite")),
+    ("simulate --controller adaptive --R=-1e-6", ("R", "positive definite")),
+    (f"simulate --controller adaptive --R {NAN}", ("R", "finite")),
+    ("simulate --controller adaptive --P0 0", ("P0", "(0, inf)")),
+    (f"simulate --controller adaptive --P0 {INF}", ("P0", "finite")),
+    ("simulate --Kp -1", ("Kp", "(0, inf)")),
+    (f"simulate --Kp {NAN}", ("Kp", "finite")),
+    ("simulate --Kv 0", ("Kv", "(0, inf)")),
+    # simulate: vector lengths for the robot (3 links)
+    ("simulate --inertia-scale 1 1", ("inertia scale", "expected 3 values", "got 2")),
+    ("simulate --inertia-scale 1 -1 1", ("inertia scale", "> 0")),
+    (f"simulate --inertia-scale {NAN} 1 1", ("inertia scale", "finite")),
+    ("simulate --q0 0 0", ("q0", "expected 3 values", "got 2")),
+    ("simulate --qf 0 0 0 0", ("qf", "expected 3 values", "got 4")),
+    (f"simulate --q0 {NAN} 0 0", ("q0", "finite")),
+    ("simulate --q0", ("--q0", "expected at least one argument")),
+    # simulate: outputs that cannot be written
+    ("simulate --json {d}/afile/m.json", ("--json", "is a file, not a folder")),
+    ("simulate --save {d}/afile/r.npz", ("--save", "is a file, not a folder")),
+    ("simulate --json {d}", ("--json", "is a folder")),
+    # robots
+    ("robots --no-load --bogus", ("unrecognized arguments: --bogus",)),
+    # faults
+    ("faults --out {d}/afile", ("--out", "is a file, not a folder")),
+    ("faults --out {d}/afile/sub", ("--out", "is a file, not a folder")),
+    ("faults --duration 0", ("--duration", "(0, inf)")),
+    (f"faults --duration {NAN}", ("--duration", "finite")),
+    ("faults --period -1", ("--period", "(0, inf)")),
+    (f"faults --period {INF}", ("--period", "finite")),
+    ("faults --seed -1", ("seed", ">= 0")),
+    ("faults --variants nope", ("unknown fault variant 'nope'", "pd", "adaptive-deg")),
+    ("faults --scenarios nope", ("unknown fault scenario 'nope'", "pickup", "noise")),
+    ("faults --long-variants nope", ("unknown long-run variant 'nope'", "adaptive-deg", "onestep-deg")),
+    # paper
+    ("paper --out {d}/afile/x", ("--out", "is a file, not a folder")),
+    ("paper --jobs 0", ("--jobs", ">= 1")),
+    ("paper --jobs abc", ("--jobs", "invalid int value")),
+    ("paper --controllers nope", ("'nope'", "pd", "adaptive-deg")),
+    # bench
+    ("bench --json {d}/afile/b.json", ("--json", "is a file, not a folder")),
+    ("bench --figure {d}/afile/b.png", ("--figure", "is a file, not a folder")),
+    ("bench --quick --robots nope", ("unknown robot 'nope'", "puma3")),
+    ("bench --quick --controllers pd --scaling 0", ("scaling", ">= 1")),
+    ("bench --quick --replays 0", ("replays", ">= 1")),
+    ("bench --quick --duration 0", ("duration", "(0, inf)")),
+    (f"bench --quick --duration {NAN}", ("duration", "finite")),
+    ("bench --quick --threads 0", ("threads", ">= 1")),
+    ("bench --quick --controllers", ("--controllers", "expected at least one argument")),
+    # arms
+    ("arms --arms nope", ("unknown robot 'nope'", "puma3")),
+    ("arms --arms {d}/bad.urdf", ("not well-formed XML",)),
+    ("arms --controllers nope", ("'nope'", "pd", "adaptive-deg")),
+    ("arms --load-fraction -1", ("load fraction", "[0, inf)")),
+    (f"arms --load-fraction {NAN}", ("load fraction", "finite")),
+    (f"arms --inertia-error {NAN}", ("inertia error", "finite")),
+    ("arms --inertia-error 1", ("inertia error", "[0, 1)")),
+    ("arms --period 0", ("--period", "(0, inf)")),
+    (f"arms --period {INF}", ("--period", "finite")),
+    ("arms --motion-duration 0", ("--motion-duration", "(0, inf)")),
+    ("arms --duration -1", ("--duration", "(0, inf)")),
+    ("arms --json {d}/afile/a.json", ("--json", "is a file, not a folder")),
+    ("arms --update {d}/afile/a.md", ("--update", "is a file, not a folder")),
+    ("arms --update {d}/missing.md", ("--update", "cannot be read")),
+    # view (with --html or --seconds, so that a case that slipped through cannot serve forever)
+    ("view --speed 0 --html {d}/v.html", ("--speed", "(0, inf)")),
+    (f"view --speed {NAN} --html {{d}}/v.html", ("--speed", "finite")),
+    ("view --port 0 --seconds 1", ("port", "[1, 65535]")),
+    ("view --port 70000 --seconds 1", ("port", "[1, 65535]")),
+    ("view --port abc", ("--port", "invalid int value")),
+    ("view --seconds 0", ("--seconds", "(0, inf)")),
+    (f"view --seconds {NAN}", ("--seconds", "finite")),
+    ("view --run {d}/missing.npz --html {d}/v.html", ("missing.npz", "not a pinadapt run")),
+    ("view --run {d}/afile --html {d}/v.html", ("afile", "not a pinadapt run")),
+    ("view --html {d}/afile/v.html", ("--html", "is a file, not a folder")),
+    ("view --html {d}", ("--html", "is a folder")),
+    (f"view --period {NAN} --html {{d}}/v.html", ("--period", "finite")),
+    ("view --controller nope --html {d}/v.html", ("unknown controller 'nope'", "pd")),
+    ("view --inertia-scale 1 1 --html {d}/v.html", ("inertia scale", "expected 3 values")),
+    ("view --urdf {d}/escape.urdf --html {d}/v.html", ("outside the allowed folders",)),
+    ("view --urdf {d}/laughs.urdf --html {d}/v.html", ("DTD/entity",)),
+    # plot
+    ("plot", ("required: run",)),
+    ("plot {d}/missing.npz", ("missing.npz", "is not a file")),
+    ("plot {d}/dir.urdf", ("is not a file",)),
+    ("plot {d}/afile", ("not a pinadapt run",)),
+    ("plot {d}/run.npz --out {d}/afile/sub", ("--out", "is a file, not a folder")),
+    ("plot {d}/missing.npz --prefix p", ("is not a file",)),
+]
+
+#: Option groups that every simulation command shares (cli/_common.add_run_options): the rows of ``simulate``
+#: cover them for the other commands (``view``, ...), which get a few rows of their own above.
+SHARED_GROUPS = ("run", "controller options")
+
+#: Rows whose command validates only after it has started (a progress line before the error): known gaps, each
+#: marked xfail(strict) with its reason, so that the fix shows. (None at the moment.)
+LATE_VALIDATION: dict[str, str] = {}
+
+
+def _commands() -> dict[str, argparse.ArgumentParser]:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(sub.choices)
+
+
+def _case_params():
+    commands = set(_commands())
+    for argv, frags in CLI_CASES:
+        cmd = argv.split()[0]
+        marks = []
+        if cmd not in commands and cmd != "nope":
+            marks.append(pytest.mark.skip(reason=f"`pinadapt {cmd}` does not exist in this tree"))
+        if argv in LATE_VALIDATION:
+            marks.append(pytest.mark.xfail(reason=LATE_VALIDATION[argv], strict=True))
+        yield pytest.param(argv, frags, id=argv, marks=marks)
+
+
+@pytest.mark.parametrize(("argv", "fragments"), list(_case_params()))
+def test_cli_refuses_bad_input(argv, fragments, d, capsys):
+    args = argv.format(d=d).split()
+    try:
+        rc = main(args)
+    except SystemExit as e:  # argparse's own errors
+        rc = e.code
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "Traceback" not in out
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2, (rc, err[-2000:])
+    assert len(lines) == 1, err  # one line, nothing before it (no progress, no usage block)
+    for frag in fragments:
+        assert frag in lines[0], (frag, lines[0])
+    assert lines[0].startswith("pinadapt"), lines[0]
+
+
+def _value_options(p) -> list[str]:
+    """Options of a parser (or an argument group) that take a value (flags, --help and --version excluded)."""
+    out = []
+    for a in p._group_actions if isinstance(p, argparse._ArgumentGroup) else p._actions:
+        if not a.option_strings or a.nargs == 0 or isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+            continue
+        out.append(max(a.option_strings, key=len))
+    return out
+
+
+def test_every_option_has_a_row():
+    covered: dict[str, set[str]] = {}
+    for argv, _ in CLI_CASES:
+        words = argv.split()
+        covered.setdefault(words[0], set()).update(w for w in words[1:] if w.startswith("--"))
+    commands = _commands()
+    shared = {o for g in commands["simulate"]._action_groups if g.title in SHARED_GROUPS for o in _value_options(g)}
+    missing = []
+    for name, p in commands.items():
+        if name not in covered:
+            missing.append(f"pinadapt {name} (no row at all)")
+            continue
+        ok = covered[name] | (shared & covered["simulate"] if name != "simulate" else set())
+        missing += [f"pinadapt {name} {o}" for o in _value_options(p) if o not in ok]
+    assert not missing, "add rows to CLI_CASES for: " + ", ".join(missing)
+
+
+def test_a_real_process_exits_2_with_one_line():
+    # The console entry point in a fresh interpreter: no traceback reaches the terminal.
+    proc = subprocess.run(
+        [sys.executable, "-m", "pinadapt", "simulate", "--period", "nan"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "pinadapt simulate: error: --period: must be finite (no NaN or infinity)"
+    ]
+    assert proc.stdout == ""
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads a chmod 000 file anyway")
+def test_unreadable_by_permission(d, tmp_path):
+    from pinadapt import load_robot
+
+    p = tmp_path / "locked.urdf"
+    p.write_text(one_joint_urdf())
+    p.chmod(0)
+    with pytest.raises(exc.ModelError, match="cannot be read"):
+        load_robot(p)
+
+
+# --------------------------------------------------------------------------------------------- API table
+def _api_cases():
+    import pinadapt
+    from pinadapt.controllers import PaperAdaptive, PDComputedTorque, TVLQRAnalytic, make_controller
+    from pinadapt.faults import PayloadPickupPlant
+    from pinadapt.identification import RecursiveLeastSquares
+    from pinadapt.model import RobotModel, load_robot
+    from pinadapt.plant import Plant
+    from pinadapt.trajectory import BackAndForth, make_trajectory, sample_reference
+
+    Z3, O3 = [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]
+    nan = math.nan
+    E = exc
+
+    def traj():
+        return make_trajectory("paper", Z3, O3, 1.0)
+
+    def T0():
+        return np.zeros((9, 6))
+
+    return [
+        # robots and URDF files
+        ("load_robot unknown", lambda r, d: load_robot("nope"), E.UnknownNameError, ("valid choices", "puma3")),
+        ("load_robot missing", lambda r, d: load_robot(d / "missing.urdf"), E.ModelError, ("does not exist",)),
+        ("load_robot folder", lambda r, d: load_robot(d / "dir.urdf"), E.ModelError, ("not a file",)),
+        ("load_robot binary", lambda r, d: load_robot(d / "bin.urdf"), E.ModelError, ("cannot be read",)),
+        ("load_robot malformed", lambda r, d: load_robot(d / "bad.urdf"), E.ModelError, ("not well-formed",)),
+        ("from_urdf no mass", lambda r, d: RobotModel.from_urdf(d / "nomass.urdf"), E.ModelError, ("mass",)),
+        ("from_urdf laughs", lambda r, d: RobotModel.from_urdf(d / "laughs.urdf"), E.ModelError, ("DTD",)),
+        ("from_urdf escape", lambda r, d: RobotModel.from_urdf(d / "escape.urdf"), E.ModelError, ("outside",)),
+        ("payload frame", lambda r, d: load_robot("puma3", payload_frame="nope"), E.UnknownNameError, ("tool",)),
+        # derived models
+        ("with_payload -1", lambda r, d: r.with_payload(-1.0), E.InvalidParameterError, ("payload", "[0, inf)")),
+        ("with_payload nan", lambda r, d: r.with_payload(nan), E.InvalidParameterError, ("finite",)),
+        ("with_payload frame", lambda r, d: r.with_payload(1.0, "nope"), E.UnknownNameError, ("'nope'", "tool")),
+        ("with_payload offset", lambda r, d: r.with_payload(1.0, offset=(0, 0)), E.InvalidParameterError, ("3",)),
+        ("inertia scale len", lambda r, d: r.with_inertia_scale([1, 1]), E.InvalidParameterError, ("3 values",)),
+        ("inertia scale nan", lambda r, d: r.with_inertia_scale(nan), E.InvalidParameterError, ("finite",)),
+        ("inertia scale 0", lambda r, d: r.with_inertia_scale(0.0), E.InvalidParameterError, ("> 0",)),
+        # plant
+        ("Plant period 0", lambda r, d: Plant(r, 0.0), E.InvalidParameterError, ("period", "(0, inf)")),
+        ("Plant period nan", lambda r, d: Plant(r, nan), E.InvalidParameterError, ("period", "finite")),
+        ("Plant period -1", lambda r, d: Plant(r, -1e-3), E.InvalidParameterError, ("period",)),
+        ("Plant substeps", lambda r, d: Plant(r, 1e-3, substeps=0), E.InvalidParameterError, ("substeps",)),
+        ("Plant limit len", lambda r, d: Plant(r, 1e-3, torque_limit=[1, 1]), E.InvalidParameterError, ("3",)),
+        ("Plant limit nan", lambda r, d: Plant(r, 1e-3, torque_limit=[1, 1, nan]), E.InvalidParameterError, ()),
+        ("Plant limit name", lambda r, d: Plant(r, 1e-3, torque_limit="x"), E.InvalidParameterError, ("urdf",)),
+        ("Plant quantization", lambda r, d: Plant(r, 1e-3, quantization=-1), E.InvalidParameterError, ("> 0",)),
+        ("Plant noise len", lambda r, d: Plant(r, 1e-3, noise_std=(1.0,)), E.InvalidParameterError, ("2",)),
+        ("Plant noise neg", lambda r, d: Plant(r, 1e-3, noise_std=(-1, 0)), E.InvalidParameterError, (">= 0",)),
+        ("Plant seed", lambda r, d: Plant(r, 1e-3, seed=-1), E.InvalidParameterError, ("seed",)),
+        ("Plant reset len", lambda r, d: Plant(r, 1e-3).reset(Z3[:2], Z3), E.InvalidParameterError, ("3 values",)),
+        (
+            "PayloadPickupPlant time",
+            lambda r, d: PayloadPickupPlant(r, r.with_payload(1.0), -0.1, period=1e-3),
+            E.InvalidParameterError,
+            ("[0, inf)",),
+        ),
+        (
+            "PayloadPickupPlant nan",
+            lambda r, d: PayloadPickupPlant(r, r.with_payload(1.0), nan, period=1e-3),
+            E.InvalidParameterError,
+            ("finite",),
+        ),
+        # trajectories
+        ("trajectory unknown", lambda r, d: make_trajectory("nope", Z3, O3, 1), E.UnknownNameError, ("paper",)),
+        ("trajectory dur 0", lambda r, d: make_trajectory("paper", Z3, O3, 0), E.InvalidParameterError, ("(0",)),
+        ("trajectory dur nan", lambda r, d: make_trajectory("paper", Z3, O3, nan), E.InvalidParameterError, ()),
+        ("trajectory len", lambda r, d: make_trajectory("paper", Z3, O3[:2], 1), E.InvalidParameterError, ("3",)),
+        ("trajectory q0 nan", lambda r, d: make_trajectory("paper", [0, nan, 0], O3, 1), E.InvalidParameterError, ()),
+        (
+            "trapezoidal blend",
+            lambda r, d: make_trajectory("trapezoidal", Z3, O3, 1, blend=0.7),
+            E.InvalidParameterError,
+            ("blend",),
+        ),
+        ("sample period 0", lambda r, d: sample_reference(traj(), 0.0), E.InvalidParameterError, ("period",)),
+        ("sample period nan", lambda r, d: sample_reference(traj(), nan), E.InvalidParameterError, ("finite",)),
+        ("back-and-forth 0", lambda r, d: BackAndForth(traj(), 0), E.InvalidParameterError, ("cycles",)),
+        ("back-and-forth dwell", lambda r, d: BackAndForth(traj(), 1, -1), E.InvalidParameterError, ("dwell",)),
+        # controllers
+        ("controller unknown", lambda r, d: make_controller("nope", r), E.UnknownNameError, ("adaptive", "pd")),
+        ("controller option", lambda r, d: make_controller("pd", r, bogus=1), E.InvalidParameterError, ("Kp",)),
+        ("pd Kp", lambda r, d: PDComputedTorque(r, Kp=-1), E.InvalidParameterError, ("Kp",)),
+        ("pd Kp len", lambda r, d: PDComputedTorque(r, Kp=[1, 1]), E.InvalidParameterError, ("3 values",)),
+        ("adaptive Q", lambda r, d: PaperAdaptive(r, Q=-0.1), E.InvalidParameterError, ("positive definite",)),
+        (
+            "adaptive Q indefinite",
+            lambda r, d: PaperAdaptive(r, Q=np.diag([1, 1, 1, 1, 1, -1.0])),
+            E.InvalidParameterError,
+            ("positive definite",),
+        ),
+        (
+            "adaptive Q asymmetric",
+            lambda r, d: PaperAdaptive(r, Q=np.eye(6) + np.triu(np.ones((6, 6)), 1)),
+            E.InvalidParameterError,
+            ("symmetric",),
+        ),
+        ("adaptive Q shape", lambda r, d: PaperAdaptive(r, Q=np.eye(5)), E.InvalidParameterError, ("shape",)),
+        ("adaptive R", lambda r, d: PaperAdaptive(r, R=0.0), E.InvalidParameterError, ("positive definite",)),
+        ("adaptive r 0", lambda r, d: PaperAdaptive(r, forgetting=0.0), E.InvalidParameterError, ("(0, 1]",)),
+        ("adaptive r > 1", lambda r, d: PaperAdaptive(r, forgetting=1.01), E.InvalidParameterError, ("(0, 1]",)),
+        ("adaptive units", lambda r, d: PaperAdaptive(r, units="x"), E.UnknownNameError, ("deg", "si")),
+        ("adaptive guard", lambda r, d: PaperAdaptive(r, guard="x"), E.UnknownNameError, ("trace",)),
+        ("adaptive P0", lambda r, d: PaperAdaptive(r, P0=math.inf), E.InvalidParameterError, ("finite",)),
+        ("adaptive A0", lambda r, d: PaperAdaptive(r, A0=nan), E.InvalidParameterError, ("finite",)),
+        ("tvlqr Q", lambda r, d: TVLQRAnalytic(r, Q=0.0), E.InvalidParameterError, ("positive definite",)),
+        ("tvlqr disc", lambda r, d: TVLQRAnalytic(r, discretization="x"), E.UnknownNameError, ("zoh",)),
+        # identification
+        ("RLS r 0", lambda r, d: RecursiveLeastSquares(T0(), 1.0, 0.0), E.InvalidParameterError, ("(0, 1]",)),
+        ("RLS r < 0", lambda r, d: RecursiveLeastSquares(T0(), 1.0, -0.5), E.InvalidParameterError, ("(0, 1]",)),
+        ("RLS r 2", lambda r, d: RecursiveLeastSquares(T0(), 1.0, 2.0), E.InvalidParameterError, ("(0, 1]",)),
+        ("RLS r nan", lambda r, d: RecursiveLeastSquares(T0(), 1.0, nan), E.InvalidParameterError, ("finite",)),
+        ("RLS P0 neg", lambda r, d: RecursiveLeastSquares(T0(), -1.0), E.InvalidParameterError, ("positive",)),
+        (
+            "RLS P0 indefinite",
+            lambda r, d: RecursiveLeastSquares(T0(), np.diag([1.0] * 8 + [-1.0])),
+            E.InvalidParameterError,
+            ("positive definite",),
+        ),
+        ("RLS P0 shape", lambda r, d: RecursiveLeastSquares(T0(), np.eye(2)), E.InvalidParameterError, ("shape",)),
+        ("RLS Theta nan", lambda r, d: RecursiveLeastSquares(T0() * nan, 1.0), E.InvalidParameterError, ("finite",)),
+        ("RLS guard", lambda r, d: RecursiveLeastSquares(T0(), 1.0, guard="x"), E.UnknownNameError, ("trace",)),
+        ("RLS trace_max", lambda r, d: RecursiveLeastSquares(T0(), 1.0, trace_max=0), E.InvalidParameterError, ()),
+        # settings and run
+        ("run unknown field", lambda r, d: pinadapt.run(bogus=1), E.InvalidParameterError, ("unknown fields",)),
+        ("run robot", lambda r, d: pinadapt.run(robot="nope"), E.UnknownNameError, ("puma3",)),
+        ("run controller", lambda r, d: pinadapt.run(controller="nope"), E.UnknownNameError, ("pd",)),
+        ("run trajectory", lambda r, d: pinadapt.run(trajectory="nope"), E.UnknownNameError, ("paper",)),
+        ("run period", lambda r, d: pinadapt.run(period=-1e-3), E.InvalidParameterError, ("period",)),
+        ("run period nan", lambda r, d: pinadapt.run(period=nan), E.InvalidParameterError, ("finite",)),
+        ("run duration", lambda r, d: pinadapt.run(duration=0.0), E.InvalidParameterError, ("duration",)),
+        ("run payload", lambda r, d: pinadapt.run(payload=-2.3), E.InvalidParameterError, ("payload",)),
+        ("run payload nan", lambda r, d: pinadapt.run(payload=nan), E.InvalidParameterError, ("finite",)),
+        ("run frame", lambda r, d: pinadapt.run(payload=1.0, payload_frame="x"), E.UnknownNameError, ("tool",)),
+        ("run q0", lambda r, d: pinadapt.run(q0_deg=(0, 0)), E.InvalidParameterError, ("3 values",)),
+        ("run inertia", lambda r, d: pinadapt.run(inertia_scale=(1, 1)), E.InvalidParameterError, ("3 values",)),
+        ("run cycles", lambda r, d: pinadapt.run(cycles=-1), E.InvalidParameterError, ("cycles",)),
+        ("run dwell", lambda r, d: pinadapt.run(cycles=1, dwell=nan), E.InvalidParameterError, ("dwell",)),
+        (
+            "run pickup",
+            lambda r, d: pinadapt.run(payload=1.0, payload_pickup_time=-1.0),
+            E.InvalidParameterError,
+            ("pickup",),
+        ),
+        ("run option", lambda r, d: pinadapt.run(options={"bogus": 1}), E.InvalidParameterError, ("not an option",)),
+        ("run seed", lambda r, d: pinadapt.run(seed=-1), E.InvalidParameterError, ("seed",)),
+        (
+            "run settings",
+            lambda r, d: pinadapt.run(pinadapt.SimulationSettings(period=0.0)),
+            E.InvalidParameterError,
+            (),
+        ),
+    ]
+
+
+API_CASES = _api_cases()
+
+
+@pytest.mark.parametrize(("name", "call", "error", "fragments"), API_CASES, ids=[c[0] for c in API_CASES])
+def test_api_raises_own_exceptions(name, call, error, fragments, puma, d):
+    assert issubclass(error, exc.PinadaptError)
+    with pytest.raises(error) as info:
+        call(puma, d)
+    for frag in fragments:
+        assert frag in str(info.value), (frag, str(info.value))
+
+
+def test_unknown_names_list_every_valid_choice():
+    from pinadapt.controllers import CONTROLLERS
+    from pinadapt.model import available_robots, load_robot
+    from pinadapt.trajectory import TRAJECTORIES, make_trajectory
+
+    with pytest.raises(exc.UnknownNameError) as info:
+        load_robot("nope")
+    assert info.value.choices == sorted(available_robots())
+    with pytest.raises(exc.UnknownNameError) as info:
+        make_trajectory("nope", [0], [1], 1.0)
+    assert info.value.choices == sorted(TRAJECTORIES)
+    import pinadapt
+
+    with pytest.raises(exc.UnknownNameError) as info:
+        pinadapt.run(controller="nope")
+    assert info.value.choices == sorted(CONTROLLERS)
+    assert all(c in str(info.value) for c in CONTROLLERS)
