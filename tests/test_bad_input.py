@@ -166,6 +166,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("faults --period -1", ("--period", "(0, inf)")),
     (f"faults --period {INF}", ("--period", "finite")),
     ("faults --seed -1", ("seed", ">= 0")),
+    ("faults --dwell -1", ("--dwell", "[0, inf)")),
+    (f"faults --dwell {NAN}", ("--dwell", "finite")),
     ("faults --variants nope", ("unknown fault variant 'nope'", "pd", "adaptive-deg")),
     ("faults --scenarios nope", ("unknown fault scenario 'nope'", "pickup", "noise")),
     ("faults --long-variants nope", ("unknown long-run variant 'nope'", "adaptive-deg", "onestep-deg")),

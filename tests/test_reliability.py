@@ -161,6 +161,22 @@ def test_paper_adaptive_creeps_at_rest_not_in_motion(long_rows):
     assert np.corrcoef(np.arange(len(rest)), rest)[0, 1] > 0.9  # a steady trend, not noise
 
 
+def test_a_long_rest_breaks_the_unguarded_identifier_and_not_the_guarded_one():
+    """Windup's consequence: one cycle with 5 s rests. Nothing is excited at rest, P grows by up to 1/r per step
+    (the paper's r = 0.95), and without a guard it loses positive definiteness in rounding (measured: at 5.65 s,
+    trace(P) = 4.9e17 just before); the trace guard keeps it bounded and the run finite."""
+    from pinadapt import run
+
+    kw = dict(controller="adaptive", payload=2.3, cycles=1, dwell=5.0)
+    literal = run(**kw, options={"units": "deg", "guard": "none"})
+    assert literal.diverged and "positive definite" in literal.reason, literal.reason
+    assert 1.0 < literal.steps * literal.period < 6.0  # during the first rest, after the motion
+    guarded = run(**kw, options={"units": "deg", "guard": "trace"})
+    assert not guarded.diverged, guarded.reason
+    tr = np.asarray(guarded.diagnostics["trace_P"])
+    assert np.all(np.isfinite(tr)) and tr.max() <= guarded.settings["trace_max"] * (1 + 1e-12)
+
+
 # --------------------------------------------------------------------------------------------- the command
 @pytest.fixture(scope="module")
 def long_cli(tmp_path_factory):

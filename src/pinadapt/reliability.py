@@ -47,8 +47,8 @@ class Variant:
 
 
 #: The variants of the long-run study: the paper's adaptive controller literal (si) and in degrees, with the
-#: trace guard at trace(P0) and at the package's default bound, without forgetting; the analytic one-step
-#: controller (same criterion, Eq. 23, on the exact nominal A, B: no identification at all); adaptive-residual.
+#: trace guard at trace(P0) and at the package's default bound, the eig guard, without forgetting; the analytic
+#: one-step controller (same criterion, Eq. 23, on the exact nominal A, B: no identification); adaptive-residual.
 LONG_RUN_VARIANTS: tuple[Variant, ...] = (
     Variant("adaptive-si", "adaptive (si, no guard)", "adaptive", {"units": "si", "guard": "none"}),
     Variant("adaptive-deg", "adaptive (deg, no guard)", "adaptive", {"units": "deg", "guard": "none"}),
@@ -64,6 +64,7 @@ LONG_RUN_VARIANTS: tuple[Variant, ...] = (
         "adaptive",
         {"units": "deg", "guard": "trace"},
     ),
+    Variant("adaptive-deg-eig", "adaptive (deg, eig guard)", "adaptive", {"units": "deg", "guard": "eig"}),
     Variant("adaptive-deg-r1", "adaptive (deg, no forgetting r = 1)", "adaptive", {"units": "deg", "forgetting": 1.0}),
     Variant("onestep-deg", "onestep-analytic (deg)", "onestep-analytic", {"units": "deg"}),
     Variant("adaptive-residual", "adaptive-residual", "adaptive-residual", {}),
@@ -180,11 +181,20 @@ def creep_slope(per_cycle: np.ndarray) -> float:
     return float(np.polyfit(np.arange(len(y)), y, 1)[0])
 
 
+def _nanmax(a: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmax along ``axis``, NaN (without a warning) where a slice is all NaN (after a divergence)."""
+    a = np.asarray(a, dtype=float)
+    if a.size == 0:
+        return np.full(a.shape[:axis] + a.shape[axis + 1 :], np.nan)
+    filled = np.where(np.isnan(a), -np.inf, a).max(axis=axis)
+    return np.where(np.isneginf(filled), np.nan, filled)
+
+
 def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> dict:
     """The row of :func:`long_run_study` for one finished run."""
     m = compute_metrics(res)
     ce = cycle_errors(res, leg)
-    worst = np.nanmax(ce, axis=1) if ce.size else np.full(0, np.nan)  # (cycles,) max over joints
+    worst = _nanmax(ce, axis=1)  # (cycles,) max over joints
     good = ce[np.all(np.isfinite(ce), axis=1)]
     nan_j = np.full(ce.shape[1], np.nan)
     second = good[1] if len(good) > 1 else (good[0] if len(good) else nan_j)
@@ -207,7 +217,7 @@ def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> d
         "last_cycle_max_error_deg": np.asarray(last).tolist(),
         "growth_last_over_second": float(np.max(np.asarray(last) / np.maximum(second, 1e-12))),
         "creep_deg_per_cycle": creep_slope(worst),
-        "rest_error_deg": [float(x) for x in np.nanmax(rest, axis=1)] if len(rest) else [],
+        "rest_error_deg": [float(x) for x in _nanmax(rest, axis=1)],
         "trace_P_max": float(np.nanmax(tr)) if finite_tr else math.nan,
         "trace_P_final": float(tr[np.isfinite(tr)][-1]) if finite_tr else math.nan,
         "trace_P_dwell_growth_median": float(np.exp(np.median(np.log(wind)))) if len(wind) else math.nan,
