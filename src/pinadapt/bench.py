@@ -498,11 +498,25 @@ def bench_robot(
     n_joints: int | None = None,
     log: Callable[[str], None] = lambda s: None,
 ) -> list[Timing]:
-    """Floors, per-step, reset, plant-step and simulation figures of ``controllers`` on one robot."""
+    """Floors, per-step, reset, plant-step and simulation figures of ``controllers`` on one robot.
+
+    The floors are sampled in blocks before each controller's benchmarks and after the last one, so that they
+    span the same stretch of time as the figures they are compared with (the machine's load drifts); each ratio
+    is taken against the median of all their samples.
+    """
     label = label or robot
     payload = cfg.payload.get(label, 0.0)
     out: list[Timing] = []
-    floors: dict[str, float] = {}
+    measured: list[tuple[Timing, Callable[[dict[str, float]], float | None]]] = []  # figure, its floor
+    floor_fns: dict[str, Callable[[], object]] = {}
+    floor_samples: dict[str, list[np.ndarray]] = {}
+    block = max(1, cfg.floor_reps // (len(controllers) + 1))
+    n = None
+
+    def sample_floors() -> None:
+        for key, fn in floor_fns.items():
+            floor_samples.setdefault(key, []).append(time_calls(fn, block, max(1, block // 10)))
+
     plant_done = False
     for name in controllers:
         if name not in CONTROLLERS:
@@ -519,43 +533,50 @@ def bench_robot(
         n = setup.nominal.nv
         N = setup.reference.steps
         note = f"diverged: {result.reason}" if result.diverged else ""
-        if not floors:
-            for key, fn in floor_functions(setup).items():
-                t = summarize(f"floor/{key}/{label}", time_calls(fn, cfg.floor_reps, cfg.floor_reps // 10), n=n)
-                floors[key] = t.median_us
-                out.append(t)
+        if not floor_fns:
+            floor_fns = floor_functions(setup)
+        sample_floors()
+        sf, rf = STEP_FLOOR.get(name), RESET_FLOOR.get(name)
         # per step: replays of the recorded run
         for _ in range(cfg.warmup):
             replay_steps(setup, result)
         samples = np.concatenate([replay_steps(setup, result) for _ in range(cfg.replays)])
-        out.append(
-            summarize(f"step/{name}/{label}", samples, n=n, note=note).with_floor(floors.get(STEP_FLOOR.get(name)))
-        )
+        t = summarize(f"step/{name}/{label}", samples, n=n, note=note)
+        measured.append((t, lambda f, sf=sf: f.get(sf)))
         # reset: everything that depends only on the reference
         ref = setup.reference
         t = summarize(
             f"reset/{name}/{label}", time_calls(lambda c=setup.controller, r=ref: c.reset(r), cfg.resets), n=n
         )
-        rf = RESET_FLOOR.get(name)
-        out.append(t.with_floor((N + 1) * floors[rf] if rf else None))
+        measured.append((t, lambda f, rf=rf, N=N: (N + 1) * f[rf] if rf else None))
         if not plant_done:
             for _ in range(cfg.warmup):
                 replay_plant(setup, result)
             s = np.concatenate([replay_plant(setup, result) for _ in range(cfg.replays)])
-            out.append(summarize(f"plant-step/{label}", s, n=n).with_floor(floors["rk4"]))
+            measured.append((summarize(f"plant-step/{label}", s, n=n), lambda f: f["rk4"]))
             plant_done = True
-        # the whole run, reset included
+        # the whole run, reset included: floor(reset) + N (floor(step) + floor(rk4))
         t = summarize(
             f"sim/{name}/{label}",
             time_calls(lambda s=setup: simulate(s.controller, s.plant, s.reference), cfg.sims),
             n=n,
             note=note,
         )
-        sf = STEP_FLOOR.get(name)
-        if sf is not None:
-            reset_floor = (N + 1) * floors[rf] if rf else 0.0
-            t = t.with_floor(reset_floor + N * (floors[sf] + floors["rk4"]))
+
+        def sim_floor(f, sf=sf, rf=rf, N=N):
+            if sf is None:
+                return None
+            return ((N + 1) * f[rf] if rf else 0.0) + N * (f[sf] + f["rk4"])
+
+        measured.append((t, sim_floor))
+    if floor_fns:
+        sample_floors()
+    floors: dict[str, float] = {}
+    for key, blocks in floor_samples.items():
+        t = summarize(f"floor/{key}/{label}", np.concatenate(blocks), n=n)
+        floors[key] = t.median_us
         out.append(t)
+    out += [t.with_floor(floor_of(floors)) for t, floor_of in measured]
     return out
 
 
