@@ -42,15 +42,21 @@ n x n solve.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.linalg
 
 from .. import validation as val
 from ..exceptions import DivergenceError, InvalidParameterError
-from ..identification import RecursiveLeastSquares
 from ..model import DISCRETIZATIONS, RobotModel
 from .analytic import reference_linearization, scale_model
 from .base import Controller, riccati_step, state_scale
+
+#: numpy's own LAPACK gesv kernel behind np.linalg.solve, for one right-hand side, without the wrapper's checks
+#: and error state: 3.7 us -> 0.7 us on a 3 x 3 system, the same numbers. A singular matrix gives NaN (and
+#: numpy's RuntimeWarning) instead of LinAlgError; the step then calls np.linalg.solve, which raises as before.
+_solve1 = getattr(getattr(np.linalg, "_umath_linalg", None), "solve1", np.linalg.solve)
 
 #: Residual models: ``none`` (bias c only), ``B`` (bias and a correction of B on the normalized total torque).
 CORRECTIONS = ("none", "B")
@@ -62,8 +68,12 @@ DEFAULT_Q = (1.0e4, 0.1)
 class ResidualRLS:
     """RLS of the residual of a nominal linear model: ``y(k) = c + dB phi_u(k)``, forgetting and trace guard.
 
-    A thin layer over :class:`~pinadapt.identification.RecursiveLeastSquares` (Eqs. 14-15 with a shared
-    regressor) with zero initial parameters: Theta = [c'; dB'] of shape (1 + m, p), regressor phi = [1; phi_u].
+    Eqs. (14)-(15) with a shared regressor (as :class:`~pinadapt.identification.RecursiveLeastSquares` with
+    ``guard="trace"``, the same arithmetic) and zero initial parameters: Theta = [c'; dB'] of shape (1 + m, p),
+    regressor phi = [1; phi_u]. Written for a small regressor updated every sampling period: the estimate and the
+    covariance live side by side in one array [Theta | P] of shape (1 + m, p + 1 + m), so that one product gives
+    [Theta' phi; P phi] and one rank-one correction updates both (Eq. 14 and the numerator of Eq. 15), all in
+    preallocated buffers.
 
     Parameters
     ----------
@@ -72,7 +82,12 @@ class ResidualRLS:
     P0 : float or (bias, B) pair, initial covariance of the bias entry and of the m correction entries
         (dimensionless when phi_u is normalized); P(0) = diag(P0_bias, P0_B, ..., P0_B).
     forgetting : float in (0, 1], r; the memory is about 1 / (1 - r) samples.
-    trace_max : float > 0, the trace guard's bound on trace(P) (default 10 trace(P0)).
+    trace_max : float > 0, the trace guard's bound on trace(P) (default 10 trace(P0)): after Eq. (15), if
+        trace(P) > trace_max, P is scaled by trace_max / trace(P).
+
+    Attributes
+    ----------
+    updates : number of updates since the last reset; guard_count : how many of them the guard scaled P.
 
     Raises
     ------
@@ -81,8 +96,8 @@ class ResidualRLS:
     """
 
     def __init__(self, outputs: int, inputs: int = 0, *, P0=1.0, forgetting: float = 0.99, trace_max=None):
-        self.p = val.integer("outputs", outputs, low=1)
-        self.m = val.integer("inputs", inputs, low=0)
+        self.p = p = val.integer("outputs", outputs, low=1)
+        self.m = m = val.integer("inputs", inputs, low=0)
         P0 = np.asarray(P0, dtype=float)
         if P0.ndim == 0:
             P0 = np.array([float(P0), float(P0)])
@@ -90,56 +105,122 @@ class ResidualRLS:
         if np.any(P0 <= 0):
             raise InvalidParameterError("P0", P0.tolist(), "initial covariances must be > 0")
         self.P0_bias, self.P0_B = float(P0[0]), float(P0[1])
-        diag = np.concatenate(([self.P0_bias], np.full(self.m, self.P0_B)))
+        diag = np.concatenate(([self.P0_bias], np.full(m, self.P0_B)))
+        self._P0 = val.weight("P0", diag, 1 + m)  # (1 + m, 1 + m)
         self.forgetting = val.scalar("forgetting", forgetting, low=0.0, high=1.0, low_open=True)
-        tmax = 10.0 * float(diag.sum()) if trace_max is None else val.positive("trace_max", trace_max)
-        self._rls = RecursiveLeastSquares(
-            np.zeros((1 + self.m, self.p)), diag, forgetting=self.forgetting, guard="trace", trace_max=tmax
-        )
-        self.trace_max = tmax
-        self._phi = np.ones(1 + self.m)
+        self.trace_max = 10.0 * float(diag.sum()) if trace_max is None else val.positive("trace_max", trace_max)
+        d = 1 + m
+        self._half_r = 0.5 / self.forgetting  # Eq. (15)'s 1 / r and the symmetrization's 1 / 2 in one factor
+        # The state: TP = [Theta | P], (d, p + d); every name below is a view into it, so it is updated in place.
+        self._TP = np.zeros((d, p + d))
+        self._Theta, self._P = self._TP[:, :p], self._TP[:, p:]
+        self._PT = self._P.T
+        self._c = self._TP[0, :p]  # c, (p,)
+        self._DT = self._TP[1:, :p].T  # dB per unit of phi_u, (p, m)
+        self._Pdiag = self._TP.reshape(-1)[p :: p + d + 1]  # the diagonal of P, (d,)
+        # v = [0 (p); phi (d)]: w . v = phi' P phi, and NaN if the a-priori error in w[:p] is not finite.
+        self._v = np.zeros(p + d)
+        self._phi = self._v[p:]
+        self._phi_u = self._phi[1:]
+        self._w = np.full(p + d, np.nan)  # [Theta' phi - y; P phi] of the last update, see _update
+        self._g = np.empty(d)
+        self._gcol = self._g[:, None]
+        self._gw = np.empty((d, p + d))
+        self._sym = np.empty((d, d))
+        self.reset()
 
     def reset(self) -> None:
-        """Back to zero parameters and P(0)."""
-        self._rls.reset()
+        """Back to zero parameters, P(0) and the regressor [1; 0]."""
+        self._Theta[:] = 0.0
+        self._P[:] = self._P0
+        self._phi[0], self._phi_u[:] = 1.0, 0.0
+        self.updates = 0
+        self.guard_count = 0
 
     def regressor(self, phi_u: np.ndarray | None = None) -> np.ndarray:
         """phi = [1; phi_u], (1 + m,) (a buffer reused between calls: copy it to keep it)."""
+        self._phi[0] = 1.0
         if self.m:
-            self._phi[1:] = phi_u
+            self._phi_u[:] = phi_u
         return self._phi
 
     def update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One RLS step (Eqs. 14-15) with regressor ``phi`` and residual ``y``; returns the a-priori error."""
-        return self._rls.update(phi, y)
+        """One RLS step (Eqs. 14-15) with regressor ``phi`` and residual ``y``; returns the a-priori error.
+
+        Returns
+        -------
+        (p,) y - Theta' phi, with Theta before the update (a new array).
+
+        Raises
+        ------
+        DivergenceError
+            (step = the number of this update) when phi' P phi + r is not positive and finite (P has lost positive
+            definiteness or overflowed) or the a-priori error is not finite (a non-finite y or Theta).
+        """
+        if phi is not self._phi:
+            self._phi[:] = phi
+        self._update(np.asarray(y, dtype=float))
+        return -self._w[: self.p]
+
+    def _update(self, y: np.ndarray) -> None:
+        """Eqs. (14)-(15) with the regressor already in ``self._phi``; leaves [Theta' phi - y; P phi] in ``_w``."""
+        p, TP = self.p, self._TP
+        self._w = w = self._phi.dot(TP)  # [Theta' phi; P phi], (p + d,)
+        err = w[:p]
+        err -= y  # phi' theta_l - y_l for every output l, (p,)
+        denom = self._v.dot(w) + self.forgetting  # phi' P phi + r (+ 0 * err: NaN if err is not finite)
+        if not (0.0 < denom < math.inf):  # also catches NaN
+            raise self._divergence(denom)
+        np.divide(w[p:], denom, out=self._g)  # the gain g = P phi (phi' P phi + r)^-1, (d,)
+        np.subtract(TP, np.multiply(self._gcol, w, out=self._gw), out=TP)  # Eq. (14); Eq. (15): P - g phi' P
+        P = self._P
+        np.multiply(np.add(P, self._PT, out=self._sym), self._half_r, out=P)  # Eq. (15): / r, symmetrized
+        self.updates += 1
+        tr = sum(self._Pdiag.tolist())  # trace(P), summed in np.trace's order
+        if tr > self.trace_max:  # the trace guard
+            P *= self.trace_max / tr
+            self.guard_count += 1
+
+    def _divergence(self, denom) -> DivergenceError:
+        self.updates += 1
+        p = self.p
+        if np.all(np.isfinite(self._w[p:])) and not np.all(np.isfinite(self._w[:p])):
+            what = "a-priori error is not finite (a non-finite residual y or estimate Theta)"
+        else:
+            what = "covariance " + ("lost positive definiteness" if np.isfinite(denom) else "overflowed")
+        return DivergenceError(
+            self.updates,
+            f"RLS {what} (phi' P phi + r = {denom:.3g}, trace(P) = {np.trace(self._P):.3g}, "
+            f"forgetting {self.forgetting:g}, guard 'trace')",
+        )
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
         """c + dB phi_u, (p,)."""
-        return self._rls.predict(phi)
+        return self._Theta.T @ phi
 
     @property
     def Theta(self) -> np.ndarray:
         """[c'; dB'], (1 + m, p): the estimate (a view, writable)."""
-        return self._rls.Theta
+        return self._Theta
 
     @property
     def bias(self) -> np.ndarray:
         """c, (p,) (a view)."""
-        return self._rls.Theta[0]
+        return self._c
 
     @property
     def correction(self) -> np.ndarray:
         """dB, (p, m) per unit of phi_u (a view; empty for a bias-only model)."""
-        return self._rls.Theta[1:].T
+        return self._DT
 
     @property
     def P(self) -> np.ndarray:
-        """The covariance, (1 + m, 1 + m)."""
-        return self._rls.P
+        """The covariance, (1 + m, 1 + m) (a view, updated in place)."""
+        return self._P
 
     @property
     def trace(self) -> float:
-        return float(np.trace(self._rls.P))
+        return float(np.trace(self._P))
 
 
 def cancellation_gain(B: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -227,14 +308,14 @@ class AdaptiveResidual(Controller):
     # ------------------------------------------------------------------ reference-only precomputation
     def reset(self, reference) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
-        n = self.n
+        n, p = self.n, 2 * self.n
         A, B = reference_linearization(self.model, reference, self.u_n, self.discretization)
         self.A, self.B = scale_model(A, B, self.S)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         N1 = len(self.A)
         Q, R = self.Q, self.R
         P = scipy.linalg.solve_discrete_are(self.A[-1], self.B[-1], Q, R)  # S of Eq. (20)
-        self.K = np.empty((N1, n, 2 * n))
-        self.P_next = np.empty((N1, 2 * n, 2 * n))  # P(k+1): the cost-to-go after step k
+        self.K = np.empty((N1, n, p))
+        self.P_next = np.empty((N1, p, p))  # P(k+1): the cost-to-go after step k
         for k in range(N1 - 1, -1, -1):  # Eqs. (18)-(19), backward
             self.P_next[k] = P
             self.K[k], P = riccati_step(self.A[k], self.B[k], Q, R, P)
@@ -248,73 +329,98 @@ class AdaptiveResidual(Controller):
             floor = 1e-3 * peak.max() if peak.max() > 0 else 1.0
             self.tau_s = np.maximum(peak, floor)  # (n,) [N m]
         self.rls.reset()
-        N = reference.steps
-        self._x_prev = None
-        self._du_prev = np.zeros(n)
-        self._tau_prev = np.zeros(n)
-        self._c = np.full((N, 2 * n), np.nan)
-        self._c_eff = np.full((N, 2 * n), np.nan)
-        self._trace = np.full(N, np.nan)
+        # For the step: [A B](k) side by side for the residual, -K and -G (negation is exact), the reference.
+        self._AB = np.concatenate((self.A, self.B), axis=2)  # (N+1, 2n, 3n)
+        self._minus_K = -self.K  # (N+1, n, 2n)
+        self._minus_G = -self.G  # (N+1, n, 2n)
+        self._q_ref, self._v_ref = reference.q, reference.v
+        self._scaled = bool(np.any(self.S != 1.0))
+        # Buffers: x(k), z = [x(k-1); du(k-1)], E = [B_e c_e] (with the B correction), dB / tau_s.
+        self._x = np.empty(p)
+        self._x_q, self._x_v = self._x[:n], self._x[n:]
+        self._z = np.zeros(p + n)
+        self._z_x, self._z_du = self._z[:p], self._z[p:]
+        self._x_prev = None  # x(k-1) once there is one (a view of z)
+        self._E = np.empty((p, n + 1))
+        self._E_T, self._B_e, self._c_e = self._E.T, self._E[:, :n], self._E[:, n]
+        self._dB = np.empty((p, n))
+        self._zero = np.zeros(n)
+        self._ones = np.ones(n)
+        # Per-step records (diagnostics() derives c_hat, dB and trace(P) from [Theta | P] after each update).
+        N, d = reference.steps, 1 + self.rls.m
+        self._TP_log = np.full((N, d, p + d), np.nan)  # [Theta | P] after step k's update
+        self._w_log = np.full((N, p + d), np.nan)  # [Theta' phi - y; P phi] of step k's update
+        self._ce_log = np.full((N, p), np.nan)  # c_e (B correction; c itself for a bias only)
         self._comp = np.full((N, n), np.nan)
-        self._dB = np.full((N, 2 * n, n), np.nan) if self.rls.m else None  # dB per N m, controller units
-        self._pred = np.full((N, 2 * n), np.nan)
         self._knorm = np.linalg.norm(self.K_si[:N], ord=2, axis=(1, 2))
 
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
-        x = self.S * self.deviation(k, q, v)  # (2n,) controller units
-        rls = self.rls
-        if self._x_prev is not None:  # residual of the nominal one-step prediction, then Eqs. (14)-(15)
-            y = x - self.A[k - 1] @ self._x_prev - self.B[k - 1] @ self._du_prev  # (2n,)
-            phi = rls.regressor(self._tau_prev / self.tau_s)
-            self._pred[k] = rls.update(phi, y)
-        du_fb = -self.K[k] @ x  # Eq. (17) [N m]
-        c = rls.bias  # (2n,)
-        if rls.m:
-            dB = rls.correction / self.tau_s  # (2n, n) per N m
-            c_eff = c + dB @ (self.u_n[k] + du_fb)  # bias of the du-linear model at this torque
-            if self.cancel:
-                PB_e = self.PB[k] + self.P_next[k] @ dB  # P(k+1) B_e
-                W = (self.B[k] + dB).T @ PB_e  # B_e' P B_e, (n, n)
-                du_c = -np.linalg.solve(W, PB_e.T @ c_eff)
-            else:
-                du_c = np.zeros(self.n)
-            self._dB[k] = dB
+        x = self._x  # x(k) = S [q (-) q_d(k); v - v_d(k)], (2n,) controller units
+        if self._same_space:
+            np.subtract(q, self._q_ref[k], out=self._x_q)
         else:
-            c_eff = c
-            du_c = -self.G[k] @ c if self.cancel else np.zeros(self.n)
+            self._x_q[:] = self.model.difference(self._q_ref[k], q)
+        np.subtract(v, self._v_ref[k], out=self._x_v)
+        if self._scaled:
+            x *= self.S
+        rls = self.rls
+        if self._x_prev is not None:
+            # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1), one product [A B](k-1) [x(k-1); du(k-1)], (2n,)
+            rls._update(x - self._AB[k - 1].dot(self._z))  # Eqs. (14)-(15); observe() wrote phi
+            self._w_log[k] = rls._w
+        du_fb = self._minus_K[k].dot(x)  # Eq. (17): -K(k) x(k) [N m]
+        if rls.m:
+            dB = np.divide(rls._DT, self.tau_s, out=self._dB)  # dB / tau_s, (2n, n) per N m
+            c_e = np.add(rls._c, dB.dot(self.u_n[k] + du_fb), out=self._c_e)  # c + dB (u_n + du_fb), (2n,)
+            if self.cancel:
+                np.add(self.B[k], dB, out=self._B_e)  # B_e = B + dB / tau_s
+                M = self._E_T.dot(self.P_next[k].dot(self._E))  # [B_e c_e]' P(k+1) [B_e c_e], (n+1, n+1)
+                n = self.n
+                du_c = -_solve1(M[:n, :n], M[:n, n])  # -(B_e' P B_e)^-1 B_e' P c_e
+            else:
+                du_c = self._zero
+            self._ce_log[k] = c_e
+        else:
+            du_c = self._minus_G[k].dot(rls._c) if self.cancel else self._zero  # -G(k) c
         du = du_fb + du_c
-        if not np.all(np.isfinite(du)):
+        if not math.isfinite(du.dot(self._ones)):  # a sum of finite numbers is finite (short of 1e308)
+            if rls.m and self.cancel:
+                np.linalg.solve(M[:n, :n], M[:n, n])  # a singular B_e' P B_e raises LinAlgError, as it always did
             raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {rls.trace:.3g})")
-        self._x_prev = x
-        self._c[k] = c / self.S
-        self._c_eff[k] = c_eff / self.S
-        self._trace[k] = rls.trace
+        self._TP_log[k] = rls._TP
         self._comp[k] = du_c
+        self._z_x[:] = x  # x(k) is the next step's x(k-1)
+        self._x_prev = self._z_x
         return self.u_n[k].copy(), du
 
     def observe(self, k, tau):
-        self._tau_prev = np.asarray(tau, dtype=float).copy()  # applied (after saturation) [N m]
-        self._du_prev = self._tau_prev - self.u_n[k]
+        np.subtract(tau, self.u_n[k], out=self._z_du)  # du(k) = tau(k) - u_n(k), applied (after saturation)
+        if self.rls.m:
+            np.divide(tau, self.tau_s, out=self.rls._phi_u)  # the next update's phi = [1; tau(k) / tau_s]
 
     def diagnostics(self):
-        N = self.reference.steps
+        p, S = 2 * self.n, self.S
+        TP = self._TP_log
+        c = TP[:, 0, :p]
         return {
-            "c_hat": self._c,
-            "c_effective": self._c_eff,
-            "trace_P": self._trace,
+            "c_hat": c / S,
+            "c_effective": (self._ce_log if self.rls.m else c) / S,
+            "trace_P": np.trace(TP[:, :, p:], axis1=1, axis2=2),
             "tau_comp": self._comp,
-            "dB_norm": self._dB_norm(N),
-            "prediction_error": np.linalg.norm(self._pred, axis=1),
+            "dB_norm": self._dB_norm(),
+            "prediction_error": np.linalg.norm(self._w_log[:, :p], axis=1),
             "K_norm": self._knorm,
         }
 
-    def _dB_norm(self, N: int) -> np.ndarray:
-        if self._dB is None:
-            return np.zeros(N)
-        out = np.full(N, np.nan)
-        ok = np.all(np.isfinite(self._dB), axis=(1, 2))
-        out[ok] = np.linalg.norm(self._dB[ok], ord=2, axis=(1, 2))
+    def _dB_norm(self) -> np.ndarray:
+        TP = self._TP_log
+        if not self.rls.m:
+            return np.zeros(len(TP))
+        dB = np.swapaxes(TP[:, 1:, : 2 * self.n], 1, 2) / self.tau_s  # (N, 2n, n) per N m, as in compute
+        out = np.full(len(TP), np.nan)
+        ok = np.all(np.isfinite(dB), axis=(1, 2))
+        out[ok] = np.linalg.norm(dB[ok], ord=2, axis=(1, 2))
         return out
 
     def settings(self):
