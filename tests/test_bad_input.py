@@ -329,7 +329,7 @@ def _api_cases():
     import pinadapt
     from pinadapt.controllers import PaperAdaptive, PDComputedTorque, TVLQRAnalytic, make_controller
     from pinadapt.faults import PayloadPickupPlant
-    from pinadapt.identification import RecursiveLeastSquares
+    from pinadapt.identification import RecursiveLeastSquares, perturbation_rls
     from pinadapt.model import RobotModel, load_robot
     from pinadapt.plant import Plant
     from pinadapt.trajectory import BackAndForth, make_trajectory, sample_reference
@@ -400,6 +400,12 @@ def _api_cases():
             E.InvalidParameterError,
             ("blend",),
         ),
+        (
+            "trajectory option",
+            lambda r, d: make_trajectory("paper", Z3, O3, 1, blend=0.7),
+            E.InvalidParameterError,
+            ("blend", "not an option of trajectory 'paper'"),
+        ),
         ("sample period 0", lambda r, d: sample_reference(traj(), 0.0), E.InvalidParameterError, ("period",)),
         ("sample period nan", lambda r, d: sample_reference(traj(), nan), E.InvalidParameterError, ("finite",)),
         ("back-and-forth 0", lambda r, d: BackAndForth(traj(), 0), E.InvalidParameterError, ("cycles",)),
@@ -448,6 +454,7 @@ def _api_cases():
         ("RLS Theta nan", lambda r, d: RecursiveLeastSquares(T0() * nan, 1.0), E.InvalidParameterError, ("finite",)),
         ("RLS guard", lambda r, d: RecursiveLeastSquares(T0(), 1.0, guard="x"), E.UnknownNameError, ("trace",)),
         ("RLS trace_max", lambda r, d: RecursiveLeastSquares(T0(), 1.0, trace_max=0), E.InvalidParameterError, ()),
+        ("RLS n = 0", lambda r, d: perturbation_rls(0), E.InvalidParameterError, ("n", ">= 1")),
         # settings and run
         ("run unknown field", lambda r, d: pinadapt.run(bogus=1), E.InvalidParameterError, ("unknown fields",)),
         ("run robot", lambda r, d: pinadapt.run(robot="nope"), E.UnknownNameError, ("puma3",)),

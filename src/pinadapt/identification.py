@@ -164,6 +164,7 @@ def perturbation_rls(
     Defaults are the paper's: A(0) = 0.5 I (2n x 2n), B(0) = [0; I], P(0) = 1500 I (3n x 3n), r = 0.95.
     Parameters are stacked as ``Theta = [A B]'`` (3n, 2n), see :func:`split_AB`.
     """
+    n = val.integer("n", n, low=1)
     p = 2 * n
     A0 = np.eye(p) * val.scalar("A0", A0) if np.ndim(A0) == 0 else val.matrix("A0", A0, (p, p))
     if B0 is None:

@@ -10,6 +10,7 @@ Angles are in the tangent space (nv values, [rad]); :func:`sample_reference` tur
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -129,7 +130,16 @@ TRAJECTORIES: dict[str, type[Trajectory]] = {
 def make_trajectory(name: str, q0, qf, duration: float, **options) -> Trajectory:
     """A trajectory by registry name (``paper``, ``quintic``, ``trapezoidal``)."""
     val.choice("trajectory", name, TRAJECTORIES)
-    return TRAJECTORIES[name](q0, qf, duration, **options)
+    cls = TRAJECTORIES[name]
+    accepted = [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "q0", "qf", "duration")]
+    extra = sorted(set(options) - set(accepted))
+    if extra:
+        raise InvalidParameterError(
+            extra[0],
+            options[extra[0]],
+            f"not an option of trajectory {name!r}; it takes: {', '.join(accepted) or 'none'}",
+        )
+    return cls(q0, qf, duration, **options)
 
 
 def paper_trajectory(name: str = "paper") -> Trajectory:
