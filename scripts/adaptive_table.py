@@ -144,6 +144,33 @@ def validity() -> str:
     return "\n".join(lines) + "\n"
 
 
+HOLD_ROWS = (
+    ("adaptive si", "adaptive", {"units": "si"}),
+    ("adaptive deg", "adaptive", {"units": "deg"}),
+    ("adaptive deg, trace guard", "adaptive", {"units": "deg", "guard": "trace"}),
+    ("onestep-analytic deg", "onestep-analytic", {"units": "deg"}),
+    ("tvlqr-analytic deg", "tvlqr-analytic", {"units": "deg"}),
+)
+
+
+def holds(duration: float = 8.0, payload: float = 2.3) -> str:
+    """|error| per joint at the end of the motion and through a hold, for the one-step and LQ controllers."""
+    times = (1.0, 2.0, 4.0, duration)
+    head = " | ".join(f"t = {t:g} s" for t in times)
+    lines = [
+        f"### Holds: payload {payload:g} kg, 1 s motion then a {duration - 1:g} s hold; |error| j1, j2, j3 [deg]\n",
+        f"| controller | {head} | diverged |",
+        "|---" * (len(times) + 2) + "|",
+    ]
+    for label, ctrl, opts in HOLD_ROWS:
+        res = pinadapt.run(controller=ctrl, payload=payload, duration=duration, options=dict(opts))
+        e = np.degrees(np.abs(res.error))
+        cells = [", ".join(_fmt(x) for x in e[int(round(t / res.period))]) for t in times]
+        why = res.reason if res.diverged else "no"
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {why} |")
+    return "\n".join(lines) + "\n"
+
+
 def _run_adaptive(units: str, guard: str, trace_max, forgetting: float, duration: float, payload: float = 2.3,
                   dx0: np.ndarray | None = None):  # fmt: skip
     opts = {"units": units, "guard": guard, "forgetting": forgetting}
@@ -198,7 +225,7 @@ def guard_study() -> str:
             condP = d["P_eig_max"] / d["P_eig_min"]
             em, e11, e31 = _errs(res, 0, 1), _errs(res, 1, 11), _errs(res, 1, 31)
             f3 = lambda e: ", ".join(_fmt(x) for x in e)  # noqa: E731
-            why = f"step {res.steps}: {res.reason}" if res.diverged else "no"
+            why = res.reason if res.diverged else "no"
             out.append(
                 f"| {units} | {label} | {_peak(tr, 1000):.3g} | {_peak(tr, 11000):.3g} | {_peak(tr, 31000):.3g} "
                 f"| {_peak(np.abs(condP), 31000):.3g} | {f3(em)} | {f3(e11)} | {f3(e31)} | {why} |"
@@ -214,7 +241,7 @@ def guard_study() -> str:
             for label, guard, tmax in (NONE, TRACE_DEFAULT, EIG_P0):
                 res = _run_adaptive(units, guard, tmax, r, 11.0)
                 e = _errs(res)
-                why = f"step {res.steps}: {res.reason}" if res.diverged else "no"
+                why = res.reason if res.diverged else "no"
                 out.append(
                     f"| {units} | {r:g} | {label} | {_peak(res.diagnostics['trace_P'], 11000):.3g} "
                     f"| {', '.join(_fmt(x) for x in e)} | {why} |"
@@ -263,6 +290,7 @@ def main(argv=None) -> int:
     if not a.guards or a.all:
         parts.append(table())
         parts.append(validity())
+        parts.append(holds())
     if a.guards or a.all:
         analysis.AUTO_COMPARE = False  # not needed for the study
         parts.append(guard_study())
