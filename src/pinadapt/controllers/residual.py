@@ -71,9 +71,8 @@ class ResidualRLS:
     Eqs. (14)-(15) with a shared regressor (as :class:`~pinadapt.identification.RecursiveLeastSquares` with
     ``guard="trace"``, the same arithmetic) and zero initial parameters: Theta = [c'; dB'] of shape (1 + m, p),
     regressor phi = [1; phi_u]. Written for a small regressor updated every sampling period: the estimate and the
-    covariance live side by side in one array [Theta | P] of shape (1 + m, p + 1 + m), so that one product gives
-    [Theta' phi; P phi] and one rank-one correction updates both (Eq. 14 and the numerator of Eq. 15), all in
-    preallocated buffers.
+    covariance are stacked in one array [Theta'; P] of shape (p + 1 + m, 1 + m), so that one product gives
+    [Theta' phi; P phi] and one rank-one correction updates both (Eq. 14 and the numerator of Eq. 15), in place.
 
     Parameters
     ----------
@@ -110,28 +109,24 @@ class ResidualRLS:
         self.forgetting = val.scalar("forgetting", forgetting, low=0.0, high=1.0, low_open=True)
         self.trace_max = 10.0 * float(diag.sum()) if trace_max is None else val.positive("trace_max", trace_max)
         d = 1 + m
-        self._half_r = 0.5 / self.forgetting  # Eq. (15)'s 1 / r and the symmetrization's 1 / 2 in one factor
-        # The state: TP = [Theta | P], (d, p + d); every name below is a view into it, so it is updated in place.
-        self._TP = np.zeros((d, p + d))
-        self._Theta, self._P = self._TP[:, :p], self._TP[:, p:]
-        self._PT = self._P.T
-        self._c = self._TP[0, :p]  # c, (p,)
-        self._DT = self._TP[1:, :p].T  # dB per unit of phi_u, (p, m)
-        self._Pdiag = self._TP.reshape(-1)[p :: p + d + 1]  # the diagonal of P, (d,)
+        self._inv_r = 1.0 / self.forgetting
+        # The state: TP = [Theta'; P], (p + d, d); every name below is a view into it, updated in place.
+        self._TP = np.zeros((p + d, d))
+        self._ThetaT, self._P = self._TP[:p], self._TP[p:]  # Theta' = [c dB], (p, d); P, (d, d)
+        self._c = self._TP[:p, 0]  # c, (p,)
+        self._DT = self._TP[:p, 1:]  # dB per unit of phi_u, (p, m)
+        self._Pdiag = self._TP.reshape(-1)[p * d :: d + 1]  # the diagonal of P, (d,)
         # v = [0 (p); phi (d)]: w . v = phi' P phi, and NaN if the a-priori error in w[:p] is not finite.
         self._v = np.zeros(p + d)
         self._phi = self._v[p:]
         self._phi_u = self._phi[1:]
         self._w = np.full(p + d, np.nan)  # [Theta' phi - y; P phi] of the last update, see _update
-        self._g = np.empty(d)
-        self._gcol = self._g[:, None]
-        self._gw = np.empty((d, p + d))
-        self._sym = np.empty((d, d))
+        self._wh = np.empty((p + d, d))  # w h'
         self.reset()
 
     def reset(self) -> None:
         """Back to zero parameters, P(0) and the regressor [1; 0]."""
-        self._Theta[:] = 0.0
+        self._ThetaT[:] = 0.0
         self._P[:] = self._P0
         self._phi[0], self._phi_u[:] = 1.0, 0.0
         self.updates = 0
@@ -160,31 +155,35 @@ class ResidualRLS:
         if phi is not self._phi:
             self._phi[:] = phi
         self._update(np.asarray(y, dtype=float))
-        return -self._w[: self.p]
+        return -self._w[: self.p]  # y - Theta' phi
 
     def _update(self, y: np.ndarray) -> None:
-        """Eqs. (14)-(15) with the regressor already in ``self._phi``; leaves [Theta' phi - y; P phi] in ``_w``."""
+        """Eqs. (14)-(15) with the regressor already in ``self._phi``; leaves [Theta' phi - y; P phi] in ``_w``.
+
+        With s = sqrt(phi' P phi + r) and h = P phi / s, the gain of Eq. (14) is g = h / s and Eq. (15)'s
+        correction g phi' P = h h'. So one outer product [(Theta' phi - y) / s; h] h' corrects both blocks of
+        [Theta'; P], and its P block h h' is exactly symmetric: P stays symmetric without a symmetrization.
+        """
         p, TP = self.p, self._TP
-        self._w = w = self._phi.dot(TP)  # [Theta' phi; P phi], (p + d,)
-        err = w[:p]
-        err -= y  # phi' theta_l - y_l for every output l, (p,)
+        self._w = w = TP.dot(self._phi)  # [Theta' phi; P phi], (p + d,)
+        w[:p] -= y  # err = phi' theta_l - y_l for every output l
         denom = self._v.dot(w) + self.forgetting  # phi' P phi + r (+ 0 * err: NaN if err is not finite)
-        if not (0.0 < denom < math.inf):  # also catches NaN
-            raise self._divergence(denom)
-        np.divide(w[p:], denom, out=self._g)  # the gain g = P phi (phi' P phi + r)^-1, (d,)
-        np.subtract(TP, np.multiply(self._gcol, w, out=self._gw), out=TP)  # Eq. (14); Eq. (15): P - g phi' P
+        if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
+            raise self._divergence(denom, w)
+        ws = w / math.sqrt(denom)  # [err / s; h], (p + d,)
+        TP -= np.multiply(ws[:, None], ws[p:], out=self._wh)  # Eq. (14): Theta' - err g'; Eq. (15): P - h h'
         P = self._P
-        np.multiply(np.add(P, self._PT, out=self._sym), self._half_r, out=P)  # Eq. (15): / r, symmetrized
+        P *= self._inv_r  # Eq. (15): / r
         self.updates += 1
         tr = sum(self._Pdiag.tolist())  # trace(P), summed in np.trace's order
         if tr > self.trace_max:  # the trace guard
             P *= self.trace_max / tr
             self.guard_count += 1
 
-    def _divergence(self, denom) -> DivergenceError:
+    def _divergence(self, denom, w) -> DivergenceError:
         self.updates += 1
         p = self.p
-        if np.all(np.isfinite(self._w[p:])) and not np.all(np.isfinite(self._w[:p])):
+        if np.all(np.isfinite(w[p:])) and not np.all(np.isfinite(w[:p])):
             what = "a-priori error is not finite (a non-finite residual y or estimate Theta)"
         else:
             what = "covariance " + ("lost positive definiteness" if np.isfinite(denom) else "overflowed")
@@ -196,12 +195,12 @@ class ResidualRLS:
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
         """c + dB phi_u, (p,)."""
-        return self._Theta.T @ phi
+        return self._ThetaT @ phi
 
     @property
     def Theta(self) -> np.ndarray:
         """[c'; dB'], (1 + m, p): the estimate (a view, writable)."""
-        return self._Theta
+        return self._ThetaT.T
 
     @property
     def bias(self) -> np.ndarray:
@@ -329,28 +328,32 @@ class AdaptiveResidual(Controller):
             floor = 1e-3 * peak.max() if peak.max() > 0 else 1.0
             self.tau_s = np.maximum(peak, floor)  # (n,) [N m]
         self.rls.reset()
-        # For the step: [A B](k) side by side for the residual, -K and -G (negation is exact), the reference.
-        self._AB = np.concatenate((self.A, self.B), axis=2)  # (N+1, 2n, 3n)
+        # For the step, everything indexed by k in one array each (negation is exact):
+        I = np.broadcast_to(np.eye(p), self.A.shape)
+        self._IAB = np.concatenate((I, -self.A, -self.B), axis=2)  # [I -A(k) -B(k)], (N+1, 2n, 5n)
         self._minus_K = -self.K  # (N+1, n, 2n)
         self._minus_G = -self.G  # (N+1, n, 2n)
+        self._B0 = np.concatenate((self.B, np.zeros((N1, p, 1))), axis=2)  # [B(k) 0], (N+1, 2n, n+1)
+        self._minus_tau_s = -self.tau_s
         self._q_ref, self._v_ref = reference.q, reference.v
         self._scaled = bool(np.any(self.S != 1.0))
-        # Buffers: x(k), z = [x(k-1); du(k-1)], E = [B_e c_e] (with the B correction), dB / tau_s.
-        self._x = np.empty(p)
-        self._x_q, self._x_v = self._x[:n], self._x[n:]
-        self._z = np.zeros(p + n)
-        self._z_x, self._z_du = self._z[:p], self._z[p:]
-        self._x_prev = None  # x(k-1) once there is one (a view of z)
-        self._E = np.empty((p, n + 1))
-        self._E_T, self._B_e, self._c_e = self._E.T, self._E[:, :n], self._E[:, n]
-        self._dB = np.empty((p, n))
+        # xz = [x(k); x(k-1); du(k-1)], (5n,): the residual y(k-1) is [I -A(k-1) -B(k-1)] xz.
+        self._xz = np.zeros(2 * p + n)
+        self._x, self._x_q, self._x_v = self._xz[:p], self._xz[:n], self._xz[n:p]
+        self._x_prev = None  # x(k-1) once there is one (a view of xz)
+        self._du_prev = self._xz[2 * p :]
+        # Phi, (n+1, n+1), with [c dB'] Phi + [B 0] = [B_e -c_e]: rows [0 ... 0 -1] and [diag(1/tau_s) -u/tau_s].
+        self._Phi = np.zeros((n + 1, n + 1))
+        self._Phi[0, n] = -1.0
+        self._Phi[1:, :n] = np.diag(1.0 / self.tau_s)
+        self._Phi_u = self._Phi[1:, n]
         self._zero = np.zeros(n)
         self._ones = np.ones(n)
-        # Per-step records (diagnostics() derives c_hat, dB and trace(P) from [Theta | P] after each update).
+        # Per-step records (diagnostics() derives c_hat, dB and trace(P) from [Theta'; P] after each update).
         N, d = reference.steps, 1 + self.rls.m
-        self._TP_log = np.full((N, d, p + d), np.nan)  # [Theta | P] after step k's update
+        self._TP_log = np.full((N, p + d, d), np.nan)  # [Theta'; P] after step k's update
         self._w_log = np.full((N, p + d), np.nan)  # [Theta' phi - y; P phi] of step k's update
-        self._ce_log = np.full((N, p), np.nan)  # c_e (B correction; c itself for a bias only)
+        self._ce_log = np.full((N, p), np.nan)  # -c_e (B correction only)
         self._comp = np.full((N, n), np.nan)
         self._knorm = np.linalg.norm(self.K_si[:N], ord=2, axis=(1, 2))
 
@@ -366,21 +369,22 @@ class AdaptiveResidual(Controller):
             x *= self.S
         rls = self.rls
         if self._x_prev is not None:
-            # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1), one product [A B](k-1) [x(k-1); du(k-1)], (2n,)
-            rls._update(x - self._AB[k - 1].dot(self._z))  # Eqs. (14)-(15); observe() wrote phi
+            # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1) (2n,), then Eqs. (14)-(15) with phi from observe()
+            rls._update(self._IAB[k - 1].dot(self._xz))
             self._w_log[k] = rls._w
         du_fb = self._minus_K[k].dot(x)  # Eq. (17): -K(k) x(k) [N m]
         if rls.m:
-            dB = np.divide(rls._DT, self.tau_s, out=self._dB)  # dB / tau_s, (2n, n) per N m
-            c_e = np.add(rls._c, dB.dot(self.u_n[k] + du_fb), out=self._c_e)  # c + dB (u_n + du_fb), (2n,)
+            # E = [B_e -c_e] = [B 0] + [c dB'] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
+            np.divide(self.u_n[k] + du_fb, self._minus_tau_s, out=self._Phi_u)
+            E = rls._ThetaT.dot(self._Phi)  # (2n, n+1)
+            E += self._B0[k]
             if self.cancel:
-                np.add(self.B[k], dB, out=self._B_e)  # B_e = B + dB / tau_s
-                M = self._E_T.dot(self.P_next[k].dot(self._E))  # [B_e c_e]' P(k+1) [B_e c_e], (n+1, n+1)
                 n = self.n
-                du_c = -_solve1(M[:n, :n], M[:n, n])  # -(B_e' P B_e)^-1 B_e' P c_e
+                M = E.T.dot(self.P_next[k].dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
+                du_c = _solve1(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
             else:
                 du_c = self._zero
-            self._ce_log[k] = c_e
+            self._ce_log[k] = E[:, -1]
         else:
             du_c = self._minus_G[k].dot(rls._c) if self.cancel else self._zero  # -G(k) c
         du = du_fb + du_c
@@ -390,23 +394,23 @@ class AdaptiveResidual(Controller):
             raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {rls.trace:.3g})")
         self._TP_log[k] = rls._TP
         self._comp[k] = du_c
-        self._z_x[:] = x  # x(k) is the next step's x(k-1)
-        self._x_prev = self._z_x
+        self._x_prev = xp = self._xz[self._x.size : 2 * self._x.size]
+        xp[:] = x  # x(k) is the next step's x(k-1)
         return self.u_n[k].copy(), du
 
     def observe(self, k, tau):
-        np.subtract(tau, self.u_n[k], out=self._z_du)  # du(k) = tau(k) - u_n(k), applied (after saturation)
+        np.subtract(tau, self.u_n[k], out=self._du_prev)  # du(k) = tau(k) - u_n(k), applied (after saturation)
         if self.rls.m:
             np.divide(tau, self.tau_s, out=self.rls._phi_u)  # the next update's phi = [1; tau(k) / tau_s]
 
     def diagnostics(self):
         p, S = 2 * self.n, self.S
-        TP = self._TP_log
-        c = TP[:, 0, :p]
+        TP = self._TP_log  # (N, 2n + d, d): [Theta'; P] = [c dB; P] after each step's update
+        c = TP[:, :p, 0]
         return {
             "c_hat": c / S,
-            "c_effective": (self._ce_log if self.rls.m else c) / S,
-            "trace_P": np.trace(TP[:, :, p:], axis1=1, axis2=2),
+            "c_effective": (-self._ce_log if self.rls.m else c) / S,
+            "trace_P": np.trace(TP[:, p:], axis1=1, axis2=2),
             "tau_comp": self._comp,
             "dB_norm": self._dB_norm(),
             "prediction_error": np.linalg.norm(self._w_log[:, :p], axis=1),
@@ -417,7 +421,7 @@ class AdaptiveResidual(Controller):
         TP = self._TP_log
         if not self.rls.m:
             return np.zeros(len(TP))
-        dB = np.swapaxes(TP[:, 1:, : 2 * self.n], 1, 2) / self.tau_s  # (N, 2n, n) per N m, as in compute
+        dB = TP[:, : 2 * self.n, 1:] / self.tau_s  # (N, 2n, n) per N m
         out = np.full(len(TP), np.nan)
         ok = np.all(np.isfinite(dB), axis=(1, 2))
         out[ok] = np.linalg.norm(dB[ok], ord=2, axis=(1, 2))
