@@ -328,43 +328,49 @@ class AdaptiveResidual(Controller):
             floor = 1e-3 * peak.max() if peak.max() > 0 else 1.0
             self.tau_s = np.maximum(peak, floor)  # (n,) [N m]
         self.rls.reset()
-        # For the step, everything indexed by k in one array each (negation is exact):
+        # For the step, what it needs at sample k, as lists of per-k arrays (indexing a list is 6 times cheaper
+        # than indexing an array); negation is exact.
         I = np.broadcast_to(np.eye(p), self.A.shape)
-        self._IAB = np.concatenate((I, -self.A, -self.B), axis=2)  # [I -A(k) -B(k)], (N+1, 2n, 5n)
-        self._minus_K = -self.K  # (N+1, n, 2n)
-        self._minus_G = -self.G  # (N+1, n, 2n)
-        self._B0 = np.concatenate((self.B, np.zeros((N1, p, 1))), axis=2)  # [B(k) 0], (N+1, 2n, n+1)
+        self._IAB = list(np.concatenate((I, -self.A, -self.B), axis=2))  # [I -A(k) -B(k)], (2n, 5n)
+        self._minus_K = list(-self.K)  # (n, 2n)
+        self._minus_G = list(-self.G)  # (n, 2n)
+        self._B0 = list(np.concatenate((self.B, np.zeros((N1, p, 1))), axis=2))  # [B(k) 0], (2n, n+1)
+        self._P_next = list(self.P_next)  # (2n, 2n)
+        self._u_n = list(self.u_n)  # (n,)
         self._minus_tau_s = -self.tau_s
         self._q_ref, self._v_ref = reference.q, reference.v
+        if self._same_space:
+            self._x_ref = list(np.concatenate((reference.q, reference.v), axis=1))  # [q_d(k); v_d(k)], (2n,)
         self._scaled = bool(np.any(self.S != 1.0))
         # xz = [x(k); x(k-1); du(k-1)], (5n,): the residual y(k-1) is [I -A(k-1) -B(k-1)] xz.
         self._xz = np.zeros(2 * p + n)
         self._x, self._x_q, self._x_v = self._xz[:p], self._xz[:n], self._xz[n:p]
-        self._x_prev = None  # x(k-1) once there is one (a view of xz)
-        self._du_prev = self._xz[2 * p :]
+        self._xz_prev, self._du_prev = self._xz[p : 2 * p], self._xz[2 * p :]
+        self._x_prev = None  # x(k-1) once there is one (then the view _xz_prev)
         # Phi, (n+1, n+1), with [c dB'] Phi + [B 0] = [B_e -c_e]: rows [0 ... 0 -1] and [diag(1/tau_s) -u/tau_s].
         self._Phi = np.zeros((n + 1, n + 1))
         self._Phi[0, n] = -1.0
         self._Phi[1:, :n] = np.diag(1.0 / self.tau_s)
         self._Phi_u = self._Phi[1:, n]
         self._zero = np.zeros(n)
-        self._ones = np.ones(n)
         # Per-step records (diagnostics() derives c_hat, dB and trace(P) from [Theta'; P] after each update).
         N, d = reference.steps, 1 + self.rls.m
         self._TP_log = np.full((N, p + d, d), np.nan)  # [Theta'; P] after step k's update
         self._w_log = np.full((N, p + d), np.nan)  # [Theta' phi - y; P phi] of step k's update
-        self._ce_log = np.full((N, p), np.nan)  # -c_e (B correction only)
+        self._E_log = np.full((N, p, n + 1), np.nan)  # [B_e -c_e] (B correction only)
         self._comp = np.full((N, n), np.nan)
         self._knorm = np.linalg.norm(self.K_si[:N], ord=2, axis=(1, 2))
 
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
-        x = self._x  # x(k) = S [q (-) q_d(k); v - v_d(k)], (2n,) controller units
+        x, u_n = self._x, self._u_n[k]  # x(k) = S [q (-) q_d(k); v - v_d(k)], (2n,) controller units
         if self._same_space:
-            np.subtract(q, self._q_ref[k], out=self._x_q)
+            self._x_q[:] = q
+            self._x_v[:] = v
+            x -= self._x_ref[k]
         else:
             self._x_q[:] = self.model.difference(self._q_ref[k], q)
-        np.subtract(v, self._v_ref[k], out=self._x_v)
+            np.subtract(v, self._v_ref[k], out=self._x_v)
         if self._scaled:
             x *= self.S
         rls = self.rls
@@ -374,32 +380,32 @@ class AdaptiveResidual(Controller):
             self._w_log[k] = rls._w
         du_fb = self._minus_K[k].dot(x)  # Eq. (17): -K(k) x(k) [N m]
         if rls.m:
-            # E = [B_e -c_e] = [B 0] + [c dB'] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
-            np.divide(self.u_n[k] + du_fb, self._minus_tau_s, out=self._Phi_u)
+            # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
+            np.divide(u_n + du_fb, self._minus_tau_s, out=self._Phi_u)
             E = rls._ThetaT.dot(self._Phi)  # (2n, n+1)
             E += self._B0[k]
             if self.cancel:
                 n = self.n
-                M = E.T.dot(self.P_next[k].dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
+                M = E.T.dot(self._P_next[k].dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
                 du_c = _solve1(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
             else:
                 du_c = self._zero
-            self._ce_log[k] = E[:, -1]
+            self._E_log[k] = E
         else:
             du_c = self._minus_G[k].dot(rls._c) if self.cancel else self._zero  # -G(k) c
         du = du_fb + du_c
-        if not math.isfinite(du.dot(self._ones)):  # a sum of finite numbers is finite (short of 1e308)
+        if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
             if rls.m and self.cancel:
                 np.linalg.solve(M[:n, :n], M[:n, n])  # a singular B_e' P B_e raises LinAlgError, as it always did
             raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {rls.trace:.3g})")
         self._TP_log[k] = rls._TP
         self._comp[k] = du_c
-        self._x_prev = xp = self._xz[self._x.size : 2 * self._x.size]
+        self._x_prev = xp = self._xz_prev
         xp[:] = x  # x(k) is the next step's x(k-1)
-        return self.u_n[k].copy(), du
+        return u_n.copy(), du
 
     def observe(self, k, tau):
-        np.subtract(tau, self.u_n[k], out=self._du_prev)  # du(k) = tau(k) - u_n(k), applied (after saturation)
+        np.subtract(tau, self._u_n[k], out=self._du_prev)  # du(k) = tau(k) - u_n(k), applied (after saturation)
         if self.rls.m:
             np.divide(tau, self.tau_s, out=self.rls._phi_u)  # the next update's phi = [1; tau(k) / tau_s]
 
@@ -409,7 +415,7 @@ class AdaptiveResidual(Controller):
         c = TP[:, :p, 0]
         return {
             "c_hat": c / S,
-            "c_effective": (-self._ce_log if self.rls.m else c) / S,
+            "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / S,
             "trace_P": np.trace(TP[:, p:], axis1=1, axis2=2),
             "tau_comp": self._comp,
             "dB_norm": self._dB_norm(),
