@@ -71,12 +71,17 @@ def test_chain_urdf_is_an_n_joint_arm(tmp_path, n):
 
 def test_limit_blas_threads(monkeypatch):
     for name in bench.THREAD_ENV:
-        monkeypatch.setenv(name, "2")
-    info = bench.limit_blas_threads(1)
+        monkeypatch.setenv(name, "4")
+    try:
+        two = bench.limit_blas_threads(2)
+        assert two["libraries"], "no BLAS library found to limit"
+        assert all(lib["threads"] == 2 for lib in two["libraries"])
+    finally:
+        info = bench.limit_blas_threads(1)  # the tests run single-threaded
     assert info["threads"] == 1
     assert all(v == "1" for v in info["env"].values())
-    assert info["libraries"], "no BLAS library found to limit"
     assert all(lib["threads"] == 1 for lib in info["libraries"])
+    assert bench.blas_threads() == info["libraries"]
 
 
 def test_replay_reproduces_the_run():

@@ -61,60 +61,52 @@ THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLI
 
 # ---------------------------------------------------------------------------------------------------- machine
 def limit_blas_threads(threads: int = 1) -> dict:
-    """Cap the BLAS thread pools of this process (and of its subprocesses) at ``threads``.
+    """Cap the BLAS thread pools of this process (and of its subprocesses) at ``threads``, and report them.
 
     Threaded OpenBLAS gains nothing on the tiny matrices of a control step, and when another process keeps a core
     busy its threads wait for each other: on this 2-core machine, with one CPU-bound process beside it, the reset
     of ``onestep-analytic`` on the PUMA took 1.56 s with two threads against 0.17 s with one (0.053 s either way
-    on an idle machine). With ``threadpoolctl`` installed it does the work; otherwise the OpenBLAS libraries
-    already loaded (numpy's and scipy's) are found in ``/proc/self/maps`` and their ``*_set_num_threads`` called
-    through ctypes. The environment variables are set too, for subprocesses.
+    on an idle machine). The cap is :func:`pinadapt.blas.limit_blas_threads` (which every ``pinadapt`` command
+    applies); the environment variables are set too, for subprocesses, and each library's own
+    ``*_get_num_threads`` reports what it runs with.
 
     Returns
     -------
-    dict : ``threads``, ``method`` and the libraries with their thread counts after the call.
+    dict : ``threads``, ``env``, ``method`` and the libraries with their thread counts after the call.
     """
+    from .blas import limit_blas_threads as _limit
+
     threads = val.integer("threads", threads, low=1)
     for name in THREAD_ENV:
         os.environ[name] = str(threads)
-    info: dict = {"threads": threads, "env": {k: os.environ[k] for k in THREAD_ENV}, "libraries": []}
-    try:
-        import threadpoolctl
-
-        threadpoolctl.threadpool_limits(threads)
-        info["method"] = "threadpoolctl"
-        info["libraries"] = [
-            {"library": Path(p["filepath"]).name, "api": p["internal_api"], "threads": p["num_threads"]}
-            for p in threadpoolctl.threadpool_info()
-        ]
-        return info
-    except ImportError:
-        pass
-    info["method"] = "ctypes-openblas"
-    for path in _loaded_openblas():
-        lib = ctypes.CDLL(path)
-        for prefix in ("scipy_openblas", "openblas"):
-            for suffix in ("64_", ""):
-                setter = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
-                getter = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
-                if setter is None or getter is None:
-                    continue
-                setter(threads)
-                info["libraries"].append({"library": Path(path).name, "threads": int(getter())})
-                break
-            else:
-                continue
-            break
-    return info
+    _limit(threads)
+    return {
+        "threads": threads,
+        "env": {k: os.environ[k] for k in THREAD_ENV},
+        "method": "pinadapt.blas (OpenBLAS *_set_num_threads through ctypes)",
+        "libraries": blas_threads(),
+    }
 
 
-def _loaded_openblas() -> list[str]:
+def blas_threads() -> list[dict]:
+    """The OpenBLAS libraries loaded in this process (found in ``/proc/self/maps``) and their thread counts."""
     try:
         with open("/proc/self/maps") as fh:
-            paths = {line.split()[-1] for line in fh if "openblas" in line.lower()}
+            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.lower()})
     except OSError:
         return []
-    return sorted(p for p in paths if p.startswith("/"))
+    out = []
+    for path in (p for p in paths if p.startswith("/")):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads", "openblas_get_num_threads"):
+            getter = getattr(lib, name, None)
+            if getter is not None:
+                out.append({"library": Path(path).name, "threads": int(getter())})
+                break
+    return out
 
 
 def _cpu_model() -> str:
