@@ -746,6 +746,7 @@ __all__ = [
     "SCALING_N",
     "Timing",
     "bench_paper",
+    "blas_threads",
     "bench_robot",
     "chain_urdf",
     "closed_loop",
