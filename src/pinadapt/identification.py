@@ -26,6 +26,8 @@ Guards
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import validation as val
@@ -111,10 +113,10 @@ class RecursiveLeastSquares:
         """
         P, r = self.P, self.r
         Pphi = P @ phi  # (m,)
-        denom = phi @ Pphi + r  # phi' P phi + r, a scalar (shared by every row: one division)
-        if not (denom > 0.0 and np.isfinite(denom)):  # also catches NaN
+        denom = float(phi @ Pphi) + r  # phi' P phi + r, a scalar (shared by every row: one division)
+        if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
             self.updates += 1
-            what = "lost positive definiteness" if np.isfinite(denom) else "overflowed"
+            what = "lost positive definiteness" if math.isfinite(denom) else "overflowed"
             raise DivergenceError(
                 self.updates,
                 f"RLS covariance {what} (phi' P phi + r = {denom:.3g}, trace(P) = {np.trace(P):.3g}, "
@@ -122,12 +124,13 @@ class RecursiveLeastSquares:
             )
         g = Pphi / denom  # (m,) gain vector P phi (phi' P phi + r)^-1
         err = self.Theta.T @ phi - y  # (p,) phi' theta_l - y_l, for every l
-        self.Theta -= np.outer(g, err)  # Eq. (14), all p columns at once
-        P = (P - np.outer(g, Pphi)) / r  # Eq. (15)
+        # Outer products as broadcast products: what np.outer computes, without its Python wrapper.
+        self.Theta -= g[:, None] * err  # Eq. (14), all p columns at once
+        P = (P - g[:, None] * Pphi) / r  # Eq. (15)
         P = 0.5 * (P + P.T)  # keep it exactly symmetric against rounding
         self.guard_active = False
         if self.guard == "trace":
-            tr = np.trace(P)
+            tr = P.trace()
             if tr > self.trace_max:
                 P *= self.trace_max / tr
                 self.guard_active = True
@@ -140,8 +143,8 @@ class RecursiveLeastSquares:
         self.guard_count += self.guard_active
         self.P = P
         self.updates += 1
-        tr = np.trace(P)
-        if not (np.isfinite(tr) and np.all(np.isfinite(self.Theta))):
+        tr = P.trace()
+        if not (math.isfinite(tr) and np.isfinite(self.Theta).all()):
             raise DivergenceError(
                 self.updates,
                 f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
