@@ -121,7 +121,6 @@ class ResidualRLS:
         self._phi = self._v[p:]
         self._phi_u = self._phi[1:]
         self._w = np.full(p + d, np.nan)  # [Theta' phi - y; P phi] of the last update, see _update
-        self._wh = np.empty((p + d, d))  # w h'
         self.reset()
 
     def reset(self) -> None:
@@ -171,7 +170,9 @@ class ResidualRLS:
         if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
             raise self._divergence(denom, w)
         ws = w / math.sqrt(denom)  # [err / s; h], (p + d,)
-        TP -= np.multiply(ws[:, None], ws[p:], out=self._wh)  # Eq. (14): Theta' - err g'; Eq. (15): P - h h'
+        # Eq. (14): Theta' - err g'; Eq. (15): P - h h'. The outer product [err / s; h] h' as a (p+d, 1) (1, d)
+        # matrix product, which is faster than a broadcast multiply.
+        TP -= ws[:, None].dot(ws[None, p:])
         P = self._P
         P *= self._inv_r  # Eq. (15): / r
         self.updates += 1
@@ -348,10 +349,11 @@ class AdaptiveResidual(Controller):
         self._xz_prev, self._du_prev = self._xz[p : 2 * p], self._xz[2 * p :]
         self._x_prev = None  # x(k-1) once there is one (then the view _xz_prev)
         # Phi, (n+1, n+1), with [c dB'] Phi + [B 0] = [B_e -c_e]: rows [0 ... 0 -1] and [diag(1/tau_s) -u/tau_s].
-        self._Phi = np.zeros((n + 1, n + 1))
-        self._Phi[0, n] = -1.0
-        self._Phi[1:, :n] = np.diag(1.0 / self.tau_s)
-        self._Phi_u = self._Phi[1:, n]
+        # (Stored as Phi', so that the column that changes every step is a contiguous row.)
+        self._Phi_T = np.zeros((n + 1, n + 1))
+        self._Phi_T[n, 0] = -1.0
+        self._Phi_T[:n, 1:] = np.diag(1.0 / self.tau_s)
+        self._Phi_u = self._Phi_T[n, 1:]
         self._zero = np.zeros(n)
         # Per-step records (diagnostics() derives c_hat, dB and trace(P) from [Theta'; P] after each update).
         N, d = reference.steps, 1 + self.rls.m
@@ -382,7 +384,7 @@ class AdaptiveResidual(Controller):
         if rls.m:
             # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
             np.divide(u_n + du_fb, self._minus_tau_s, out=self._Phi_u)
-            E = rls._ThetaT.dot(self._Phi)  # (2n, n+1)
+            E = rls._ThetaT.dot(self._Phi_T.T)  # (2n, n+1)
             E += self._B0[k]
             if self.cancel:
                 n = self.n
