@@ -51,7 +51,7 @@ def _json(path):
 def test_exit_status_files_and_progress(paper_out):
     out, code, err, std = paper_out
     assert code == 0
-    for name in ("table1.md", "table1.csv", "table1.json", "sensitivity.md", "sensitivity.csv", "sensitivity.json",
+    for name in ("table1.md", "table1_summary.md", "table1.csv", "table1.json", "sensitivity.md", "sensitivity.csv", "sensitivity.json",
                  "claims.json", "report.md"):  # fmt: skip
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     names = {p.name for p in (out / "figures").glob("*.png")}
@@ -63,6 +63,15 @@ def test_exit_status_files_and_progress(paper_out):
     assert len(progress) > 20 and "table1" in progress[0]
     assert "wrote" in std and "reproduced" in std
     assert not list(out.rglob(".*.tmp"))  # atomic writes leave no temporaries
+
+
+def test_summary_table_has_every_controller_and_the_paper(paper_out):
+    md = (paper_out[0] / "table1_summary.md").read_text()
+    t1 = _json(paper_out[0] / "table1.json")
+    assert "| **paper, PD** | 0.1858 0.3234 0.5214 | 0.2286 0.4351 0.7774 | 0.2719 0.5042 0.9008 |" in md
+    for r in t1["rows"]:
+        assert f"| {r['variant']}" in md
+        assert " ".join(f"{x:.4f}" for x in r["max_error_deg"]) in md
 
 
 def test_table1_json_schema(paper_out):

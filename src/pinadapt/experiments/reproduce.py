@@ -5,7 +5,7 @@ Figs. 3-5 and the identified-vs-analytic comparison (:mod:`pinadapt.analysis`), 
 (:mod:`.explain`), evaluates the claims (:mod:`.claims`), draws the figures (:mod:`pinadapt.plots`) and writes,
 each file atomically, into ``out``::
 
-    table1.md  table1.csv  table1.json
+    table1.md  table1_summary.md  table1.csv  table1.json
     sensitivity.md  sensitivity.csv  sensitivity.json
     claims.json  report.md
     figures/*.png
@@ -198,6 +198,7 @@ def run_paper(
     # ---- files
     files = [
         atomic_write_text(out / "table1.md", table1.markdown(t1)),
+        atomic_write_text(out / "table1_summary.md", table1.summary_markdown(t1)),
         atomic_write_text(out / "table1.csv", table1.csv_text(t1)),
         atomic_write_json(out / "table1.json", t1),
         atomic_write_text(out / "sensitivity.md", sensitivity.markdown(sens)),

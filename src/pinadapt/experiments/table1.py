@@ -151,3 +151,42 @@ def csv_text(table: dict) -> str:
                 ]
             )  # fmt: skip
     return buf.getvalue()
+
+
+def summary_markdown(table: dict) -> str:
+    """The main table, compact: max error per joint [deg] of every controller at each load, the paper's beside.
+
+    One line per controller and load (joints 1, 2, 3 in one cell), plus the paper's printed PD and adaptive rows.
+    """
+    loads = sorted({r["payload_kg"] for r in table["rows"]})
+    lines = [
+        "| controller | "
+        + " | ".join(f"({CASE_LETTERS.get(p, '?')}) {p:g} kg" for p in loads)
+        + " | saturated steps |",
+        "|---|" + "---|" * len(loads) + "---|",
+    ]
+
+    def cell(v) -> str:
+        return "-" if v is None else " ".join(_fmt(x, 4) for x in v)
+
+    for key, label in (("pd", "**paper, PD**"), ("adaptive", "**paper, adaptive**")):
+        vals = [pv.paper_value(key, p, "max_error_deg") for p in loads]
+        lines.append(f"| {label} | " + " | ".join(cell(v) for v in vals) + " | - |")
+    variants = list(dict.fromkeys(r["variant"] for r in table["rows"]))
+    for var in variants:
+        rows = {r["payload_kg"]: r for r in table["rows"] if r["variant"] == var}
+        origin = next(iter(rows.values())).get("origin")
+        label = var + (" (ours)" if origin == "ours" else "")
+        cells = []
+        for p in loads:
+            r = rows.get(p)
+            cells.append("-" if r is None else cell(r["max_error_deg"]) + (" (diverged)" if r["diverged"] else ""))
+        sat = " / ".join(str(rows[p]["saturated_steps"]) if p in rows else "-" for p in loads)
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {sat} |")
+    s = table["settings"]
+    head = (
+        f"Max tracking error per joint [deg] (joints 1 2 3), T = {s['period_s'] * 1e3:g} ms, nominal inertia scales "
+        f"{tuple(s['inertia_scale'])}, payload at '{s['payload_frame']}', torques saturated at the rated limits. "
+        "The paper's no-load adaptive row survives only in mm, so it has no degrees here.\n"
+    )
+    return head + "\n" + "\n".join(lines) + "\n"
