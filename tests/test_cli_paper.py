@@ -51,8 +51,8 @@ def _json(path):
 def test_exit_status_files_and_progress(paper_out):
     out, code, err, std = paper_out
     assert code == 0
-    for name in ("table1.md", "table1_summary.md", "table1.csv", "table1.json", "sensitivity.md", "sensitivity.csv", "sensitivity.json",
-                 "claims.json", "report.md"):  # fmt: skip
+    for name in ("table1.md", "table1_summary.md", "table1.csv", "table1.json", "sensitivity.md",
+                 "sensitivity.csv", "sensitivity.json", "claims.json", "report.md"):  # fmt: skip
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     names = {p.name for p in (out / "figures").glob("*.png")}
     for n in ("fig03_linearization_joint1.png", "fig05_linearization_joint3.png", "fig06_errors_pd_a.png",
