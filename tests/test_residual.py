@@ -10,7 +10,8 @@ import pytest
 from pinadapt.controllers import CONTROLLERS, make_controller
 from pinadapt.controllers.analytic import stationary_gain
 from pinadapt.controllers.residual import AdaptiveResidual, ResidualRLS, cancellation_gain, cancelling_input
-from pinadapt.exceptions import InvalidParameterError, UnknownNameError
+from pinadapt.exceptions import DivergenceError, InvalidParameterError, UnknownNameError
+from pinadapt.identification import RecursiveLeastSquares
 from pinadapt.metrics import compute_metrics
 from pinadapt.simulate import SimulationSettings, build, run, simulate
 
@@ -77,6 +78,47 @@ def test_rls_trace_guard_bounds_the_covariance():
     np.testing.assert_allclose(rls.bias, 1.0, atol=1e-3)
 
 
+def test_rls_equals_the_generic_rls_with_its_trace_guard():
+    """The in-place square-root update is Eqs. (14)-(15) of identification.RecursiveLeastSquares, guard included."""
+    rng = np.random.default_rng(5)
+    P0 = np.array([1.0, 1e3, 1e3, 1e3])
+    rls = ResidualRLS(6, 3, P0=(1.0, 1e3), forgetting=0.95, trace_max=200.0)
+    ref = RecursiveLeastSquares(np.zeros((4, 6)), P0, forgetting=0.95, guard="trace", trace_max=200.0)
+    for k in range(300):
+        u = rng.standard_normal(3) * (0.01 if k % 50 < 25 else 1.0)  # stretches of poor excitation: guard acts
+        phi = np.concatenate(([1.0], u))
+        y = rng.standard_normal(6)
+        np.testing.assert_allclose(rls.update(phi, y), ref.update(phi, y), rtol=1e-9, atol=1e-9)
+    assert ref.guard_count > 0 and rls.guard_count == ref.guard_count
+    # well excited random data: rounding only (measured 1e-14 relative)
+    np.testing.assert_allclose(rls.Theta, ref.Theta, rtol=0, atol=1e-10 * np.abs(ref.Theta).max())
+    np.testing.assert_allclose(rls.P, ref.P, rtol=0, atol=1e-10 * np.abs(ref.P).max())
+    assert rls.trace == pytest.approx(np.trace(ref.P), rel=1e-12)
+
+
+def test_rls_covariance_stays_exactly_symmetric():
+    """The square-root form subtracts h h', whose entries h_i h_j = h_j h_i are exactly equal: no symmetrization."""
+    rng = np.random.default_rng(6)
+    rls = ResidualRLS(6, 3, P0=(1.0, 1e3), forgetting=0.99)
+    for _ in range(500):
+        rls.update(rls.regressor(rng.standard_normal(3)), rng.standard_normal(6))
+    np.testing.assert_array_equal(rls.P, rls.P.T)
+    assert np.linalg.eigvalsh(rls.P).min() > 0
+
+
+def test_rls_refuses_a_non_finite_residual_and_keeps_its_state():
+    rls = ResidualRLS(2, 1, P0=1.0)
+    rls.update(rls.regressor([0.5]), np.array([1.0, 2.0]))
+    Theta, P = rls.Theta.copy(), rls.P.copy()
+    with pytest.raises(DivergenceError, match="a-priori error is not finite") as exc:
+        rls.update(rls.regressor([0.5]), np.array([np.nan, 2.0]))
+    assert exc.value.step == 2
+    np.testing.assert_array_equal(rls.Theta, Theta)
+    np.testing.assert_array_equal(rls.P, P)
+    with pytest.raises(DivergenceError, match="overflowed"), np.errstate(invalid="ignore"):
+        rls.update(rls.regressor([np.inf]), np.array([1.0, 2.0]))
+
+
 # ---------------------------------------------------------------------------- the cancellation
 def test_cancelling_input_leaves_a_residual_P_orthogonal_to_range_B():
     rng = np.random.default_rng(2)
@@ -124,6 +166,75 @@ def test_controller_cancellation_with_B_correction_is_P_orthogonal(puma):
     B_e, P = ctrl.B[k] + dB, ctrl.P_next[k]
     left = B_e @ du_c + c_e
     np.testing.assert_allclose(B_e.T @ P @ left, 0.0, atol=1e-9 * np.linalg.norm(B_e.T @ P @ c_e))
+    # the diagnostics, derived after the run from what the step recorded, are those of this state
+    d = ctrl.diagnostics()
+    np.testing.assert_allclose(d["c_hat"][k], ctrl.rls.bias, rtol=1e-15)
+    np.testing.assert_allclose(d["c_effective"][k], c_e, rtol=1e-12, atol=1e-15)
+    assert d["trace_P"][k] == pytest.approx(np.trace(ctrl.rls.P), rel=1e-15)
+    assert d["dB_norm"][k] == pytest.approx(np.linalg.norm(dB, 2), rel=1e-12)
+    assert np.all(np.isnan(d["c_hat"][k + 1])) and np.isnan(d["prediction_error"][k])  # not run / no update
+
+
+def _textbook_step(ctrl, rls, k, x, x_prev, du_prev, tau_prev):
+    """The step written as in the module docstring (np.linalg.solve, no stacking), for comparison."""
+    if x_prev is not None:
+        y = x - ctrl.A[k - 1] @ x_prev - ctrl.B[k - 1] @ du_prev
+        rls.update(np.concatenate(([1.0], tau_prev / ctrl.tau_s)), y)
+    du_fb = -ctrl.K[k] @ x
+    c, dB = rls.Theta[0], rls.Theta[1:].T / ctrl.tau_s
+    c_e = c + dB @ (ctrl.u_n[k] + du_fb)
+    PB_e = ctrl.PB[k] + ctrl.P_next[k] @ dB
+    du_c = -np.linalg.solve((ctrl.B[k] + dB).T @ PB_e, PB_e.T @ c_e)
+    return du_fb + du_c, c, c_e
+
+
+def test_step_equals_the_textbook_formulas_along_a_run():
+    """Replaying a closed-loop run (T = 5 ms, 2.3 kg), the optimized step gives the textbook step's torques.
+
+    The textbook RLS is identification.RecursiveLeastSquares (guard 'trace'). They differ by rounding only:
+    measured 1e-13 of the largest torque (1e-12 on c, which a weakly excited RLS amplifies).
+    """
+    s = SimulationSettings(controller="adaptive-residual", payload=2.3, period=5e-3, duration=0.5)
+    setup = build(s)
+    res = simulate(setup.controller, setup.plant, setup.reference)
+    ctrl = setup.controller
+    ctrl.reset(setup.reference)
+    P0 = np.diag([ctrl.rls.P0_bias] + [ctrl.rls.P0_B] * 3)
+    rls = RecursiveLeastSquares(np.zeros((4, 6)), P0, forgetting=0.99, guard="trace", trace_max=ctrl.rls.trace_max)
+    x_prev = du_prev = tau_prev = None
+    du, du_ref, c_ref, ce_ref = [], [], [], []
+    for k in range(res.steps):
+        q, v, tau = res.q[k], res.v[k], res.tau[k]
+        du.append(ctrl.compute(k, q, v)[1])
+        ctrl.observe(k, tau)
+        x = ctrl.deviation(k, q, v)
+        d, c, c_e = _textbook_step(ctrl, rls, k, x, x_prev, du_prev, tau_prev)
+        du_ref.append(d)
+        c_ref.append(c.copy())
+        ce_ref.append(c_e)
+        x_prev, du_prev, tau_prev = x, tau - ctrl.u_n[k], tau
+    du, du_ref = np.array(du), np.array(du_ref)
+    np.testing.assert_allclose(du, du_ref, rtol=0, atol=1e-10 * np.abs(du_ref).max())
+    np.testing.assert_allclose(du, res.tau_fb, rtol=0, atol=1e-10 * np.abs(du_ref).max())  # replay = run
+    diag = ctrl.diagnostics()
+    c_ref = np.array(c_ref)
+    np.testing.assert_allclose(diag["c_hat"], c_ref, rtol=0, atol=1e-9 * np.abs(c_ref).max())
+    np.testing.assert_allclose(diag["c_effective"], ce_ref, rtol=0, atol=1e-9 * np.abs(ce_ref).max())
+
+
+def test_non_finite_measurement_stops_the_step_where_it_happens():
+    s = SimulationSettings(controller="adaptive-residual", period=1e-2, duration=0.1)
+    setup = build(s)
+    ctrl, ref = setup.controller, setup.reference
+    ctrl.reset(ref)
+    for k in range(4):
+        ctrl.compute(k, ref.q[k], ref.v[k])
+        ctrl.observe(k, ctrl.u_n[k])
+    q = ref.q[4].copy()
+    q[1] = np.nan
+    with pytest.raises(DivergenceError) as exc:
+        ctrl.compute(4, q, ref.v[4])
+    assert exc.value.step == 4
 
 
 # ---------------------------------------------------------------------------- the closed loop on the PUMA

@@ -35,9 +35,27 @@ acceleration switches sign, (M_n - M_t) qdd_d, is carried by dB u_n(k), and u_n(
 must re-learn it after every jump, and, because the true input matrix B_t differs from B_n (by a factor 3 on joint 3
 with the full payload), a bias-only loop converges at a rate set by that mismatch and the forgetting.
 
-Everything that depends only on the reference (u_n, A, B, K, P(k+1), P(k+1) B, G, tau_s) is precomputed in
-``reset``: a step is a few small matrix-vector products, one rank-one RLS update and, with the B correction, one
-n x n solve.
+Everything that depends only on the reference (u_n, A, B, K, P(k+1), P(k+1) B, G, tau_s and the stacked forms
+below) is precomputed in ``reset``. A step is then about 35 numpy calls on arrays of at most 10 x 4, all of them
+small enough that the call, not the arithmetic, is the cost (0.3 us each here), so the step is written to need
+few of them:
+
+- x(k), x(k-1) and du(k-1) sit side by side in one buffer xz, so the residual is one product
+  y(k-1) = [I -A(k-1) -B(k-1)] xz;
+- the RLS state is one array [Theta'; P]: one product gives [Theta' phi; P phi], one rank-one correction updates
+  both (Eqs. 14-15 in square-root form, see :meth:`ResidualRLS._update`);
+- E = [B_e -c_e] comes from one product [c dB] Phi (Phi holds 1 / tau_s and the torque u_n + du_fb), and
+  E' P(k+1) E holds both B_e' P B_e and B_e' P c_e, so du_c is one product pair and one n x n solve (numpy's gesv
+  kernel, without np.linalg.solve's 3 us of wrapper);
+- the diagnostics are copies of [Theta'; P], E, the RLS's [Theta' phi - y; P phi] and du_c per step;
+  :meth:`AdaptiveResidual.diagnostics` derives c_hat, dB, trace(P) and the norms from them after the run.
+
+Measured (PUMA, T = 1 ms, 2.3 kg, 2 shared cores, one BLAS thread; ``pinadapt bench --robots puma3
+--controllers adaptive-residual``): a median step of about 13 us with the B correction and 8 us bias only, against
+45 us and 28 us for the first version. The numbers are that version's up to rounding: replayed runs agree to
+1e-12 of the largest torque, except for the weakly excited ones (no payload, T = 1 ms) where the identified c and
+dB differ by up to 4e-11 of their size and the torques by 8e-12, which is how much that version itself moves when
+its input torques change by one ulp.
 """
 
 from __future__ import annotations
@@ -68,8 +86,8 @@ DEFAULT_Q = (1.0e4, 0.1)
 class ResidualRLS:
     """RLS of the residual of a nominal linear model: ``y(k) = c + dB phi_u(k)``, forgetting and trace guard.
 
-    Eqs. (14)-(15) with a shared regressor (as :class:`~pinadapt.identification.RecursiveLeastSquares` with
-    ``guard="trace"``, the same arithmetic) and zero initial parameters: Theta = [c'; dB'] of shape (1 + m, p),
+    Eqs. (14)-(15) with a shared regressor (the algorithm of :class:`~pinadapt.identification.RecursiveLeastSquares`
+    with ``guard="trace"``, equal to rounding) and zero initial parameters: Theta = [c'; dB'] of shape (1 + m, p),
     regressor phi = [1; phi_u]. Written for a small regressor updated every sampling period: the estimate and the
     covariance are stacked in one array [Theta'; P] of shape (p + 1 + m, 1 + m), so that one product gives
     [Theta' phi; P phi] and one rank-one correction updates both (Eq. 14 and the numerator of Eq. 15), in place.
