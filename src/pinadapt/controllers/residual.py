@@ -349,8 +349,8 @@ class AdaptiveResidual(Controller):
         self.rls.reset()
         # For the step, what it needs at sample k, as lists of per-k arrays (indexing a list is 6 times cheaper
         # than indexing an array); negation is exact.
-        I = np.broadcast_to(np.eye(p), self.A.shape)
-        self._IAB = list(np.concatenate((I, -self.A, -self.B), axis=2))  # [I -A(k) -B(k)], (2n, 5n)
+        eye = np.broadcast_to(np.eye(p), self.A.shape)
+        self._IAB = list(np.concatenate((eye, -self.A, -self.B), axis=2))  # [I -A(k) -B(k)], (2n, 5n)
         self._minus_K = list(-self.K)  # (n, 2n)
         self._minus_G = list(-self.G)  # (n, 2n)
         self._B0 = list(np.concatenate((self.B, np.zeros((N1, p, 1))), axis=2))  # [B(k) 0], (2n, n+1)
@@ -366,7 +366,7 @@ class AdaptiveResidual(Controller):
         self._x, self._x_q, self._x_v = self._xz[:p], self._xz[:n], self._xz[n:p]
         self._xz_prev, self._du_prev = self._xz[p : 2 * p], self._xz[2 * p :]
         self._x_prev = None  # x(k-1) once there is one (then the view _xz_prev)
-        # Phi, (n+1, n+1), with [c dB'] Phi + [B 0] = [B_e -c_e]: rows [0 ... 0 -1] and [diag(1/tau_s) -u/tau_s].
+        # Phi, (n+1, n+1), with [c dB] Phi + [B 0] = [B_e -c_e]: rows [0 ... 0 -1] and [diag(1/tau_s) -u/tau_s].
         # (Stored as Phi', so that the column that changes every step is a contiguous row.)
         self._Phi_T = np.zeros((n + 1, n + 1))
         self._Phi_T[n, 0] = -1.0
