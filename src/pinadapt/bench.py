@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import math
 import os
 import platform
 import subprocess
@@ -430,26 +431,30 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
 
     # adaptive-residual (B correction): residual RLS on phi = [1; tau / tau_s] (n + 1,) with 2n outputs, TV-LQ
     # feedback and the cancelling input du_c = -(B_e' P B_e)^-1 B_e' P c_e, all from precomputed A, B, K, P(k+1).
-    Theta_r = 1e-3 * rng.normal(size=(n + 1, 2 * n))
-    P_r = np.eye(n + 1)
-    phi_r = rng.normal(size=n + 1)
+    # The fewest numpy expressions the arithmetic needs: the RLS state is one array [Theta'; P] (2n + n + 1, n + 1),
+    # so one product gives Theta' phi and P phi, and one rank-one update corrects both (Eqs. 14-15).
+    m = n + 1
+    TP = np.vstack((1e-3 * rng.normal(size=(2 * n, m)), np.eye(m)))
+    phi_r = rng.normal(size=m)
     P_next = np.eye(2 * n) + 0.1 * (G[: 2 * n, : 2 * n] @ G[: 2 * n, : 2 * n].T)
-    PB = P_next @ B
-    tau_s = np.abs(tau) + 1.0
-    x_prev, du_prev = rng.normal(size=2 * n), rng.normal(size=n)
+    IAB = np.hstack((np.eye(2 * n), -A, -B))  # residual y = [I -A -B] [x; x_prev; du_prev]
+    xz = rng.normal(size=5 * n)
+    PhiA = np.vstack((np.zeros(n + 1), np.hstack((np.diag(1.0 / (np.abs(tau) + 1.0)), np.zeros((n, 1))))))
+    PhiA[:, n] = phi_r  # (m, n + 1): [B_e, c_e] = Theta_c' PhiA + [B, 0]
+    B0 = np.hstack((B, np.zeros((2 * n, 1))))
+    solve1 = getattr(getattr(np.linalg, "_umath_linalg", None), "solve1", np.linalg.solve)  # numpy's own kernel
 
     def f_residual():
-        y = x - A @ x_prev - B @ du_prev
-        Pphi = P_r @ phi_r
-        g = Pphi / (phi_r @ Pphi + r)
-        err = Theta_r.T @ phi_r - y
-        _ = Theta_r - np.outer(g, err), (P_r - np.outer(g, Pphi)) / r  # Eqs. (14), (15)
-        du_fb = -K @ x  # Eq. (17)
-        dB = Theta_r[1:].T / tau_s
-        c_eff = Theta_r[0] + dB @ (tau + du_fb)
-        PB_e = PB + P_next @ dB
-        W = (B + dB).T @ PB_e
-        return du_fb - np.linalg.solve(W, PB_e.T @ c_eff)
+        y = IAB.dot(xz)
+        w = TP.dot(phi_r)
+        w[: 2 * n] -= y
+        ws = w / math.sqrt(phi_r.dot(w[2 * n :]) + r)
+        TPn = TP - ws[:, None].dot(ws[None, 2 * n :])  # Eqs. (14)-(15), before the division of P by r
+        du_fb = -K.dot(x)  # Eq. (17)
+        E = TPn[: 2 * n].dot(PhiA)
+        E += B0
+        M = E.T.dot(P_next.dot(E))
+        return du_fb - solve1(M[:n, :n], M[:n, n])
 
     return {
         "rnea": f_rnea,
