@@ -72,7 +72,7 @@ class RecursiveLeastSquares:
         Theta0 = np.asarray(Theta0, dtype=float)
         if Theta0.ndim != 2:
             raise InvalidParameterError("Theta0", Theta0, f"expected a matrix, got shape {Theta0.shape}")
-        m, _ = Theta0.shape
+        m, p = Theta0.shape
         self.Theta0 = val.matrix("Theta0", Theta0, Theta0.shape).copy()
         self.P0 = val.weight("P0", P0, m)
         self.r = val.scalar("forgetting", forgetting, low=0.0, high=1.0, low_open=True)
@@ -80,19 +80,57 @@ class RecursiveLeastSquares:
         if trace_max is None:
             trace_max = DEFAULT_TRACE_MAX if self.guard == "trace" else float(np.trace(self.P0))
         self.trace_max = val.positive("trace_max", trace_max)
+        # The state [Theta | P] (m, p + m) in one C-ordered block, so that Eqs. (14) and (15) take their rank-one
+        # corrections in one product and one subtraction: row i holds theta's row i and P's row i, both
+        # corrected by g_i [e' | (P phi)']. Theta and P are views of it (C-ordered rows with a leading dimension
+        # of p + m: the same BLAS kernels, and so the same sums, as for separate arrays).
+        self._M = np.empty((m, p + m))  # [Theta | P]
+        self._Theta = self._M[:, :p]  # (m, p)
+        self._P = self._M[:, p:]  # (m, m)
+        self._flat = self._M.reshape(-1)  # (m (p + m),) a view, for the finiteness test
+        self._v = np.empty(p + m)  # [e; P phi]: the a-priori error and P phi, side by side
+        self._err, self._Pphi = self._v[:p], self._v[p:]
+        self._g = np.empty(m)  # gain vector
+        self._gcol = self._g[:, None]  # (m, 1) view
+        self._D = np.empty((m, p + m))  # g [e' | (P phi)'], the rank-one correction
+        self._T = np.empty((m, m))  # (P - g phi' P) / r before its symmetrization
         self.reset()
+
+    # Theta and P are views of the state block; assigning to them writes into it (in place).
+    @property
+    def Theta(self) -> np.ndarray:
+        """(m, p) current estimate (a view of the state: it changes with every update)."""
+        return self._Theta
+
+    @Theta.setter
+    def Theta(self, value) -> None:
+        self._Theta[...] = value
+
+    @property
+    def P(self) -> np.ndarray:
+        """(m, m) current covariance (a view of the state: it changes with every update)."""
+        return self._P
+
+    @P.setter
+    def P(self, value) -> None:
+        self._P[...] = value
+
+    @property
+    def trace(self) -> float:
+        """trace(P)."""
+        return float(self._P.trace())
 
     def reset(self) -> None:
         """Back to Theta0, P0."""
-        self.Theta = self.Theta0.copy()
-        self.P = self.P0.copy()
+        self._Theta[...] = self.Theta0
+        self._P[...] = self.P0
         self.updates = 0
         self.guard_active = False
         self.guard_count = 0
 
     def predict(self, phi: np.ndarray) -> np.ndarray:
         """Theta' phi: the model's output for regressor phi, (p,)."""
-        return self.Theta.T @ phi
+        return self._Theta.T @ phi
 
     def update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
         """One step of Eqs. (14)-(15) for all outputs at once.
@@ -103,16 +141,26 @@ class RecursiveLeastSquares:
 
         Returns
         -------
-        (p,) the a-priori prediction error y - Theta' phi (before the update).
+        (p,) the a-priori prediction error y - Theta' phi (before the update), a new array.
 
         Raises
         ------
         DivergenceError
-            (step = the number of this update) when P or Theta is no longer finite, or P has lost positive
-            definiteness (phi' P phi + r <= 0).
+            (step = the number of this update) when P's trace or Theta is no longer finite, or P has lost
+            positive definiteness (phi' P phi + r <= 0).
         """
-        P, r = self.P, self.r
-        Pphi = P @ phi  # (m,)
+        return -self._update(phi, y)
+
+    def _update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`update` returning Theta' phi - y in an internal buffer (overwritten by the next update).
+
+        The operations, and their order, are those of the textbook expressions
+        ``Theta -= g[:, None] * (Theta.T @ phi - y)``, ``P = (P - g[:, None] * (P @ phi)) / r``,
+        ``P = 0.5 * (P + P.T)``, each written into a preallocated buffer: the same numbers bit for bit.
+        """
+        P, r, v, g = self._P, self.r, self._v, self._g
+        Pphi, err = self._Pphi, self._err
+        np.matmul(P, phi, out=Pphi)  # (m,) P phi
         denom = float(phi @ Pphi) + r  # phi' P phi + r, a scalar (shared by every row: one division)
         if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
             self.updates += 1
@@ -122,12 +170,16 @@ class RecursiveLeastSquares:
                 f"RLS covariance {what} (phi' P phi + r = {denom:.3g}, trace(P) = {np.trace(P):.3g}, "
                 f"forgetting {r:g}, guard {self.guard!r})",
             )
-        g = Pphi / denom  # (m,) gain vector P phi (phi' P phi + r)^-1
-        err = self.Theta.T @ phi - y  # (p,) phi' theta_l - y_l, for every l
-        # Outer products as broadcast products: what np.outer computes, without its Python wrapper.
-        self.Theta -= g[:, None] * err  # Eq. (14), all p columns at once
-        P = (P - g[:, None] * Pphi) / r  # Eq. (15)
-        P = 0.5 * (P + P.T)  # keep it exactly symmetric against rounding
+        np.divide(Pphi, denom, out=g)  # (m,) gain vector P phi (phi' P phi + r)^-1
+        np.matmul(self._Theta.T, phi, out=err)  # (p,) phi' theta_l for every l
+        np.subtract(err, y, out=err)  # phi' theta_l - y_l
+        D = self._D
+        np.multiply(self._gcol, v, out=D)  # g [e' | (P phi)'], (m, p + m)
+        np.subtract(self._M, D, out=self._M)  # Eq. (14) on Theta, the numerator of Eq. (15) on P
+        T = self._T
+        np.divide(P, r, out=T)  # Eq. (15)
+        np.add(T, T.T, out=P)  # keep it exactly symmetric against rounding: 0.5 (P + P')
+        np.multiply(P, 0.5, out=P)
         self.guard_active = False
         if self.guard == "trace":
             tr = P.trace()
@@ -138,18 +190,21 @@ class RecursiveLeastSquares:
             w, V = np.linalg.eigh(P)
             cap = self.trace_max / P.shape[0]
             if w.max() > cap:
-                P = (V * np.minimum(w, cap)) @ V.T
+                P[...] = (V * np.minimum(w, cap)) @ V.T
                 self.guard_active = True
         self.guard_count += self.guard_active
-        self.P = P
         self.updates += 1
-        tr = P.trace()
-        if not (math.isfinite(tr) and np.isfinite(self.Theta).all()):
-            raise DivergenceError(
-                self.updates,
-                f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
-            )
-        return -err
+        # Divergence: trace(P) or an entry of Theta not finite. The sum of squares of every entry of [Theta | P]
+        # decides it at once when it is below 1e300 (every entry then finite and below 1e150, so the trace
+        # cannot overflow); otherwise (NaN, inf or huge entries) the two conditions are evaluated as stated.
+        if not self._flat.dot(self._flat) < 1e300:
+            tr = P.trace()
+            if not (math.isfinite(tr) and np.isfinite(self._Theta).all()):
+                raise DivergenceError(
+                    self.updates,
+                    f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
+                )
+        return err
 
 
 def perturbation_rls(
