@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import validation as val
 from ..exceptions import DivergenceError
-from ..identification import perturbation_rls, split_AB
+from ..identification import perturbation_rls
 from ..model import RobotModel
 from .base import Controller, state_scale
 
@@ -92,55 +92,71 @@ class PaperAdaptive(Controller):
         super().reset(reference)
         self.rls.reset()
         N, n = reference.steps, self.n
+        p = 2 * n
         # Eq. (11): the regressor phi = [x(k-1); du(k-1)] (3n,), filled in place by compute and observe.
         self._phi = np.zeros(3 * n)
         self._x_prev: np.ndarray | None = None  # x(k-1), controller units: a view of phi once there is one
-        self._u_prev = self._phi[2 * n :]  # du(k-1) as applied [N m], a view of phi
-        self._x = np.empty(2 * n)  # x(k), reused every step
+        self._u_prev = self._phi[p:]  # du(k-1) as applied [N m], a view of phi
+        self._x = np.empty(p)  # x(k), reused every step
         self._xq, self._xv = self._x[:n], self._x[n:]
         self._si = self.units == "si"  # S = 1: no scaling to do
+        self._ref_q, self._ref_v = reference.q, reference.v
+        self._zero_n = np.zeros(n)
+        # Eq. (23) with -Q: C = (-Q B)' [A B] = -[B'Q A, B'Q B] in one product, W = R - (B'Q B)' = R + B'Q B, and
+        # the solve gives -K = W^-1 (-B'Q A) (LU with partial pivoting is odd in its right-hand side, bit for bit),
+        # so du = (-K) x needs no negation. A diagonal Q multiplies B's rows (its off-diagonal zeros add nothing).
+        Q = self.Q
+        self._q_neg = -np.diag(Q)[:, None] if not np.any(Q - np.diag(np.diag(Q))) else None  # (2n, 1)
+        self._Q_neg = -Q
+        self._QBn = np.empty((p, n))  # -Q B
+        self._C = np.empty((n, 3 * n))  # -(Q B)' [A B]
         self._steps = 0  # number of computed steps (rows of the records below that hold data)
         # Per-step records; the diagnostics derived from them are computed once, in diagnostics(), not in the loop.
-        self._Theta = np.full((N, 3 * n, 2 * n), np.nan)  # [A B]' used at step k
-        self._P = np.full((N, 3 * n, 3 * n), np.nan)  # RLS covariance after the update of step k
+        self._M = np.full((N, 3 * n, 5 * n), np.nan)  # the RLS state [Theta | P] after the update of step k
         self._W = np.full((N, n, n), np.nan)  # R + B' Q B
-        self._K = np.full((N, n, 2 * n), np.nan)  # gain of Eq. (23), controller units
+        self._Kn = np.full((N, n, p), np.nan)  # -K, the gain of Eq. (23) negated, controller units
         self._pred_err = np.full(N, np.nan)
         self._guard = np.zeros(N, dtype=bool)
 
     def compute(self, k, q, v):
         # Step 7, Eq. (7): y(k) = x(k) = S [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
-        ref, rls, x = self.reference, self.rls, self._x
+        rls, x, n = self.rls, self._x, self.n
         if self._same_space:
-            np.subtract(q, ref.q[k], out=self._xq)
+            np.subtract(q, self._ref_q[k], out=self._xq)
         else:
-            self._xq[:] = self.model.difference(ref.q[k], q)
-        np.subtract(v, ref.v[k], out=self._xv)
+            self._xq[:] = self.model.difference(self._ref_q[k], q)
+        np.subtract(v, self._ref_v[k], out=self._xv)
         if not self._si:
             x *= self.S
         if self._x_prev is not None:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
             try:
-                err = rls.update(self._phi, x)  # Eqs. (14)-(15), phi of Eq. (11)
+                err = rls._update(self._phi, x)  # Eqs. (14)-(15), phi of Eq. (11); err = Theta' phi - x(k)
             except DivergenceError as exc:
                 raise DivergenceError(k, exc.reason) from exc
-            self._pred_err[k] = math.sqrt(err @ err)  # |err|, computed as np.linalg.norm does
+            self._pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
             self._guard[k] = rls.guard_active
-        A, B = split_AB(rls.Theta, self.n)  # (2n, 2n), (2n, n)
+        AB = rls.Theta.T  # (2n, 3n) = [A B], a view
+        B = AB[:, 2 * n :]  # (2n, n)
         # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22).
-        QB = self.Q @ B  # (2n, n)
-        W = self.R + B.T @ QB  # (n, n), R + B' Q B
-        K = _solve(W, QB.T @ A)  # (n, 2n), Eq. (23)
-        du = -(K @ x)  # (n,) [N m], Eq. (22)
-        if not np.isfinite(du).all():
-            K = np.linalg.solve(W, QB.T @ A)  # a singular W raises LinAlgError here, as it always did
+        QBn = self._QBn
+        if self._q_neg is not None:
+            np.multiply(self._q_neg, B, out=QBn)  # -Q B, Q diagonal
+        else:
+            np.matmul(self._Q_neg, B, out=QBn)  # -Q B
+        C = self._C
+        np.matmul(QBn.T, AB, out=C)  # (n, 3n) = -[B'Q A, B'Q B]
+        W = self._W[k]
+        np.subtract(self.R, C[:, 2 * n :].T, out=W)  # (n, n), R + B' Q B
+        Kn = self._Kn[k]
+        _solve(W, C[:, : 2 * n], out=Kn)  # (n, 2n), -K of Eq. (23)
+        du = Kn.dot(x)  # (n,) [N m], Eq. (22): du = -K x
+        if not math.isfinite(du.dot(self._zero_n)):  # NaN iff an entry of du is not finite
+            np.linalg.solve(W, -C[:, : 2 * n])  # a singular W raises LinAlgError here, as it always did
             state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
-        self._phi[: 2 * self.n] = x  # x(k) becomes x(k-1) of the next update's regressor
-        self._x_prev = self._phi[: 2 * self.n]
-        self._Theta[k] = rls.Theta
-        self._P[k] = rls.P
-        self._W[k] = W
-        self._K[k] = K
+        self._phi[: 2 * n] = x  # x(k) becomes x(k-1) of the next update's regressor
+        self._x_prev = self._phi[: 2 * n]
+        self._M[k] = rls._M
         self._steps = k + 1
         return self.u_n[k].copy(), du
 
@@ -152,17 +168,18 @@ class PaperAdaptive(Controller):
         eig_P = np.full((N, 2), np.nan)  # smallest and largest eigenvalue of P
         cond = np.full(N, np.nan)
         knorm = np.full(N, np.nan)
+        P = self._M[:, :, 2 * n :]  # (N, 3n, 3n)
         if m:
             # W and P are symmetric: their eigenvalues (ascending) give cond(W) and P's spread cheaply.
-            w_P = np.linalg.eigvalsh(self._P[:m])  # (m, 3n)
+            w_P = np.linalg.eigvalsh(P[:m])  # (m, 3n)
             eig_P[:m] = w_P[:, [0, -1]]
             w_W = np.linalg.eigvalsh(self._W[:m])  # (m, n)
             cond[:m] = w_W[:, -1] / w_W[:, 0]
-            K_si = self._K[:m] * self.S  # (m, n, 2n) gain on the SI state
+            K_si = self._Kn[:m] * self.S  # (m, n, 2n) -K on the SI state (the sign cancels in K K')
             knorm[:m] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.transpose(0, 2, 1))[:, -1])  # spectral norm |K S|
-        AB = self._Theta.transpose(0, 2, 1)  # (N, 2n, 3n) = [A B]
+        AB = self._M[:, :, : 2 * n].transpose(0, 2, 1)  # (N, 2n, 3n) = [A B]
         return {
-            "trace_P": np.trace(self._P, axis1=1, axis2=2),
+            "trace_P": np.trace(P, axis1=1, axis2=2),
             "P_eig_min": eig_P[:, 0],
             "P_eig_max": eig_P[:, 1],
             "cond_W": cond,
