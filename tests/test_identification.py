@@ -148,6 +148,53 @@ def test_shared_covariance_equals_2n_scalar_rls_problems(guard):
         assert rls.guard_count > 0
 
 
+def _textbook_update(Theta, P, phi, y, r, guard, trace_max):
+    """Eqs. (14)-(15) as the plain numpy expressions (new arrays every step): the oracle of the in-place update."""
+    Pphi = P @ phi
+    g = Pphi / (float(phi @ Pphi) + r)
+    err = Theta.T @ phi - y
+    Theta = Theta - g[:, None] * err
+    P = (P - g[:, None] * Pphi) / r
+    P = 0.5 * (P + P.T)
+    if guard == "trace" and np.trace(P) > trace_max:
+        P = P * (trace_max / np.trace(P))
+    elif guard == "eig":
+        w, V = np.linalg.eigh(P)
+        if w.max() > trace_max / len(P):
+            P = (V * np.minimum(w, trace_max / len(P))) @ V.T
+    return Theta, P, -err
+
+
+@pytest.mark.parametrize("guard", GUARDS)
+def test_in_place_update_is_the_textbook_expressions_bit_for_bit(guard):
+    """The in-place update on the [Theta | P] block performs the operations of the textbook expressions in the same
+    order: Theta, P and the returned error are *equal* (not close) to theirs after every one of 300 updates, with
+    stretches of poor excitation in which the guards act. (The paper's closed loop amplifies a 1-ulp change.)"""
+    rng = np.random.default_rng(7)
+    A, B = _system(rng)
+    Phi, Y = _data(rng, A, B, 300)
+    Phi[100:200] *= 1e-4
+    rls = perturbation_rls(n, P0=50.0, forgetting=0.95, guard=guard, trace_max=20.0)
+    Theta, P = rls.Theta.copy(), rls.P.copy()
+    for phi, y in zip(Phi, Y, strict=True):
+        e = rls.update(phi, y)
+        Theta, P, e_ref = _textbook_update(Theta, P, phi, y, 0.95, guard, 20.0)
+        np.testing.assert_array_equal(e, e_ref)
+        np.testing.assert_array_equal(rls.Theta, Theta)
+        np.testing.assert_array_equal(rls.P, P)
+    assert guard == "none" or rls.guard_count > 0
+
+
+def test_theta_and_p_are_live_views_that_accept_assignment():
+    rls = perturbation_rls(n)
+    Theta, P = rls.Theta, rls.P
+    rls.update(np.ones(m), np.ones(p))
+    assert Theta is rls.Theta and P is rls.P  # updated in place
+    rls.P = 2.0 * np.eye(m)
+    np.testing.assert_array_equal(P, 2.0 * np.eye(m))
+    assert rls.trace == pytest.approx(2.0 * m)
+
+
 # ---------------------------------------------------------------------------------------------- windup and guards
 def test_covariance_grows_as_r_to_the_minus_k_where_not_excited():
     """With phi always in span(e_1), the covariance in every other direction is P0 r^-k exactly (Eq. 15)."""

@@ -149,19 +149,20 @@ class RecursiveLeastSquares:
             (step = the number of this update) when P's trace or Theta is no longer finite, or P has lost
             positive definiteness (phi' P phi + r <= 0).
         """
-        return -self._update(phi, y)
+        return -self._update(np.asarray(phi, dtype=float), y)
 
     def _update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
         """:meth:`update` returning Theta' phi - y in an internal buffer (overwritten by the next update).
 
         The operations, and their order, are those of the textbook expressions
         ``Theta -= g[:, None] * (Theta.T @ phi - y)``, ``P = (P - g[:, None] * (P @ phi)) / r``,
-        ``P = 0.5 * (P + P.T)``, each written into a preallocated buffer: the same numbers bit for bit.
+        ``P = 0.5 * (P + P.T)``, each written into a preallocated buffer: the same numbers bit for bit (the
+        symmetrization: see below).
         """
         P, r, v, g = self._P, self.r, self._v, self._g
         Pphi, err = self._Pphi, self._err
-        np.matmul(P, phi, out=Pphi)  # (m,) P phi
-        denom = float(phi @ Pphi) + r  # phi' P phi + r, a scalar (shared by every row: one division)
+        np.dot(P, phi, out=Pphi)  # (m,) P phi
+        denom = float(phi.dot(Pphi)) + r  # phi' P phi + r, a scalar (shared by every row: one division)
         if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
             self.updates += 1
             what = "lost positive definiteness" if math.isfinite(denom) else "overflowed"
@@ -171,15 +172,18 @@ class RecursiveLeastSquares:
                 f"forgetting {r:g}, guard {self.guard!r})",
             )
         np.divide(Pphi, denom, out=g)  # (m,) gain vector P phi (phi' P phi + r)^-1
-        np.matmul(self._Theta.T, phi, out=err)  # (p,) phi' theta_l for every l
+        np.dot(phi, self._Theta, out=err)  # (p,) phi' theta_l for every l
         np.subtract(err, y, out=err)  # phi' theta_l - y_l
         D = self._D
         np.multiply(self._gcol, v, out=D)  # g [e' | (P phi)'], (m, p + m)
         np.subtract(self._M, D, out=self._M)  # Eq. (14) on Theta, the numerator of Eq. (15) on P
+        # Eq. (15) and the symmetrization P <- 0.5 (P + P') that keeps it exactly symmetric against rounding, as
+        # P <- X + X' with X = (P - g phi' P) / (2 r): halving is exact, so fl(fl(a / r) / 2) = fl(a / (2 r)) and
+        # fl(a / 2 + b / 2) = fl(a + b) / 2, the same numbers bit for bit (outside the subnormal range, |P_ij| <
+        # 2^-1022, and overflow, where halving before or after the rounding can differ).
         T = self._T
-        np.divide(P, r, out=T)  # Eq. (15)
-        np.add(T, T.T, out=P)  # keep it exactly symmetric against rounding: 0.5 (P + P')
-        np.multiply(P, 0.5, out=P)
+        np.divide(P, 2.0 * r, out=T)  # (2 r exact)
+        np.add(T, T.T, out=P)
         self.guard_active = False
         if self.guard == "trace":
             tr = P.trace()
