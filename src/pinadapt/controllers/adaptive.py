@@ -110,6 +110,9 @@ class PaperAdaptive(Controller):
         self._Q_neg = -Q
         self._QBn = np.empty((p, n))  # -Q B
         self._C = np.empty((n, 3 * n))  # -(Q B)' [A B]
+        self._C_A, self._C_B_T = self._C[:, :p], self._C[:, p:].T  # -B'Q A (n, 2n) and -(B'Q B)' (n, n): views
+        self._AB = self.rls.Theta.T  # (2n, 3n) = [A B], a view of the identifier's state (updated in place)
+        self._B = self._AB[:, p:]  # (2n, n)
         self._steps = 0  # number of computed steps (rows of the records below that hold data)
         # Per-step records; the diagnostics derived from them are computed once, in diagnostics(), not in the loop.
         self._M = np.full((N, 3 * n, 5 * n), np.nan)  # the RLS state [Theta | P] after the update of step k
@@ -135,23 +138,20 @@ class PaperAdaptive(Controller):
                 raise DivergenceError(k, exc.reason) from exc
             self._pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
             self._guard[k] = rls.guard_active
-        AB = rls.Theta.T  # (2n, 3n) = [A B], a view
-        B = AB[:, 2 * n :]  # (2n, n)
-        # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22).
+        # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22). A, B: views of Theta'.
         QBn = self._QBn
         if self._q_neg is not None:
-            np.multiply(self._q_neg, B, out=QBn)  # -Q B, Q diagonal
+            np.multiply(self._q_neg, self._B, out=QBn)  # -Q B, Q diagonal
         else:
-            np.matmul(self._Q_neg, B, out=QBn)  # -Q B
-        C = self._C
-        np.matmul(QBn.T, AB, out=C)  # (n, 3n) = -[B'Q A, B'Q B]
+            np.matmul(self._Q_neg, self._B, out=QBn)  # -Q B
+        np.matmul(QBn.T, self._AB, out=self._C)  # (n, 3n) = -[B'Q A, B'Q B]
         W = self._W[k]
-        np.subtract(self.R, C[:, 2 * n :].T, out=W)  # (n, n), R + B' Q B
+        np.subtract(self.R, self._C_B_T, out=W)  # (n, n), R + B' Q B
         Kn = self._Kn[k]
-        _solve(W, C[:, : 2 * n], out=Kn)  # (n, 2n), -K of Eq. (23)
+        _solve(W, self._C_A, out=Kn)  # (n, 2n), -K of Eq. (23)
         du = Kn.dot(x)  # (n,) [N m], Eq. (22): du = -K x
         if not math.isfinite(du.dot(self._zero_n)):  # NaN iff an entry of du is not finite
-            np.linalg.solve(W, -C[:, : 2 * n])  # a singular W raises LinAlgError here, as it always did
+            np.linalg.solve(W, -self._C_A)  # a singular W raises LinAlgError here, as it always did
             state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
         self._phi[: 2 * n] = x  # x(k) becomes x(k-1) of the next update's regressor
