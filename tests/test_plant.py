@@ -125,6 +125,54 @@ def test_substeps_converge_at_fourth_order(puma):
     assert np.all((ratios > 10.0) & (ratios < 24.0)), ratios  # ~16 for O(h^4)
 
 
+def _textbook_rk4(robot, q, v, tau, h):
+    """One classical RK4 step on (q, v) as separate arrays, the plain expressions: the stacked step's oracle."""
+    f = lambda q, v: robot.aba(q, v, tau).copy()  # noqa: E731
+    a1 = f(q, v)
+    q2, v2 = q + 0.5 * h * v, v + 0.5 * h * a1
+    a2 = f(q2, v2)
+    q3, v3 = q + 0.5 * h * v2, v + 0.5 * h * a2
+    a3 = f(q3, v3)
+    q4, v4 = q + h * v3, v + h * a3
+    a4 = f(q4, v4)
+    return q + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4), v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_stacked_rk4_is_the_textbook_step_bit_for_bit(puma, substeps):
+    """The plant's RK4 on the stacked state [q; v] in preallocated rows performs the textbook step's operations in
+    the same order: equal (not close) states after 50 periods of random torques, with sub-steps."""
+    rng = np.random.default_rng(3)
+    p = Plant(puma, 2e-3, substeps=substeps, torque_limit=None)
+    p.reset(Q0, V0)
+    q, v = Q0.copy(), V0.copy()
+    for tau in rng.uniform(-50.0, 50.0, (50, 3)):
+        p.step(tau)
+        for _ in range(substeps):
+            q, v = _textbook_rk4(puma, q, v, tau, 2e-3 / substeps)
+        np.testing.assert_array_equal(p.q, q)
+        np.testing.assert_array_equal(p.v, v)
+
+
+def test_state_handed_out_is_not_overwritten_and_can_be_set(puma):
+    p = Plant(puma, 1e-3)
+    p.reset(Q0, V0)
+    p.step(np.zeros(3))
+    q1, v1 = p.q, p.v
+    q1_copy, v1_copy = q1.copy(), v1.copy()
+    p.step(np.zeros(3))
+    np.testing.assert_array_equal(q1, q1_copy)  # a new array every period, as a caller may keep one
+    np.testing.assert_array_equal(v1, v1_copy)
+    # assigning the state from outside is what the next period starts from
+    p.q, p.v = Q0.copy(), V0.copy()
+    p.step(np.zeros(3))
+    ref = Plant(puma, 1e-3)
+    ref.reset(Q0, V0)
+    ref.step(np.zeros(3))
+    np.testing.assert_array_equal(p.q, ref.q)
+    np.testing.assert_array_equal(p.v, ref.v)
+
+
 def test_saturation_clips_and_counts(puma):
     lim = np.array([97.6, 186.4, 89.4])  # the URDF's effort limits [N m]
     p = Plant(puma, 1e-3)

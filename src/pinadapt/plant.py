@@ -16,11 +16,6 @@ from .exceptions import InvalidParameterError
 from .model import RobotModel
 
 
-def _add(model: pin.Model, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """``pin.integrate`` on a vector-space configuration: q + dq."""
-    return q + dq
-
-
 class Plant:
     """The simulated arm.
 
@@ -98,7 +93,11 @@ class Plant:
         """Clip ``tau`` at the torque limits; returns the applied torque and the (nv,) mask of clipped joints."""
         lim = self.torque_limit
         sat = np.abs(tau) > lim
-        return tau.clip(-lim, lim), sat  # the method: a third of np.clip's call overhead, same values
+        if lim is not self._lim:  # -lim, kept while the limits stay the same array
+            self._lim, self._neg_lim = lim, -lim
+        return tau.clip(self._neg_lim, lim), sat  # the method: a third of np.clip's call overhead, same values
+
+    _lim = None  # the torque_limit array whose negation is _neg_lim
 
     def _f(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self._model, self._data, q, v, tau)
@@ -112,16 +111,65 @@ class Plant:
         saturated : (nv,) bool
         """
         tau, sat = self.saturate(tau_cmd)
-        if sat.any():
+        if np.count_nonzero(sat):
             self.saturated_steps += 1
         h = self.period / self.substeps  # [s]
         h2, h6 = 0.5 * h, h / 6.0
-        model, data, q, v = self._model, self._data, self.q, self.v
-        aba = pin.aba
-        # q in R^n (nq == nv, as in Controller.deviation): pin.integrate(q, dq) is exactly q + dq, without the call.
-        integrate = _add if model.nq == model.nv else pin.integrate
+        model, data = self._model, self._data
+        if model.nq != model.nv:
+            self._step_manifold(model, data, tau, h, h2, h6)
+        else:
+            self._step_vector(model, data, tau, h, h2, h6)
+        return tau, sat
+
+    def _step_vector(self, model, data, tau, h, h2, h6) -> None:
+        """RK4 on the stacked state z = [q; v] (2n,) when q is a vector (nq == nv, as in Controller.deviation).
+
+        The stage states z_i and derivatives [v_i; a_i] are rows [q_i, v_i, a_i] of one (4, 3n) buffer, so each
+        stage is one product and one sum on 2n entries; the operations, and their order, are those of RK4 on q
+        and v separately (q_i = q + c v_(i-1) is what ``pin.integrate`` computes on a vector space), bit for bit:
+        z_(i+1) = z + c_i [v_i; a_i], z' = z + h/6 (d_1 + 2 d_2 + 2 d_3 + d_4), summed left to right.
+        """
+        n = model.nv
+        views = self._views
+        if views is None or views[0].shape[1] != 3 * n:
+            S = np.empty((4, 3 * n))
+            rows = [(S[i, :n], S[i, n : 2 * n], S[i, 2 * n :], S[i, : 2 * n], S[i, n:]) for i in range(4)]
+            views = self._views = (S, rows, S[1:3, n:], np.empty(2 * n), np.empty(2 * n))
+        S, rows, D23, t, tmp = views
+        (_, v1, a1, _, d1), (q2, v2, a2, z2, d2), (q3, v3, a3, z3, d3), (q4, v4, a4, z4, d4) = rows
+        z = self._z
+        if z is None or self.q is not self._zq or self.v is not self._zv:  # the state was set from outside
+            z = np.concatenate((self.q, self.v))
+        aba, mul, add = pin.aba, np.multiply, np.add
         for _ in range(self.substeps):
-            # RK4 on (q, v) with q on its manifold: q-increments are tangent vectors. ABA returns its buffer: copy.
+            # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's buffer (data.ddq); d_i = [v_i; a_i].
+            q, v = z[:n], z[n:]
+            v1[...] = v
+            a1[...] = aba(model, data, q, v, tau)
+            add(z, mul(d1, h2, out=tmp), out=z2)  # z_2 = z + h/2 d_1
+            a2[...] = aba(model, data, q2, v2, tau)
+            add(z, mul(d2, h2, out=tmp), out=z3)  # z_3 = z + h/2 d_2
+            a3[...] = aba(model, data, q3, v3, tau)
+            add(z, mul(d3, h, out=tmp), out=z4)  # z_4 = z + h d_3
+            a4[...] = aba(model, data, q4, v4, tau)
+            mul(D23, 2.0, out=D23)  # 2 d_2, 2 d_3 (exact)
+            add(d1, d2, out=t)
+            add(t, d3, out=t)
+            add(t, d4, out=t)  # d_1 + 2 d_2 + 2 d_3 + d_4
+            z = z + mul(t, h6, out=t)  # a new array: the states handed out earlier stay as they were
+        self._z, self.q, self.v = z, z[:n], z[n:]
+        self._zq, self._zv = self.q, self.v
+
+    _views = None  # the (4, 3n) RK4 stage buffer, views of its rows, (2, 2n) of it, two (2n,) buffers
+    _z = _zq = _zv = None  # the stacked state [q; v] and the views of it that q and v are
+
+    def _step_manifold(self, model, data, tau, h, h2, h6) -> None:
+        """RK4 on (q, v) with q on its manifold: q-increments are tangent vectors, added by ``pin.integrate``."""
+        q, v = self.q, self.v
+        aba, integrate = pin.aba, pin.integrate
+        for _ in range(self.substeps):
+            # ABA returns its buffer: copy.
             a1 = aba(model, data, q, v, tau).copy()
             v1 = v
             q2 = integrate(model, q, h2 * v1)
@@ -136,7 +184,6 @@ class Plant:
             q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
             v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.q, self.v = q, v
-        return tau, sat
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """The measured state: the true one, quantized and with noise where configured (copies)."""
