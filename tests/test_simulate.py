@@ -233,3 +233,30 @@ def test_settings_dataclass_round_trip():
     d = s.to_dict()
     assert d["options"]["Kp"] == [1.0, 2.0, 3.0]
     assert {f.name for f in dataclasses.fields(SimulationSettings)} == set(d)
+
+
+def test_error_bound_decides_at_the_first_step_beyond_it(puma, ref_1s):
+    """The loop's quick test (e . e against bound^2) never lets an error beyond the bound through: with the bound
+    just below (1e-12 relative) the run's largest error max_j |e_j(k)|, the run stops exactly at the first step k
+    where that error exceeds the bound, and with the bound equal to it the run completes."""
+    ctl = make_controller("pd", puma)
+    res = simulate(ctl, Plant(puma, 1e-3), ref_1s)
+    worst = np.abs(res.error).max(axis=1)  # (N + 1,) max_j |e_j(k)| [rad]
+    bound = worst.max() * (1 - 1e-12)
+    stop = int(np.argmax(worst > bound))
+    res2 = simulate(ctl, Plant(puma, 1e-3), ref_1s, error_bound=bound)
+    assert res2.diverged and res2.steps == stop and "exceeds the bound" in res2.reason
+    assert not simulate(ctl, Plant(puma, 1e-3), ref_1s, error_bound=worst.max()).diverged
+
+
+def test_controller_sees_read_only_measurements_without_noise(puma, ref_1s):
+    class Mutator(Constant):
+        def compute(self, k, q, v):
+            q += 1.0  # a controller must not write into the measurement
+            return super().compute(k, q, v)
+
+    with pytest.raises(ValueError, match="read-only"):
+        simulate(Mutator(puma, [0.0, 0.0, 0.0]), Plant(puma, 1e-3), ref_1s)
+    # with noise (here of zero size) the measurement is a copy of its own, recorded before the controller sees it
+    res = simulate(Mutator(puma, [0.0, 0.0, 0.0]), Plant(puma, 1e-3, noise_std=(0.0, 0.0)), ref_1s)
+    np.testing.assert_array_equal(res.q, res.q_true)

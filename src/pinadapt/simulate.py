@@ -45,8 +45,6 @@ def simulate(
     robot = plant.robot
     N = reference.steps
     nq, nv = robot.nq, robot.nv
-    q = np.full((N + 1, nq), np.nan)
-    v = np.full((N + 1, nv), np.nan)
     q_true = np.full((N + 1, nq), np.nan)
     v_true = np.full((N + 1, nv), np.nan)
     tau = np.full((N, nv), np.nan)
@@ -56,50 +54,75 @@ def simulate(
     sat = np.zeros((N, nv), dtype=bool)
     step_time = np.full(N, np.nan)
     err = np.full((N + 1, nv), np.nan)
+    # Without noise or quantization the measurement is the true state: the controller is handed read-only views of
+    # the rows of q_true, v_true (instead of plant.measure()'s copies), and q, v are their copies at the end.
+    exact = type(plant).measure is Plant.measure and plant.quantization is None and plant.noise_std is None
+    q = None if exact else np.full((N + 1, nq), np.nan)
+    v = None if exact else np.full((N + 1, nv), np.nan)
+    q_seen, v_seen = q_true.view(), v_true.view()
+    q_seen.flags.writeable = v_seen.flags.writeable = False
 
     plant.reset(reference.q[0], reference.v[0])
     controller.reset(reference)
     diverged, reason, k = False, "", 0
     same = nq == nv
     q_ref = reference.q
-    isfinite = np.isfinite
+    # Checks without reductions: x . 0 is NaN iff an entry of x is not finite (0 otherwise, never overflowing);
+    # max_j |e_j| > bound only if e . e > bound^2 (1 - 1e-10) (the dot's rounding is ~n 1e-16 relative), so the
+    # exact max is taken only then (and for bounds outside [1e-100, 1e100], whose square could under/overflow).
+    zq, zv = np.zeros(nq), np.zeros(nv)
+    bound2 = error_bound * error_bound * (1.0 - 1e-10) if 1e-100 <= error_bound <= 1e100 else -math.inf
+    isfinite = math.isfinite
+    compute, observe, step, measure = controller.compute, controller.observe, plant.step, plant.measure
+    add = np.add
     perf = time.perf_counter
     t_start = perf()
     try:
-        # (Array methods .all() / .max() rather than np.all / np.max: the same reductions, a third of the overhead.)
         for k in range(N + 1):
-            q_true[k], v_true[k] = plant.q, plant.v
-            qm, vm = plant.measure()
-            q[k], v[k] = qm, vm
-            e = qm - q_ref[k] if same else robot.difference(q_ref[k], qm)
-            err[k] = e
-            if not (isfinite(plant.q).all() and isfinite(plant.v).all()):
+            pq, pv = plant.q, plant.v
+            q_true[k], v_true[k] = pq, pv
+            if exact:
+                qm, vm = q_seen[k], v_seen[k]
+            else:
+                qm, vm = measure()
+                q[k], v[k] = qm, vm
+            e = err[k]
+            if same:
+                np.subtract(qm, q_ref[k], out=e)
+            else:
+                e[...] = robot.difference(q_ref[k], qm)
+            if not isfinite(pq.dot(zq) + pv.dot(zv)):
                 raise DivergenceError(k, "the plant's state is not finite")
-            worst = float(np.abs(e).max())
-            if worst > error_bound:
-                j = int(np.argmax(np.abs(e)))
-                raise DivergenceError(
-                    k,
-                    f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
-                    f"{math.degrees(error_bound):.1f} deg",
-                )
+            if not e.dot(e) <= bound2:
+                worst = float(np.abs(e).max())
+                if worst > error_bound:
+                    j = int(np.argmax(np.abs(e)))
+                    raise DivergenceError(
+                        k,
+                        f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
+                        f"{math.degrees(error_bound):.1f} deg",
+                    )
             if k == N:
                 break
             t0 = perf()
-            ff, fb = controller.compute(k, qm, vm)
+            ff, fb = compute(k, qm, vm)
             step_time[k] = perf() - t0
-            cmd = ff + fb
-            if not isfinite(cmd).all():
+            cmd = add(ff, fb, out=tau_cmd[k])
+            if not isfinite(cmd.dot(zv)):
                 raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
-            applied, s = plant.step(cmd)
-            controller.observe(k, applied)
-            tau_ff[k], tau_fb[k], tau_cmd[k], tau[k], sat[k] = ff, fb, cmd, applied, s
+            applied, s = step(cmd)
+            observe(k, applied)
+            tau_ff[k], tau_fb[k], tau[k], sat[k] = ff, fb, applied, s
     except DivergenceError as exc:
         diverged, reason = True, f"step {exc.step} (t = {exc.step * reference.period:.4f} s): {exc.reason}"
     except np.linalg.LinAlgError as exc:
         diverged, reason = True, f"step {k} (t = {k * reference.period:.4f} s): linear algebra failed: {exc}"
+    if diverged and k < N:
+        tau_cmd[k] = np.nan  # step k did not complete: nothing of it is recorded
     wall = perf() - t_start
     steps = k if diverged else N
+    if exact:
+        q, v = q_true.copy(), v_true.copy()
     diag = controller.diagnostics()
     s = {"controller": controller.name, **controller.settings(), **(settings or {})}
     return SimulationResult(
