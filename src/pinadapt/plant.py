@@ -132,36 +132,40 @@ class Plant:
         """
         n = model.nv
         views = self._views
-        if views is None or views[0].shape[1] != 3 * n:
+        if views is None or views[0].shape[1] != 3 * n or views[-1] != h:
             S = np.empty((4, 3 * n))
             rows = [(S[i, :n], S[i, n : 2 * n], S[i, 2 * n :], S[i, : 2 * n], S[i, n:]) for i in range(4)]
-            views = self._views = (S, rows, S[1:3, n:], np.empty(2 * n), np.empty(2 * n))
-        S, rows, D23, t, tmp = views
+            # the step sizes as (2n,) arrays and 2 as a 0-d array: a ufunc call with an array operand costs a
+            # third less than with a Python float, for the same products
+            c = (np.full(2 * n, h2), np.full(2 * n, h), np.full(2 * n, h6), np.array(2.0))
+            views = self._views = (S, rows, S[1:3, n:], c, h)
+        S, rows, D23, (h2v, hv, h6v, two), _ = views
         (_, v1, a1, _, d1), (q2, v2, a2, z2, d2), (q3, v3, a3, z3, d3), (q4, v4, a4, z4, d4) = rows
         z = self._z
         if z is None or self.q is not self._zq or self.v is not self._zv:  # the state was set from outside
             z = np.concatenate((self.q, self.v))
-        aba, mul, add = pin.aba, np.multiply, np.add
+        aba, add = pin.aba, np.add
         for _ in range(self.substeps):
             # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's buffer (data.ddq); d_i = [v_i; a_i].
             q, v = z[:n], z[n:]
             v1[...] = v
             a1[...] = aba(model, data, q, v, tau)
-            add(z, mul(d1, h2, out=tmp), out=z2)  # z_2 = z + h/2 d_1
+            add(z, d1 * h2v, out=z2)  # z_2 = z + h/2 d_1
             a2[...] = aba(model, data, q2, v2, tau)
-            add(z, mul(d2, h2, out=tmp), out=z3)  # z_3 = z + h/2 d_2
+            add(z, d2 * h2v, out=z3)  # z_3 = z + h/2 d_2
             a3[...] = aba(model, data, q3, v3, tau)
-            add(z, mul(d3, h, out=tmp), out=z4)  # z_4 = z + h d_3
+            add(z, d3 * hv, out=z4)  # z_4 = z + h d_3
             a4[...] = aba(model, data, q4, v4, tau)
-            mul(D23, 2.0, out=D23)  # 2 d_2, 2 d_3 (exact)
-            add(d1, d2, out=t)
-            add(t, d3, out=t)
-            add(t, d4, out=t)  # d_1 + 2 d_2 + 2 d_3 + d_4
-            z = z + mul(t, h6, out=t)  # a new array: the states handed out earlier stay as they were
+            D23 *= two  # 2 d_2, 2 d_3 (exact)
+            t = d1 + d2
+            t += d3
+            t += d4  # d_1 + 2 d_2 + 2 d_3 + d_4, left to right
+            t *= h6v
+            z = z + t  # a new array: the states handed out earlier stay as they were
         self._z, self.q, self.v = z, z[:n], z[n:]
         self._zq, self._zv = self.q, self.v
 
-    _views = None  # the (4, 3n) RK4 stage buffer, views of its rows, (2, 2n) of it, two (2n,) buffers
+    _views = None  # the (4, 3n) RK4 stage buffer, views of its rows and of (2, 2n) of it, constants, h
     _z = _zq = _zv = None  # the stacked state [q; v] and the views of it that q and v are
 
     def _step_manifold(self, model, data, tau, h, h2, h6) -> None:
