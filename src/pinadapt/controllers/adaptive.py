@@ -120,45 +120,55 @@ class PaperAdaptive(Controller):
         self._Kn = np.full((N, n, p), np.nan)  # -K, the gain of Eq. (23) negated, controller units
         self._pred_err = np.full(N, np.nan)
         self._guard = np.zeros(N, dtype=bool)
+        self._u_n_ro = self.u_n.view()  # u_n(k) is returned as a read-only view of this (no copy per step)
+        self._u_n_ro.flags.writeable = False
+        # What compute reads every step, in one tuple (one attribute lookup).
+        self._loop = (
+            self._ref_q, self._ref_v, self._xq, self._xv, self._phi, self._phi[:p], self._pred_err, self._guard,
+            self._QBn, self._q_neg, self._Q_neg, self._B, self._AB, self._C, self._W, self.R, self._C_B_T,
+            self._Kn, self._C_A, self._zero_n, self._M, self.rls._M, self._u_n_ro,
+        )  # fmt: skip
 
     def compute(self, k, q, v):
+        (ref_q, ref_v, xq, xv, phi, phi_x, pred_err, guard, QBn, q_neg, Q_neg, B, AB, C, W_log, R, C_B_T, Kn_log,
+         C_A, zero_n, M_log, M, u_n) = self._loop  # fmt: skip
         # Step 7, Eq. (7): y(k) = x(k) = S [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
-        rls, x, n = self.rls, self._x, self.n
+        x = self._x
         if self._same_space:
-            np.subtract(q, self._ref_q[k], out=self._xq)
+            np.subtract(q, ref_q[k], out=xq)
         else:
-            self._xq[:] = self.model.difference(self._ref_q[k], q)
-        np.subtract(v, self._ref_v[k], out=self._xv)
+            xq[:] = self.model.difference(ref_q[k], q)
+        np.subtract(v, ref_v[k], out=xv)
         if not self._si:
             x *= self.S
         if self._x_prev is not None:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
+            rls = self.rls
             try:
-                err = rls._update(self._phi, x)  # Eqs. (14)-(15), phi of Eq. (11); err = Theta' phi - x(k)
+                err = rls._update(phi, x)  # Eqs. (14)-(15), phi of Eq. (11); err = Theta' phi - x(k)
             except DivergenceError as exc:
                 raise DivergenceError(k, exc.reason) from exc
-            self._pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
-            self._guard[k] = rls.guard_active
+            pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
+            guard[k] = rls.guard_active
         # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22). A, B: views of Theta'.
-        QBn = self._QBn
-        if self._q_neg is not None:
-            np.multiply(self._q_neg, self._B, out=QBn)  # -Q B, Q diagonal
+        if q_neg is not None:
+            np.multiply(q_neg, B, out=QBn)  # -Q B, Q diagonal
         else:
-            np.matmul(self._Q_neg, self._B, out=QBn)  # -Q B
-        np.matmul(QBn.T, self._AB, out=self._C)  # (n, 3n) = -[B'Q A, B'Q B]
-        W = self._W[k]
-        np.subtract(self.R, self._C_B_T, out=W)  # (n, n), R + B' Q B
-        Kn = self._Kn[k]
-        _solve(W, self._C_A, out=Kn)  # (n, 2n), -K of Eq. (23)
+            np.matmul(Q_neg, B, out=QBn)  # -Q B
+        np.matmul(QBn.T, AB, out=C)  # (n, 3n) = -[B'Q A, B'Q B]
+        W = W_log[k]
+        np.subtract(R, C_B_T, out=W)  # (n, n), R + B' Q B
+        Kn = Kn_log[k]
+        _solve(W, C_A, out=Kn)  # (n, 2n), -K of Eq. (23)
         du = Kn.dot(x)  # (n,) [N m], Eq. (22): du = -K x
-        if not math.isfinite(du.dot(self._zero_n)):  # NaN iff an entry of du is not finite
-            np.linalg.solve(W, -self._C_A)  # a singular W raises LinAlgError here, as it always did
-            state = f"trace(P) = {np.trace(rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
+        if not math.isfinite(du.dot(zero_n)):  # NaN iff an entry of du is not finite
+            np.linalg.solve(W, -C_A)  # a singular W raises LinAlgError here, as it always did
+            state = f"trace(P) = {np.trace(self.rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
-        self._phi[: 2 * n] = x  # x(k) becomes x(k-1) of the next update's regressor
-        self._x_prev = self._phi[: 2 * n]
-        self._M[k] = rls._M
+        phi_x[...] = x  # x(k) becomes x(k-1) of the next update's regressor
+        self._x_prev = phi_x
+        M_log[k] = M
         self._steps = k + 1
-        return self.u_n[k].copy(), du
+        return u_n[k], du  # u_n(k): a read-only view
 
     def observe(self, k, tau):
         np.subtract(tau, self.u_n[k], out=self._u_prev)  # du(k) as applied, after saturation [N m]
