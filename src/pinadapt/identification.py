@@ -94,6 +94,8 @@ class RecursiveLeastSquares:
         self._gcol = self._g[:, None]  # (m, 1) view
         self._D = np.empty((m, p + m))  # g [e' | (P phi)'], the rank-one correction
         self._T = np.empty((m, m))  # (P - g phi' P) / r before its symmetrization
+        self._bufs = (self._M, self._Theta, self._P, self._v, self._err, self._Pphi, self._g, self._gcol, self._D)
+        self._bufs += (self._T, self._T.T, self._flat)
         self.reset()
 
     # Theta and P are views of the state block; assigning to them writes into it (in place).
@@ -159,8 +161,8 @@ class RecursiveLeastSquares:
         ``P = 0.5 * (P + P.T)``, each written into a preallocated buffer: the same numbers bit for bit (the
         symmetrization: see below).
         """
-        P, r, v, g = self._P, self.r, self._v, self._g
-        Pphi, err = self._Pphi, self._err
+        M, Theta, P, v, err, Pphi, g, gcol, D, T, T_t, flat = self._bufs
+        r = self.r
         np.dot(P, phi, out=Pphi)  # (m,) P phi
         denom = float(phi.dot(Pphi)) + r  # phi' P phi + r, a scalar (shared by every row: one division)
         if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
@@ -172,38 +174,38 @@ class RecursiveLeastSquares:
                 f"forgetting {r:g}, guard {self.guard!r})",
             )
         np.divide(Pphi, denom, out=g)  # (m,) gain vector P phi (phi' P phi + r)^-1
-        np.dot(phi, self._Theta, out=err)  # (p,) phi' theta_l for every l
+        np.dot(phi, Theta, out=err)  # (p,) phi' theta_l for every l
         np.subtract(err, y, out=err)  # phi' theta_l - y_l
-        D = self._D
-        np.multiply(self._gcol, v, out=D)  # g [e' | (P phi)'], (m, p + m)
-        np.subtract(self._M, D, out=self._M)  # Eq. (14) on Theta, the numerator of Eq. (15) on P
+        np.multiply(gcol, v, out=D)  # g [e' | (P phi)'], (m, p + m)
+        np.subtract(M, D, out=M)  # Eq. (14) on Theta, the numerator of Eq. (15) on P
         # Eq. (15) and the symmetrization P <- 0.5 (P + P') that keeps it exactly symmetric against rounding, as
         # P <- X + X' with X = (P - g phi' P) / (2 r): halving is exact, so fl(fl(a / r) / 2) = fl(a / (2 r)) and
         # fl(a / 2 + b / 2) = fl(a + b) / 2, the same numbers bit for bit (outside the subnormal range, |P_ij| <
         # 2^-1022, and overflow, where halving before or after the rounding can differ).
-        T = self._T
         np.divide(P, 2.0 * r, out=T)  # (2 r exact)
-        np.add(T, T.T, out=P)
-        self.guard_active = False
-        if self.guard == "trace":
+        np.add(T, T_t, out=P)
+        guard, active = self.guard, False
+        if guard == "trace":
             tr = P.trace()
             if tr > self.trace_max:
                 P *= self.trace_max / tr
-                self.guard_active = True
-        elif self.guard == "eig":
+                active = True
+        elif guard == "eig":
             w, V = np.linalg.eigh(P)
             cap = self.trace_max / P.shape[0]
             if w.max() > cap:
                 P[...] = (V * np.minimum(w, cap)) @ V.T
-                self.guard_active = True
-        self.guard_count += self.guard_active
+                active = True
+        self.guard_active = active
+        if active:
+            self.guard_count += 1
         self.updates += 1
         # Divergence: trace(P) or an entry of Theta not finite. The sum of squares of every entry of [Theta | P]
         # decides it at once when it is below 1e300 (every entry then finite and below 1e150, so the trace
         # cannot overflow); otherwise (NaN, inf or huge entries) the two conditions are evaluated as stated.
-        if not self._flat.dot(self._flat) < 1e300:
+        if not flat.dot(flat) < 1e300:
             tr = P.trace()
-            if not (math.isfinite(tr) and np.isfinite(self._Theta).all()):
+            if not (math.isfinite(tr) and np.isfinite(Theta).all()):
                 raise DivergenceError(
                     self.updates,
                     f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
