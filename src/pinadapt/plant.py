@@ -89,10 +89,20 @@ class Plant:
         self.rng = np.random.default_rng(self.seed)
         self.saturated_steps = 0
 
+    @property
+    def state(self) -> np.ndarray:
+        """The true state [q; v] (nq + nv,): the plant's own array when it holds it stacked (read it, do not write)."""
+        z = self._z
+        if z is not None and self.q is self._zq and self.v is self._zv:
+            return z
+        return np.concatenate((self.q, self.v))
+
     def saturate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip ``tau`` at the torque limits; returns the applied torque and the (nv,) mask of clipped joints."""
         lim = self.torque_limit
         sat = np.abs(tau) > lim
+        if not np.count_nonzero(sat):  # |tau| <= lim (or NaN) everywhere: clipping would return tau's values
+            return tau.copy(), sat
         if lim is not self._lim:  # -lim, kept while the limits stay the same array
             self._lim, self._neg_lim = lim, -lim
         return tau.clip(self._neg_lim, lim), sat  # the method: a third of np.clip's call overhead, same values
