@@ -45,8 +45,7 @@ def simulate(
     robot = plant.robot
     N = reference.steps
     nq, nv = robot.nq, robot.nv
-    q_true = np.full((N + 1, nq), np.nan)
-    v_true = np.full((N + 1, nv), np.nan)
+    X_true = np.full((N + 1, nq + nv), np.nan)  # [q_true | v_true], filled from the plant's stacked state
     tau = np.full((N, nv), np.nan)
     tau_cmd = np.full((N, nv), np.nan)
     tau_ff = np.full((N, nv), np.nan)
@@ -59,8 +58,10 @@ def simulate(
     exact = type(plant).measure is Plant.measure and plant.quantization is None and plant.noise_std is None
     q = None if exact else np.full((N + 1, nq), np.nan)
     v = None if exact else np.full((N + 1, nv), np.nan)
-    q_seen, v_seen = q_true.view(), v_true.view()
-    q_seen.flags.writeable = v_seen.flags.writeable = False
+    X_seen = X_true.view()
+    X_seen.flags.writeable = False
+    q_seen, v_seen = X_seen[:, :nq], X_seen[:, nq:]
+    stacked = isinstance(plant, Plant)  # Plant.state; any other plant is read through q and v
 
     plant.reset(reference.q[0], reference.v[0])
     controller.reset(reference)
@@ -70,7 +71,7 @@ def simulate(
     # Checks without reductions: x . 0 is NaN iff an entry of x is not finite (0 otherwise, never overflowing);
     # max_j |e_j| > bound only if e . e > bound^2 (1 - 1e-10) (the dot's rounding is ~n 1e-16 relative), so the
     # exact max is taken only then (and for bounds outside [1e-100, 1e100], whose square could under/overflow).
-    zq, zv = np.zeros(nq), np.zeros(nv)
+    zx, zv = np.zeros(nq + nv), np.zeros(nv)
     bound2 = error_bound * error_bound * (1.0 - 1e-10) if 1e-100 <= error_bound <= 1e100 else -math.inf
     isfinite = math.isfinite
     compute, observe, step, measure = controller.compute, controller.observe, plant.step, plant.measure
@@ -79,8 +80,12 @@ def simulate(
     t_start = perf()
     try:
         for k in range(N + 1):
-            pq, pv = plant.q, plant.v
-            q_true[k], v_true[k] = pq, pv
+            if stacked:
+                x = plant.state
+                X_true[k] = x
+            else:
+                x = X_true[k]
+                x[:nq], x[nq:] = plant.q, plant.v
             if exact:
                 qm, vm = q_seen[k], v_seen[k]
             else:
@@ -91,7 +96,7 @@ def simulate(
                 np.subtract(qm, q_ref[k], out=e)
             else:
                 e[...] = robot.difference(q_ref[k], qm)
-            if not isfinite(pq.dot(zq) + pv.dot(zv)):
+            if not isfinite(x.dot(zx)):
                 raise DivergenceError(k, "the plant's state is not finite")
             if not e.dot(e) <= bound2:
                 worst = float(np.abs(e).max())
@@ -121,6 +126,7 @@ def simulate(
         tau_cmd[k] = np.nan  # step k did not complete: nothing of it is recorded
     wall = perf() - t_start
     steps = k if diverged else N
+    q_true, v_true = X_true[:, :nq].copy(), X_true[:, nq:].copy()
     if exact:
         q, v = q_true.copy(), v_true.copy()
     diag = controller.diagnostics()
