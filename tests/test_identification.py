@@ -318,3 +318,23 @@ def test_bad_arguments_are_named():
     with pytest.raises(InvalidParameterError) as exc:
         perturbation_rls(n, B0=np.ones((n, n)))
     assert exc.value.name == "B0"
+
+
+def test_copies_and_pickles_continue_as_the_original():
+    """Theta and P are views of one state block: a deep copy or a pickle round trip must remake them, so that the
+    copy's updates move its own Theta and P (equal, bit for bit, to the original's)."""
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(8)
+    A, B = _system(rng)
+    Phi, Y = _data(rng, A, B, 40)
+    rls = perturbation_rls(n, guard="trace", trace_max=1e4)
+    _run(rls, Phi[:20], Y[:20])
+    copies = [copy.deepcopy(rls), pickle.loads(pickle.dumps(rls))]
+    _run(rls, Phi[20:], Y[20:])
+    for c in copies:
+        _run(c, Phi[20:], Y[20:])
+        np.testing.assert_array_equal(c.Theta, rls.Theta)
+        np.testing.assert_array_equal(c.P, rls.P)
+        assert c.Theta.base is c._M and c.updates == rls.updates

@@ -85,6 +85,12 @@ class RecursiveLeastSquares:
         # corrected by g_i [e' | (P phi)']. Theta and P are views of it (C-ordered rows with a leading dimension
         # of p + m: the same BLAS kernels, and so the same sums, as for separate arrays).
         self._M = np.empty((m, p + m))  # [Theta | P]
+        self._link()
+        self.reset()
+
+    def _link(self) -> None:
+        """The views of the state block and the work buffers of the update."""
+        m, p = self.Theta0.shape
         self._Theta = self._M[:, :p]  # (m, p)
         self._P = self._M[:, p:]  # (m, m)
         self._flat = self._M.reshape(-1)  # (m (p + m),) a view, for the finiteness test
@@ -96,7 +102,16 @@ class RecursiveLeastSquares:
         self._T = np.empty((m, m))  # (P - g phi' P) / r before its symmetrization
         self._bufs = (self._M, self._Theta, self._P, self._v, self._err, self._Pphi, self._g, self._gcol, self._D)
         self._bufs += (self._T, self._T.T, self._flat)
-        self.reset()
+
+    _VIEWS = ("_Theta", "_P", "_flat", "_v", "_err", "_Pphi", "_g", "_gcol", "_D", "_T", "_bufs")
+
+    def __getstate__(self) -> dict:
+        # copies and pickles keep the state block only: views would come back as independent arrays
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._link()
 
     # Theta and P are views of the state block; assigning to them writes into it (in place).
     @property
