@@ -102,6 +102,46 @@ def test_run_follows_figure_2_with_the_applied_torque():
         np.testing.assert_allclose(res.tau_fb[k], fb, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(fb).max()))
 
 
+@pytest.mark.parametrize(
+    "options",
+    [{"units": "deg"}, {"units": "si", "Q": (0.1 * np.eye(6) + 0.01).tolist(), "R": [1e-6, 2e-6, 5e-7]}],
+    ids=["diagonal-Q", "full-Q"],
+)
+def test_feedback_is_the_textbook_eq_23_bit_for_bit(options):
+    """The step's rearranged Eq. (23) (C = (-Q B)' [A B], W = R - C_B', -K from the solve, du = (-K) x; a diagonal
+    Q as a row scaling) gives the torques of the textbook expressions K = solve(R + B' (Q B), (Q B)' A),
+    du = -K x on the identified A(k), B(k) *exactly*, for a diagonal and a full Q."""
+    s = pinadapt.SimulationSettings(controller="adaptive", payload=2.3, duration=0.3, options=options)
+    setup = pinadapt.build(s)
+    res = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
+    ctrl, d = setup.controller, res.diagnostics
+    x = ctrl.S * np.hstack((res.q - res.q_ref, res.v - res.v_ref))
+    for k in range(res.steps):
+        A, B = d["A_hat"][k], d["B_hat"][k]
+        QB = ctrl.Q @ B
+        K = np.linalg.solve(ctrl.R + B.T @ QB, QB.T @ A)
+        np.testing.assert_array_equal(res.tau_fb[k], -(K @ x[k]))
+
+
+def test_a_copy_in_the_middle_of_a_run_continues_as_the_original():
+    import copy
+
+    s = pinadapt.SimulationSettings(controller="adaptive", payload=2.3, duration=0.2, options={"units": "deg"})
+    setup = pinadapt.build(s)
+    res = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
+    ctrl = setup.controller
+    ctrl.reset(setup.reference)
+    for k in range(100):
+        ctrl.compute(k, res.q[k], res.v[k])
+        ctrl.observe(k, res.tau[k])
+    twin = copy.deepcopy(ctrl)
+    for k in range(100, res.steps):
+        for c in (ctrl, twin):
+            ff, fb = c.compute(k, res.q[k], res.v[k])
+            c.observe(k, res.tau[k])
+            np.testing.assert_array_equal(fb, res.tau_fb[k])
+
+
 # ---------------------------------------------------------------------------------------------- the paper's claim
 def test_deg_units_beat_pd_on_every_joint_for_every_payload(pd_runs, deg_runs):
     """The paper's Table 1 claim, at T = 1 ms with the torques saturated at the rated limits: the adaptive

@@ -95,12 +95,9 @@ class PaperAdaptive(Controller):
         p = 2 * n
         # Eq. (11): the regressor phi = [x(k-1); du(k-1)] (3n,), filled in place by compute and observe.
         self._phi = np.zeros(3 * n)
-        self._x_prev: np.ndarray | None = None  # x(k-1), controller units: a view of phi once there is one
-        self._u_prev = self._phi[p:]  # du(k-1) as applied [N m], a view of phi
-        self._x = np.empty(p)  # x(k), reused every step
-        self._xq, self._xv = self._x[:n], self._x[n:]
+        self._have_prev = False  # whether phi holds x(k-1) (from the second step on)
+        self._x = np.empty(p)  # x(k), controller units, reused every step
         self._si = self.units == "si"  # S = 1: no scaling to do
-        self._ref_q, self._ref_v = reference.q, reference.v
         self._zero_n = np.zeros(n)
         # Eq. (23) with -Q: C = (-Q B)' [A B] = -[B'Q A, B'Q B] in one product, W = R - (B'Q B)' = R + B'Q B, and
         # the solve gives -K = W^-1 (-B'Q A) (LU with partial pivoting is odd in its right-hand side, bit for bit),
@@ -110,9 +107,6 @@ class PaperAdaptive(Controller):
         self._Q_neg = -Q
         self._QBn = np.empty((p, n))  # -Q B
         self._C = np.empty((n, 3 * n))  # -(Q B)' [A B]
-        self._C_A, self._C_B_T = self._C[:, :p], self._C[:, p:].T  # -B'Q A (n, 2n) and -(B'Q B)' (n, n): views
-        self._AB = self.rls.Theta.T  # (2n, 3n) = [A B], a view of the identifier's state (updated in place)
-        self._B = self._AB[:, p:]  # (2n, n)
         self._steps = 0  # number of computed steps (rows of the records below that hold data)
         # Per-step records; the diagnostics derived from them are computed once, in diagnostics(), not in the loop.
         self._M = np.full((N, 3 * n, 5 * n), np.nan)  # the RLS state [Theta | P] after the update of step k
@@ -120,14 +114,35 @@ class PaperAdaptive(Controller):
         self._Kn = np.full((N, n, p), np.nan)  # -K, the gain of Eq. (23) negated, controller units
         self._pred_err = np.full(N, np.nan)
         self._guard = np.zeros(N, dtype=bool)
+        self._link()
+
+    def _link(self) -> None:
+        """Views of the buffers made in reset, and the tuple of what compute reads every step."""
+        n, p = self.n, 2 * self.n
+        self._u_prev = self._phi[p:]  # du(k-1) as applied [N m], a view of phi
+        self._xq, self._xv = self._x[:n], self._x[n:]
+        self._C_A, self._C_B_T = self._C[:, :p], self._C[:, p:].T  # -B'Q A (n, 2n) and -(B'Q B)' (n, n): views
+        self._AB = self.rls.Theta.T  # (2n, 3n) = [A B], a view of the identifier's state (updated in place)
+        self._B = self._AB[:, p:]  # (2n, n)
         self._u_n_ro = self.u_n.view()  # u_n(k) is returned as a read-only view of this (no copy per step)
         self._u_n_ro.flags.writeable = False
-        # What compute reads every step, in one tuple (one attribute lookup).
+        ref = self.reference
         self._loop = (
-            self._ref_q, self._ref_v, self._xq, self._xv, self._phi, self._phi[:p], self._pred_err, self._guard,
+            ref.q, ref.v, self._xq, self._xv, self._phi, self._phi[:p], self._pred_err, self._guard,
             self._QBn, self._q_neg, self._Q_neg, self._B, self._AB, self._C, self._W, self.R, self._C_B_T,
             self._Kn, self._C_A, self._zero_n, self._M, self.rls._M, self._u_n_ro,
         )  # fmt: skip
+
+    _VIEWS = ("_u_prev", "_xq", "_xv", "_C_A", "_C_B_T", "_AB", "_B", "_u_n_ro", "_loop")
+
+    def __getstate__(self) -> dict:
+        # copies and pickles keep the buffers only: views would come back as independent arrays
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if "_phi" in state:  # reset has been called
+            self._link()
 
     def compute(self, k, q, v):
         (ref_q, ref_v, xq, xv, phi, phi_x, pred_err, guard, QBn, q_neg, Q_neg, B, AB, C, W_log, R, C_B_T, Kn_log,
@@ -141,7 +156,7 @@ class PaperAdaptive(Controller):
         np.subtract(v, ref_v[k], out=xv)
         if not self._si:
             x *= self.S
-        if self._x_prev is not None:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
+        if self._have_prev:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
             rls = self.rls
             try:
                 err = rls._update(phi, x)  # Eqs. (14)-(15), phi of Eq. (11); err = Theta' phi - x(k)
@@ -165,7 +180,7 @@ class PaperAdaptive(Controller):
             state = f"trace(P) = {np.trace(self.rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
         phi_x[...] = x  # x(k) becomes x(k-1) of the next update's regressor
-        self._x_prev = phi_x
+        self._have_prev = True
         M_log[k] = M
         self._steps = k + 1
         return u_n[k], du  # u_n(k): a read-only view
