@@ -173,6 +173,25 @@ def test_state_handed_out_is_not_overwritten_and_can_be_set(puma):
     np.testing.assert_array_equal(p.v, ref.v)
 
 
+def test_copies_continue_as_the_original(puma):
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(4)
+    torques = rng.uniform(-50.0, 50.0, (20, 3))
+    p = Plant(puma, 1e-3)
+    p.reset(Q0, V0)
+    for tau in torques[:10]:
+        p.step(tau)
+    copies = [copy.deepcopy(p), pickle.loads(pickle.dumps(p))]
+    for plant in [p, *copies]:
+        for tau in torques[10:]:
+            plant.step(tau)
+    for c in copies:
+        np.testing.assert_array_equal(c.q, p.q)
+        np.testing.assert_array_equal(c.v, p.v)
+
+
 def test_saturation_clips_and_counts(puma):
     lim = np.array([97.6, 186.4, 89.4])  # the URDF's effort limits [N m]
     p = Plant(puma, 1e-3)

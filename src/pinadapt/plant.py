@@ -89,6 +89,10 @@ class Plant:
         self.rng = np.random.default_rng(self.seed)
         self.saturated_steps = 0
 
+    def __getstate__(self) -> dict:
+        # copies and pickles keep q and v only: the stage buffer's views and the stacked state are remade from them
+        return {k: v for k, v in self.__dict__.items() if k not in ("_views", "_z", "_zq", "_zv")}
+
     @property
     def state(self) -> np.ndarray:
         """The true state [q; v] (nq + nv,): the plant's own array when it holds it stacked (read it, do not write)."""
