@@ -100,8 +100,8 @@ class RecursiveLeastSquares:
         self._gcol = self._g[:, None]  # (m, 1) view
         self._D = np.empty((m, p + m))  # g [e' | (P phi)'], the rank-one correction
         self._T = np.empty((m, m))  # (P - g phi' P) / r before its symmetrization
-        self._bufs = (self._M, self._Theta, self._P, self._v, self._err, self._Pphi, self._g, self._gcol, self._D)
-        self._bufs += (self._T, self._T.T, self._flat)
+        self._bufs = (self._M, self._Theta, self._P, self._v[None, :], self._err, self._Pphi, self._g, self._gcol)
+        self._bufs += (self._D, self._T, self._T.T, self._flat)
 
     _VIEWS = ("_Theta", "_P", "_flat", "_v", "_err", "_Pphi", "_g", "_gcol", "_D", "_T", "_bufs")
 
@@ -176,7 +176,7 @@ class RecursiveLeastSquares:
         ``P = 0.5 * (P + P.T)``, each written into a preallocated buffer: the same numbers bit for bit (the
         symmetrization: see below).
         """
-        M, Theta, P, v, err, Pphi, g, gcol, D, T, T_t, flat = self._bufs
+        M, Theta, P, v_row, err, Pphi, g, gcol, D, T, T_t, flat = self._bufs
         r = self.r
         np.dot(P, phi, out=Pphi)  # (m,) P phi
         denom = float(phi.dot(Pphi)) + r  # phi' P phi + r, a scalar (shared by every row: one division)
@@ -191,7 +191,10 @@ class RecursiveLeastSquares:
         np.divide(Pphi, denom, out=g)  # (m,) gain vector P phi (phi' P phi + r)^-1
         np.dot(phi, Theta, out=err)  # (p,) phi' theta_l for every l
         np.subtract(err, y, out=err)  # phi' theta_l - y_l
-        np.multiply(gcol, v, out=D)  # g [e' | (P phi)'], (m, p + m)
+        # g [e' | (P phi)'] (m, p + m) as the (m, 1) (1, p + m) matrix product: each entry the one product g_i v_j,
+        # as in a broadcast multiply, at half its cost (only an exact zero can come out as +0 where the broadcast
+        # gives -0, which subtracted from the state changes nothing unless that entry is itself -0).
+        np.dot(gcol, v_row, out=D)
         np.subtract(M, D, out=M)  # Eq. (14) on Theta, the numerator of Eq. (15) on P
         # Eq. (15) and the symmetrization P <- 0.5 (P + P') that keeps it exactly symmetric against rounding, as
         # P <- X + X' with X = (P - g phi' P) / (2 r): halving is exact, so fl(fl(a / r) / 2) = fl(a / (2 r)) and
