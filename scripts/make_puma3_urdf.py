@@ -20,7 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from pinadapt import puma_params as P  # noqa: E402
+from pinadapt import puma_params as P  # noqa: E402, N812
 
 OUT = ROOT / "robots" / "puma3.urdf"
 

@@ -8,7 +8,7 @@ H_ijk = H_ikj, i.e. ``H_i11 qd1^2 + 2 H_i12 qd1 qd2 + ...`` (the factor 2 on cro
 built from the pseudo-inertia matrices J_i of the links (4x4, in DH frame i), d_2 and a_2. The coefficients below
 keep the paper's names and its term order, so they read next to the printed page; where the print is wrong the
 corrected term is used and the printed one is quoted in a ``# printed:`` comment (the full list, with the evidence,
-is ``docs/le_corrections.md``). :func:`printed_mass_matrix` keeps the printed D as printed, to document its typo.
+is in the README). :func:`printed_mass_matrix` keeps the printed D as printed, to document its typo.
 
 The corrections were found by deriving the L-E model of this DH arm symbolically (sympy, with a general symmetric
 J_i: ``D_ik = sum_j Tr(U_jk J_j U_ji^T)``, ``H_ikm = sum_j Tr(U_jkm J_j U_ji^T)``,

@@ -1,7 +1,7 @@
 """Tests of ``pinadapt.model``: the PUMA against the paper's closed-form L-E model, linearization, bad input.
 
 The oracle (``tests/puma_lagrange_euler.py``) is the paper's Section 3 coefficients, corrected, computed from the
-pseudo-inertias J_i without Pinocchio; ``docs/le_corrections.md`` lists the corrections.
+pseudo-inertias J_i without Pinocchio; the README lists the corrections.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The paper's Table 1 (PD, no load, 10% inertia error) gives max errors of (0.1858, 0.3234, 0.5214) deg; we check
 the order of magnitude only (a factor of 5 either way): the paper does not give its sampling period, its payload
-model or the sign pattern of its inertia error. The numbers we get are in docs/closed_loop.md.
+model or the sign pattern of its inertia error. The numbers we get are in the README (PD computed torque section).
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def test_pd_at_the_paper_defaults_is_of_the_order_of_the_paper():
 
 def test_payload_place_matters_for_joint_3():
     # The unknown payload at the tool (0.5 m along link 3) loads joint 3 with its weight; at the elbow (dh3)
-    # it does not, so the joint-3 error is smaller there (docs/closed_loop.md has the numbers).
+    # it does not, so the joint-3 error is smaller there (the README (PD computed torque section) has the numbers).
     e0 = compute_metrics(run(controller="pd")).max_error_deg
     e_tool = compute_metrics(run(controller="pd", payload=2.3)).max_error_deg
     e_dh3 = compute_metrics(run(controller="pd", payload=2.3, payload_frame="dh3")).max_error_deg

@@ -122,9 +122,7 @@ class Trapezoidal(Trajectory):
         return s, ds, dds
 
 
-TRAJECTORIES: dict[str, type[Trajectory]] = {
-    cls.name: cls for cls in (ConstantAcceleration, Quintic, Trapezoidal)
-}
+TRAJECTORIES: dict[str, type[Trajectory]] = {cls.name: cls for cls in (ConstantAcceleration, Quintic, Trapezoidal)}
 
 
 def make_trajectory(name: str, q0, qf, duration: float, **options) -> Trajectory:

@@ -24,9 +24,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..blas import limit_blas_threads
     from ..exceptions import PinadaptError
     from ..experiments import identified
-    from ..blas import limit_blas_threads
     from ..io import check_writable
     from ..plots import plot_run
     from ..result import SimulationResult
