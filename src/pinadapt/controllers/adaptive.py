@@ -217,10 +217,7 @@ class PaperAdaptive(Controller):
 
     def settings(self):
         return {
-            "controller": self.name,
-            "units": self.units,
-            "Q": np.diag(self.Q).tolist(),
-            "R": np.diag(self.R).tolist(),
+            **self._weights_settings(),
             "P0": self.P0,
             "forgetting": self.rls.r,
             "A0": self.A0,

@@ -102,10 +102,7 @@ class _AnalyticBase(Controller):
 
     def settings(self):
         return {
-            "controller": self.name,
-            "units": self.units,
-            "Q": np.diag(self.Q).tolist(),
-            "R": np.diag(self.R).tolist(),
+            **self._weights_settings(),
             "discretization": self.discretization,
         }
 

@@ -81,6 +81,15 @@ class Controller(ABC):
         """The controller's parameters, JSON-able."""
         return {"controller": self.name}
 
+    def _weights_settings(self) -> dict:
+        """The name, the state units and the diagonals of the LQ weights Q, R (controllers that have them)."""
+        return {
+            "controller": self.name,
+            "units": self.units,
+            "Q": np.diag(self.Q).tolist(),
+            "R": np.diag(self.R).tolist(),
+        }
+
     # ------------------------------------------------------------------ helpers
     def deviation(self, k: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The paper's perturbation state dx(k) = x(k) - x_n(k) = [q (-) q_d; v - v_d], (2n,) in SI."""

@@ -455,10 +455,7 @@ class AdaptiveResidual(Controller):
 
     def settings(self):
         return {
-            "controller": self.name,
-            "units": self.units,
-            "Q": np.diag(self.Q).tolist(),
-            "R": np.diag(self.R).tolist(),
+            **self._weights_settings(),
             "discretization": self.discretization,
             "forgetting": self.rls.forgetting,
             "correction": self.correction,
