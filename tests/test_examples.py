@@ -34,3 +34,21 @@ def test_example_script_runs(name, capsys):
     out = capsys.readouterr().out
     assert "nan" not in out.lower()
     assert len(out.strip().splitlines()) >= 3
+
+
+def test_reproduce_paper_example_writes_the_summary(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("sys.argv", ["reproduce_paper.py", str(tmp_path / "out")])
+    runpy.run_path(str(ROOT / "examples" / "reproduce_paper.py"), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "| **paper, PD** | 0.1858 0.3234 0.5214" in out
+    assert (tmp_path / "out" / "table1.json").is_file()
+    assert out.count("] ") >= 8  # one verdict line per claim
+
+
+def test_watch_in_browser_example_writes_an_html_file(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("sys.argv", ["watch_in_browser.py"])  # no --live: no server in the tests
+    runpy.run_path(str(ROOT / "examples" / "watch_in_browser.py"), run_name="__main__")
+    html = (tmp_path / "puma3_adaptive_residual.html").read_text()
+    assert "<script" in html and 'src="http' not in html and "src='http" not in html  # nothing fetched
+    assert "wrote" in capsys.readouterr().out
