@@ -22,7 +22,7 @@ from .metrics import Metrics, compute_metrics
 from .model import RobotModel, available_robots, discretize, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .simulate import SimulationSettings, build, run, simulate
+from .simulate import SimulationSettings, build, run, run_setup, simulate
 from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
 
 __version__ = "0.1.0"
@@ -53,6 +53,7 @@ __all__ = [
     "make_trajectory",
     "paper_trajectory",
     "run",
+    "run_setup",
     "sample_reference",
     "simulate",
 ]

@@ -23,7 +23,7 @@ import numpy as np
 from . import puma_params
 from .controllers import CONTROLLERS
 from .metrics import compute_metrics
-from .simulate import SimulationSettings, build, run, simulate
+from .simulate import SimulationSettings, build, run, run_setup
 
 #: Encoder resolution of the quantization scenario: a 16-bit absolute encoder, 2 pi / 2^16 [rad].
 ENCODER_RESOLUTION = 2 * math.pi / 2**16
@@ -272,9 +272,7 @@ def long_run_study(
             dwell=dwell,
             options=dict(var.options),
         )
-        setup = build(s)  # build + simulate rather than run: no identified-vs-analytic comparison over 60 s
-        res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict())
-        res.settings["controller"] = s.controller
+        res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
         rows.append(long_run_row(var, res, cycles, leg, motion))
         results[var.label] = res
     return rows, results

@@ -334,13 +334,36 @@ def run(settings: SimulationSettings | None = None, **overrides) -> SimulationRe
                 f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}",
             )
         s = SimulationSettings(**{**s.__dict__, **overrides})
-    setup = build(s)
-    res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict())
-    from . import analysis  # identified A, B beside the analytic ones (issue 4); off: analysis.AUTO_COMPARE = False
+    return run_setup(build(s))
 
-    if analysis.AUTO_COMPARE and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
+
+def run_setup(
+    setup: Setup,
+    controller: Controller | None = None,
+    *,
+    settings: SimulationSettings | None = None,
+    compare: bool | None = None,
+) -> SimulationResult:
+    """Simulate a built :class:`Setup` and record in the result's settings the values actually used.
+
+    Parameters
+    ----------
+    setup : from :func:`build` (its plant, reference and nominal model can be reused across runs).
+    controller : a controller on ``setup.nominal`` to run instead of ``setup.controller``.
+    settings : the settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
+    compare : add the identified-vs-analytic A, B comparison to an adaptive run's diagnostics
+        (default :data:`pinadapt.analysis.AUTO_COMPARE`; it costs about 0.1 s per simulated second).
+    """
+    from . import analysis  # identified A, B beside the analytic ones (issue 4)
+
+    s = setup.settings if settings is None else settings
+    ctrl = setup.controller if controller is None else controller
+    res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict())
+    if compare is None:
+        compare = analysis.AUTO_COMPARE
+    if compare and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
         analysis.add_comparison(res, setup.true_robot, setup.nominal, setup.reference)
-    res.settings["controller"] = s.controller
+    res.settings["controller"] = ctrl.name
     res.settings["robot"] = setup.true_robot.name
     res.settings["robot_source"] = str(s.robot)
     res.settings["table_radii"] = setup.true_robot.table_radii.tolist()

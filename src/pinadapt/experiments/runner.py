@@ -20,7 +20,7 @@ from ..blas import limit_blas_threads
 from ..controllers import CONTROLLERS, make_controller
 from ..metrics import compute_metrics
 from ..result import SimulationResult
-from ..simulate import Setup, SimulationSettings, build, simulate
+from ..simulate import Setup, SimulationSettings, build, run_setup
 
 
 # ---------------------------------------------------------------------------------------------------- controllers
@@ -191,13 +191,7 @@ def run_case(case: Case) -> CaseResult:
     setup = _setup_for(case)
     s = case.settings()
     controller = make_controller(s.controller, setup.nominal, **s.options)
-    res = simulate(controller, setup.plant, setup.reference, settings=s.to_dict())
-    # The same bookkeeping as pinadapt.simulate.run: the values used, not their placeholders.
-    res.settings["controller"] = s.controller
-    res.settings["robot"] = setup.true_robot.name
-    res.settings["table_radii"] = setup.true_robot.table_radii.tolist()
-    res.settings["payload_frame"] = setup.true_robot.payload_frame if case.payload_frame is None else case.payload_frame
-    res.settings["inertia_scale"] = np.asarray(setup.nominal.inertia_scale).tolist()
+    res = run_setup(setup, controller, settings=s, compare=False)  # the settings pinadapt.run records
     m = compute_metrics(res).to_dict()
     m["max_velocity_error_deg_s"] = velocity_error_deg_s(res)
     return CaseResult(case, m, res.settings, res if case.keep else None, time.perf_counter() - t0)
