@@ -338,3 +338,13 @@ def test_copies_and_pickles_continue_as_the_original():
         np.testing.assert_array_equal(c.Theta, rls.Theta)
         np.testing.assert_array_equal(c.P, rls.P)
         assert c.Theta.base is c._M and c.updates == rls.updates
+
+
+def test_update_refuses_outputs_and_regressors_of_the_wrong_shape():
+    """A scalar or (1,) y used to broadcast over every output (no error, a wrong update): refused by name."""
+    rls = perturbation_rls(n)
+    for name, phi, y in (("y", np.ones(m), 1.0), ("y", np.ones(m), np.ones(1)), ("phi", np.ones(m + 1), np.ones(p))):
+        with pytest.raises(InvalidParameterError) as exc:
+            rls.update(phi, y)
+        assert exc.value.name == name
+    assert rls.updates == 0 and np.array_equal(rls.P, rls.P0)  # nothing was updated

@@ -368,3 +368,14 @@ def test_unknown_payload_frame_and_discretization_list_the_choices(puma):
         puma.with_payload(1.0, frame="gripper")
     with pytest.raises(UnknownNameError, match="euler, zoh"):
         discretize(np.zeros((6, 6)), np.zeros((6, 3)), 0.01, "rk4")
+
+
+def test_payload_on_a_frame_fixed_to_the_base_is_refused(puma):
+    """A frame of the base (parent joint 0) would put the payload on the universe, whose inertia no dynamics read:
+    the 'loaded' model had exactly the unloaded torques. It is refused by name; a moving link's frame still loads."""
+    q = np.array([0.1, 0.2, 0.3])
+    for frame in ("base_link", "dh0"):
+        with pytest.raises(InvalidParameterError) as exc:
+            puma.with_payload(5.0, frame)
+        assert exc.value.name == "payload frame" and "base" in str(exc.value)
+    assert np.abs(puma.with_payload(5.0, "tool").gravity(q) - puma.gravity(q)).max() > 1.0  # [N m]

@@ -7,8 +7,6 @@ gripper closing on an object changes them.
 
 from __future__ import annotations
 
-import pinocchio as pin
-
 from . import validation as val
 from .exceptions import InvalidParameterError
 from .model import RobotModel
@@ -48,9 +46,3 @@ class PayloadPickupPlant(Plant):
             self._data = self._model.createData()
         self.k += 1
         return super().step(tau_cmd)
-
-    def energy(self) -> float:
-        pin.computeAllTerms(self._model, self._data, self.q, self.v)
-        return float(pin.computeKineticEnergy(self._model, self._data, self.q, self.v)) + float(
-            pin.computePotentialEnergy(self._model, self._data, self.q)
-        )

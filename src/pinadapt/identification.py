@@ -165,8 +165,15 @@ class RecursiveLeastSquares:
         DivergenceError
             (step = the number of this update) when P's trace or Theta is no longer finite, or P has lost
             positive definiteness (phi' P phi + r <= 0).
+        InvalidParameterError
+            For a phi that is not (m,) or a y that is not (p,).
         """
-        return -self._update(np.asarray(phi, dtype=float), y)
+        phi, y = np.asarray(phi, dtype=float), np.asarray(y, dtype=float)
+        m, p = self.Theta0.shape
+        for name, arr, size in (("phi", phi, m), ("y", y, p)):  # a scalar or (1,) y would broadcast in _update
+            if arr.shape != (size,):
+                raise InvalidParameterError(name, arr, f"expected shape ({size},), got {arr.shape}")
+        return -self._update(phi, y)
 
     def _update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
         """:meth:`update` returning Theta' phi - y in an internal buffer (overwritten by the next update).

@@ -259,6 +259,11 @@ class RobotModel:
         frame = frame or self.payload_frame
         if not self.model.existFrame(frame):
             raise UnknownNameError("payload frame", frame, self.frame_names)
+        if self.model.frames[frame_index(self.model, frame)].parentJoint == 0:
+            # its inertia would be added to the universe's, which no dynamics read: the payload would vanish
+            raise InvalidParameterError(
+                "payload frame", frame, "is fixed to the base (no moving joint carries it): name a moving link's frame"
+            )
         offset = val.vector("payload offset", offset, 3)
         I_c = np.zeros((3, 3)) if inertia is None else val.matrix("payload inertia", inertia, (3, 3))
         new = self.copy()
