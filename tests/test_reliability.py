@@ -293,7 +293,6 @@ def test_atomic_write_makes_a_normal_file(tmp_path):
 #: Places in the package that write a file without pinadapt.io, with the reason they may: a new one fails.
 KNOWN_DIRECT_WRITES = {
     ("bench.py", "path.write_text(chain_urdf(n))"): "a scratch URDF in a temporary folder of the benchmark",
-    ("bench.py", "fig.savefig(path, dpi=120)"): "bench's scaling figure: reported to the bench owner (not atomic)",
 }
 _WRITE = re.compile(
     r"\.write_text\(|\.write_bytes\(|savefig\((?!buf)|np\.savez(_compressed)?\((?!buf)|open\([^)]*['\"][wax]b?['\"]"

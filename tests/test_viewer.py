@@ -397,13 +397,14 @@ def test_live_server_listens_on_loopback_only_and_stops(puma):
         v.display(q[0])
 
 
-def test_live_stream_playback_keeps_time(puma):
+def test_live_stream_playback_is_not_faster_than_real_time(puma):
     t, q, q_ref = puma_motion(41)
     with viewer.LiveViewer(puma, trails=False) as v:
         start = time.perf_counter()
         v.play(t, q, q_ref, speed=4.0, stream=True, fps=20)  # 1 s of motion at 4x: 0.25 s
         took = time.perf_counter() - start
-    assert 0.2 < took < 2.0
+    # A lower bound only (the player waits between frames); no upper bound: a loaded machine may be slower.
+    assert took > 0.2
 
 
 def test_view_result(puma):

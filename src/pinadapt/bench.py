@@ -689,10 +689,10 @@ def scaling_points(report: dict, prefix: str) -> tuple[np.ndarray, np.ndarray]:
 
 def plot_scaling(report: dict, path: str | Path) -> Path:
     """Log-log figure of the per-call cost against the number of joints (synthetic chains; named arms as marks)."""
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import save_figure
 
     series = [
         ("step/adaptive", "adaptive step (Eqs. 14-15, 23)", "C0", "-"),
@@ -705,7 +705,9 @@ def plot_scaling(report: dict, path: str | Path) -> Path:
     ]
     arms = {"puma3": ("o", "PUMA (3)"), "ur5": ("s", "UR5 (6)"), "panda": ("^", "Panda (7)")}
     res = result_map(report)
-    fig, ax = plt.subplots(figsize=(9.0, 4.8))
+    fig = Figure(figsize=(9.0, 4.8))  # Agg canvas, no pyplot: the caller's backend is left alone
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     for prefix, label, color, style in series:
         n, us = scaling_points(report, prefix)
         if n.size:
@@ -729,11 +731,7 @@ def plot_scaling(report: dict, path: str | Path) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)  # atomic: a temporary file beside it, then a rename
 
 
 def growth_exponent(report: dict, prefix: str) -> float | None:

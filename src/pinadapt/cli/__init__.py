@@ -73,7 +73,15 @@ def main(argv: list[str] | None = None) -> int:
     _install_signal_handlers()
     from ..blas import limit_blas_threads
 
-    limit_blas_threads(int(os.environ.get("PINADAPT_BLAS_THREADS", "1")))
+    raw = os.environ.get("PINADAPT_BLAS_THREADS", "1")
+    try:
+        threads = int(raw)
+    except ValueError:
+        threads = 0
+    if threads < 1:
+        print(f"pinadapt: error: PINADAPT_BLAS_THREADS={raw!r}: expected an integer >= 1", file=sys.stderr)
+        return 2
+    limit_blas_threads(threads)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
