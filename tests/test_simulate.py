@@ -260,3 +260,13 @@ def test_controller_sees_read_only_measurements_without_noise(puma, ref_1s):
     # with noise (here of zero size) the measurement is a copy of its own, recorded before the controller sees it
     res = simulate(Mutator(puma, [0.0, 0.0, 0.0]), Plant(puma, 1e-3, noise_std=(0.0, 0.0)), ref_1s)
     np.testing.assert_array_equal(res.q, res.q_true)
+
+
+@pytest.mark.parametrize("bound", [0.0, -1.0, float("nan")])
+def test_a_non_positive_or_nan_error_bound_is_refused(bound):
+    # NaN would silently switch the divergence check off; <= 0 would stop every run at once.
+    from pinadapt import InvalidParameterError, SimulationSettings, build, simulate
+
+    setup = build(SimulationSettings(controller="pd"))
+    with pytest.raises(InvalidParameterError, match="error_bound"):
+        simulate(setup.controller, setup.plant, setup.reference, error_bound=bound)

@@ -195,3 +195,13 @@ def test_check_feasible(puma):
     fast = make_trajectory("paper", Q0, QF, 0.2)  # 25x the paper's accelerations: far beyond the effort limits
     with pytest.raises(TrajectoryError, match="effort limit"):
         check_feasible(puma, sample_reference(fast, 1e-3, robot=puma))
+
+
+def test_a_period_that_does_not_divide_the_duration_still_reaches_the_goal():
+    # round(1 / 0.003) = 333 periods would end the 1 s motion at 0.999 s, before the goal: the run covers it.
+    from pinadapt.trajectory import paper_trajectory, sample_reference
+
+    ref = sample_reference(paper_trajectory(), 0.003)
+    assert ref.steps == 334 and ref.t[-1] >= 1.0
+    np.testing.assert_allclose(np.degrees(ref.q[-1]), (90.0, -45.0, 135.0), atol=1e-12)
+    assert sample_reference(paper_trajectory(), 0.001).steps == 1000  # a divisor: exactly D / T, no extra period

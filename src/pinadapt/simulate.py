@@ -42,6 +42,8 @@ def simulate(
     A non-finite torque or state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set
     and a ``reason``; the arrays then hold NaN after the last good step, never silently.
     """
+    if not error_bound > 0:  # NaN would switch the divergence check off
+        raise InvalidParameterError("error_bound", error_bound, "must be > 0 [rad] (inf for no bound)")
     robot = plant.robot
     N = reference.steps
     nq, nv = robot.nq, robot.nv
@@ -276,8 +278,6 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
         robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
     n = robot.nv
     true_robot = robot.with_payload(s.payload, s.payload_frame, s.payload_offset) if s.payload else robot
-    if s.payload < 0:
-        true_robot = robot.with_payload(s.payload)  # raises with the argument's name
     scale = s.inertia_scale
     if isinstance(scale, str):
         if scale != "default":

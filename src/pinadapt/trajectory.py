@@ -11,6 +11,7 @@ Angles are in the tangent space (nv values, [rad]); :func:`sample_reference` tur
 from __future__ import annotations
 
 import inspect
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -184,8 +185,10 @@ def sample_reference(trajectory: Trajectory, period: float, duration: float | No
     """
     T = val.positive("period", period)
     D = trajectory.duration if duration is None else val.positive("duration", duration)
-    N = int(round(D / T))
-    if N < 1:
+    # N periods cover the whole duration: a period that does not divide it ends the run up to T - 1e-9 T late,
+    # never early (round() would stop a 1 s motion at 0.999 s with T = 3 ms, before the goal).
+    N = int(math.ceil(D / T - 1e-9))
+    if N < 1 or T > D * (1 + 1e-9):
         raise InvalidParameterError("period", period, f"longer than the run ({D:g} s)")
     t = np.arange(N + 1) * T
     theta, v, a = trajectory.sample(t)
