@@ -162,6 +162,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("faults --out {d}/afile", ("--out", "is a file, not a folder")),
     ("faults --out {d}/afile/sub", ("--out", "is a file, not a folder")),
     ("faults --duration 0", ("--duration", "(0, inf)")),
+    ("faults --no-long --no-faults", ("--no-long/--no-faults", "nothing to run")),
     (f"faults --duration {NAN}", ("--duration", "finite")),
     ("faults --period -1", ("--period", "(0, inf)")),
     (f"faults --period {INF}", ("--period", "finite")),

@@ -24,7 +24,6 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..blas import limit_blas_threads
     from ..exceptions import PinadaptError
     from ..experiments import identified
     from ..io import check_writable
@@ -39,7 +38,6 @@ def run(args: argparse.Namespace) -> int:
     prefix = args.prefix or src.stem
     check_writable(out / f"{prefix}_errors.png", "--out")
     result = SimulationResult.load(src)
-    limit_blas_threads(1)  # the analytic A, B use expm on 9x9 matrices: BLAS threads only contend
     setup, limits, comparison = None, None, None
     try:  # the models of the run, for the torque limits and the analytic A, B
         setup = build(identified.settings_of(result))
