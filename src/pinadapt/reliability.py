@@ -397,14 +397,10 @@ def _figure(nrows: int, height: float):
 
 
 def _save_png(fig, path) -> None:
-    import io
-
-    from .io import atomic_write_bytes
+    from .plots import save_figure
 
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path, dpi=110)
 
 
 #: Floor of the log-scale error plots [deg].
