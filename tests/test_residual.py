@@ -9,7 +9,13 @@ import pytest
 
 from pinadapt.controllers import CONTROLLERS, make_controller
 from pinadapt.controllers.analytic import stationary_gain
-from pinadapt.controllers.residual import AdaptiveResidual, ResidualRLS, cancellation_gain, cancelling_input
+from pinadapt.controllers.residual import (
+    AdaptiveResidual,
+    ResidualRLS,
+    cancellation_gain,
+    cancelling_input,
+    payload_regressor,
+)
 from pinadapt.exceptions import DivergenceError, InvalidParameterError, UnknownNameError
 from pinadapt.identification import RecursiveLeastSquares
 from pinadapt.metrics import compute_metrics
@@ -293,6 +299,73 @@ def test_stationary_gain_past_the_motion_end(puma):
     # 0.5 s of hold: the backward pass has converged to the stationary gain at the motion's end
     k_end = int(round(1.0 / 1e-2)) + 1  # the first hold sample (at t = 1 s the reference still decelerates)
     np.testing.assert_allclose(ctrl.K[k_end], K_inf, rtol=1e-5, atol=1e-5 * np.abs(K_inf).max())
+
+
+# ---------------------------------------------------------------------------- prior="payload-mass"
+#: The paper's adaptive column at full load [deg] (Lee & Chung 1982, Table 1), part of issue 5's bound.
+PAPER_ADAPTIVE_FULL = np.array([0.0771, 0.3988, 0.0663])
+
+
+def test_payload_regressor_is_exact_in_the_mass(puma):
+    """m Y_p and m M_p equal RNEA and the mass matrix of the model carrying m, minus the model's (1e-10 relative)."""
+    ref = build(SimulationSettings(period=1e-2)).reference
+    Y_p, M_p = payload_regressor(puma, ref, "tool", (0.05, 0.0, 0.1))
+    heavy = puma.with_payload(2.3, "tool", (0.05, 0.0, 0.1))
+    for k in (0, 37, 50, 99):
+        q, v, a = ref.q[k], ref.v[k], ref.a[k]
+        dtau = heavy.rnea(q, v, a) - puma.rnea(q, v, a)
+        np.testing.assert_allclose(2.3 * Y_p[k], dtau, rtol=1e-10, atol=1e-10 * np.abs(dtau).max())
+        dM = heavy.mass_matrix(q) - puma.mass_matrix(q)
+        np.testing.assert_allclose(2.3 * M_p[k], dM, rtol=1e-10, atol=1e-10 * np.abs(dM).max())
+
+
+@pytest.mark.parametrize("payload", [0.0, 2.3])
+def test_payload_mass_prior_identifies_the_mass(payload):
+    """T = 10 ms, nominal inertias off by 10%: m_hat after one sample within 0.1 kg, past 50 ms within 0.05 kg.
+
+    Measured: 2.356 kg after one sample and 2.257-2.316 after (0.006-0.018 kg at no payload); the rest is the 10%
+    inertia error read as payload.
+    """
+    res = run(controller="adaptive-residual", payload=payload, period=1e-2, options={"prior": "payload-mass"})
+    assert not res.diverged, res.reason
+    m_hat = res.diagnostics["m_hat"]
+    assert m_hat.shape == (len(res.tau),) and m_hat[0] == 0.0
+    assert abs(m_hat[1] - payload) <= 0.1
+    assert np.all(np.abs(m_hat[5:] - payload) <= 0.05)
+
+
+def test_payload_mass_prior_meets_the_10ms_bound_that_the_default_misses():
+    """T = 10 ms, 2.3 kg: every joint below the paper's adaptive column (and PD's / 5), no saturation, and the worst
+    joint at most 0.6 of the default's.
+
+    Measured (scripts/residual_targets.py): 0.0069 / 0.0046 / 0.0421 deg against 0.0771 / 0.3988 / 0.0663 (joint 3
+    at 0.64 of it, the blind first sample); the default reaches 0.1010 on joint 3.
+    """
+    kw = {"payload": 2.3, "period": 1e-2}
+    pd = np.array(compute_metrics(run(controller="pd", **kw)).max_error_deg)
+    res = run(controller="adaptive-residual", options={"prior": "payload-mass"}, **kw)
+    m = compute_metrics(res)
+    e = np.array(m.max_error_deg)
+    assert np.all(e <= np.minimum(pd / 5, PAPER_ADAPTIVE_FULL))
+    assert m.saturated_steps == 0
+    e_default = np.array(compute_metrics(run(controller="adaptive-residual", **kw)).max_error_deg)
+    assert e.max() <= 0.6 * e_default.max()
+
+
+def test_payload_mass_prior_settings_and_bad_values(puma):
+    ctrl = make_controller("adaptive-residual", puma.copy(), prior="payload-mass", payload_offset=(0, 0, 0.1))
+    st = ctrl.settings()
+    json.dumps(st)
+    assert st["prior"] == "payload-mass" and st["payload_frame"] == "tool" and st["payload_offset"] == [0, 0, 0.1]
+    assert "prior" not in AdaptiveResidual(puma.copy()).settings()  # a default run's settings are unchanged
+    with pytest.raises(UnknownNameError):
+        AdaptiveResidual(puma.copy(), prior="payload-inertia")
+    with pytest.raises(UnknownNameError):
+        AdaptiveResidual(puma.copy(), prior="payload-mass", payload_frame="nowhere")
+    with pytest.raises(InvalidParameterError):
+        AdaptiveResidual(puma.copy(), prior="payload-mass", P0_mass=0.0)
+    with pytest.raises(InvalidParameterError):
+        AdaptiveResidual(puma.copy(), prior="payload-mass", payload_offset=(0.0, 0.1))
 
 
 # ---------------------------------------------------------------------------- parameters

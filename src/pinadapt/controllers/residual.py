@@ -79,6 +79,10 @@ _solve1 = getattr(getattr(np.linalg, "_umath_linalg", None), "solve1", np.linalg
 #: Residual models: ``none`` (bias c only), ``B`` (bias and a correction of B on the normalized total torque).
 CORRECTIONS = ("none", "B")
 
+#: Priors of the residual: ``none`` (the generic residual RLS alone) or ``payload-mass`` (an unknown point mass at a
+#: known frame, one physical parameter identified first, see :class:`AdaptiveResidual`).
+PRIORS = ("none", "payload-mass")
+
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
 
@@ -255,6 +259,26 @@ def cancelling_input(B: np.ndarray, P: np.ndarray, c: np.ndarray) -> np.ndarray:
     return -cancellation_gain(B, P) @ c
 
 
+def payload_regressor(model: RobotModel, reference, frame: str | None = None, offset=(0.0, 0.0, 0.0)):
+    """Torque and inertia of a unit point mass along the reference: tau = Y_p m, dM = M_p m, exact in m.
+
+    A point mass m at ``offset`` in ``frame`` adds m (1, c, c c') to the 10 inertial parameters pi of the body
+    carrying it, and the joint torque is linear in them (tau = Y(q, qd, qdd) pi, Pinocchio's
+    ``computeJointTorqueRegressor``). So RNEA of the model with 1 kg there, minus RNEA of the model, is the payload
+    column Y_p(q, qd, qdd) [N m / kg], and likewise for the mass matrix.
+
+    Returns
+    -------
+    Y_p : (N+1, n) [N m / kg] at (q_d(k), qd_d(k), qdd_d(k)); M_p : (N+1, n, n) [kg m^2 / kg] at q_d(k).
+    """
+    one = model.with_payload(1.0, frame, offset)
+    Y_p = np.array(
+        [one.rnea(q, v, a) - model.rnea(q, v, a) for q, v, a in zip(reference.q, reference.v, reference.a, strict=True)]
+    )
+    M_p = np.array([one.mass_matrix(q) - model.mass_matrix(q) for q in reference.q])
+    return Y_p, M_p
+
+
 class AdaptiveResidual(Controller):
     """TV-LQ on the nominal model's analytic ZOH linearization, plus an RLS-identified residual cancelled at the input.
 
@@ -276,12 +300,32 @@ class AdaptiveResidual(Controller):
     tau_scale : (n,) torque normalization [N m] of the regressor (default: max_k |u_n(k)| per joint, from the
         reference; joints that need no torque get 1e-3 of the largest).
     cancel : apply the cancellation (default True; False keeps the identification running for comparison).
+    prior : ``none`` (default) or ``payload-mass``: before the generic residual RLS, identify the mass m of an unknown
+        point payload at ``payload_frame`` / ``payload_offset`` (a structural prior: where it sits is assumed known,
+        how heavy is not) and feed it forward; see below.
+    payload_frame, payload_offset : where the prior's payload sits (default: the model's payload frame, offset 0).
+    P0_mass : initial variance of m_hat [kg^2] (default 1e3: the first residual taken at face value).
+
+    With ``prior="payload-mass"``, a payload m changes the torque by m Y_p(q, qd, qdd) and the inertia by m M_p(q)
+    (:func:`payload_regressor`, exact). The nominal model's one-step error is then y(k) ~ -B(k) Y_p(k) m, where Y_p
+    is taken at the *measured* mean acceleration of the sample, a(k) = (qd(k+1) - qd(k)) / T:
+    Y_p(k) ~ Y_p(q_d, qd_d, qdd_d) + M_p (a(k) - qdd_d(k)). Mapped to torque by the cancellation gain
+    (G B = I), z(k) = -G(k) y(k) ~ Y_p(k) m, normalized by tau_s, gives a scalar RLS with forgetting r (Eqs. 14-15
+    with one parameter and n outputs). One sample fixes m (two different torques are needed to tell a bias from an
+    input-gain error; one mass explains both). Then
+
+        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c),
+
+    the payload's torque along the reference fed forward and the LQ's action scaled from the nominal to the loaded
+    inertia (computed torque's D(q), here M_n + m_hat M_p), while the generic residual RLS identifies what m_hat Y_p
+    does not explain (the inertia errors), from y(k) + B(k) Y_p(k) m_hat.
 
     Diagnostics (leading axis N): ``c_hat`` (N, 2n) the identified bias c in SI (rad, rad/s per sample);
     ``c_effective`` (N, 2n) the bias of the du-linear model at the current torque, c + dB (u_n + du_fb), in SI;
     ``trace_P`` (N,) trace of the RLS covariance; ``tau_comp`` (N, n) the cancelling torque du_c [N m];
     ``dB_norm`` (N,) spectral norm of the B correction (controller units per N m);
-    ``prediction_error`` (N,) norm of the a-priori residual error (controller units); ``K_norm`` (N,) |K S|.
+    ``prediction_error`` (N,) norm of the a-priori residual error (controller units); ``K_norm`` (N,) |K S|;
+    with ``prior="payload-mass"`` also ``m_hat`` (N,) [kg], the payload mass used at step k.
     """
 
     name = "adaptive-residual"
@@ -300,6 +344,10 @@ class AdaptiveResidual(Controller):
         trace_max: float | None = None,
         tau_scale=None,
         cancel: bool = True,
+        prior: str = "none",
+        payload_frame: str | None = None,
+        payload_offset=(0.0, 0.0, 0.0),
+        P0_mass: float = 1.0e3,
     ):
         super().__init__(model)
         n = self.n
@@ -322,6 +370,12 @@ class AdaptiveResidual(Controller):
         if P0 is None:
             P0 = (1.0, 1.0e3) if m else 1.0e3
         self.rls = ResidualRLS(2 * n, m, P0=P0, forgetting=forgetting, trace_max=trace_max)
+        self.prior = val.choice("prior", prior, PRIORS)
+        self.payload_frame = payload_frame or model.payload_frame
+        self.payload_offset = tuple(float(o) for o in val.vector("payload offset", payload_offset, 3))
+        self.P0_mass = val.positive("P0_mass", P0_mass)
+        if self.prior == "payload-mass":
+            model.with_payload(1.0, self.payload_frame, self.payload_offset)  # an unknown or fixed frame raises here
 
     # ------------------------------------------------------------------ reference-only precomputation
     def reset(self, reference) -> None:
@@ -380,6 +434,27 @@ class AdaptiveResidual(Controller):
         self._E_log = np.full((N, p, n + 1), np.nan)  # [B_e -c_e] (B correction only)
         self._comp = np.full((N, n), np.nan)
         self._knorm = np.linalg.norm(self.K_si[:N], ord=2, axis=(1, 2))
+        self._mass = self.prior == "payload-mass"
+        if self._mass:
+            Y_p, M_p = payload_regressor(self.model, reference, self.payload_frame, self.payload_offset)
+            M_n = np.array([self.model.mass_matrix(q) for q in reference.q])  # (N+1, n, n)
+            # W = M_p M_n^-1: du at the nominal inertia -> at M_n + m M_p (M symmetric: W' = M_n^-1 M_p)
+            W = np.swapaxes(np.linalg.solve(M_n, M_p), 1, 2)
+            self._Y_p, self._M_p, self._W = list(Y_p), list(M_p), list(W)
+            # For _update_mass, with the regressor h = diag(1/tau_s) Y_p at the measured acceleration:
+            # h(k) = h_0(k) + H_v(k) (qd(k+1) - qd(k)), h_0 = (Y_p - M_p qdd_d) / tau_s, H_v = M_p / (T tau_s)
+            inv_ts = 1.0 / self.tau_s
+            T = reference.period
+            self._h_d = list(Y_p * inv_ts)  # h at the reference acceleration, (n,) per kg
+            self._h_0 = list((Y_p - np.einsum("kij,kj->ki", M_p, reference.a)) * inv_ts)  # (n,) per kg
+            self._H_v = list(M_p * (inv_ts[None, :, None] / T))  # (n, n) [kg m^2 s^-1 / (kg N m)]
+            self._BY_p = list(np.einsum("kij,kj->ki", self.B, Y_p))  # B(k) Y_p(k), (2n,) per kg
+            self._B_ts = list(self.B * self.tau_s[None, None, :])  # B(k) diag(tau_s), (2n, n)
+            self._G_s = list(self.G * inv_ts[None, :, None])  # diag(1/tau_s) G(k), (n, 2n)
+            self._r_mass = self.rls.forgetting
+            self.m_hat, self.P_mass = 0.0, self.P0_mass
+            self._v_prev = np.zeros(n)
+            self._m_log = np.full(N, np.nan)
 
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
@@ -396,8 +471,15 @@ class AdaptiveResidual(Controller):
         rls = self.rls
         if self._x_prev is not None:
             # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1) (2n,), then Eqs. (14)-(15) with phi from observe()
-            rls._update(self._IAB[k - 1].dot(self._xz))
+            y = self._IAB[k - 1].dot(self._xz)
+            if self._mass:
+                y = self._update_mass(k - 1, y, v)
+            rls._update(y)
             self._w_log[k] = rls._w
+        if self._mass:
+            self._v_prev[:] = v
+            self._m_log[k] = m_hat = self.m_hat
+            u_n = u_n + m_hat * self._Y_p[k]  # the payload's torque along the reference, fed forward
         du_fb = self._minus_K[k].dot(x)  # Eq. (17): -K(k) x(k) [N m]
         if rls.m:
             # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
@@ -414,6 +496,8 @@ class AdaptiveResidual(Controller):
         else:
             du_c = self._minus_G[k].dot(rls._c) if self.cancel else self._zero  # -G(k) c
         du = du_fb + du_c
+        if self._mass:
+            du += m_hat * self._W[k].dot(du)  # (I + m_hat M_p M_n^-1) du: the LQ's action at the loaded inertia
         if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
             if rls.m and self.cancel:
                 np.linalg.solve(M[:n, :n], M[:n, n])  # a singular B_e' P B_e raises LinAlgError, as it always did
@@ -424,8 +508,29 @@ class AdaptiveResidual(Controller):
         xp[:] = x  # x(k) is the next step's x(k-1)
         return u_n.copy(), du
 
+    def _update_mass(self, j: int, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Update m_hat from the residual y(j) of the torque u_n + m_hat Y_p; return what m_hat does not explain.
+
+        ``y`` is x(j+1) - A x(j) - B (tau(j) - u_n(j) - m_old Y_p(j)), the residual left by the payload model used
+        at step j; the full residual of the nominal model is y - B Y_p(j) m_old.
+        """
+        m_old = self.m_hat
+        # h = Y_p(q_d, qd_d, a) / tau_s at the measured mean acceleration a = (qd(j+1) - qd(j)) / T, (n,) per kg
+        h = self._H_v[j].dot(v - self._v_prev)
+        h += self._h_0[j]
+        # z = -diag(1/tau_s) G y_full ~ h m (G B = I), y_full = y - B Y_p m_old: the a-priori error z - h m_old
+        e = (self._h_d[j] - h) * m_old - self._G_s[j].dot(y)
+        self.P_mass = P = 1.0 / (self._r_mass / self.P_mass + float(h.dot(h)))  # Eq. (15), one parameter
+        self.m_hat = m = m_old + P * float(h.dot(e))  # Eq. (14)
+        if not math.isfinite(m):
+            raise DivergenceError(j + 1, f"non-finite payload mass estimate (P = {P:.3g})")
+        # what m_hat does not explain: y_full + B Y m = y - B Y_p m_old + B diag(tau_s) h m
+        return self._B_ts[j].dot(h * m) + y - self._BY_p[j] * m_old
+
     def observe(self, k, tau):
         np.subtract(tau, self._u_n[k], out=self._du_prev)  # du(k) = tau(k) - u_n(k), applied (after saturation)
+        if self._mass:
+            self._du_prev -= self.m_hat * self._Y_p[k]  # ... minus the payload's feed-forward
         if self.rls.m:
             np.divide(tau, self.tau_s, out=self.rls._phi_u)  # the next update's phi = [1; tau(k) / tau_s]
 
@@ -441,6 +546,7 @@ class AdaptiveResidual(Controller):
             "dB_norm": self._dB_norm(),
             "prediction_error": np.linalg.norm(self._w_log[:, :p], axis=1),
             "K_norm": self._knorm,
+            **({"m_hat": self._m_log} if self._mass else {}),
         }
 
     def _dB_norm(self) -> np.ndarray:
@@ -463,7 +569,26 @@ class AdaptiveResidual(Controller):
             "trace_max": self.rls.trace_max,
             "tau_scale": None if self._tau_scale is None else self._tau_scale.tolist(),
             "cancel": self.cancel,
+            # the prior's keys only when it is used: a default run's settings stay as they were
+            **(
+                {
+                    "prior": self.prior,
+                    "payload_frame": self.payload_frame,
+                    "payload_offset": list(self.payload_offset),
+                    "P0_mass": self.P0_mass,
+                }
+                if self.prior != "none"
+                else {}
+            ),
         }
 
 
-__all__ = ["CORRECTIONS", "AdaptiveResidual", "ResidualRLS", "cancellation_gain", "cancelling_input"]
+__all__ = [
+    "CORRECTIONS",
+    "PRIORS",
+    "AdaptiveResidual",
+    "ResidualRLS",
+    "cancellation_gain",
+    "cancelling_input",
+    "payload_regressor",
+]
