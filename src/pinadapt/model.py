@@ -372,9 +372,7 @@ class RobotModel:
     def _continuous(self) -> list[tuple[int, int]]:
         """(idx_q, idx_v) of the continuous joints (nq = 2, nv = 1), cached."""
         if getattr(self, "_continuous_idx", None) is None:
-            self._continuous_idx = [
-                (jm.idx_q, jm.idx_v) for jm in self.model.joints[1:] if (jm.nq, jm.nv) == (2, 1)
-            ]
+            self._continuous_idx = [(jm.idx_q, jm.idx_v) for jm in self.model.joints[1:] if (jm.nq, jm.nv) == (2, 1)]
         return self._continuous_idx
 
     def from_angles(self, theta: np.ndarray) -> np.ndarray:
@@ -514,9 +512,7 @@ def load_robot(
     raise UnknownNameError("robot", name, available_robots())
 
 
-def discretize(
-    A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "zoh"
-) -> tuple[np.ndarray, np.ndarray]:
+def discretize(A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "zoh") -> tuple[np.ndarray, np.ndarray]:
     """Discretize ``d/dt x = A_c x + B_c u`` over a period T with the input held.
 
     ``euler``: the paper's Eq. (6), ``A = I + T A_c``, ``B = T B_c``.
