@@ -380,8 +380,8 @@ class RobotModel:
         return pin.integrate(self.model, self.neutral(), np.asarray(theta, dtype=float))
 
     def to_angles(self, q: np.ndarray) -> np.ndarray:
-        """Joint angles (nv,) of a configuration q (nq,)."""
-        return pin.difference(self.model, self.neutral(), q)
+        """Joint angles (nv,) of a configuration q (nq,) (continuous joints exactly, see :meth:`difference`)."""
+        return self.difference(self.neutral(), q)
 
     # ------------------------------------------------------------------ dynamics
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
