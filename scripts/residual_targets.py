@@ -227,6 +227,28 @@ def table_signs(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def table_prior_caveats() -> str:
+    """Where the payload-mass prior is off: the payload 0.1 m from the assumed place, and a mid-motion pick-up."""
+    lines = [
+        "| case | T [ms] | default: error [deg] | ratio | payload-mass prior: error [deg] | ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    cases = (
+        ("payload 0.1 m beyond the assumed place", 1e-2, {"payload_offset": (0.0, 0.0, 0.1)}),
+        ("payload 0.1 m beyond the assumed place", 5e-3, {"payload_offset": (0.0, 0.0, 0.1)}),
+        ("payload picked up at 0.4 s", 5e-3, {"payload_pickup_time": 0.4}),
+    )
+    for label, T, over in cases:
+        kw = {"payload": 2.3, "period": T, **over}
+        b = bound(_err(run(controller="pd", **kw)), 2.3)
+        cells = []
+        for opts in ({}, {"prior": "payload-mass"}):
+            e = _err(run(controller="adaptive-residual", options=opts, **kw))
+            cells += [_fmt(e), f"**{np.max(e / b):.2f}**"]
+        lines.append(f"| {label} | {T * 1e3:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--periods", type=float, nargs="*", default=[1e-3, 5e-3, 1e-2], help="sampling periods [s]")
@@ -235,6 +257,7 @@ def main(argv=None) -> int:
     p.add_argument("--explore", action="store_true", help="also the T = 10 ms variants and the oracle floor")
     p.add_argument("--noise", action="store_true", help="also the measurement-noise table (T = 5 ms, 2.3 kg)")
     p.add_argument("--out", default=None, help="also write the markdown here")
+    p.add_argument("--prior-caveats", action="store_true", help="also where the payload-mass prior is off")
     p.add_argument("--prior", default="none", help="the controller's prior: none (default) or payload-mass")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
@@ -262,6 +285,8 @@ def main(argv=None) -> int:
             "",
             table_signs(signs),
         ]
+    if args.prior_caveats:
+        md += ["", "### Where the payload-mass prior is off (2.3 kg)", "", table_prior_caveats()]
     if args.explore:
         md += [
             "",
