@@ -9,12 +9,23 @@ from ..model import RobotModel
 from .adaptive import PaperAdaptive
 from .analytic import OneStepAnalytic, TVLQRAnalytic
 from .base import Controller, one_step_gain, riccati_step
+from .dob import DisturbanceObserver
 from .pd import PDComputedTorque
 from .residual import AdaptiveResidual
+from .slotine_li import SlotineLi
 
 #: ``--controller`` names and their classes.
 CONTROLLERS: dict[str, type[Controller]] = {
-    cls.name: cls for cls in (PDComputedTorque, PaperAdaptive, OneStepAnalytic, TVLQRAnalytic, AdaptiveResidual)
+    cls.name: cls
+    for cls in (
+        PDComputedTorque,
+        PaperAdaptive,
+        OneStepAnalytic,
+        TVLQRAnalytic,
+        AdaptiveResidual,
+        SlotineLi,
+        DisturbanceObserver,
+    )
 }
 
 
@@ -44,9 +55,11 @@ __all__ = [
     "AdaptiveResidual",
     "CONTROLLERS",
     "Controller",
+    "DisturbanceObserver",
     "OneStepAnalytic",
     "PDComputedTorque",
     "PaperAdaptive",
+    "SlotineLi",
     "TVLQRAnalytic",
     "make_controller",
     "one_step_gain",
