@@ -9,6 +9,7 @@ baselines, and a controller of our own that identifies only what the nominal mod
 """
 
 from .blas import limit_blas_threads
+from .closed_loop import SimulationSettings, build, run, run_setup, simulate
 from .controllers import CONTROLLERS, Controller, make_controller
 from .exceptions import (
     DivergenceError,
@@ -22,7 +23,6 @@ from .metrics import Metrics, compute_metrics
 from .model import RobotModel, available_robots, discretize, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .simulate import SimulationSettings, build, run, run_setup, simulate
 from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
 
 __version__ = "0.1.0"

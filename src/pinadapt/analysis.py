@@ -11,7 +11,7 @@ Two questions a control engineer asks of the paper's controller:
 
    Because A(k) = I + T A_c + O(T^2) is close to the identity, e_A is dominated by I; the error of the *dynamics*
    part, e_A,dyn(k) = ||A_hat(k) - A(k)||_F / ||A(k) - I||_F, says how well the small part that carries the
-   physics was found. :func:`pinadapt.simulate.run` adds these arrays to the diagnostics of every run whose
+   physics was found. :func:`pinadapt.closed_loop.run` adds these arrays to the diagnostics of every run whose
    controller reports ``A_hat``/``B_hat``.
 
 2. *Is the linear perturbation model valid along the motion?* (the paper's Figures 3-5)
@@ -41,7 +41,7 @@ from .trajectory import Reference
 #: Longest run compared sample by sample; longer runs are decimated to at most this many samples.
 MAX_SAMPLES = 5000
 
-#: Whether :func:`pinadapt.simulate.run` adds :func:`add_comparison`'s arrays to the diagnostics of a run whose
+#: Whether :func:`pinadapt.closed_loop.run` adds :func:`add_comparison`'s arrays to the diagnostics of a run whose
 #: controller identifies A, B (about 0.1 s for the paper's 1000-step run); set False for long sweeps.
 AUTO_COMPARE = True
 

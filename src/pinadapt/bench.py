@@ -44,9 +44,9 @@ import numpy as np
 import pinocchio as pin
 
 from . import validation as val
+from .closed_loop import Setup, SimulationSettings, build, simulate
 from .controllers import CONTROLLERS
 from .exceptions import PinadaptError, UnknownNameError
-from .simulate import Setup, SimulationSettings, build, simulate
 
 #: Controllers benchmarked by default (those not registered are reported as missing).
 CONTROLLER_NAMES = ("pd", "adaptive", "onestep-analytic", "tvlqr-analytic", "adaptive-residual")

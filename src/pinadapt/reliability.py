@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import puma_params
+from .closed_loop import SimulationSettings, build, run, run_setup
 from .controllers import CONTROLLERS
 from .metrics import compute_metrics
-from .simulate import SimulationSettings, build, run, run_setup
 
 #: Encoder resolution of the quantization scenario: a 16-bit absolute encoder, 2 pi / 2^16 [rad].
 ENCODER_RESOLUTION = 2 * math.pi / 2**16

@@ -52,8 +52,8 @@ _OPTION_KEYS = ("units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "dis
 
 def settings_from_args(args: argparse.Namespace):
     """A :class:`pinadapt.SimulationSettings` from parsed options (validated by the API)."""
+    from ..closed_loop import SimulationSettings
     from ..controllers import CONTROLLERS
-    from ..simulate import SimulationSettings
 
     if args.controller not in CONTROLLERS:
         val.choice("controller", args.controller, CONTROLLERS)

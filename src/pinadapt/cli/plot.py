@@ -24,12 +24,12 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..closed_loop import build
     from ..exceptions import PinadaptError
     from ..experiments import identified
     from ..io import check_writable
     from ..plots import plot_run
     from ..result import SimulationResult
-    from ..simulate import build
 
     src = Path(args.run)
     if not src.is_file():

@@ -62,10 +62,10 @@ def format_table(result, metrics) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..closed_loop import run as run_sim
     from ..io import atomic_write_json, check_writable
     from ..metrics import compute_metrics
     from ..model import load_robot
-    from ..simulate import run as run_sim
 
     for path, name in ((args.json, "--json"), (args.save, "--save")):
         if path:

@@ -33,9 +33,9 @@ def _robot_for(args: argparse.Namespace, result):
 
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
+    from ..closed_loop import run as run_sim
     from ..io import check_writable
     from ..result import SimulationResult
-    from ..simulate import run as run_sim
     from ..viewer import html_from_result, view_result
 
     speed = val.positive("--speed", args.speed)

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..closed_loop import ERROR_BOUND
 from ..io import atomic_write_json, atomic_write_text
-from ..simulate import ERROR_BOUND
 from . import claims as claims_mod
 from . import explain, identified, report, sensitivity, table1
 from . import paper_values as pv
