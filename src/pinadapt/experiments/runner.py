@@ -9,7 +9,6 @@ nominal model. With ``jobs > 1`` the cases run in worker processes (each with it
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -19,6 +18,7 @@ import numpy as np
 from ..blas import limit_blas_threads
 from ..controllers import CONTROLLERS, make_controller
 from ..metrics import compute_metrics
+from ..progress import Progress
 from ..result import SimulationResult
 from ..simulate import Setup, SimulationSettings, build, run_setup
 
@@ -195,44 +195,6 @@ def run_case(case: Case) -> CaseResult:
     m = compute_metrics(res).to_dict()
     m["max_velocity_error_deg_s"] = velocity_error_deg_s(res)
     return CaseResult(case, m, res.settings, res if case.keep else None, time.perf_counter() - t0)
-
-
-class Progress:
-    """A progress line on stderr without extra dependencies: a bar redrawn in place on a terminal, one line
-    per case otherwise (logs, pipes); nothing when disabled."""
-
-    def __init__(self, total: int, *, enabled: bool = True, stream=None, width: int = 30):
-        self.total = max(int(total), 1)
-        self.done = 0
-        self.enabled = enabled
-        self.stream = stream if stream is not None else sys.stderr
-        self.width = width
-        self.t0 = time.perf_counter()
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-
-    def add(self, extra: int) -> None:
-        self.total += int(extra)
-
-    def step(self, label: str) -> None:
-        self.done += 1
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
-        frac = min(self.done / self.total, 1.0)
-        if self.tty:
-            bar = "#" * int(round(frac * self.width))
-            msg = f"\r[{bar:<{self.width}}] {self.done:>4}/{self.total} {el:6.1f} s  {label[:48]:<48}"
-            self.stream.write(msg)
-            if self.done >= self.total:
-                self.stream.write("\n")
-        else:
-            self.stream.write(f"[{self.done:>4}/{self.total}] {el:6.1f} s  {label}\n")
-        self.stream.flush()
-
-    def message(self, text: str) -> None:
-        if self.enabled:
-            self.stream.write(("\n" if self.tty and 0 < self.done < self.total else "") + text + "\n")
-            self.stream.flush()
 
 
 def run_cases(
