@@ -16,6 +16,7 @@ import numpy as np
 from . import puma_params
 from . import validation as val
 from .controllers import CONTROLLERS, Controller, make_controller
+from .controllers.timing import check_delay_fits
 from .exceptions import DivergenceError, InvalidParameterError
 from .faults import PayloadPickupPlant
 from .model import RobotModel, load_robot
@@ -312,6 +313,8 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     else:
         plant = Plant(true_robot, **plant_options)
     controller = make_controller(s.controller, nominal, **s.options)
+    if isinstance(getattr(controller, "delay", None), int):  # a delay-aware controller: refuse it before the run
+        check_delay_fits(controller.delay, reference.steps)
     return Setup(true_robot, nominal, plant, reference, controller, s)
 
 

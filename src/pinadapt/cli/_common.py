@@ -45,9 +45,27 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
     c.add_argument("--Kp", type=float, default=None, help="PD position gain")
     c.add_argument("--Kv", type=float, default=None, help="PD velocity gain")
     c.add_argument("--discretization", default=None, help="euler or zoh (analytic controllers)")
+    c.add_argument("--Lambda", type=float, default=None, help="slotine-li: sliding-surface slope [1/s]")
+    c.add_argument("--Kd", type=float, default=None, help="slotine-li: damping of s, x diag(D_n(q_d(0))) [1/s]")
+    c.add_argument("--gamma", type=float, default=None, help="slotine-li: adaptation gain (x I)")
+    c.add_argument("--bodies", default=None, help="slotine-li: parameters adapted, payload or all")
+    c.add_argument("--cutoff", type=float, default=None, help="dob: observer bandwidth [rad/s]")
+    c.add_argument("--aligned", action="store_true", default=None, help="slotine-li, dob: time-aligned form")
+    c.add_argument(
+        "--assumed-delay",
+        dest="assumed_delay",
+        type=int,
+        default=None,
+        help="the loop delay [periods] a delay-aware controller assumes (default: the plant's)",
+    )
 
 
-_OPTION_KEYS = ("units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "discretization")
+_OPTION_KEYS = (
+    "units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "discretization",
+    "Lambda", "Kd", "gamma", "bodies", "cutoff", "aligned", "assumed_delay",
+)  # fmt: skip
+#: Options whose controller keyword differs from the CLI's name (``--assumed-delay`` -> ``delay``).
+_OPTION_RENAMES = {"assumed_delay": "delay"}
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -57,15 +75,17 @@ def settings_from_args(args: argparse.Namespace):
 
     if args.controller not in CONTROLLERS:
         val.choice("controller", args.controller, CONTROLLERS)
-    options = {k: getattr(args, k) for k in _OPTION_KEYS if getattr(args, k, None) is not None}
+    given = {k: getattr(args, k) for k in _OPTION_KEYS if getattr(args, k, None) is not None}
+    options = {_OPTION_RENAMES.get(k, k): x for k, x in given.items()}
     accepted = _accepted_options(CONTROLLERS[args.controller])
+    cli_name = {v: k for k, v in _OPTION_RENAMES.items()}
     extra = sorted(set(options) - accepted)
     if extra:
+        flags = sorted("--" + cli_name.get(a, a).replace("_", "-") for a in accepted)
         raise InvalidParameterError(
-            "--" + extra[0],
+            "--" + cli_name.get(extra[0], extra[0]).replace("_", "-"),
             options[extra[0]],
-            f"not an option of controller {args.controller!r}; "
-            f"it takes: {', '.join('--' + a for a in sorted(accepted)) or 'none'}",
+            f"not an option of controller {args.controller!r}; it takes: {', '.join(flags) or 'none'}",
         )
     for k in ("period", "motion_duration", "duration"):
         x = getattr(args, k, None)
