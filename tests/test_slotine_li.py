@@ -80,8 +80,10 @@ def test_adaptation_moves_the_payload_mass_towards_the_truth(short):
 
 
 def test_defaults_follow_the_period():
-    assert default_gains(1e-3, {1e-3: {"a": 1}, 1e-2: {"a": 2}}) == {"a": 1}
-    assert default_gains(8e-3, {1e-3: {"a": 1}, 1e-2: {"a": 2}}) == {"a": 2}
+    table = {1e-3: {"plain": {"a": 1}, "aligned": {"a": 3}}, 1e-2: {"plain": {"a": 2}, "aligned": {"a": 4}}}
+    assert default_gains(1e-3, table) == {"a": 1}
+    assert default_gains(8e-3, table) == {"a": 2}
+    assert default_gains(2e-3, table, aligned=True) == {"a": 3}
 
 
 @pytest.mark.parametrize(

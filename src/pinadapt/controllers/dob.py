@@ -42,11 +42,11 @@ from .base import Controller
 from .slotine_li import default_gains, gain
 from .timing import TorqueHistory, aligned_deviation, check_delay, check_delay_fits
 
-#: Tuned defaults per sampling period [s] (``scripts/tune_peers.py --controller dob``).
-DEFAULT_GAINS: dict[float, dict[str, float]] = {
-    1e-3: {"Kp": 400.0, "Kv": 40.0, "cutoff": 100.0},
-    5e-3: {"Kp": 100.0, "Kv": 20.0, "cutoff": 40.0},
-    1e-2: {"Kp": 50.0, "Kv": 14.0, "cutoff": 20.0},
+#: Tuned defaults per sampling period [s] and form (``scripts/tune_peers.py --controller dob``).
+DEFAULT_GAINS: dict[float, dict[str, dict[str, float]]] = {
+    1e-3: {"plain": {"Kp": 400.0, "Kv": 40.0, "cutoff": 100.0}, "aligned": {"Kp": 400.0, "Kv": 40.0, "cutoff": 100.0}},
+    5e-3: {"plain": {"Kp": 100.0, "Kv": 20.0, "cutoff": 50.0}, "aligned": {"Kp": 100.0, "Kv": 20.0, "cutoff": 50.0}},
+    1e-2: {"plain": {"Kp": 50.0, "Kv": 10.0, "cutoff": 20.0}, "aligned": {"Kp": 50.0, "Kv": 10.0, "cutoff": 20.0}},
 }
 
 
@@ -79,7 +79,7 @@ class DisturbanceObserver(Controller):
         self.period = T = reference.period
         self._D = self.delay if self.aligned else 0
         check_delay_fits(self._D, reference.steps)
-        g = default_gains(T, DEFAULT_GAINS)
+        g = default_gains(T, DEFAULT_GAINS, self.aligned)
         g.update({k: x for k, x in self._given.items() if x is not None})
         n = self.n
         self.Kp, self.Kv = gain("Kp", g["Kp"], n), gain("Kv", g["Kv"], n)

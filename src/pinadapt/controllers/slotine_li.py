@@ -29,8 +29,9 @@ theta_hat(0) holds the nominal model's parameters. ``bodies="payload"`` adapts t
 carries the payload frame (the others stay nominal); ``bodies="all"`` adapts every body's.
 
 Gains: K_D = Kd diag(D_n(q_d(0))) [N m s/rad] (Kd [1/s] normalised by the nominal inertia at the start, so that
-one number suits every joint and arm), Lambda [1/s], Gamma = gamma I. Their defaults per sampling period come from
-``scripts/tune_peers.py`` (:data:`DEFAULT_GAINS`).
+one number suits every joint and arm), Lambda [1/s], Gamma = diag(gamma sigma^2 / m) with the parameters' natural
+sizes sigma (:func:`adaptation_scale`, the same normalisation for the adaptation). Their defaults per sampling
+period come from ``scripts/tune_peers.py`` (:data:`DEFAULT_GAINS`).
 
 ``aligned=True`` with ``delay=D`` is the time-aligned form for a loop that delivers the state D periods late
 (:mod:`pinadapt.controllers.timing`): e, de of the instant the measurement describes, Y at the reference-shifted
@@ -51,20 +52,21 @@ from .timing import aligned_deviation, check_delay, check_delay_fits
 #: ``bodies`` choices: the payload's body only, or all bodies.
 BODIES = ("payload", "all")
 
-#: Tuned defaults per sampling period [s] (``scripts/tune_peers.py --controller slotine-li``): Lambda [1/s],
-#: Kd [1/s] (K_D = Kd diag(D_n(q_d(0)))), gamma (Gamma = gamma I). A period between two entries takes the
-#: nearest one on a log scale.
-DEFAULT_GAINS: dict[float, dict[str, float]] = {
-    1e-3: {"Lambda": 40.0, "Kd": 40.0, "gamma": 1.0},
-    5e-3: {"Lambda": 20.0, "Kd": 20.0, "gamma": 1.0},
-    1e-2: {"Lambda": 10.0, "Kd": 10.0, "gamma": 1.0},
+#: Tuned defaults per sampling period [s] and form (``scripts/tune_peers.py --controller slotine-li``): Lambda
+#: [1/s], Kd [1/s] (K_D = Kd diag(D_n(q_d(0)))), gamma (Gamma = diag(gamma sigma^2 / m)). A period between two
+#: entries takes the nearest one on a log scale.
+DEFAULT_GAINS: dict[float, dict[str, dict[str, float]]] = {
+    1e-3: {"plain": {"Lambda": 40.0, "Kd": 40.0, "gamma": 1.0}, "aligned": {"Lambda": 40.0, "Kd": 40.0, "gamma": 1.0}},
+    5e-3: {"plain": {"Lambda": 20.0, "Kd": 20.0, "gamma": 1.0}, "aligned": {"Lambda": 20.0, "Kd": 20.0, "gamma": 1.0}},
+    1e-2: {"plain": {"Lambda": 10.0, "Kd": 10.0, "gamma": 1.0}, "aligned": {"Lambda": 10.0, "Kd": 10.0, "gamma": 1.0}},
 }
 
 
-def default_gains(period: float, table: dict[float, dict[str, float]]) -> dict[str, float]:
-    """The entry of ``table`` nearest to ``period`` on a log scale."""
+def default_gains(period: float, table: dict, aligned: bool = False) -> dict[str, float]:
+    """The gains of ``table`` for the form (``plain``/``aligned``) at the tabulated period nearest to ``period``
+    on a log scale."""
     best = min(table, key=lambda T: abs(np.log(T / period)))
-    return dict(table[best])
+    return dict(table[best]["aligned" if aligned else "plain"])
 
 
 def gain(name: str, value, n: int) -> np.ndarray:
@@ -80,6 +82,25 @@ def body_parameters(model: pin.Model) -> np.ndarray:
     return np.concatenate([model.inertias[j].toDynamicParameters() for j in range(1, model.njoints)])
 
 
+def adaptation_scale(model: pin.Model) -> np.ndarray:
+    """Gamma's per-parameter scale, (10 (njoints - 1),): sigma_i^2 / m_b for the parameters of body b.
+
+    sigma = (m, m l, m l, m l, m l^2 x 6) are the natural sizes of a body's mass, first moment and inertia, with
+    l = sqrt(trace(I_o) / (2 m)) its radius of gyration about the joint frame. Dividing by m makes the adaptation
+    loop's frequency, ~ sqrt(M^-1 Y Gamma Y'), about the same for a heavy shoulder and a light wrist
+    ((m g l)^2 / (m m l^2) = g^2 per unit of gamma), so one gamma suits every body and arm.
+    """
+    out = []
+    for j in range(1, model.njoints):
+        Y = model.inertias[j]
+        m = Y.mass
+        c = np.asarray(Y.lever)
+        tr_o = float(np.trace(Y.inertia)) + 2.0 * m * float(c @ c)  # trace of the inertia about the joint frame
+        ell2 = tr_o / (2.0 * m)
+        out.append(np.concatenate(([m], np.full(3, m * ell2), np.full(6, m * ell2 * ell2))))
+    return np.concatenate(out)
+
+
 class SlotineLi(Controller):
     """Slotine & Li's adaptive computed torque on Pinocchio's joint-torque regressor.
 
@@ -88,8 +109,9 @@ class SlotineLi(Controller):
     model : RobotModel, the nominal model (theta_hat(0) is its parameters).
     Lambda : float or (n,), sliding-surface slope [1/s] (default: :data:`DEFAULT_GAINS` for the period).
     Kd : float or (n,), damping of s, normalised: K_D = Kd diag(D_n(q_d(0))) [1/s] (default: tuned).
-    gamma : float >= 0 or (p,), adaptation gain Gamma = diag(gamma) over the p adapted parameters (0 freezes the
-        estimate: a fixed-parameter Slotine-Li controller) (default: tuned).
+    gamma : float >= 0 or (p,), normalised adaptation gain over the p adapted parameters,
+        Gamma = diag(gamma sigma^2 / m) (:func:`adaptation_scale`; 0 freezes the estimate: a fixed-parameter
+        Slotine-Li controller) (default: tuned).
     bodies : ``payload`` (the body carrying the payload frame) or ``all``.
     aligned : time-aligned form for a delayed loop (see :mod:`pinadapt.controllers.timing`).
     delay : D, the loop delay [periods] the aligned form assumes (ignored by the plain form).
@@ -140,16 +162,17 @@ class SlotineLi(Controller):
         self.reference = reference
         self.period = T = reference.period
         check_delay_fits(self.delay if self.aligned else 0, reference.steps)
-        g = default_gains(T, DEFAULT_GAINS)
+        g = default_gains(T, DEFAULT_GAINS, self.aligned)
         g.update({k: x for k, x in self._given.items() if x is not None})
         self.Lambda = gain("Lambda", g["Lambda"], self.n)
         self.Kd = gain("Kd", g["Kd"], self.n)
         gam = self._gains_from("gamma", g["gamma"])
         self.gamma = np.broadcast_to(gam, self.idx.shape).copy()
+        self.Gamma = self.gamma * adaptation_scale(self.model.model)[self.idx]  # diag(Gamma)
         self._m, self._d = self.model.model, self.model.data
         self.KD = self.Kd * np.diag(self.model.mass_matrix(reference.q[0]))  # [N m s/rad]
         self.theta = self.theta0.copy()
-        self._Tgamma = T * self.gamma
+        self._Tgamma = T * self.Gamma
         self._zero = np.zeros(self.n)
         self._D = self.delay if self.aligned else 0
         N = reference.steps
