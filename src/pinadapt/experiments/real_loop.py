@@ -45,8 +45,16 @@ STUDY_CONTROLLERS: dict[str, tuple[str, dict]] = {
 
 #: The tuning grids of the peers' gains (each point is scored over the cases of one period).
 TUNING_GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
-    "slotine-li": {"Lambda": (10.0, 20.0, 40.0, 80.0), "Kd": (10.0, 20.0, 40.0, 80.0), "gamma": (0.3, 1.0, 3.0, 10.0)},
-    "dob": {"Kp": (50.0, 100.0, 200.0, 400.0), "Kv": (10.0, 20.0, 40.0), "cutoff": (20.0, 50.0, 100.0, 200.0)},
+    "slotine-li": {
+        "Lambda": (10.0, 20.0, 40.0, 80.0, 160.0),
+        "Kd": (5.0, 10.0, 20.0, 40.0, 80.0),
+        "gamma": (1.0, 3.0, 10.0, 30.0, 100.0),
+    },
+    "dob": {
+        "Kp": (50.0, 100.0, 200.0, 400.0, 800.0),
+        "Kv": (20.0, 40.0, 80.0, 160.0),
+        "cutoff": (50.0, 100.0, 200.0, 400.0, 1000.0),
+    },
 }
 
 
