@@ -1,6 +1,6 @@
 """``pinadapt arms``: the same controllers on several arms, payload and inertia error scaled to each (a table).
 
-``pinadapt arms --update README.md`` regenerates the table of the README's "Any arm" section in place.
+``pinadapt arms --update docs/arms.md`` regenerates the table of the arms study (docs/arms.md) in place.
 """
 
 from __future__ import annotations
