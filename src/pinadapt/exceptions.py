@@ -83,3 +83,21 @@ class DivergenceError(PinadaptError):
         self.step = step
         self.reason = reason
         super().__init__(f"diverged at step {step}: {reason}")
+
+
+class MissingDependencyError(PinadaptError, ImportError):
+    """An optional dependency that a feature needs is not installed; the message names the extra to install.
+
+    Attributes
+    ----------
+    module : str
+        The module that could not be imported.
+    extra : str
+        The ``pinadapt[...]`` extra that provides it.
+    """
+
+    def __init__(self, module: str, extra: str, feature: str):
+        self.module = module
+        self.extra = extra
+        super().__init__(f"{feature} needs {module}, which is not installed: pip install 'pinadapt[{extra}]'")
+        self.name = module
