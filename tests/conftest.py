@@ -60,3 +60,22 @@ def hand_result(error_deg, tau, saturated=None, *, period: float = 0.1, settings
 def make_result():
     """The factory :func:`hand_result`."""
     return hand_result
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--nudge-ulp",
+        type=int,
+        default=0,
+        metavar="N",
+        help="start every simulation with q0 moved by N ulp (+N, -N, ... by joint): a stand-in for another machine's "
+        "rounding; CI runs the 'rounding' tests with 1 and 2",
+    )
+
+
+@pytest.fixture(autouse=True)
+def _nudge_start_state(request, monkeypatch):
+    """Apply ``--nudge-ulp`` to every simulation of the test (see ``tests/replicas.py``)."""
+    from replicas import set_base_nudge
+
+    set_base_nudge(monkeypatch, request.config.getoption("--nudge-ulp"))
