@@ -71,6 +71,8 @@ def d(tmp_path_factory) -> Path:
     (d / "http.urdf").write_text(one_joint_urdf(mesh="http://example.invalid/m.stl"))
     (d / "fixed.urdf").write_text('<robot name="f"><link name="base"/></robot>')
     (d / "afile").write_text("a file, not a folder\n")
+    (d / "target.json").write_text("{}\n")
+    (d / "link.json").symlink_to(d / "target.json")
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
@@ -156,6 +158,18 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --json {d}/afile/m.json", ("--json", "is a file, not a folder")),
     ("simulate --save {d}/afile/r.npz", ("--save", "is a file, not a folder")),
     ("simulate --json {d}", ("--json", "is a folder")),
+    # simulate: outputs that must not be replaced (only regular files are; `-` is stdout)
+    ("simulate --json /dev/stdout", ("--json", "'/dev/stdout' is a symbolic link", "regular files", "give -")),
+    ("simulate --save /dev/null", ("--save", "'/dev/null' is a character device", "regular files")),
+    ("simulate --json /dev/full", ("--json", "character device")),
+    ("simulate --json {d}/link.json", ("--json", "link.json' is a symbolic link")),
+    ("simulate --json /sys/x/out.json", ("--json", "folder '/sys' is not writable")),
+    ("simulate --json - --save -", ("--json/--save", "only one of them can go to stdout")),
+    # simulate: requests above the memory / time budget, refused before the first step
+    ("simulate --duration 1e6", ("1e+09 periods", "memory", "budget of 4 GiB", "PINADAPT_MAX_MEMORY=")),
+    ("simulate --period 1e-9", ("1e+09 periods of 1e-09 s", "memory", "PINADAPT_MAX_MEMORY=")),
+    ("simulate --period 1e-7", ("1e+07 periods", "time budget of 300 s", "PINADAPT_MAX_SECONDS=")),
+    ("simulate --substeps 10000000", ("10000000 RK4 substeps", "time budget", "PINADAPT_MAX_SECONDS=")),
     # robots
     ("robots --no-load --bogus", ("unrecognized arguments: --bogus",)),
     # faults
@@ -169,6 +183,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("faults --seed -1", ("seed", ">= 0")),
     ("faults --dwell -1", ("--dwell", "[0, inf)")),
     (f"faults --dwell {NAN}", ("--dwell", "finite")),
+    ("faults --dwell 1e7", ("periods", "memory", "PINADAPT_MAX_MEMORY=", "--dwell")),
+    ("faults --period 1e-9", ("1e+09 periods", "PINADAPT_MAX_MEMORY=")),
     ("faults --variants nope", ("unknown fault variant 'nope'", "pd", "adaptive-deg")),
     ("faults --scenarios nope", ("unknown fault scenario 'nope'", "pickup", "noise")),
     ("faults --long-variants nope", ("unknown long-run variant 'nope'", "adaptive-deg", "onestep-deg")),
@@ -470,6 +486,9 @@ def _api_cases():
         ("run q0", lambda r, d: pinadapt.run(q0_deg=(0, 0)), E.InvalidParameterError, ("3 values",)),
         ("run inertia", lambda r, d: pinadapt.run(inertia_scale=(1, 1)), E.InvalidParameterError, ("3 values",)),
         ("run cycles", lambda r, d: pinadapt.run(cycles=-1), E.InvalidParameterError, ("cycles",)),
+        ("run cycles 1e6", lambda r, d: pinadapt.run(cycles=10**6), E.BudgetError, ("memory", "PINADAPT_MAX_MEMORY")),
+        ("run period 1e-9", lambda r, d: pinadapt.run(period=1e-9), E.BudgetError, ("memory",)),
+        ("run substeps 1e7", lambda r, d: pinadapt.run(substeps=10**7), E.BudgetError, ("PINADAPT_MAX_SECONDS",)),
         ("run dwell", lambda r, d: pinadapt.run(cycles=1, dwell=nan), E.InvalidParameterError, ("dwell",)),
         (
             "run pickup",

@@ -68,6 +68,39 @@ class TrajectoryError(PinadaptError, ValueError):
         super().__init__(message)
 
 
+class OutputError(PinadaptError):
+    """An output that cannot be written: a device or a link in its place, a full disk, a read-only folder.
+
+    Attributes
+    ----------
+    path : str
+        The output path.
+    """
+
+    def __init__(self, path: str, problem: str):
+        self.path = path
+        self.problem = problem
+        super().__init__(f"cannot write {path!r}: {problem}")
+
+
+class BudgetError(PinadaptError):
+    """A request whose estimated memory or time is above the budget (see :mod:`pinadapt.budget`).
+
+    Attributes
+    ----------
+    kind : str
+        ``"memory"`` [bytes] or ``"time"`` [s].
+    estimate, budget : float
+        The estimate and the budget, in the kind's unit.
+    """
+
+    def __init__(self, kind: str, estimate: float, budget: float, message: str):
+        self.kind = kind
+        self.estimate = estimate
+        self.budget = budget
+        super().__init__(message)
+
+
 class DivergenceError(PinadaptError):
     """A closed-loop run that left the region where it means anything (non-finite state or a huge error).
 

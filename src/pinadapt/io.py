@@ -1,48 +1,194 @@
-"""Writing files so that an interrupted run never leaves a half-written file that looks complete."""
+"""Writing outputs so that nothing but the named output changes, and an interrupted run leaves no half-written file.
+
+- :func:`check_writable` checks a destination before any work: only a regular file (or a new name) is ever
+  replaced, never a device, a link, a pipe or a folder; the nearest existing folder must accept a new file (a
+  real probe: a temporary file created and removed at once, so that read-only mounts and ``/sys`` are caught,
+  which ``os.access`` misses as root) and have free space. ``-`` names standard output on purpose.
+- :func:`atomic_write_bytes` writes a temporary file beside the target, fsyncs it and renames it over the target;
+  a failure (a full disk, a folder that became read-only) removes the temporary file and any folder it created
+  and raises :class:`~pinadapt.exceptions.OutputError`, one line naming the path and the errno.
+- :func:`staged_folder` builds a folder of results in a hidden staging folder and swaps them in at the end, with
+  SIGINT/SIGTERM held back during the swap, so that the folder holds one complete run or the previous one.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
+import shutil
+import signal
+import stat
+import sys
 import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from .exceptions import InvalidParameterError
+from .exceptions import InvalidParameterError, OutputError
+
+#: The output name that means standard output.
+STDOUT = "-"
 
 
-def check_writable(path: str | Path, name: str = "output path") -> Path:
-    """Refuse, before any work is done, an output path whose parent cannot hold files."""
+def is_stdout(path) -> bool:
+    """True for the name ``-`` (write to standard output)."""
+    return path is not None and str(path) == STDOUT
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISFIFO(mode):
+        return "a named pipe"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def describe_os_error(exc: OSError) -> str:
+    """``No space left on device (ENOSPC)``: the message and the errno's name of an OS error."""
+    name = errno.errorcode.get(exc.errno or 0, "")
+    text = exc.strerror or str(exc)
+    return f"{text} ({name})" if name else text
+
+
+def _free_bytes(folder: Path) -> int | None:
+    try:
+        st = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return None
+    blocks = st.f_bfree if hasattr(os, "geteuid") and os.geteuid() == 0 else st.f_bavail
+    return blocks * st.f_frsize
+
+
+def check_writable(path: str | Path, name: str = "output path", *, size: int = 0) -> Path:
+    """Refuse, before any work is done, an output path that cannot or must not be written.
+
+    Parameters
+    ----------
+    path : the output file; ``-`` is standard output (always accepted).
+    name : the option's name, for the message.
+    size : the output's expected size [bytes]; the destination's free space must hold it.
+
+    Raises
+    ------
+    InvalidParameterError
+        For a path that is a folder, a device, a symbolic link, a pipe or a socket (only regular files are
+        replaced), below a file, in a folder that does not accept a new file, or on a disk without the space.
+    """
+    if is_stdout(path):
+        return Path(STDOUT)
     path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:  # ENOTDIR (a parent is a file), ELOOP, EACCES
+        st = None
+        if exc.errno not in (errno.ENOTDIR,):
+            raise InvalidParameterError(name, str(path), describe_os_error(exc)) from exc
+    if st is not None:
+        if stat.S_ISDIR(st.st_mode):
+            raise InvalidParameterError(name, str(path), "is a folder, expected a file name")
+        if not stat.S_ISREG(st.st_mode):
+            raise InvalidParameterError(
+                name,
+                str(path),
+                f"{str(path)!r} is {_kind(st.st_mode)}: pinadapt replaces only regular files "
+                f"(give {STDOUT} to write to standard output)",
+            )
     parent = path.parent if str(path.parent) else Path(".")
     for p in (parent, *parent.parents):
-        if p.exists():
+        if os.path.lexists(p) or p.exists():
             if not p.is_dir():
                 raise InvalidParameterError(name, str(path), f"{str(p)!r} is a file, not a folder")
-            if not os.access(p, os.W_OK):
-                raise InvalidParameterError(name, str(path), f"folder {str(p)!r} is not writable")
+            _probe(p, name, path)
+            free = _free_bytes(p)
+            if free is not None and free < max(int(size), 1):
+                raise InvalidParameterError(
+                    name, str(path), f"no space left on the device of {str(p)!r} ({free} bytes free, needs {size})"
+                )
             break
-    if path.is_dir():
-        raise InvalidParameterError(name, str(path), "is a folder, expected a file name")
     return path
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``."""
-    path = check_writable(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def _probe(folder: Path, name: str, path: Path) -> None:
+    """Create and remove a temporary file in ``folder``: the one test that read-only mounts and /sys cannot fool."""
+    if not os.access(folder, os.W_OK):
+        raise InvalidParameterError(name, str(path), f"folder {str(folder)!r} is not writable")
     try:
+        fd, tmp = tempfile.mkstemp(prefix=".pinadapt-probe-", dir=folder)
+    except OSError as exc:
+        raise InvalidParameterError(
+            name, str(path), f"folder {str(folder)!r} is not writable ({describe_os_error(exc)})"
+        ) from exc
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+
+
+def _missing_dirs(folder: Path) -> list[Path]:
+    """The folders of ``folder``'s chain that do not exist yet, outermost first."""
+    out = []
+    for p in (folder, *folder.parents):
+        if p.exists():
+            break
+        out.append(p)
+    return out[::-1]
+
+
+def _remove_dirs(dirs: list[Path]) -> None:
+    for d in reversed(dirs):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only if empty
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``.
+
+    ``-`` writes to standard output. Raises :class:`~pinadapt.exceptions.OutputError` when the write fails (a
+    full disk, a read-only folder), after removing the temporary file and the folders it created.
+    """
+    if is_stdout(path):
+        out = sys.stdout.buffer if hasattr(sys.stdout, "buffer") else None
+        if out is None:
+            sys.stdout.write(data.decode("utf-8", "replace"))
+        else:
+            sys.stdout.flush()
+            out.write(data)
+            out.flush()
+        return Path(STDOUT)
+    path = check_writable(path)
+    created = _missing_dirs(path.parent)
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes it 0600: give the result the permissions open() would
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        try:  # the place may have changed since the check: never rename over anything but a regular file
+            mode = os.lstat(path).st_mode
+        except FileNotFoundError:
+            mode = None
+        if mode is not None and not stat.S_ISREG(mode):
+            raise OutputError(str(path), f"it is now {_kind(mode)}; pinadapt replaces only regular files")
         os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        tmp = None
+    except BaseException as exc:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        _remove_dirs(created)
+        if isinstance(exc, OSError):
+            raise OutputError(str(path), describe_os_error(exc)) from exc
         raise
     return path
 
@@ -97,3 +243,63 @@ def _json_default(o):
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back (delivered when the block ends): a swap of files is not cut in the middle."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def staged_folder(out: str | Path, owned: Iterable[str] = (), name: str = "--out") -> Iterator[Path]:
+    """Build a folder of results in a hidden staging folder inside ``out``, then swap them in, all at once.
+
+    The body writes into the yielded folder. When it ends normally, every entry it made replaces the entry of
+    the same name in ``out``, and the entries named in ``owned`` that the body did not make (a previous run's
+    files) are removed, with SIGINT and SIGTERM held back; other files in ``out`` are left alone. When the body
+    raises (an error, Ctrl-C, SIGTERM), the staging folder is removed, and ``out`` too if this call created it:
+    ``out`` holds the previous complete run, or nothing.
+
+    Raises
+    ------
+    InvalidParameterError
+        When ``out`` is not a folder or does not accept files (checked first).
+    OutputError
+        When the swap fails.
+    """
+    out = Path(out)
+    check_writable(out / ".pinadapt-staging", name)
+    created = _missing_dirs(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=".pinadapt-staging-", dir=out))
+    except OSError as exc:
+        _remove_dirs(created)
+        raise OutputError(str(out), describe_os_error(exc)) from exc
+    try:
+        yield stage
+        with _signals_held():
+            trash = Path(tempfile.mkdtemp(prefix=".pinadapt-old-", dir=out))
+            made = sorted(os.listdir(stage))
+            for entry in sorted(set(owned) | set(made)):
+                if os.path.lexists(out / entry):
+                    os.rename(out / entry, trash / entry)
+            for entry in made:
+                os.rename(stage / entry, out / entry)
+            stage.rmdir()
+            shutil.rmtree(trash, ignore_errors=True)
+    except BaseException as exc:
+        shutil.rmtree(stage, ignore_errors=True)
+        _remove_dirs(created)
+        if isinstance(exc, OSError):
+            raise OutputError(str(out), describe_os_error(exc)) from exc
+        raise

@@ -230,6 +230,34 @@ def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> d
     }
 
 
+def check_budgets(
+    duration: float | None = 60.0,
+    *,
+    period: float = 1e-3,
+    dwell: float = 0.5,
+    long_variants: Sequence[Variant] = (),
+    fault_variants: Sequence[Variant] = (),
+) -> None:
+    """Refuse, before the first run, a study whose runs are above the memory or time budget (:mod:`.budget`).
+
+    ``duration``: of the long runs (None: no long runs). The PUMA (3 joints) is the arm of both studies.
+    """
+    from . import budget
+    from . import validation as val
+
+    period = val.positive("period", period)
+    runs = [(puma_params.MOTION_DURATION, v.controller) for v in fault_variants]
+    if duration is not None and long_variants:
+        leg = puma_params.MOTION_DURATION + val.scalar("dwell", dwell, low=0.0)
+        cycles = max(1, int(round(val.positive("duration", duration) / (2 * leg))))
+        runs += [(cycles * 2 * leg, v.controller) for v in long_variants]
+    for length, controller in runs:
+        budget.check_run(
+            math.ceil(length / period - 1e-9), 3, 3, controller=controller, period=period,
+            hint="shorten --duration or --dwell, or lengthen --period",
+        )  # fmt: skip
+
+
 def long_run_study(
     duration: float = 60.0,
     *,

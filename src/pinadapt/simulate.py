@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import puma_params
+from . import budget, puma_params
 from . import validation as val
 from .controllers import CONTROLLERS, Controller, make_controller
 from .exceptions import DivergenceError, InvalidParameterError
@@ -296,6 +296,16 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     if s.cycles:
         traj = BackAndForth(traj, s.cycles, s.dwell)
     run_time = s.duration if s.duration is not None else traj.duration
+    period = val.positive("period", s.period)
+    budget.check_run(
+        math.ceil(val.positive("duration", run_time) / period - 1e-9),
+        robot.nq,
+        robot.nv,
+        substeps=val.integer("substeps", s.substeps, low=1),
+        controller=s.controller,
+        period=period,
+        hint="shorten the run (duration, cycles, dwell), lengthen the period or use fewer substeps",
+    )
     reference = sample_reference(traj, s.period, run_time, robot)
     if s.check_feasible:
         check_feasible(nominal, reference)

@@ -11,8 +11,12 @@ from ._common import add_run_options, settings_from_args
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="run one closed-loop simulation and print its metrics")
     add_run_options(p)
-    p.add_argument("--json", default=None, help="write the metrics and settings to this JSON file")
-    p.add_argument("--save", default=None, help="write the whole run to this .npz file")
+    p.add_argument(
+        "--json",
+        default=None,
+        help="write the metrics and settings to this JSON file (- for stdout: the table goes to stderr)",
+    )
+    p.add_argument("--save", default=None, help="write the whole run to this .npz file (- for stdout)")
     p.set_defaults(func=run)
 
 
@@ -62,7 +66,10 @@ def format_table(result, metrics) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import atomic_write_json, check_writable
+    import sys
+
+    from ..exceptions import InvalidParameterError
+    from ..io import atomic_write_json, check_writable, is_stdout
     from ..metrics import compute_metrics
     from ..model import load_robot
     from ..simulate import run as run_sim
@@ -70,12 +77,16 @@ def run(args: argparse.Namespace) -> int:
     for path, name in ((args.json, "--json"), (args.save, "--save")):
         if path:
             check_writable(path, name)
+    if is_stdout(args.json) and is_stdout(args.save):
+        raise InvalidParameterError("--json/--save", "-", "only one of them can go to stdout (-)")
     settings = settings_from_args(args)
     result = run_sim(settings)
     # The robot's kinematics give the end-effector (payload frame) error; the payload does not change them.
     robot = load_robot(settings.robot, package_dirs=settings.package_dirs, payload_frame=settings.payload_frame)
     metrics = compute_metrics(result, robot=robot)
-    print(format_table(result, metrics))
+    # stdout carries the table, or the one output sent there with "-" (then the table goes to stderr)
+    to_stdout = is_stdout(args.json) or is_stdout(args.save)
+    print(format_table(result, metrics), file=sys.stderr if to_stdout else sys.stdout)
     if args.json:
         atomic_write_json(args.json, metrics_payload(result, metrics))
     if args.save:

@@ -1,0 +1,141 @@
+"""pinadapt.io: only regular files are replaced, write errors are one line, a folder of results is swapped in whole.
+
+A full disk is made two ways: a real 64 KiB tmpfs (where the process may mount one: root on Linux) and, on every
+machine, ``os.fsync`` replaced by one that fails with ENOSPC, as a full disk does at the flush.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pinadapt import io as pio
+from pinadapt.cli import main
+from pinadapt.exceptions import InvalidParameterError, OutputError
+
+
+def _enospc(fd):
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def _one_line(capsys) -> str:
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert "Traceback" not in err and len(lines) == 1, err
+    return lines[0]
+
+
+def test_only_regular_files_are_replaced(tmp_path):
+    target = tmp_path / "target.json"
+    target.write_text("old\n")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    for path, kind in ((link, "symbolic link"), ("/dev/null", "character device"), (tmp_path, "folder")):
+        with pytest.raises(InvalidParameterError, match=kind):
+            pio.check_writable(path, "--json")
+        with pytest.raises((InvalidParameterError, OutputError)):
+            pio.atomic_write_text(path, "new\n")
+    assert link.is_symlink() and target.read_text() == "old\n" and os.path.exists("/dev/null")
+    assert pio.check_writable(target) == target  # a regular file is replaced
+    os.mkfifo(tmp_path / "fifo")
+    with pytest.raises(InvalidParameterError, match="named pipe"):
+        pio.check_writable(tmp_path / "fifo")
+
+
+def test_dash_writes_to_stdout(capfd):
+    assert pio.atomic_write_text("-", "hello\n") == Path("-")
+    assert capfd.readouterr().out == "hello\n"
+
+
+def test_simulate_json_to_stdout_puts_the_table_on_stderr(capfd):
+    import json
+
+    assert main(["simulate", "--duration", "0.01", "--json", "-"]) == 0
+    out, err = capfd.readouterr()
+    assert json.loads(out)["settings"]["controller"] == "pd"  # stdout is the JSON alone
+    assert "max |e| deg" in err
+
+
+@pytest.mark.parametrize("cmd", ["simulate-json", "simulate-save"])
+def test_a_full_disk_is_one_line_and_leaves_nothing(cmd, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(pio.os, "fsync", _enospc)
+    opt = "--json" if cmd == "simulate-json" else "--save"
+    target = tmp_path / "new" / ("m.json" if opt == "--json" else "r.npz")
+    assert main(["simulate", "--duration", "0.01", opt, str(target)]) == 2
+    line = _one_line(capsys)
+    assert line.startswith("pinadapt simulate: error: cannot write") and "No space left on device (ENOSPC)" in line
+    assert list(tmp_path.iterdir()) == []  # no file, no temporary file, no folder made for it
+
+
+def test_faults_on_a_full_disk_leaves_no_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(pio.os, "fsync", _enospc)
+    out = tmp_path / "results" / "faults"
+    argv = ["faults", "--out", str(out), "--no-long", "--scenarios", "carried", "--variants", "pd", "--quiet"]
+    assert main(argv) == 2
+    assert "No space left on device (ENOSPC)" in _one_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_staged_folder_keeps_the_previous_run_on_failure(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.md").write_text("old run\n")
+    (out / "mine.txt").write_text("not a result\n")
+    with pytest.raises(RuntimeError), pio.staged_folder(out, ["report.md", "table.csv"]) as stage:
+        (stage / "report.md").write_text("half of a new run\n")
+        raise RuntimeError("interrupted")
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "report.md"]
+    assert (out / "report.md").read_text() == "old run\n"
+    (out / "table.csv").write_text("stale\n")
+    with pio.staged_folder(out, ["report.md", "table.csv"]) as stage:
+        (stage / "report.md").write_text("new run\n")
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "report.md"]  # the stale table is gone
+    assert (out / "report.md").read_text() == "new run\n"
+    new = tmp_path / "a" / "b"
+    with pytest.raises(KeyboardInterrupt), pio.staged_folder(new) as stage:
+        raise KeyboardInterrupt
+    assert not (tmp_path / "a").exists()
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    """A real 64 KiB tmpfs, where this process may mount one (else the test is skipped)."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    if not sys.platform.startswith("linux") or shutil.which("mount") is None:
+        pytest.skip("no mount(8)")
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True)
+    if proc.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here: " + proc.stderr.decode(errors="replace").strip())
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_a_real_full_disk(tiny_tmpfs):
+    (tiny_tmpfs / "filler").write_bytes(b"x" * 60_000)
+    env = {**os.environ}
+    proc = subprocess.run(
+        [sys.executable, "-m", "pinadapt", "simulate", "--duration", "0.2", "--save", str(tiny_tmpfs / "r.npz")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"pinadapt simulate: error: cannot write {str(tiny_tmpfs / 'r.npz')!r}: No space left on device (ENOSPC)"
+    ]
+    assert sorted(p.name for p in tiny_tmpfs.iterdir()) == ["filler"]
+
+
+def test_dev_full_through_the_api():
+    with pytest.raises(InvalidParameterError, match="character device"):
+        pio.atomic_write_bytes("/dev/full", b"x")
