@@ -51,6 +51,7 @@ nav:
       - PD computed torque: pd.md
       - The paper's adaptive controller: adaptive.md
       - adaptive-residual: residual.md
+      - Controllers in the real loop: real_loop_controllers.md
       - Any arm: arms.md
       - Reliability: reliability.md
       - Faults (generated): faults/faults.md

@@ -9,6 +9,7 @@ period and form is printed as a Python literal for the controller's ``DEFAULT_GA
 
     PYTHONPATH=src python scripts/tune_peers.py --controller slotine-li --periods 0.001 0.005 0.01
     PYTHONPATH=src python scripts/tune_peers.py --controller dob --forms aligned --top 5
+    PYTHONPATH=src python scripts/tune_peers.py --controller dob --periods 0.001 --values Kp=200,400,800
 """
 
 from __future__ import annotations
@@ -27,18 +28,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--forms", nargs="+", choices=("plain", "aligned"), default=["plain", "aligned"])
     p.add_argument("--bodies", default="payload", help="slotine-li's adapted bodies (payload or all)")
     p.add_argument("--top", type=int, default=3, help="how many of the best points to print")
+    p.add_argument("--values", nargs="+", default=[], metavar="NAME=V1,V2", help="replace a gain's values in the grid")
     args = p.parse_args(argv)
+    grid = dict(real_loop.TUNING_GRIDS[args.controller])
+    for item in args.values:
+        name, _, vals = item.partition("=")
+        if name not in grid or not vals:
+            p.error(f"--values: expected NAME=V1,V2 with NAME one of {', '.join(grid)}, got {item!r}")
+        grid[name] = tuple(float(x) for x in vals.split(","))
     if any(T <= 0 for T in args.periods):
         p.error("--periods must be > 0")
     chosen: dict[float, dict] = {}
     for T in args.periods:
-        cases = real_loop.study_cases(periods=(T,))
+        # the hardest cases first (effects, then the longest delay): most points are then stopped after one or two
+        cases = sorted(real_loop.study_cases(periods=(T,)), key=lambda c: (c.effects is None, -c.delay))
         for form in args.forms:
             options = {"aligned": form == "aligned"}
             if args.controller == "slotine-li":
                 options["bodies"] = args.bodies
             t0 = time.perf_counter()
-            ranked = real_loop.tune(args.controller, cases, options=options)
+            ranked = real_loop.tune(args.controller, cases, grid, options=options)
             print(f"T = {T * 1e3:g} ms, {form}: {len(ranked)} points x {len(cases)} cases in "
                   f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)  # fmt: skip
             for s, gains in ranked[: args.top]:

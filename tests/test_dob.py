@@ -25,7 +25,9 @@ def test_registered():
 
 def test_aligned_without_delay_is_the_plain_form_bit_for_bit(short):
     runs = [
-        pinadapt.simulate(DisturbanceObserver(short.nominal, aligned=a), short.plant, short.reference)
+        pinadapt.simulate(
+            DisturbanceObserver(short.nominal, aligned=a, Kp=400.0, Kv=80.0, cutoff=200.0), short.plant, short.reference
+        )
         for a in (False, True)
     ]
     np.testing.assert_array_equal(runs[0].tau, runs[1].tau)
@@ -40,7 +42,7 @@ def test_observer_finds_the_payload_torque_at_rest():
     ref.q[:] = ref.q[0]
     ref.v[:] = 0.0
     ref.a[:] = 0.0
-    res = pinadapt.simulate(DisturbanceObserver(st.nominal, cutoff=50.0), st.plant, ref)
+    res = pinadapt.simulate(DisturbanceObserver(st.nominal, Kp=400.0, Kv=40.0, cutoff=50.0), st.plant, ref)
     gap = st.true_robot.gravity(ref.q[0]) - st.nominal.gravity(ref.q[0])
     np.testing.assert_allclose(-res.diagnostics["w_hat"][-1], gap, rtol=0, atol=1e-3)
 

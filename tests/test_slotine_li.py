@@ -59,10 +59,14 @@ def test_exact_parameters_leave_only_the_hold_error():
     assert worst[5e-3] > 5 * worst[1e-3]
 
 
+#: Gains for the comparisons of the two forms (their tuned defaults differ).
+GAINS = {"Lambda": 80.0, "Kd": 20.0, "gamma": 3.0}
+
+
 @pytest.mark.parametrize("bodies", ["payload", "all"])
 def test_aligned_without_delay_is_the_plain_form_bit_for_bit(short, bodies):
     runs = [
-        pinadapt.simulate(SlotineLi(short.nominal, bodies=bodies, aligned=a), short.plant, short.reference)
+        pinadapt.simulate(SlotineLi(short.nominal, bodies=bodies, aligned=a, **GAINS), short.plant, short.reference)
         for a in (False, True)
     ]
     np.testing.assert_array_equal(runs[0].tau, runs[1].tau)

@@ -56,9 +56,12 @@ BODIES = ("payload", "all")
 #: [1/s], Kd [1/s] (K_D = Kd diag(D_n(q_d(0)))), gamma (Gamma = diag(gamma sigma^2 / m)). A period between two
 #: entries takes the nearest one on a log scale.
 DEFAULT_GAINS: dict[float, dict[str, dict[str, float]]] = {
-    1e-3: {"plain": {"Lambda": 40.0, "Kd": 40.0, "gamma": 1.0}, "aligned": {"Lambda": 40.0, "Kd": 40.0, "gamma": 1.0}},
-    5e-3: {"plain": {"Lambda": 20.0, "Kd": 20.0, "gamma": 1.0}, "aligned": {"Lambda": 20.0, "Kd": 20.0, "gamma": 1.0}},
-    1e-2: {"plain": {"Lambda": 10.0, "Kd": 10.0, "gamma": 1.0}, "aligned": {"Lambda": 10.0, "Kd": 10.0, "gamma": 1.0}},
+    1e-3: {
+        "plain": {"Lambda": 160.0, "Kd": 40.0, "gamma": 3.0},
+        "aligned": {"Lambda": 160.0, "Kd": 40.0, "gamma": 3.0},
+    },
+    5e-3: {"plain": {"Lambda": 80.0, "Kd": 10.0, "gamma": 1.0}, "aligned": {"Lambda": 80.0, "Kd": 20.0, "gamma": 3.0}},
+    1e-2: {"plain": {"Lambda": 10.0, "Kd": 20.0, "gamma": 3.0}, "aligned": {"Lambda": 40.0, "Kd": 10.0, "gamma": 1.0}},
 }
 
 

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..closed_loop import SimulationSettings, run
+from ..closed_loop import SimulationSettings, build, run_setup
 from ..metrics import compute_metrics
 
 #: The periods [s], delays [periods], effects and plants of the study.
@@ -33,6 +33,8 @@ PLANTS = ("pinocchio", "mujoco")
 STUDY_CONTROLLERS: dict[str, tuple[str, dict]] = {
     "pd": ("pd", {}),
     "adaptive": ("adaptive", {}),
+    "adaptive-deg": ("adaptive", {"units": "deg"}),
+    "adaptive-deg-aligned": ("adaptive", {"units": "deg", "aligned": True}),
     "tvlqr-analytic": ("tvlqr-analytic", {}),
     "adaptive-residual": ("adaptive-residual", {}),
     "slotine-li": ("slotine-li", {}),
@@ -110,24 +112,26 @@ class CaseOutcome:
         return d
 
 
-def run_case(case: LoopCase, controller: str, options: dict | None = None, **settings) -> CaseOutcome:
-    """Run ``controller`` with ``options`` on ``case``; ``settings`` override further run settings."""
-    res = run(
-        SimulationSettings(
-            controller=controller,
-            payload=case.payload,
-            period=case.period,
-            delay=case.delay,
-            effects=case.effects,
-            plant=case.plant,
-            options=dict(options or {}),
-            **settings,
-        )
+def run_case(
+    case: LoopCase, controller: str, options: dict | None = None, *, label: str | None = None, **settings
+) -> CaseOutcome:
+    """Run ``controller`` with ``options`` on ``case``; ``label`` names it in tables (default: its name);
+    ``settings`` override further run settings (e.g. ``duration``)."""
+    s = SimulationSettings(
+        controller=controller,
+        payload=case.payload,
+        period=case.period,
+        delay=case.delay,
+        effects=case.effects,
+        plant=case.plant,
+        options=dict(options or {}),
+        **settings,
     )
+    res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison: only the errors are read
     m = compute_metrics(res)
     return CaseOutcome(
         case,
-        controller,
+        label or controller,
         dict(options or {}),
         list(m.max_error_deg),
         list(m.peak_torque_nm),
@@ -135,6 +139,21 @@ def run_case(case: LoopCase, controller: str, options: dict | None = None, **set
         bool(res.diverged),
         res.reason,
     )
+
+
+def run_study(
+    cases: Sequence[LoopCase], keys: Sequence[str] | None = None, progress=None, **settings
+) -> list[CaseOutcome]:
+    """Every controller of :data:`STUDY_CONTROLLERS` (or ``keys`` of it) on every case, case by case."""
+    keys = list(STUDY_CONTROLLERS) if keys is None else list(keys)
+    out = []
+    for case in cases:
+        for key in keys:
+            name, options = STUDY_CONTROLLERS[key]
+            out.append(run_case(case, name, options, label=key, **settings))
+            if progress is not None:
+                progress(out[-1])
+    return out
 
 
 def score(outcomes: Sequence[CaseOutcome]) -> float:

@@ -1,0 +1,169 @@
+"""The real-loop study: every controller on the 12 cases (T 1/5 ms x delay 0/1/2 x effects none/puma560) and at
+10 ms, on both plants; the targets of the delay-aware ``adaptive-residual`` checked; figures of the hardest case.
+
+    PYTHONPATH=src python scripts/real_loop_study.py --update docs/real_loop_controllers.md \\
+        --figures docs/figures --json real_loop.json
+
+``--update`` replaces the block between ``<!-- real-loop:start -->`` and ``<!-- real-loop:end -->`` of that file
+with the generated tables; without it they are printed. Every run is the paper's case (2.3 kg, nominal inertia
+scales (1.1, 0.9, 1.1), rated torque limits); errors are those of the true state.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from pinadapt.experiments import real_loop as rl
+
+START, END = "<!-- real-loop:start -->", "<!-- real-loop:end -->"
+PEERS = ("slotine-li", "slotine-li-aligned", "slotine-li-all", "slotine-li-all-aligned", "dob", "dob-aligned")
+
+
+def fmt(errs) -> str:
+    return " ".join(f"{x:.3g}" for x in errs)
+
+
+def targets_table(outcomes: list[rl.CaseOutcome], cases: list[rl.LoopCase]) -> str:
+    """Per case: adaptive-residual against PD / 5, the saturation allowance and the best peer."""
+    by = {(o.case, o.controller): o for o in outcomes}
+    lines = [
+        "| case | PD / 5 [deg] | adaptive-residual [deg] | below PD/5 | sat. (PD allowance) | best peer (worst joint) "
+        "| <= every peer |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in cases:
+        pd, ar = by[(c, "pd")], by[(c, "adaptive-residual")]
+        peers = [by[(c, p)] for p in PEERS if (c, p) in by]
+        best = min(peers, key=lambda o: o.worst_deg)
+        below = not ar.diverged and all(a < p / 5 for a, p in zip(ar.max_error_deg, pd.max_error_deg, strict=True))
+        allow = 1.1 * pd.saturated_steps + 2
+        lines.append(
+            f"| {c.label} | {fmt(x / 5 for x in pd.max_error_deg)} | "
+            f"{'diverged' if ar.diverged else fmt(ar.max_error_deg)} | {'yes' if below else '**no**'} | "
+            f"{ar.saturated_steps} ({allow:.0f}) {'' if ar.saturated_steps <= allow else '**over**'} | "
+            f"{best.controller} {best.worst_deg:.3g} | {'yes' if ar.worst_deg <= best.worst_deg else '**no**'} |"
+        )
+    return "\n".join(lines)
+
+
+def off_by_one(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOutcome]]:
+    """adaptive-residual with the assumed delay one period off the actual one (both directions)."""
+    lines = [
+        "| case | assumed delay | adaptive-residual [deg] | PD [deg] | below PD | saturated steps |",
+        "|---|---|---|---|---|---|",
+    ]
+    out = []
+    for c in cases:
+        pd = rl.run_case(c, "pd")
+        for assumed in (c.delay - 1, c.delay + 1):
+            if assumed < 0:
+                continue
+            o = rl.run_case(c, "adaptive-residual", {"delay": assumed}, label=f"adaptive-residual (D={assumed})")
+            out.append(o)
+            progress(o)
+            below = not o.diverged and all(a < p for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
+            lines.append(
+                f"| {c.label} | {assumed} | {'diverged' if o.diverged else fmt(o.max_error_deg)} | "
+                f"{fmt(pd.max_error_deg)} | {'yes' if below else '**no**'} | {o.saturated_steps} |"
+            )
+    return "\n".join(lines), out
+
+
+def hardest(outcomes: list[rl.CaseOutcome]) -> rl.LoopCase:
+    """The case whose best controller's worst-joint error is the largest (the hardest for everyone)."""
+    cases = {o.case for o in outcomes}
+    return max(cases, key=lambda c: min(o.worst_deg for o in outcomes if o.case == c))
+
+
+def figures(case: rl.LoopCase, folder: Path) -> list[Path]:
+    from pinadapt.closed_loop import SimulationSettings, run
+    from pinadapt.plots import plot_errors, plot_torques, save_figure
+
+    keys = ("pd", "slotine-li-aligned", "dob-aligned", "adaptive-residual")
+    results = []
+    for key in keys:
+        name, options = rl.STUDY_CONTROLLERS[key]
+        results.append(
+            run(
+                SimulationSettings(
+                    controller=name, payload=case.payload, period=case.period, delay=case.delay,
+                    effects=case.effects, plant=case.plant, options=dict(options),
+                )
+            )
+        )  # fmt: skip
+    tag = f"real_loop_T{case.period * 1e3:g}ms_D{case.delay}_{case.effects or 'none'}_{case.plant}"
+    paths = [
+        save_figure(plot_errors(results, labels=list(keys)), folder / f"{tag}_errors.png"),
+        save_figure(plot_torques(results, labels=list(keys)), folder / f"{tag}_torques.png"),
+    ]
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--plants", nargs="+", default=list(rl.PLANTS), choices=rl.PLANTS)
+    p.add_argument("--periods", nargs="+", type=float, default=list(rl.PERIODS), help="sampling periods [s]")
+    p.add_argument("--markdown", type=Path, default=None, help="write the tables to this file")
+    p.add_argument("--controllers", nargs="+", default=list(rl.STUDY_CONTROLLERS), choices=list(rl.STUDY_CONTROLLERS))
+    p.add_argument("--no-stretch", action="store_true", help="skip the 10 ms cases")
+    p.add_argument("--no-off-by-one", action="store_true", help="skip the wrong assumed delays")
+    p.add_argument("--update", type=Path, default=None, help="markdown file whose real-loop block is replaced")
+    p.add_argument("--figures", type=Path, default=None, help="folder for the figures of the hardest case")
+    p.add_argument("--json", type=Path, default=None, help="write every outcome to this JSON file")
+    args = p.parse_args(argv)
+    if args.update is not None and START not in args.update.read_text():
+        p.error(f"--update: {args.update} has no {START} marker")
+    t0 = time.perf_counter()
+    count = [0]
+
+    def progress(o):
+        count[0] += 1
+        print(f"\r{count[0]} runs, {time.perf_counter() - t0:.0f} s: {o.case.label} {o.controller}   ",
+              end="", file=sys.stderr, flush=True)  # fmt: skip
+
+    cases = rl.study_cases(periods=args.periods, plants=args.plants)
+    outcomes = rl.run_study(cases, args.controllers, progress)
+    blocks = ["### Every controller on the cases", rl.outcome_table(outcomes)]
+    if "adaptive-residual" in args.controllers and "pd" in args.controllers:
+        blocks += ["### Targets of the delay-aware `adaptive-residual`", targets_table(outcomes, cases)]
+    extra: list[rl.CaseOutcome] = []
+    if not args.no_off_by_one:
+        table, extra = off_by_one(cases, progress)
+        blocks += ["### Assumed delay one period off", table]
+    if not args.no_stretch:
+        stretch = rl.study_cases(periods=(1e-2,), plants=args.plants)
+        s_out = rl.run_study(stretch, args.controllers, progress)
+        blocks += ["### 10 ms (stretch)", rl.outcome_table(s_out)]
+        if "adaptive-residual" in args.controllers and "pd" in args.controllers:
+            blocks += [targets_table(s_out, stretch)]
+        extra += s_out
+    print(file=sys.stderr)
+    if args.figures is not None:
+        case = hardest(outcomes)
+        paths = figures(case, args.figures)
+        blocks += [f"Hardest case: {case.label} (figures {', '.join(p.name for p in paths)})."]
+    text = "\n\n".join(blocks) + "\n"
+    if args.update is not None:
+        doc = args.update.read_text()
+        i, j = doc.index(START) + len(START), doc.index(END)
+        args.update.write_text(doc[:i] + "\n" + text + doc[j:])
+    elif args.markdown is not None:
+        args.markdown.write_text(text)
+    else:
+        print(text)
+    if args.json is not None:
+        rows = [o.to_dict() for o in outcomes + extra]
+        for r in rows:
+            r["max_error_deg"] = [x if math.isfinite(x) else None for x in r["max_error_deg"]]
+            r["peak_torque_nm"] = [x if math.isfinite(x) else None for x in r["peak_torque_nm"]]
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
