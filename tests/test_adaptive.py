@@ -16,6 +16,7 @@ from pinadapt import analysis
 from pinadapt.controllers.base import one_step_cost, one_step_gain
 from pinadapt.exceptions import InvalidParameterError, UnknownNameError
 from pinadapt.identification import perturbation_rls, split_AB
+from replicas import replicas
 
 PAYLOADS = (0.0, 1.15, 2.3)  # the paper's three loads [kg]
 
@@ -34,8 +35,21 @@ def pd_runs():
 
 
 @pytest.fixture(scope="module")
-def deg_runs():
-    return {m: pinadapt.run(controller="adaptive", payload=m, options={"units": "deg"}) for m in PAYLOADS}
+def deg_replicas():
+    """The paper's controller in degrees at each load: 11 replicas (tests/replicas.py), the first the run itself.
+
+    Rounding-sensitive: on this machine 2 of 101 replicas at 2.3 kg end at 12-40 deg (worse than PD), the others
+    near 0.1 deg; a property of these runs is asserted over the replicas (median), never of one of them.
+    """
+    return {
+        m: replicas(lambda m=m: pinadapt.run(controller="adaptive", payload=m, options={"units": "deg"}))
+        for m in PAYLOADS
+    }
+
+
+@pytest.fixture(scope="module")
+def deg_runs(deg_replicas):
+    return {m: runs[0] for m, runs in deg_replicas.items()}
 
 
 # ---------------------------------------------------------------------------------------------- Eq. (23)
@@ -76,6 +90,7 @@ def test_one_step_gain_with_the_papers_tiny_R():
 
 
 # ---------------------------------------------------------------------------------------------- Figure 2
+@pytest.mark.rounding
 def test_run_follows_figure_2_with_the_applied_torque():
     """Replaying Eqs. (14)-(15) offline from the run's arrays, with x(k) = S (q(k) - q_d(k), v(k) - v_d(k)) and
     du(k) = applied (saturated) torque - u_n(k), reproduces A_hat(k), B_hat(k) of every step (1e-9 relative),
@@ -102,15 +117,18 @@ def test_run_follows_figure_2_with_the_applied_torque():
         np.testing.assert_allclose(res.tau_fb[k], fb, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(fb).max()))
 
 
+@pytest.mark.rounding
 @pytest.mark.parametrize(
     "options",
     [{"units": "deg"}, {"units": "si", "Q": (0.1 * np.eye(6) + 0.01).tolist(), "R": [1e-6, 2e-6, 5e-7]}],
     ids=["diagonal-Q", "full-Q"],
 )
-def test_feedback_is_the_textbook_eq_23_bit_for_bit(options):
+def test_feedback_is_the_textbook_eq_23(options):
     """The step's rearranged Eq. (23) (C = (-Q B)' [A B], W = R - C_B', -K from the solve, du = (-K) x; a diagonal
     Q as a row scaling) gives the torques of the textbook expressions K = solve(R + B' (Q B), (Q B)' A),
-    du = -K x on the identified A(k), B(k) *exactly*, for a diagonal and a full Q."""
+    du = -K x on the identified A(k), B(k), for a diagonal and a full Q, to 1e-13 relative (of the largest term
+    |K| |x|): the two order their sums differently, and another BLAS kernel rounds either by a few ulp, so equality
+    bit for bit (which holds with this machine's kernel) is not a property of the arithmetic."""
     s = pinadapt.SimulationSettings(controller="adaptive", payload=2.3, duration=0.3, options=options)
     setup = pinadapt.build(s)
     res = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
@@ -120,7 +138,8 @@ def test_feedback_is_the_textbook_eq_23_bit_for_bit(options):
         A, B = d["A_hat"][k], d["B_hat"][k]
         QB = ctrl.Q @ B
         K = np.linalg.solve(ctrl.R + B.T @ QB, QB.T @ A)
-        np.testing.assert_array_equal(res.tau_fb[k], -(K @ x[k]))
+        scale = np.abs(K).max() * np.abs(x[k]).max()
+        np.testing.assert_allclose(res.tau_fb[k], -(K @ x[k]), rtol=1e-13, atol=1e-13 * scale)
 
 
 def test_a_copy_in_the_middle_of_a_run_continues_as_the_original():
@@ -143,28 +162,37 @@ def test_a_copy_in_the_middle_of_a_run_continues_as_the_original():
 
 
 # ---------------------------------------------------------------------------------------------- the paper's claim
-def test_deg_units_beat_pd_on_every_joint_for_every_payload(pd_runs, deg_runs):
+@pytest.mark.rounding
+def test_deg_units_beat_pd_on_every_joint_for_every_payload(pd_runs, deg_replicas):
     """The paper's Table 1 claim, at T = 1 ms with the torques saturated at the rated limits: the adaptive
-    controller with the state in degrees has a smaller max error than PD on every joint, for 0, 1.15, 2.3 kg."""
+    controller with the state in degrees has a smaller max error than PD on every joint, for 0, 1.15, 2.3 kg, in
+    the median of 11 replicas (a diverged replica counts as infinitely bad); most replicas complete. One replica
+    may end far worse than PD (a few in a hundred do at 2.3 kg), so no single run is asserted."""
     for m in PAYLOADS:
         pd = pinadapt.compute_metrics(pd_runs[m]).max_error_deg
-        ad = pinadapt.compute_metrics(deg_runs[m]).max_error_deg
-        assert not deg_runs[m].diverged
-        assert deg_runs[m].settings["saturate"] is True
+        runs = deg_replicas[m]
+        assert sum(r.diverged for r in runs) <= len(runs) // 4, [r.reason for r in runs if r.diverged]
+        assert all(r.settings["saturate"] is True for r in runs)
+        errs = np.array([np.inf if r.diverged else pinadapt.compute_metrics(r).max_error_deg for r in runs])
+        ad = np.median(errs, axis=0)
         for j in range(3):
-            assert ad[j] < pd[j], f"payload {m} kg, joint {j + 1}: adaptive {ad[j]:.4f} deg >= PD {pd[j]:.4f} deg"
+            assert ad[j] < pd[j], f"payload {m} kg, joint {j + 1}: adaptive median {ad[j]:.4f} deg >= PD {pd[j]:.4f}"
 
 
-def test_literal_si_reading_is_worse_than_deg_under_load(deg_runs):
+@pytest.mark.rounding
+def test_literal_si_reading_is_worse_than_deg_under_load(deg_replicas):
     """The units question: read literally in SI, the one-step criterion has almost no position action, and
-    under a load the error is larger than in degrees on every joint (the SI numbers are in docs/adaptive.md)."""
+    under a load the error is larger than in degrees on every joint (the SI numbers are in docs/adaptive.md);
+    degrees as the median of 11 replicas, as one replica in degrees may end far off."""
     for m in (1.15, 2.3):
         si = pinadapt.compute_metrics(pinadapt.run(controller="adaptive", payload=m)).max_error_deg
-        deg = pinadapt.compute_metrics(deg_runs[m]).max_error_deg
+        errs = [np.inf if r.diverged else pinadapt.compute_metrics(r).max_error_deg for r in deg_replicas[m]]
+        deg = np.median(errs, axis=0)
         assert all(a > b for a, b in zip(si, deg, strict=True)), (m, si, deg)
 
 
 # ---------------------------------------------------------------------------------------------- diagnostics
+@pytest.mark.rounding
 def test_diagnostics_every_step(deg_runs):
     """trace_P, P's eigenvalue range, cond_W, K_norm, A_hat, B_hat, the prediction error and the guard flag are
     there for every step (finite; the prediction error from step 1, when the first update happens), with the
@@ -194,6 +222,7 @@ def test_diagnostics_every_step(deg_runs):
     assert d["trace_P"][-1] > 1e3 * d["trace_P"][0]  # the windup the guard study is about
 
 
+@pytest.mark.rounding
 def test_trace_guard_bounds_trace_P_in_the_closed_loop():
     """With guard='trace' and its default bound, trace(P) never exceeds the bound on the paper's motion (it
     would grow to ~1e9 without it), and the controller still beats PD at 2.3 kg on every joint."""
@@ -209,11 +238,12 @@ def test_trace_guard_bounds_trace_P_in_the_closed_loop():
     assert all(a < b for a, b in zip(ad, pd, strict=True))
 
 
+@pytest.mark.rounding
 def test_default_trace_guard_keeps_P_positive_definite_through_a_hold():
-    """The paper's r = 0.95 in degrees, 1 s motion + 5 s hold at 2.3 kg (without a guard this run loses P's
-    positive definiteness after about 4.7 s of hold, docs/adaptive.md): with the default trace bound trace(P)
-    stays bounded, P positive definite with eps * trace(P) far (> 1e3 x) below its smallest eigenvalue, and the run
-    completes."""
+    """The paper's r = 0.95 in degrees, 1 s motion + 5 s hold at 2.3 kg (without a guard P winds up during the hold
+    until rounding can make it indefinite; when, is rounding-sensitive: docs/adaptive.md): with the default trace
+    bound trace(P) stays bounded, P positive definite with eps * trace(P) far (> 1e3 x) below its smallest
+    eigenvalue, and the run completes."""
     res = pinadapt.run(controller="adaptive", payload=2.3, duration=6.0, options={"units": "deg", "guard": "trace"})
     d = res.diagnostics
     assert not res.diverged, res.reason
@@ -221,18 +251,26 @@ def test_default_trace_guard_keeps_P_positive_definite_through_a_hold():
 
 
 # ---------------------------------------------------------------------------------------------- divergence
+@pytest.mark.rounding
 def test_diverging_run_stops_with_reason_and_step():
-    """Forgetting 0.5 and no guard over a hold: P doubles every step in unexcited directions until rounding in
-    Eq. (15) makes it indefinite; the run stops there, with the reason and the step, and NaN after it."""
-    res = pinadapt.run(controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5})
-    assert res.diverged
-    assert "RLS covariance" in res.reason and f"step {res.steps} " in res.reason
-    assert 1000 < res.steps < 2000  # during the hold
-    assert np.isnan(res.diagnostics["trace_P"][res.steps])
-    assert np.all(np.isfinite(res.diagnostics["trace_P"][: res.steps]))
-    assert np.all(np.isnan(res.tau[res.steps :]))
+    """Forgetting 0.5 and no guard: P doubles every step in unexcited directions until rounding in Eq. (15)
+    makes it indefinite; the run stops there, with the reason and the step, finite before and NaN after it.
+    Where it stops is rounding-sensitive (over replicas, between about 0.6 s, inside the motion, and 1.1 s), so
+    every one of 5 replicas is asserted to stop so, within the 2 s run."""
+    runs = replicas(
+        lambda: pinadapt.run(controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5}), 5
+    )
+    for res in runs:
+        assert res.diverged
+        assert "RLS covariance" in res.reason and f"step {res.steps} " in res.reason, res.reason
+        assert 0 < res.steps < 2000
+        assert np.isnan(res.diagnostics["trace_P"][res.steps])
+        assert np.all(np.isfinite(res.diagnostics["trace_P"][: res.steps]))
+        assert np.all(np.isnan(res.tau[res.steps :]))
+        assert np.all(np.isfinite(res.tau[: res.steps]))
 
 
+@pytest.mark.rounding
 def test_the_guard_keeps_the_same_run_alive():
     res = pinadapt.run(
         controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5, "guard": "trace"}

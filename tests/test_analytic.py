@@ -118,9 +118,11 @@ def test_tvlqr_ends_on_the_stationary_gain_of_the_final_pose(nominal, reference)
 
 def test_tvlqr_hold_settles_and_onestep_drifts():
     """A 1 s motion and a 4 s hold with the 2.3 kg payload, in degrees. TV-LQR (stationary gain in the hold)
-    settles: its error moves over the last second by less than 5% of what it moved in the first second of the
-    hold. The one-step gain has almost no position action: under the load it drifts at a steady rate (the last
-    second moves more than half as much as the first)."""
+    settles: its error moves over the last second by less than 10% of what it moved in the first second of the
+    hold (measured 4.9% on one machine: a bound of 5% would sit 1.4% above one machine's number, which rounding
+    elsewhere may cross; settling is any ratio far below the one-step's ~1, and 10% is twice the measured). The
+    one-step gain has almost no position action: under the load it drifts at a steady rate (the last second moves
+    more than half as much as the first)."""
     moves = {}
     for name in ("tvlqr-analytic", "onestep-analytic"):
         res = pinadapt.run(controller=name, payload=2.3, duration=5.0, options={"units": "deg"})
@@ -128,7 +130,7 @@ def test_tvlqr_hold_settles_and_onestep_drifts():
         e = np.degrees(res.error[:, 2])  # joint 3 carries the payload's moment
         moves[name] = (abs(e[2000] - e[1000]), abs(e[5000] - e[4000]))
     first, last = moves["tvlqr-analytic"]
-    assert last < 0.05 * first
+    assert last < 0.1 * first
     first, last = moves["onestep-analytic"]
     assert last > 0.5 * first and last > 0.5  # [deg/s]
 

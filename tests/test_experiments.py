@@ -354,3 +354,32 @@ def test_claims_without_their_runs_are_not_evaluated():
     assert claims.claim_sensitive([], 2.0)["verdict"] == claims.NOT_EVALUATED
     assert claims.claim_stable([])["verdict"] == claims.NOT_EVALUATED
     assert claims.claim_grows_with_load([_row("tvlqr-analytic", 0.0, [1, 1, 1])])["verdict"] == claims.NOT_EVALUATED
+
+
+def test_table1_rows_take_the_spread_of_their_round_off_replicas():
+    """A row whose replicas move a joint's max error by more than 1% is rounding-sensitive and is written with the
+    range; one whose replicas agree (here to 0.5%) stays one number; rows without replicas get nothing."""
+
+    def rep(variant, e, diverged=False):
+        return {"variant": variant, "payload_kg": 2.3, "period_s": 1e-3, "max_error_deg": e,
+                "max_error_mm": [x * 17.45 for x in e], "final_error_mm": [0.1, 0.2, 0.3],
+                "worst_case_mm": sum(e), "diverged": diverged}  # fmt: skip
+
+    rows = [
+        {**rep("adaptive-deg", [0.0084, 0.0213, 0.03]), "saturated_steps": 1},
+        {**rep("adaptive-si", [10.0, 40.0, 13.0]), "saturated_steps": 0},
+        {**rep("pd", [2.0, 1.4, 24.0]), "saturated_steps": 0},
+    ]
+    reps = [rep("adaptive-deg", e) for e in ([0.0084, 0.0213, 0.03], [0.0166, 0.0445, 0.0315], [0.0077, 0.03, 0.03])]
+    reps += [rep("adaptive-si", e) for e in ([10.0, 40.0, 13.0], [10.05, 40.1, 13.0])]
+    table1.add_replica_spreads({"rows": rows}, reps)
+    deg, si, pd = rows
+    assert deg["replica_spread"]["sensitive"] and deg["replica_spread"]["count"] == 3
+    assert deg["replica_spread"]["max_error_deg_min"] == [0.0077, 0.0213, 0.03]
+    assert deg["replica_spread"]["max_error_deg_max"] == [0.0166, 0.0445, 0.0315]
+    assert table1.spread_text(deg, 1) == " (0.0213-0.0445 over 3 replicas)"
+    assert not si["replica_spread"]["sensitive"] and table1.spread_text(si) == ""
+    assert "replica_spread" not in pd and table1.spread_text(pd) == ""
+    reps.append(rep("adaptive-si", [10.0, 40.0, 13.0], diverged=True))  # a replica that diverges: sensitive
+    table1.add_replica_spreads({"rows": rows}, reps)
+    assert si["replica_spread"]["sensitive"] and ", 1 diverged" in table1.spread_text(si)

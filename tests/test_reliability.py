@@ -43,10 +43,17 @@ from pinadapt.reliability import (
     rest_errors,
     select,
 )
+from replicas import replicas
 
 LONG = 60.0  # [s]
 MAX_GROWTH = 1.5  # last cycle / second cycle
 MAX_CREEP = 0.01  # creep per cycle / second cycle's max error
+LEG = 1.5  # [s] one leg: the 1 s motion and the 0.5 s rest
+#: The literal (unguarded) long run may stop when rounding makes P indefinite, but not before this many legs (12 s):
+#: measured, it completed (40 legs) or stopped after 24-25 legs (36.0 s with the start 1 ulp off here, 38.9 s on an
+#: AMD EPYC); a third of the shortest, as the spread over other machines is not known. Creep and windup are
+#: measured on the legs before the stop.
+LITERAL_MIN_LEGS = 8
 CREEP_REASON = (
     "the one-step gain (Eq. 23) gives the position almost no stiffness: the payload's gravity makes the error "
     "creep during each rest (docs/reliability.md)"
@@ -93,22 +100,34 @@ def test_one_step_gain_has_no_position_stiffness(puma):
 
 
 # --------------------------------------------------------------------------------------------- long runs
+class _LongRuns:
+    """The 60 s long run of each variant, made when a test first asks for it (a ``rounding`` rerun then makes only
+    the literal one): ``rows[key]`` the row of :func:`long_run_study`, ``results[key]`` the run."""
+
+    def __init__(self):
+        self.rows, self.results = {}, {}
+
+    def get(self, key):
+        if key not in self.rows:
+            variants = [v for v in select(LONG_RUN_VARIANTS, [key], "long-run variant") if v.available()]
+            if not variants:
+                pytest.skip(f"controller of {key!r} is not registered")
+            rows, results = long_run_study(LONG, variants=variants)
+            self.rows[key], self.results[key] = rows[0], results[rows[0]["variant"]]
+        return self.rows[key]
+
+
 @pytest.fixture(scope="module")
 def long_rows():
-    keys = ["adaptive-deg", "adaptive-deg-trace", "adaptive-residual"]
-    rows, results = long_run_study(LONG, variants=select(LONG_RUN_VARIANTS, keys, "long-run variant"))
-    return {r["key"]: r for r in rows}, {r["key"]: results[r["variant"]] for r in rows}
+    return _LongRuns()
 
 
 def _row(long_rows, key):
-    rows, _ = long_rows
-    if key not in rows:
-        pytest.skip(f"controller of {key!r} is not registered")
-    return rows[key]
+    return long_rows.get(key)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("key", ["adaptive-deg", "adaptive-deg-trace", "adaptive-residual"])
+@pytest.mark.parametrize("key", ["adaptive-deg-trace", "adaptive-residual"])
 def test_long_run_stays_finite(long_rows, key):
     r = _row(long_rows, key)
     assert r["cycles"] == 20 and r["duration_s"] == pytest.approx(LONG)
@@ -117,9 +136,29 @@ def test_long_run_stays_finite(long_rows, key):
 
 
 @pytest.mark.slow
+@pytest.mark.rounding
+def test_literal_long_run_completes_or_stops_with_the_rls_reason(long_rows):
+    """Without a guard the covariance winds up over the rests until rounding in Eq. (15) can make it indefinite;
+    whether and when that happens within 60 s is rounding-sensitive (docs/reliability.md gives the spread over
+    replicas). What holds on every machine: the run completes, or it stops with the RLS reason at the step named
+    in it, after at least LITERAL_MIN_LEGS legs, with every value finite before and NaN after."""
+    r = _row(long_rows, "adaptive-deg")
+    res = long_rows.results["adaptive-deg"]
+    assert r["cycles"] == 20
+    k = res.steps
+    assert np.all(np.isfinite(res.q_true[: k + 1])) and np.all(np.isfinite(res.tau[:k]))
+    if res.diverged:
+        assert "RLS covariance lost positive definiteness" in res.reason and f"step {k} " in res.reason, res.reason
+        assert np.all(np.isnan(res.tau[k:])) and np.all(np.isnan(res.q_true[k + 1 :]))
+        assert k * res.period >= LITERAL_MIN_LEGS * LEG
+    else:
+        assert r["duration_s"] == pytest.approx(LONG) and not r["nan_in_state"]
+
+
+@pytest.mark.slow
 def test_trace_guard_bounds_the_covariance_at_every_step(long_rows):
     r = _row(long_rows, "adaptive-deg-trace")
-    res = long_rows[1]["adaptive-deg-trace"]
+    res = long_rows.results["adaptive-deg-trace"]
     bound = res.settings["trace_max"]
     tr = np.asarray(res.diagnostics["trace_P"])
     assert np.all(np.isfinite(tr)) and np.max(tr) <= bound * (1 + 1e-12)
@@ -128,17 +167,20 @@ def test_trace_guard_bounds_the_covariance_at_every_step(long_rows):
 
 
 @pytest.mark.slow
+@pytest.mark.rounding
 def test_literal_run_winds_up(long_rows):
+    """On the finite part of the run (all of it, or up to where P broke): trace(P) far beyond trace(P0) = 1.35e4,
+    growing during the rests, when nothing is excited (the values over replicas: docs/reliability.md)."""
     r = _row(long_rows, "adaptive-deg")
-    assert r["trace_P_max"] > 1e6 * TRACE_P0  # measured 3.4e15 (trace(P0) = 1.35e4)
-    assert r["trace_P_dwell_growth_median"] > 10  # grows during the rests, when nothing is excited (measured ~140)
+    assert r["trace_P_max"] > 1e6 * TRACE_P0
+    assert r["trace_P_dwell_growth_median"] > 10
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "key",
     [
-        pytest.param("adaptive-deg", marks=pytest.mark.xfail(reason=CREEP_REASON, strict=True)),
+        pytest.param("adaptive-deg", marks=[pytest.mark.xfail(reason=CREEP_REASON, strict=True), pytest.mark.rounding]),
         pytest.param("adaptive-deg-trace", marks=pytest.mark.xfail(reason=CREEP_REASON, strict=True)),
         "adaptive-residual",
     ],
@@ -152,26 +194,47 @@ def test_error_does_not_grow_from_cycle_to_cycle(long_rows, key):
 
 
 @pytest.mark.slow
+@pytest.mark.rounding
 def test_paper_adaptive_creeps_at_rest_not_in_motion(long_rows):
-    """The creep is a drift of the rest position: the error at the end of each rest grows steadily."""
+    """The creep is a drift of the rest position: the error at the end of the rests grows, over the legs before P
+    broke if it did (at least LITERAL_MIN_LEGS of them). How it grows is rounding-sensitive: on one replica
+    steadily (0.07 -> 1.5 deg over 40 legs, correlation with the leg number 0.998), on another (start 1 ulp off)
+    by 0.02-0.03 deg per leg for 6 legs, then a jump to 2.0 deg that stays until P breaks at 36 s (correlation
+    0.75); so the growth is asserted, its steadiness is not."""
     r = _row(long_rows, "adaptive-deg")
-    rest = np.asarray(r["rest_error_deg"])  # (40,) one per leg
+    rest = np.asarray(r["rest_error_deg"])  # (40,) one per leg, NaN after a stop
+    rest = rest[: np.argmin(np.isfinite(rest))] if not np.all(np.isfinite(rest)) else rest
+    assert len(rest) >= LITERAL_MIN_LEGS, len(rest)
     first, last = rest[:4].mean(), rest[-4:].mean()
-    assert last > 5 * first  # measured 0.04 -> 1.5 deg
-    assert np.corrcoef(np.arange(len(rest)), rest)[0, 1] > 0.9  # a steady trend, not noise
+    assert last > 5 * first, rest  # measured 21x and 23x on the two replicas above
+    assert np.all(rest[:4] < rest[-4:].min()), rest  # none of the first rests is as far off as the last ones
 
 
-def test_a_long_rest_breaks_the_unguarded_identifier_and_not_the_guarded_one():
+@pytest.mark.rounding
+def test_a_long_rest_winds_the_unguarded_identifier_up_and_not_the_guarded_one():
     """Windup's consequence: one cycle with 5 s rests. Nothing is excited at rest, P grows by up to 1/r per step
-    (the paper's r = 0.95), and without a guard it loses positive definiteness in rounding (measured: at 5.65 s,
-    trace(P) = 4.9e17 just before); the trace guard keeps it bounded and the run finite."""
-    from pinadapt import run
+    (the paper's r = 0.95), and without a guard trace(P) passes 1e15 (1e11 trace(P0)), where eps trace(P) is of
+    the order of phi' P phi + r and rounding can make P indefinite: some replicas stop so in a rest, others
+    complete (which, is rounding-sensitive: docs/reliability.md). Asserted for each of 3 replicas: the windup, and
+    that the run completes or stops with the RLS reason after the motion; the trace guard keeps P bounded and the
+    run finite."""
+    from pinadapt import SimulationSettings, build, run_setup
 
-    kw = dict(controller="adaptive", payload=2.3, cycles=1, dwell=5.0)
-    literal = run(**kw, options={"units": "deg", "guard": "none"})
-    assert literal.diverged and "positive definite" in literal.reason, literal.reason
-    assert 1.0 < literal.steps * literal.period < 6.0  # during the first rest, after the motion
-    guarded = run(**kw, options={"units": "deg", "guard": "trace"})
+    def run(guard):
+        s = SimulationSettings(
+            controller="adaptive", payload=2.3, cycles=1, dwell=5.0, options={"units": "deg", "guard": guard}
+        )
+        return run_setup(build(s), compare=False)
+
+    for literal in replicas(lambda: run("none"), 3):
+        tr = np.asarray(literal.diagnostics["trace_P"])
+        assert np.nanmax(tr) > 1e11 * TRACE_P0, np.nanmax(tr)  # measured 1.5e16 .. 4.9e17 over 11 replicas
+        if literal.diverged:
+            assert "positive definite" in literal.reason and f"step {literal.steps} " in literal.reason
+            assert literal.steps * literal.period > 1.0  # in a rest, after the motion
+        else:
+            assert np.all(np.isfinite(literal.tau))
+    guarded = run("trace")
     assert not guarded.diverged, guarded.reason
     tr = np.asarray(guarded.diagnostics["trace_P"])
     assert np.all(np.isfinite(tr)) and tr.max() <= guarded.settings["trace_max"] * (1 + 1e-12)
@@ -186,7 +249,10 @@ def long_cli(tmp_path_factory):
     return out
 
 
+@pytest.mark.rounding
 def test_faults_command_long_runs_table_and_figures(long_cli):
+    """The table and figures of ``faults --long-variants``; each row with the time its run lasted (the literal
+    reading in degrees may stop when P breaks, rounding-sensitive: then with the RLS reason)."""
     assert sorted(p.name for p in long_cli.iterdir()) == [
         "faults.md",
         "long_run_cycles.png",
@@ -198,12 +264,17 @@ def test_faults_command_long_runs_table_and_figures(long_cli):
     md = (long_cli / "faults.md").read_text()
     assert "--long-variants adaptive-si adaptive-deg" in md
     for r in rows:
-        assert f"| {r['variant']} | 6.0 |" in md
+        assert f"| {r['variant']} | {r['duration_s']:.1f} |" in md
         assert r["cycles"] == 2
+        if r["diverged"]:
+            assert "RLS covariance lost positive definiteness" in r["reason"], r["reason"]
+        else:
+            assert r["duration_s"] == pytest.approx(6.0)
     for png in ("long_run_cycles.png", "long_run_trace.png"):
         assert (long_cli / png).read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.rounding
 def test_literal_si_run_winds_up_and_fails(long_cli):
     (si,) = [r for r in json.loads((long_cli / "long_runs.json").read_text())["rows"] if r["key"] == "adaptive-si"]
     assert si["trace_P_max"] > 1e6 * TRACE_P0  # measured 4.8e11 in 6 s

@@ -187,7 +187,7 @@ def explanation(pr) -> str:
             idt = pr.identification.get(v, {})
             printed = _vec(pv.paper_value("adaptive", pv.PAYLOADS[-1], "max_error_deg"), 4)
             out.append(
-                f"\n- {v}: max error {_vec(r['max_error_deg'], 4)} deg (paper {printed}),"
+                f"\n- {v}: max error {_vec(r['max_error_deg'], 4)} deg{table1.spread_text(r)} (paper {printed}),"
                 f" peak torque {_vec(r['peak_torque_nm'])} N m, {r['saturated_steps']} saturated steps"
                 + (
                     f"; identified B vs the true arm's: median relative error {_f(idt.get('B_rel_err_true'))} "
@@ -200,7 +200,7 @@ def explanation(pr) -> str:
         ro = [x for x in pr.sensitivity.get("roundoff_summary", []) if x["variant"] in variants]
         if ro:
             out.append(
-                "\nRound-off: with Q x (1 + k 1e-12) the worst case spreads over "
+                "\nRound-off: with P(0) moved by a few ulp the worst case spreads over "
                 + "; ".join(
                     f"{x['variant']} {x['payload_kg']:g} kg: {_f(x['worst_case_mm_min'])}..{_f(x['worst_case_mm_max'])}"
                     f" mm (x{_f(x['ratio_max_min'])})"

@@ -154,6 +154,7 @@ def run_paper(
     settings = _settings(load_setups[pv.PAYLOADS[0]], specs, by_variant, quick=quick, jobs=jobs)
     t1 = table1.table1_json(t1_res, settings)
     sens = sensitivity.sensitivity_json(s_res, {**settings, "sensitive_ratio": sensitivity.SENSITIVE_RATIO})
+    table1.add_replica_spreads(t1, [r for r in sens["rows"] if r["experiment"] == "roundoff"])
 
     # ---- Figs. 3-5: linearization validity on the true arm with the maximum load
     t0 = time.perf_counter()

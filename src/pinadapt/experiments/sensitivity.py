@@ -15,8 +15,9 @@ Four sweeps, each a set of :class:`~pinadapt.experiments.runner.Case`:
     values (Q 0.1 I, R 1e-6 I, P(0) 1500 I), and Q and R scaled together by 10.
 
 ``roundoff``
-    the paper's controller at each load, with Q multiplied by 1 + k 1e-12 (k = 0..4): a change far below any
-    physical meaning, which shows how much of a result is the closed loop amplifying round-off.
+    the paper's controller at each load, with P(0) = 1500 I moved by k = 0, +1, -1, +2, -2 units in the last place
+    (:mod:`pinadapt.experiments.replicas`): a change far below any physical meaning, of the size by which another
+    machine's BLAS rounds, which shows how much of a result is the closed loop amplifying round-off.
 
 The ``QR_x10`` check holds exactly for any A, B: Eq. (23) K = (R + B'QB)^-1 B'QA is unchanged when Q and R are scaled by
 the same factor, and Eqs. (14)-(15) do not involve Q or R, so only the ratio R/Q matters for scalar weights.
@@ -33,6 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import paper_values as pv
+from .replicas import nudge_ulp, ulp_offsets
 from .runner import Case, CaseResult, ControllerSpec
 
 PERIODS_S: tuple[float, ...] = (1e-3, 2e-3, 5e-3, 10e-3)
@@ -61,8 +63,7 @@ PAYLOAD_PLACES: tuple[tuple[str, str | None, tuple[float, float, float]], ...] =
 #: at least the spread the round-off replicas show by themselves).
 SENSITIVE_RATIO = 2.0
 
-#: Relative change of Q per round-off replica, and the replicas k = 0..ROUNDOFF_REPLICAS-1 (k = 0: unchanged).
-ROUNDOFF_EPS = 1e-12
+#: Round-off replicas: P(0) moved by the first ROUNDOFF_REPLICAS of 0, +1, -1, +2, -2 ulp (0: the run itself).
 ROUNDOFF_REPLICAS = 5
 QUICK_ROUNDOFF_REPLICAS = 2
 
@@ -92,9 +93,9 @@ def cases(
             out.append(Case(s, 0.0, 1e-3, tuple(sc), experiment="pd_sign_noload", tag=sign_label(sc)))
     for s in paper_specs:
         for p in pv.PAYLOADS[-1:] if quick else pv.PAYLOADS:
-            for k in range(QUICK_ROUNDOFF_REPLICAS if quick else ROUNDOFF_REPLICAS):
-                q = pv.Q_DIAG * (1.0 + k * ROUNDOFF_EPS)
-                out.append(Case(s, p, extra=(("Q", q),), experiment="roundoff", tag=f"Q x (1 + {k}e-12)"))
+            for k in ulp_offsets(QUICK_ROUNDOFF_REPLICAS if quick else ROUNDOFF_REPLICAS):
+                p0 = float(nudge_ulp(pv.P0_DIAG, k))
+                out.append(Case(s, p, extra=(("P0", p0),), experiment="roundoff", tag=f"P0 {k:+d} ulp"))
     Qs, Rs, P0s = (QUICK_Q, QUICK_R, QUICK_P0) if quick else (Q_VALUES, R_VALUES, P0_VALUES)
     for s in paper_specs:
         seen = set()
@@ -329,10 +330,11 @@ def markdown(sens: dict) -> str:
             out.append(f"- {s['variant']}: {qr_sentence(s)}")
     ro = sens.get("roundoff_summary") or []
     if ro:
-        out.append("\n## Round-off: the paper's controller with Q x (1 + k 1e-12), k = 0..4\n")
+        out.append("\n## Round-off: the paper's controller with P(0) moved by 0, +1, -1, +2, -2 ulp\n")
         out.append(
-            "A relative change of 1e-12 in Q means nothing physically; the spread it causes is how much the closed "
-            "loop amplifies round-off, i.e. how many digits of a single run mean anything.\n"
+            "A change of P(0) by one unit in the last place (1500 -> 1500 + 2.3e-13) means nothing physically and is "
+            "the size by which another machine's BLAS rounds; the spread it causes is how much the closed loop "
+            "amplifies round-off, i.e. how many digits of a single run mean anything.\n"
         )
         out.append("| variant | load kg | worst case mm per replica | max/min | max error deg (worst replica) |"
                    " saturated steps |")  # fmt: skip

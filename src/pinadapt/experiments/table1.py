@@ -12,6 +12,8 @@ import io
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from . import paper_values as pv
 from .runner import Case, CaseResult, ControllerSpec
 
@@ -77,6 +79,54 @@ def table1_json(results: Sequence[CaseResult], settings: dict) -> dict:
     }
 
 
+#: A row with round-off replicas is rounding-sensitive when one joint's max error over them spreads by more than this
+#: fraction of its smallest value, or a replica diverges; it is then reported with its spread (PD, the analytic
+#: controllers and ``adaptive-residual`` have no replicas: their runs do not amplify rounding).
+SENSITIVE_SPREAD = 0.01
+
+
+def add_replica_spreads(table: dict, replica_rows: Sequence[dict]) -> dict:
+    """Attach ``replica_spread`` to each row of ``table`` that has round-off replicas (same variant, load, period).
+
+    ``replica_rows``: the sensitivity sweep's ``roundoff`` rows (P(0) moved by a few ulp, the first unmoved: the
+    row's own run). Adds ``count``, per-joint ``max_error_deg_min``/``_median``/``_max`` [deg], ``worst_case_mm_min``/
+    ``_max``, ``diverged`` (how many) and ``sensitive`` (see :data:`SENSITIVE_SPREAD`). Returns ``table``.
+    """
+    for r in table["rows"]:
+        reps = [
+            x
+            for x in replica_rows
+            if x["variant"] == r["variant"] and x["payload_kg"] == r["payload_kg"] and x["period_s"] == r["period_s"]
+        ]
+        if not reps:
+            continue
+        e = np.array([x["max_error_deg"] for x in reps], dtype=float)  # (replicas, n)
+        lo, hi = np.nanmin(e, axis=0), np.nanmax(e, axis=0)
+        diverged = sum(bool(x["diverged"]) for x in reps)
+        wc = [float(x["worst_case_mm"]) for x in reps]
+        sp = {"count": len(reps), "max_error_deg_median": np.nanmedian(e, axis=0).tolist()}
+        for key in ("max_error_deg", "max_error_mm", "final_error_mm"):
+            v = np.array([x[key] for x in reps], dtype=float)
+            sp[f"{key}_min"], sp[f"{key}_max"] = np.nanmin(v, axis=0).tolist(), np.nanmax(v, axis=0).tolist()
+        sp.update(worst_case_mm_min=min(wc), worst_case_mm_max=max(wc), diverged=diverged)
+        sp["sensitive"] = bool(diverged or np.any(hi > lo * (1 + SENSITIVE_SPREAD)))
+        r["replica_spread"] = sp
+    return table
+
+
+def spread_text(r: dict, j: int | None = None, digits: int = 4, key: str = "max_error_deg") -> str:
+    """' (lo-hi over N replicas)' of ``key`` for joint ``j`` (all joints if None) of a rounding-sensitive row, else
+    ''."""
+    sp = r.get("replica_spread")
+    if not sp or not sp["sensitive"]:
+        return ""
+    js = range(len(sp[f"{key}_min"])) if j is None else [j]
+    lo, hi = sp[f"{key}_min"], sp[f"{key}_max"]
+    ranges = " ".join(f"{_fmt(lo[i], digits)}-{_fmt(hi[i], digits)}" for i in js)
+    div = f", {sp['diverged']} diverged" if sp["diverged"] else ""
+    return f" ({ranges} over {sp['count']} replicas{div})"
+
+
 def _fmt(x, digits: int) -> str:
     if x is None:
         return "-"
@@ -105,10 +155,14 @@ def markdown(table: dict) -> str:
                 v = p[key]
                 return _fmt(v[j], digits) if v is not None else "-"
 
+            mm = _fmt(r["max_error_mm"][j], 2) + spread_text(r, j, 2, "max_error_mm")
+            final = _fmt(r["final_error_mm"][j], 2) + spread_text(r, j, 2, "final_error_mm")
             lines.append(
-                f"| {load if first else ''} | {ctrl if first else ''} | {j + 1} | {_fmt(r['max_error_deg'][j], 4)} | "
-                f"{pj('max_error_deg', 4)} | {_fmt(r['max_error_mm'][j], 2)} | {pj('max_error_mm', 2)} | "
-                f"{_fmt(r['final_error_mm'][j], 2)} | {pj('final_error_mm', 2)} | {_fmt(r['peak_torque_nm'][j], 1)} | "
+                f"| {load if first else ''} | {ctrl if first else ''} | {j + 1} | {_fmt(r['max_error_deg'][j], 4)}"
+                f"{spread_text(r, j)} | "
+                f"{pj('max_error_deg', 4)} | {mm} | "
+                f"{pj('max_error_mm', 2)} | {final} | "
+                f"{pj('final_error_mm', 2)} | {_fmt(r['peak_torque_nm'][j], 1)} | "
                 f"{r['saturated_steps'] if first else ''} | {('yes' if r['diverged'] else 'no') if first else ''} |"
             )
     s = table["settings"]
@@ -118,7 +172,10 @@ def markdown(table: dict) -> str:
         f"'{s['payload_frame']}' (0.5 m along link 3 beyond the elbow) + {tuple(s['payload_offset_m'])} m, torque "
         f"saturation at {tuple(s['effort_limits_nm'])} N m. 'paper' columns: Lee & Chung (1982), Table 1 (the "
         "paper's adaptive controller beside both of our readings of it; '-' where the paper has no value). "
-        "mm = error x (1.0, 1.0, 0.5) m; '(ours)': not the paper's controller.\n"
+        "mm = error x (1.0, 1.0, 0.5) m; '(ours)': not the paper's controller. Where a run amplifies rounding "
+        "(its max errors move by more than "
+        f"{SENSITIVE_SPREAD:.0%} when P(0) moves by a few ulp, as on another machine), its max and final errors "
+        "are followed by their range over its round-off replicas; its torque and saturation are one replica's.\n"
     )
     notes = "\n".join(f"- {n}" for n in table["paper_source"]["notes"])
     return head + "\n" + "\n".join(lines) + "\n\nNotes on the printed table:\n\n" + notes + "\n"
@@ -180,13 +237,15 @@ def summary_markdown(table: dict) -> str:
         cells = []
         for p in loads:
             r = rows.get(p)
-            cells.append("-" if r is None else cell(r["max_error_deg"]) + (" (diverged)" if r["diverged"] else ""))
+            div = " (diverged)" if r is not None and r["diverged"] else ""
+            cells.append("-" if r is None else cell(r["max_error_deg"]) + spread_text(r) + div)
         sat = " / ".join(str(rows[p]["saturated_steps"]) if p in rows else "-" for p in loads)
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {sat} |")
     s = table["settings"]
     head = (
         f"Max tracking error per joint [deg] (joints 1 2 3), T = {s['period_s'] * 1e3:g} ms, nominal inertia scales "
         f"{tuple(s['inertia_scale'])}, payload at '{s['payload_frame']}', torques saturated at the rated limits. "
-        "The paper's no-load adaptive row survives only in mm, so it has no degrees here.\n"
+        "The paper's no-load adaptive row survives only in mm, so it has no degrees here. A rounding-sensitive "
+        "row is followed by the range of each joint over its round-off replicas (P(0) moved by a few ulp).\n"
     )
     return head + "\n" + "\n".join(lines) + "\n"
