@@ -13,7 +13,7 @@ import os
 import sys
 
 #: Subcommands, in the order ``--help`` lists them.
-COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults")
+COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults", "campaign")
 
 
 class _Parser(argparse.ArgumentParser):
