@@ -74,6 +74,17 @@ def d(tmp_path_factory) -> Path:
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
+    ok = 'cases = 2\nduration = 0.02\n[parameters]\nperiod = 0.01\n[[controllers]]\nname = "pd"\n'
+    (d / "c_ok.toml").write_text(ok)
+    (d / "c_key.toml").write_text("bogus = 1\n" + ok)
+    (d / "c_param.toml").write_text(ok.replace("period = 0.01", "period = 0.01\nmass = 1.0"))
+    (d / "c_empty.toml").write_text(ok.replace("period = 0.01", "period = 0.01\npayload = { uniform = [2.0, 1.0] }"))
+    (d / "c_negmass.toml").write_text(ok.replace("period = 0.01", "period = 0.01\npayload = { choice = [1.0, -1.0] }"))
+    (d / "c_ctrl.toml").write_text(ok.replace('name = "pd"', 'name = "nope"'))
+    (d / "c_robot.toml").write_text(
+        ok.replace("period = 0.01", 'period = 0.01\nrobot = { choice = ["puma3", "nope"] }')
+    )
+    (d / "c_bad.toml").write_text("cases = = 2\n")
     return d
 
 
@@ -219,6 +230,25 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("view --inertia-scale 1 1 --html {d}/v.html", ("inertia scale", "expected 3 values")),
     ("view --urdf {d}/escape.urdf --html {d}/v.html", ("outside the allowed folders",)),
     ("view --urdf {d}/laughs.urdf --html {d}/v.html", ("DTD/entity",)),
+    # campaign (every refusal before any simulation)
+    ("campaign {d}/missing.toml --out {d}/co", ("missing.toml", "does not exist")),
+    ("campaign {d}/c_bad.toml --out {d}/co", ("c_bad.toml", "not valid TOML")),
+    ("campaign {d}/c_key.toml --out {d}/co", ("unknown key 'bogus'", "valid keys", "parameters")),
+    ("campaign {d}/c_param.toml --out {d}/co", ("parameters.mass", "unknown parameter", "payload")),
+    ("campaign {d}/c_empty.toml --out {d}/co", ("parameters.payload", "empty range")),
+    ("campaign {d}/c_negmass.toml --out {d}/co", ("parameters.payload", "negative mass", ">= 0")),
+    ("campaign {d}/c_ctrl.toml --out {d}/co", ("unknown controller 'nope'", "adaptive", "pd")),
+    ("campaign {d}/c_robot.toml --out {d}/co", ("unknown robot 'nope'", "puma3")),
+    ("campaign {d}/c_ok.toml", ("required", "--out")),
+    ("campaign {d}/c_ok.toml --out {d}/afile", ("--out", "is a file, not a folder")),
+    ("campaign {d}/c_ok.toml --out {d}/co --cases 0", ("--cases", ">= 1")),
+    ("campaign {d}/c_ok.toml --out {d}/co --workers 0", ("--workers", ">= 1")),
+    ("campaign {d}/c_ok.toml --out {d}/co --scheduler nope", ("--scheduler", "'local' or tcp://HOST:PORT")),
+    ("campaign {d}/c_ok.toml --out {d}/co --scheduler-timeout 0", ("--scheduler-timeout", "> 0")),
+    (
+        "campaign {d}/c_ok.toml --out {d}/co --scheduler tcp://127.0.0.1:9 --scheduler-timeout 1",
+        ("tcp://127.0.0.1:9", "no Dask scheduler answered within 1 s"),
+    ),
     # plot
     ("plot", ("required: run",)),
     ("plot {d}/missing.npz", ("missing.npz", "is not a file")),

@@ -440,7 +440,7 @@ def _scaled_effects(p: dict) -> dict:
     """viscous/coulomb/armature arrays: the ``effects`` preset's, multiplied by the drawn scales."""
     if not any(k in p for k in SCALE_PARAMETERS):
         return {}
-    from .. import simulate as closed_loop
+    from .. import closed_loop
 
     preset = getattr(closed_loop, "effects_preset", None)
     if preset is None:

@@ -1,0 +1,107 @@
+"""A real Dask cluster on this machine: a ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1.
+
+What a user runs on a cluster by hand (see ``docs/campaigns.md``), started as subprocesses for the tests and the
+benchmark: every process binds to the loopback address only, the scheduler on a free port written to a scheduler
+file, without dashboards (their HTTP servers, which serve health routes even then, on loopback too); the workers have one thread each and no nanny (a killed worker stays dead, as a lost
+machine would). :func:`dask_cluster` stops every process it started, also on errors.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..exceptions import PinadaptError
+
+
+@dataclass
+class DaskCluster:
+    """A running cluster: the scheduler's ``address`` (tcp://127.0.0.1:PORT) and the processes."""
+
+    address: str
+    scheduler: subprocess.Popen
+    workers: list[subprocess.Popen] = field(default_factory=list)
+
+
+def _dask() -> list[str]:
+    return [sys.executable, "-m", "dask"]
+
+
+def _stop(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    t_end = time.monotonic() + timeout
+    for p in procs:
+        try:
+            p.wait(max(t_end - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+@contextmanager
+def dask_cluster(workers: int = 2, *, timeout: float = 120.0, log: Path | None = None) -> Iterator[DaskCluster]:
+    """Start ``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1; stop them on exit.
+
+    Parameters
+    ----------
+    workers : worker processes (one thread each).
+    timeout : seconds to wait for the scheduler and every worker to be up [s].
+    log : a file for the processes' output (default: discarded).
+    """
+    tmp = Path(tempfile.mkdtemp(prefix="pinadapt-dask-"))
+    sched_file = tmp / "scheduler.json"
+    out = open(log, "ab") if log is not None else subprocess.DEVNULL
+    env = dict(os.environ)
+    procs: list[subprocess.Popen] = []
+    try:
+        sched = subprocess.Popen(
+            [*_dask(), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--dashboard-address", "127.0.0.1:0",
+             "--scheduler-file", str(sched_file)],
+            stdout=out, stderr=out, env=env, cwd=tmp,
+        )  # fmt: skip
+        procs.append(sched)
+        t_end = time.monotonic() + timeout
+        address = None
+        while address is None:
+            if sched.poll() is not None:
+                raise PinadaptError(f"dask scheduler exited with status {sched.returncode}")
+            if time.monotonic() > t_end:
+                raise PinadaptError(f"dask scheduler did not start within {timeout:g} s")
+            try:
+                address = json.loads(sched_file.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.1)
+        cluster = DaskCluster(address, sched)
+        for _ in range(workers):
+            w = subprocess.Popen(
+                [*_dask(), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+                 "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--death-timeout", "60"],
+                stdout=out, stderr=out, env=env, cwd=tmp,
+            )  # fmt: skip
+            procs.append(w)
+            cluster.workers.append(w)
+        from distributed import Client
+
+        with Client(address, timeout=timeout) as client:
+            client.wait_for_workers(workers, timeout=max(t_end - time.monotonic(), 1.0))
+        yield cluster
+    finally:
+        _stop(procs)
+        if out is not subprocess.DEVNULL:
+            out.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+__all__ = ["DaskCluster", "dask_cluster"]
