@@ -1,9 +1,10 @@
 """A real Dask cluster on this machine: a ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1.
 
 What a user runs on a cluster by hand (see ``docs/campaigns.md``), started as subprocesses for the tests and the
-benchmark: every process binds to the loopback address only, the scheduler on a free port written to a scheduler
-file, without dashboards (their HTTP servers, which serve health routes even then, on loopback too); the workers have one thread each and no nanny (a killed worker stays dead, as a lost
-machine would). :func:`dask_cluster` stops every process it started, also on errors.
+benchmark. Every process binds to the loopback address only: the scheduler on a free port written to a scheduler
+file; no dashboards, and their HTTP servers (which serve health routes even then) on loopback too. The workers
+have one thread each and no nanny (a killed worker stays dead, as a lost machine would). :func:`dask_cluster`
+stops every process it started, also on errors.
 """
 
 from __future__ import annotations
