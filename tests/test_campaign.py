@@ -261,3 +261,12 @@ def test_a_case_that_cannot_be_built_is_a_row_not_a_crash():
     )
     rows = [campaign.run_case(spec, i)[0][0] for i in range(2)]
     assert any(r["error"] for r in rows) or all(r["error"] is None for r in rows)
+
+
+def test_the_docs_example_runs(tmp_path, monkeypatch, capsys):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "campaigns.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "docs/campaigns.md", "exec"), {})
+    assert 0.0 <= float(capsys.readouterr().out.split()[-1]) <= 1.0
+    assert (tmp_path / "campaign-small" / "summary.md").exists()

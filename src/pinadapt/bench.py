@@ -15,6 +15,10 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     the wall time of :func:`pinadapt.simulate` over the whole run (1 s at 1 kHz), reset included.
 ``paper``
     the wall time of the ``pinadapt paper`` command, in a subprocess.
+``campaign/<how>``
+    the wall time per case of a small campaign (:mod:`pinadapt.campaign.scaling`) with 1 worker, 2 local workers
+    and a 2-worker Dask cluster on 127.0.0.1; ``floor_us`` is the seconds inside the runs per case and worker, the
+    notes give the speed-ups over 1 worker and the machinery's overhead (drawing, scheduling, recording).
 ``floor/<what>/<robot>``
     the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
     the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
@@ -247,6 +251,8 @@ class BenchConfig:
     paper_timeout: float = 900.0
     duration: float | None = None
     payload: dict = field(default_factory=lambda: {"puma3": 2.3})
+    campaign: bool = True
+    campaign_dask: bool = True
 
     def __post_init__(self) -> None:
         # Refuse a bad value before any timing (unregistered controllers stay: they are reported as missing).
@@ -263,7 +269,7 @@ class BenchConfig:
     @classmethod
     def quick(cls, **overrides) -> BenchConfig:
         """Few repetitions (a rough look in well under a minute, without ``pinadapt paper``)."""
-        base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False}
+        base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False, "campaign": False}
         return cls(**{**base, **overrides})
 
 
@@ -610,6 +616,31 @@ def bench_paper(timeout: float, repeat: int = 1, args: Sequence[str] = ()) -> Ti
     return summarize("paper", times, note=" ".join(["pinadapt", "paper", *args]))
 
 
+def bench_campaign(*, dask: bool = True, log: Callable[[str], None] = lambda s: None) -> list[Timing]:
+    """``campaign/<how>``: wall time per case of :data:`pinadapt.campaign.scaling.BENCH_SPEC` with 1 worker,
+    2 local workers and a 2-worker Dask cluster, against the seconds inside the runs (``floor_us``); the notes give
+    the speed-ups over 1 worker and the machinery's overhead per case."""
+    from .campaign.scaling import measure
+
+    got = measure(dask=dask, log=log)
+    one = got["1-worker"]
+    out = []
+    for key, r in got.items():
+        per_case = r["wall_s"] / r["cases"] * 1e6
+        note = f"{r['cases']} cases, {r['cases_per_s']:.2f} cases/s"
+        if key == "1-worker":
+            note += f"; machinery overhead {r['overhead_fraction']:.1%} of the simulation time (target < 5%)"
+        else:
+            target = 1.8 if key == "2-workers" else 1.7
+            note += f"; speed-up {one['wall_s'] / r['wall_s']:.2f}x over 1 worker (target >= {target:g}x)"
+        out.append(
+            Timing(f"campaign/{key}", per_case, per_case, 1, note=note).with_floor(
+                r["sim_s"] / r["cases"] * 1e6 / (1 if key == "1-worker" else 2)
+            )
+        )
+    return out
+
+
 def run_benchmarks(
     cfg: BenchConfig | None = None, *, threads: int = 1, log: Callable[[str], None] = lambda s: None
 ) -> dict:
@@ -637,6 +668,8 @@ def run_benchmarks(
     if cfg.paper:
         log("pinadapt paper")
         results.append(bench_paper(cfg.paper_timeout))
+    if cfg.campaign:
+        results += bench_campaign(dask=cfg.campaign_dask, log=log)
     machine["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     machine["bench_wall_s"] = time.perf_counter() - t_start
     machine["config"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()}
@@ -744,6 +777,7 @@ def growth_exponent(report: dict, prefix: str) -> float | None:
 
 __all__ = [
     "BenchConfig",
+    "bench_campaign",
     "CONTROLLER_NAMES",
     "ROBOTS",
     "SCALING_N",

@@ -20,6 +20,9 @@ def add_parser(sub) -> None:
     p.add_argument("--replays", type=int, default=None, help="timed closed-loop replays per controller")
     p.add_argument("--paper", dest="paper", action="store_true", default=None, help="time `pinadapt paper`")
     p.add_argument("--no-paper", dest="paper", action="store_false", help="do not time `pinadapt paper`")
+    p.add_argument("--campaign", dest="campaign", action="store_true", default=None, help="time campaigns")
+    p.add_argument("--no-campaign", dest="campaign", action="store_false", help="do not time campaigns")
+    p.add_argument("--no-dask", action="store_true", help="time campaigns without the Dask cluster")
     p.add_argument("--duration", type=float, default=None, help="length of each run [s] (default 1; for smoke tests)")
     p.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1: faster on tiny matrices)")
     p.set_defaults(func=run)
@@ -50,6 +53,10 @@ def run(args: argparse.Namespace) -> int:
         overrides["duration"] = args.duration
     if args.paper is not None:
         overrides["paper"] = args.paper
+    if args.campaign is not None:
+        overrides["campaign"] = args.campaign
+    if args.no_dask:
+        overrides["campaign_dask"] = False
     cfg = bench.BenchConfig.quick(**overrides) if args.quick else bench.BenchConfig(**overrides)
 
     def log(msg: str) -> None:
