@@ -97,3 +97,38 @@ def _json_default(o):
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+class JournalFile:
+    """A file of lines appended as work finishes (``results.jsonl``): each :meth:`append` is flushed and fsynced,
+    so an interruption loses at most the lines of the write it cut, and leaves at most one truncated last line.
+
+    ``keep``: bytes of the existing file to keep (a truncated tail found by the reader is cut off first); None
+    keeps it whole. Use as a context manager.
+    """
+
+    def __init__(self, path: str | Path, keep: int | None = None, *, sync: bool = True):
+        self.path = Path(path)
+        self.sync = sync
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "ab")  # noqa: SIM115 - closed by close()
+        if keep is not None and keep < self._fh.tell():
+            self._fh.truncate(keep)
+
+    def append(self, lines: list[str]) -> None:
+        """Append ``lines`` (each without its newline) at once."""
+        if not lines:
+            return
+        self._fh.write("".join(line + "\n" for line in lines).encode("utf-8"))
+        self._fh.flush()
+        if self.sync:
+            os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def __enter__(self) -> JournalFile:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

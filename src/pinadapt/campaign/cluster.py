@@ -51,18 +51,17 @@ def _stop(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
 
 
 @contextmanager
-def dask_cluster(workers: int = 2, *, timeout: float = 120.0, log: Path | None = None) -> Iterator[DaskCluster]:
+def dask_cluster(workers: int = 2, *, timeout: float = 120.0) -> Iterator[DaskCluster]:
     """Start ``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1; stop them on exit.
 
     Parameters
     ----------
     workers : worker processes (one thread each).
     timeout : seconds to wait for the scheduler and every worker to be up [s].
-    log : a file for the processes' output (default: discarded).
     """
     tmp = Path(tempfile.mkdtemp(prefix="pinadapt-dask-"))
     sched_file = tmp / "scheduler.json"
-    out = open(log, "ab") if log is not None else subprocess.DEVNULL
+    out = subprocess.DEVNULL
     env = dict(os.environ)
     procs: list[subprocess.Popen] = []
     try:
@@ -100,8 +99,6 @@ def dask_cluster(workers: int = 2, *, timeout: float = 120.0, log: Path | None =
         yield cluster
     finally:
         _stop(procs)
-        if out is not subprocess.DEVNULL:
-            out.close()
         shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..exceptions import InvalidParameterError, PinadaptError
+from ..io import JournalFile
 from ..progress import Progress
 from .cases import run_batch
 from .spec import Spec, load, robots, settings_for
@@ -105,8 +106,9 @@ def _dumps(row: dict) -> str:
     return json.dumps(row, allow_nan=False, separators=(",", ":"))
 
 
-def _prepare(spec: Spec, out: Path) -> tuple[list[dict], set]:
-    """Make ``out``, refuse one that holds another campaign, read what is done and cut a truncated tail."""
+def _prepare(spec: Spec, out: Path) -> tuple[list[dict], set, int]:
+    """Make ``out``, refuse one that holds another campaign, read what is done: (rows, done pairs, the byte
+    length of the complete rows; a truncated tail beyond it is cut off when the journal opens)."""
     from ..io import atomic_write_json
 
     if out.exists() and not out.is_dir():
@@ -124,13 +126,9 @@ def _prepare(spec: Spec, out: Path) -> tuple[list[dict], set]:
                 "--out", str(out), "holds the results of another campaign spec; give a new folder"
             )
     atomic_write_json(spec_file, {"fingerprint": spec.fingerprint(), "cases": spec.cases, "spec": body})
-    path = out / "results.jsonl"
-    rows, good = read_rows(path)
-    if path.exists() and good < path.stat().st_size:
-        with open(path, "r+b") as fh:  # an interrupted write: cut it off, its runs are redone
-            fh.truncate(good)
+    rows, good = read_rows(out / "results.jsonl")
     done = {(r["case"], r["controller"]) for r in rows}
-    return rows, done
+    return rows, done, good
 
 
 def _todo(spec: Spec, done: set) -> list[tuple[int, list[str]]]:
@@ -206,7 +204,7 @@ def run(
     check(spec)
     pool = _Executor(scheduler, n_workers, scheduler_timeout)  # connects (or refuses) before any simulation
     try:
-        rows, done = _prepare(spec, outp) if outp is not None else ([], set())
+        rows, done, good = _prepare(spec, outp) if outp is not None else ([], set(), 0)
         todo = _todo(spec, done)
         resumed = spec.cases - len(todo)
         bar = Progress(
@@ -217,8 +215,8 @@ def run(
             unit="cases",
         )
         size = batch or batch_size(len(todo), pool.workers)
-        res_fh = open(outp / "results.jsonl", "a") if outp is not None else None
-        tim_fh = open(outp / "timing.jsonl", "a") if outp is not None else None
+        res_fh = JournalFile(outp / "results.jsonl", keep=good) if outp is not None else None
+        tim_fh = JournalFile(outp / "timing.jsonl", sync=False) if outp is not None else None
         sim = 0.0
         try:
             for batch_rows in pool.map(spec.raw, _batches(todo, size)):
@@ -227,13 +225,10 @@ def run(
                     done.add((r["case"], r["controller"]))
                     rows.append(r)
                     sim += s
-                if res_fh is not None and new:
-                    res_fh.write("".join(_dumps(r) + "\n" for r, _ in new))
-                    res_fh.flush()
-                    os.fsync(res_fh.fileno())
-                    tim_fh.write("".join(_dumps({"case": r["case"], "controller": r["controller"], "seconds": s})
-                                         + "\n" for r, s in new))  # fmt: skip
-                    tim_fh.flush()
+                if res_fh is not None:
+                    res_fh.append([_dumps(r) for r, _ in new])
+                    tim_fh.append([_dumps({"case": r["case"], "controller": r["controller"], "seconds": s})
+                                   for r, s in new])  # fmt: skip
                 finished = sorted({r["case"] for r, _ in new if all((r["case"], c) in done for c in spec.labels())})
                 bar.step(f"case {finished[-1]}" if finished else "", n=len(finished))
         finally:
