@@ -71,9 +71,22 @@ def d(tmp_path_factory) -> Path:
     (d / "http.urdf").write_text(one_joint_urdf(mesh="http://example.invalid/m.stl"))
     (d / "fixed.urdf").write_text('<robot name="f"><link name="base"/></robot>')
     (d / "afile").write_text("a file, not a folder\n")
+    (d / "target.json").write_text("{}\n")
+    (d / "link.json").symlink_to(d / "target.json")
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
+    ok = 'cases = 2\nduration = 0.02\n[parameters]\nperiod = 0.01\n[[controllers]]\nname = "pd"\n'
+    (d / "c_ok.toml").write_text(ok)
+    (d / "c_key.toml").write_text("bogus = 1\n" + ok)
+    (d / "c_param.toml").write_text(ok.replace("period = 0.01", "period = 0.01\nmass = 1.0"))
+    (d / "c_empty.toml").write_text(ok.replace("period = 0.01", "period = 0.01\npayload = { uniform = [2.0, 1.0] }"))
+    (d / "c_negmass.toml").write_text(ok.replace("period = 0.01", "period = 0.01\npayload = { choice = [1.0, -1.0] }"))
+    (d / "c_ctrl.toml").write_text(ok.replace('name = "pd"', 'name = "nope"'))
+    (d / "c_robot.toml").write_text(
+        ok.replace("period = 0.01", 'period = 0.01\nrobot = { choice = ["puma3", "nope"] }')
+    )
+    (d / "c_bad.toml").write_text("cases = = 2\n")
     return d
 
 
@@ -144,6 +157,21 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --Kp -1", ("Kp", "(0, inf)")),
     (f"simulate --Kp {NAN}", ("Kp", "finite")),
     ("simulate --Kv 0", ("Kv", "(0, inf)")),
+    # simulate: the literature's peers and delay-aware options
+    ("simulate --controller slotine-li --bodies nope", ("unknown bodies 'nope'", "all", "payload")),
+    ("simulate --controller slotine-li --Lambda -1", ("Lambda", "> 0")),
+    (f"simulate --controller slotine-li --Lambda {INF}", ("Lambda", "finite")),
+    ("simulate --controller slotine-li --Kd 0", ("Kd", "> 0")),
+    ("simulate --controller slotine-li --gamma -1", ("gamma", ">= 0")),
+    (f"simulate --controller slotine-li --gamma {NAN}", ("gamma", "finite")),
+    ("simulate --controller dob --cutoff -1", ("cutoff", "> 0")),
+    ("simulate --controller dob --Kp -1", ("Kp", "> 0")),
+    ("simulate --controller dob --assumed-delay -1", ("delay", ">= 0")),
+    ("simulate --controller dob --assumed-delay 1.5", ("--assumed-delay", "invalid int value")),
+    ("simulate --controller dob --aligned --assumed-delay 5000 --duration 0.05", ("delay", "longer than the run")),
+    ("simulate --controller slotine-li --assumed-delay 50 --duration 0.05", ("delay", "longer than the run")),
+    ("simulate --controller pd --aligned", ("--aligned", "not an option of controller 'pd'")),
+    ("simulate --controller pd --assumed-delay 1", ("--assumed-delay", "not an option of controller 'pd'")),
     # simulate: vector lengths for the robot (3 links)
     ("simulate --inertia-scale 1 1", ("inertia scale", "expected 3 values", "got 2")),
     ("simulate --inertia-scale 1 -1 1", ("inertia scale", "> 0")),
@@ -156,6 +184,18 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --json {d}/afile/m.json", ("--json", "is a file, not a folder")),
     ("simulate --save {d}/afile/r.npz", ("--save", "is a file, not a folder")),
     ("simulate --json {d}", ("--json", "is a folder")),
+    # simulate: outputs that must not be replaced (only regular files are; `-` is stdout)
+    ("simulate --json /dev/stdout", ("--json", "'/dev/stdout' is a symbolic link", "regular files", "give -")),
+    ("simulate --save /dev/null", ("--save", "'/dev/null' is a character device", "regular files")),
+    ("simulate --json /dev/full", ("--json", "character device")),
+    ("simulate --json {d}/link.json", ("--json", "link.json' is a symbolic link")),
+    ("simulate --json /sys/x/out.json", ("--json", "folder '/sys' is not writable")),
+    ("simulate --json - --save -", ("--json/--save", "only one of them can go to stdout")),
+    # simulate: requests above the memory / time budget, refused before the first step
+    ("simulate --duration 1e6", ("1e+09 periods", "memory", "budget of 4 GiB", "PINADAPT_MAX_MEMORY=")),
+    ("simulate --period 1e-9", ("1e+09 periods of 1e-09 s", "memory", "PINADAPT_MAX_MEMORY=")),
+    ("simulate --period 1e-7", ("1e+07 periods", "time budget of 300 s", "PINADAPT_MAX_SECONDS=")),
+    ("simulate --substeps 10000000", ("10000000 RK4 substeps", "time budget", "PINADAPT_MAX_SECONDS=")),
     # robots
     ("robots --no-load --bogus", ("unrecognized arguments: --bogus",)),
     # faults
@@ -169,6 +209,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("faults --seed -1", ("seed", ">= 0")),
     ("faults --dwell -1", ("--dwell", "[0, inf)")),
     (f"faults --dwell {NAN}", ("--dwell", "finite")),
+    ("faults --dwell 1e7", ("periods", "memory", "PINADAPT_MAX_MEMORY=", "--dwell")),
+    ("faults --period 1e-9", ("1e+09 periods", "PINADAPT_MAX_MEMORY=")),
     ("faults --variants nope", ("unknown fault variant 'nope'", "pd", "adaptive-deg")),
     ("faults --scenarios nope", ("unknown fault scenario 'nope'", "pickup", "noise")),
     ("faults --long-variants nope", ("unknown long-run variant 'nope'", "adaptive-deg", "onestep-deg")),
@@ -219,6 +261,25 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("view --inertia-scale 1 1 --html {d}/v.html", ("inertia scale", "expected 3 values")),
     ("view --urdf {d}/escape.urdf --html {d}/v.html", ("outside the allowed folders",)),
     ("view --urdf {d}/laughs.urdf --html {d}/v.html", ("DTD/entity",)),
+    # campaign (every refusal before any simulation)
+    ("campaign {d}/missing.toml --out {d}/co", ("missing.toml", "does not exist")),
+    ("campaign {d}/c_bad.toml --out {d}/co", ("c_bad.toml", "not valid TOML")),
+    ("campaign {d}/c_key.toml --out {d}/co", ("unknown key 'bogus'", "valid keys", "parameters")),
+    ("campaign {d}/c_param.toml --out {d}/co", ("parameters.mass", "unknown parameter", "payload")),
+    ("campaign {d}/c_empty.toml --out {d}/co", ("parameters.payload", "empty range")),
+    ("campaign {d}/c_negmass.toml --out {d}/co", ("parameters.payload", "negative mass", ">= 0")),
+    ("campaign {d}/c_ctrl.toml --out {d}/co", ("unknown controller 'nope'", "adaptive", "pd")),
+    ("campaign {d}/c_robot.toml --out {d}/co", ("unknown robot 'nope'", "puma3")),
+    ("campaign {d}/c_ok.toml", ("required", "--out")),
+    ("campaign {d}/c_ok.toml --out {d}/afile", ("--out", "is a file, not a folder")),
+    ("campaign {d}/c_ok.toml --out {d}/co --cases 0", ("--cases", ">= 1")),
+    ("campaign {d}/c_ok.toml --out {d}/co --workers 0", ("--workers", ">= 1")),
+    ("campaign {d}/c_ok.toml --out {d}/co --scheduler nope", ("--scheduler", "'local' or tcp://HOST:PORT")),
+    ("campaign {d}/c_ok.toml --out {d}/co --scheduler-timeout 0", ("--scheduler-timeout", "> 0")),
+    (
+        "campaign {d}/c_ok.toml --out {d}/co --scheduler tcp://127.0.0.1:9 --scheduler-timeout 1",
+        ("tcp://127.0.0.1:9", "no Dask scheduler answered within 1 s"),
+    ),
     # plot
     ("plot", ("required: run",)),
     ("plot {d}/missing.npz", ("missing.npz", "is not a file")),
@@ -470,6 +531,9 @@ def _api_cases():
         ("run q0", lambda r, d: pinadapt.run(q0_deg=(0, 0)), E.InvalidParameterError, ("3 values",)),
         ("run inertia", lambda r, d: pinadapt.run(inertia_scale=(1, 1)), E.InvalidParameterError, ("3 values",)),
         ("run cycles", lambda r, d: pinadapt.run(cycles=-1), E.InvalidParameterError, ("cycles",)),
+        ("run cycles 1e6", lambda r, d: pinadapt.run(cycles=10**6), E.BudgetError, ("memory", "PINADAPT_MAX_MEMORY")),
+        ("run period 1e-9", lambda r, d: pinadapt.run(period=1e-9), E.BudgetError, ("memory",)),
+        ("run substeps 1e7", lambda r, d: pinadapt.run(substeps=10**7), E.BudgetError, ("PINADAPT_MAX_SECONDS",)),
         ("run dwell", lambda r, d: pinadapt.run(cycles=1, dwell=nan), E.InvalidParameterError, ("dwell",)),
         (
             "run pickup",

@@ -13,9 +13,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import puma_params
+from . import budget, puma_params
 from . import validation as val
 from .controllers import CONTROLLERS, Controller, make_controller
+from .controllers.timing import check_delay_fits
 from .exceptions import DivergenceError, InvalidParameterError
 from .faults import PayloadPickupPlant
 from .model import RobotModel, load_robot
@@ -296,6 +297,16 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     if s.cycles:
         traj = BackAndForth(traj, s.cycles, s.dwell)
     run_time = s.duration if s.duration is not None else traj.duration
+    period = val.positive("period", s.period)
+    budget.check_run(
+        math.ceil(val.positive("duration", run_time) / period - 1e-9),
+        robot.nq,
+        robot.nv,
+        substeps=val.integer("substeps", s.substeps, low=1),
+        controller=s.controller,
+        period=period,
+        hint="shorten the run (duration, cycles, dwell), lengthen the period or use fewer substeps",
+    )
     reference = sample_reference(traj, s.period, run_time, robot)
     if s.check_feasible:
         check_feasible(nominal, reference)
@@ -312,6 +323,8 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     else:
         plant = Plant(true_robot, **plant_options)
     controller = make_controller(s.controller, nominal, **s.options)
+    if isinstance(getattr(controller, "delay", None), int):  # a delay-aware controller: refuse it before the run
+        check_delay_fits(controller.delay, reference.steps)
     return Setup(true_robot, nominal, plant, reference, controller, s)
 
 
