@@ -53,6 +53,7 @@ nav:
       - adaptive-residual: residual.md
       - Any arm: arms.md
       - Reliability: reliability.md
+      - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md

@@ -213,9 +213,9 @@ def test_paper_adaptive_creeps_at_rest_not_in_motion(long_rows):
 @pytest.mark.rounding
 def test_a_long_rest_winds_the_unguarded_identifier_up_and_not_the_guarded_one():
     """Windup's consequence: one cycle with 5 s rests. Nothing is excited at rest, P grows by up to 1/r per step
-    (the paper's r = 0.95), and without a guard trace(P) passes 1e15 (1e11 trace(P0)), where eps trace(P) is of
-    the order of phi' P phi + r and rounding can make P indefinite: some replicas stop so in a rest, others
-    complete (which, is rounding-sensitive: docs/reliability.md). Asserted for each of 3 replicas: the windup, and
+    (the paper's r = 0.95), and without a guard trace(P) passes 1e15-1e18, where eps trace(P) is of the order of
+    phi' P phi + r and rounding can make P indefinite: some replicas stop so in a rest (4 of 11, docs/rounding.md),
+    others complete. Asserted for each of 3 replicas: the windup, and
     that the run completes or stops with the RLS reason after the motion; the trace guard keeps P bounded and the
     run finite."""
     from pinadapt import SimulationSettings, build, run_setup
@@ -228,7 +228,8 @@ def test_a_long_rest_winds_the_unguarded_identifier_up_and_not_the_guarded_one()
 
     for literal in replicas(lambda: run("none"), 3):
         tr = np.asarray(literal.diagnostics["trace_P"])
-        assert np.nanmax(tr) > 1e11 * TRACE_P0, np.nanmax(tr)  # measured 1.5e16 .. 4.9e17 over 11 replicas
+        # measured 3.5e15 .. 1.9e18 over 22 replicas (two families: scripts/rounding_spreads.py, tests/replicas.py)
+        assert np.nanmax(tr) > 1e10 * TRACE_P0, np.nanmax(tr)
         if literal.diverged:
             assert "positive definite" in literal.reason and f"step {literal.steps} " in literal.reason
             assert literal.steps * literal.period > 1.0  # in a rest, after the motion

@@ -330,7 +330,7 @@ def markdown(sens: dict) -> str:
             out.append(f"- {s['variant']}: {qr_sentence(s)}")
     ro = sens.get("roundoff_summary") or []
     if ro:
-        out.append("\n## Round-off: the paper's controller with P(0) moved by 0, +1, -1, +2, -2 ulp\n")
+        out.append("\n## Round-off: the paper's controller with P(0) moved by 0, +1, -1, +2, -2 ulp (0, +1 quick)\n")
         out.append(
             "A change of P(0) by one unit in the last place (1500 -> 1500 + 2.3e-13) means nothing physically and is "
             "the size by which another machine's BLAS rounds; the spread it causes is how much the closed loop "
