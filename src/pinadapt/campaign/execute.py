@@ -58,20 +58,30 @@ def default_workers() -> int:
         return max(os.cpu_count() or 1, 1)
 
 
-def check(spec: Spec) -> None:
+def check(spec: Spec) -> float:
     """Everything that can be refused before any simulation: every robot loads, and case 0 builds with every
-    controller and its options (the plant, the nominal model, the reference, the controller)."""
+    controller and its options (the plant, the nominal model, the reference, the controller).
+
+    Returns a lower bound of the seconds of simulation of one case (:func:`pinadapt.budget.run_estimate` of case
+    0's runs; the campaign's estimate is that times the cases to run).
+    """
     from .. import build, load_robot, make_controller
+    from ..budget import run_estimate
 
     for r in robots(spec):
         load_robot(r)
     setup = None
+    seconds = 0.0
     for entry in spec.controllers:
         s = settings_for(spec, 0, entry)
         if setup is None:
             setup = build(s)
         else:
             make_controller(entry.name, setup.nominal, **s.options)
+        robot = setup.true_robot
+        est = run_estimate(setup.reference.steps, robot.nq, robot.nv, substeps=s.substeps, controller=entry.name)
+        seconds += est.seconds
+    return seconds
 
 
 def batch_size(todo: int, workers: int) -> int:
@@ -201,7 +211,7 @@ def run(
         from ..io import check_writable
 
         check_writable(outp / "results.jsonl", "--out")
-    check(spec)
+    per_case = check(spec)
     pool = _Executor(scheduler, n_workers, scheduler_timeout)  # connects (or refuses) before any simulation
     try:
         rows, done, good = _prepare(spec, outp) if outp is not None else ([], set(), 0)
@@ -215,6 +225,11 @@ def run(
             unit="cases",
         )
         size = batch or batch_size(len(todo), pool.workers)
+        bar.message(
+            f"campaign {spec.name}: {len(todo)} of {spec.cases} cases to run x {len(spec.controllers)} controllers, "
+            f"at least {per_case * len(todo):.3g} s of simulation (case 0's estimate), {pool.describe()}, "
+            f"batches of {size}"
+        )
         res_fh = JournalFile(outp / "results.jsonl", keep=good) if outp is not None else None
         tim_fh = JournalFile(outp / "timing.jsonl", sync=False) if outp is not None else None
         sim = 0.0
@@ -303,6 +318,13 @@ class _Executor:
             self.workers = max(n, 1)
         else:
             raise InvalidParameterError("--scheduler", scheduler, "expected 'local' or tcp://HOST:PORT")
+
+    def describe(self) -> str:
+        if self.cluster is not None:
+            return f"a Dask LocalCluster of {self.workers} workers (dashboard {self.dashboard})"
+        if self.client is not None:
+            return f"the Dask cluster at {self.scheduler} ({self.workers} workers)"
+        return f"{self.workers} local worker{'s' if self.workers != 1 else ''}"
 
     @property
     def dashboard(self) -> str | None:
