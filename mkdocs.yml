@@ -56,6 +56,7 @@ nav:
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md
+      - PUMA campaign (generated): campaign_puma/summary.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md

@@ -100,6 +100,7 @@ def summarize(spec: Spec, rows: list[dict], timing: dict | None = None) -> dict:
     base = spec.baseline
     out: dict = {"name": spec.name, "cases": spec.cases, "cases_done": len(cases), "seed": spec.seed}
     out["baseline"] = base
+    out["constants"] = {k: d.args[0] for k, d in spec.parameters.items() if d.kind == "constant"}
     ctrls = []
     for entry in spec.controllers:
         label = entry.label
@@ -128,7 +129,7 @@ def summarize(spec: Spec, rows: list[dict], timing: dict | None = None) -> dict:
                 {
                     "case": r["case"],
                     "why": _why(r, b),
-                    "params": r["params"],
+                    "params": {k: v for k, v in r["params"].items() if k not in out["constants"]},
                 }
                 for r, b in pairs
                 if not _beats(r, b, MARGIN)
@@ -184,6 +185,8 @@ def summary_markdown(summary: dict) -> str:
         lines += ["", "Parameters that matter (mean |Spearman rho| with the worst-joint error over the controllers):"]
         lines += [f"{d['parameter']} {d['abs_spearman']:.2f}" for d in imp]
         lines[-len(imp) :] = ["; ".join(lines[-len(imp) :])]
+    if summary.get("constants"):
+        lines += ["", "Fixed: " + ", ".join(f"{k} {_short(v)}" for k, v in summary["constants"].items()) + "."]
     for c in summary["controllers"]:
         misses = c.get("misses")
         if not misses:
@@ -272,13 +275,20 @@ def plot_scatter(spec: Spec, rows: list[dict], summary: dict):
 
     top = [d["parameter"] for d in summary["importance"][:2]]
     fig, axes = new_figure(1, max(len(top), 1), width=10.0, height=4.0, sharex=False)
+    labels = spec.labels()
     for a, name in enumerate(top):
         ax = axes[0, a]
-        for k, label in enumerate(spec.labels()):
+        values = sorted({flat_params(r["params"]).get(name, math.nan) for r in rows if _ok(r)})
+        categorical = len(values) <= 6  # a choice: the controllers side by side at each value
+        for k, label in enumerate(labels):
             rs = [r for r in rows if r["controller"] == label and _ok(r)]
-            x = [flat_params(r["params"]).get(name, math.nan) for r in rs]
+            x = np.array([flat_params(r["params"]).get(name, math.nan) for r in rs])
+            if categorical:
+                x = np.searchsorted(values, x) + (k - (len(labels) - 1) / 2) * 0.8 / len(labels)
             y = [r["worst_error_deg"] for r in rs]
             ax.scatter(x, y, s=6, color=COLORS[k % len(COLORS)], label=label, alpha=0.7)
+        if categorical:
+            ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
         rho = summary["importance"][a]["abs_spearman"]
         ax.set_xlabel(f"{name} (mean |rho| {rho:.2f})")
         ax.set_yscale("log")
