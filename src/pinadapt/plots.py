@@ -19,11 +19,15 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
-from .io import atomic_write_bytes
-from .result import SimulationResult
+from .extras import require
+
+require("matplotlib", "pinadapt's figures")
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402 - after the install hint
+from matplotlib.figure import Figure  # noqa: E402
+
+from .io import atomic_write_bytes  # noqa: E402
+from .result import SimulationResult  # noqa: E402
 
 #: Colours of joints 1, 2, 3, ... and of successive runs.
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")

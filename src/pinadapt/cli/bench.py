@@ -34,7 +34,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         check_writable(args.json, "--json")
     if args.figure:
+        from ..extras import require
+
         check_writable(args.figure, "--figure")
+        require("matplotlib", "pinadapt bench --figure")
     bench.limit_blas_threads(args.threads)
     overrides: dict = {}
     if args.robots is not None:

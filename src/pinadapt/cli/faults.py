@@ -72,6 +72,7 @@ def _command(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
     from ..exceptions import InvalidParameterError
+    from ..extras import require
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..reliability import (
         FAULT_SCENARIOS,
@@ -88,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     # Everything is checked before the first run: a bad option never costs minutes of simulation.
+    require("matplotlib", "pinadapt faults (its figures)")
     if args.no_long and args.no_faults:
         raise InvalidParameterError("--no-long/--no-faults", True, "together they leave nothing to run; give one")
     out = Path(args.out)

@@ -31,7 +31,10 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
     from ..experiments import run_paper
+    from ..extras import require
     from ..io import check_writable
+
+    require("matplotlib", "pinadapt paper (its figures)")
 
     out = Path(args.out)
     check_writable(out / "report.md", "--out")

@@ -26,6 +26,9 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..closed_loop import build
     from ..exceptions import PinadaptError
+    from ..extras import require
+
+    require("matplotlib", "pinadapt plot")
     from ..experiments import identified
     from ..io import check_writable
     from ..plots import plot_run

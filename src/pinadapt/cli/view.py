@@ -34,7 +34,11 @@ def _robot_for(args: argparse.Namespace, result):
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
     from ..closed_loop import run as run_sim
+    from ..extras import require
     from ..io import check_writable
+
+    for module in ("meshcat", "trimesh"):
+        require(module, "pinadapt view")
     from ..result import SimulationResult
     from ..viewer import html_from_result, view_result
 
