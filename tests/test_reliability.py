@@ -348,7 +348,7 @@ def _interrupt_after_first_line(argv: list[str], cwd: Path, marker: str) -> subp
 def test_ctrl_c_during_faults_exits_130_and_writes_nothing(tmp_path):
     out = tmp_path / "out"
     argv = ["faults", "--out", str(out), "--no-long", "--variants", "pd", "adaptive-deg"]
-    p = _interrupt_after_first_line(argv, tmp_path, "[faults]")
+    p = _interrupt_after_first_line(argv, tmp_path, "faults: ")
     assert p.returncode == 130, p.stderr[-2000:]
     assert "Traceback" not in p.stderr
     assert p.stderr.strip().splitlines()[-1] == "pinadapt faults: interrupted"

@@ -19,7 +19,7 @@ r = 0.95, PD Kp = 100, Kv = 20), so the table says how each strategy transfers, 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -31,6 +31,7 @@ from .controllers import CONTROLLERS
 from .exceptions import InvalidParameterError, PinadaptError, UnknownNameError
 from .metrics import compute_metrics
 from .model import ERD_ARMS, RobotModel, load_robot
+from .progress import Progress
 
 #: The paper's payload-to-arm mass ratio: its "maximum load (~2.3 kg)" over the PUMA's three links (29.54 kg).
 PAPER_LOAD_RATIO: float = puma_params.MAX_LOAD / sum(puma_params.MASSES)
@@ -205,12 +206,14 @@ def compare_arms(
     period: float = 1e-3,
     motion_duration: float | None = None,
     duration: float | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> list[ArmRow]:
     """Every variant on every arm.
 
     Every input is checked and every arm loaded before the first run, so a bad name or value fails at once; a run
     that is refused (a default motion beyond an arm's effort limits, ...) becomes a row that says why.
+    ``progress`` (a :class:`~pinadapt.progress.Progress` over ``len(arms) * len(variants)`` runs) is advanced
+    after each run.
 
     Returns
     -------
@@ -237,8 +240,6 @@ def compare_arms(
     rows: list[ArmRow] = []
     for model in models:
         for v in variants:
-            if progress:
-                progress(f"{model.name} / {v.label}")
             try:
                 row = run_arm(model, v, **scenario)
             except PinadaptError as exc:  # e.g. a motion beyond the effort limits: a row that says so
@@ -260,6 +261,8 @@ def compare_arms(
                     reason=f"not run: {exc}",
                 )
             rows.append(row)
+            if progress is not None:
+                progress.step(f"{model.name} / {v.label}")
     return rows
 
 

@@ -15,7 +15,7 @@ rest periods are [i L + t_f, (i+1) L) for legs i = 0, 1, ...
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +24,7 @@ from . import puma_params
 from .closed_loop import SimulationSettings, build, run, run_setup
 from .controllers import CONTROLLERS
 from .metrics import compute_metrics
+from .progress import Progress
 
 #: Encoder resolution of the quantization scenario: a 16-bit absolute encoder, 2 pi / 2^16 [rad].
 ENCODER_RESOLUTION = 2 * math.pi / 2**16
@@ -237,7 +238,7 @@ def long_run_study(
     period: float = 1e-3,
     dwell: float = 0.5,
     variants: Sequence[Variant] = LONG_RUN_VARIANTS,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[list[dict], dict]:
     """The paper's motion forth and back for ``duration`` seconds with each variant.
 
@@ -262,8 +263,6 @@ def long_run_study(
     for var in variants:
         if not var.available():
             continue
-        if progress:
-            progress(f"long run ({cycles} cycles): {var.label}")
         s = SimulationSettings(
             controller=var.controller,
             payload=payload,
@@ -275,6 +274,8 @@ def long_run_study(
         res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
         rows.append(long_run_row(var, res, cycles, leg, motion))
         results[var.label] = res
+        if progress is not None:
+            progress.step(f"long run ({cycles} cycles): {var.label}")
     return rows, results
 
 
@@ -286,7 +287,7 @@ def fault_study(
     seed: int = 0,
     variants: Sequence[Variant] = FAULT_VARIANTS,
     scenarios: Sequence[Scenario] | dict[str, dict] | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[list[dict], dict]:
     """Each controller under each fault scenario (default :data:`FAULT_SCENARIOS`), saturation on.
 
@@ -303,8 +304,6 @@ def fault_study(
         for var in variants:
             if not var.available():
                 continue
-            if progress:
-                progress(f"faults: {sc.label} / {var.label}")
             res = run(
                 SimulationSettings(
                     controller=var.controller,
@@ -336,6 +335,8 @@ def fault_study(
             )
             if "payload_pickup_time" in over and len(over) == 1:
                 pickup[var.label] = res
+            if progress is not None:
+                progress.step(f"faults: {sc.label} / {var.label}")
     return rows, pickup
 
 

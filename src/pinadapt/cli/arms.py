@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 
 
 def add_parser(sub) -> None:
@@ -48,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
         variants_by_label,
     )
     from ..io import atomic_write_json, atomic_write_text, check_writable
+    from ..progress import Progress
 
     for path, name in ((args.json, "--json"), (args.update, "--update")):
         if path:
@@ -62,12 +62,10 @@ def run(args: argparse.Namespace) -> int:
             val.positive("--" + k.replace("_", "-"), getattr(args, k))
     variants = variants_by_label(args.controllers) if args.controllers else default_variants()
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"[arms] {msg}", file=sys.stderr, flush=True)
-
+    arms = list(args.arms or DEFAULT_ARMS)
+    progress = Progress(len(arms) * len(variants), enabled=not args.quiet, unit="runs")
     rows = compare_arms(
-        args.arms or DEFAULT_ARMS,
+        arms,
         variants,
         load_fraction=args.load_fraction,
         inertia_error=args.inertia_error,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 from pathlib import Path
 
 
@@ -74,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from ..exceptions import InvalidParameterError
     from ..extras import require
     from ..io import atomic_write_json, atomic_write_text, check_writable
+    from ..progress import Progress
     from ..reliability import (
         FAULT_SCENARIOS,
         FAULT_VARIANTS,
@@ -102,9 +102,9 @@ def run(args: argparse.Namespace) -> int:
     scenarios = select(FAULT_SCENARIOS, args.scenarios, "fault scenario")
     long_variants = select(LONG_RUN_VARIANTS, args.long_variants, "long-run variant")
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"[faults] {msg}", file=sys.stderr, flush=True)
+    runs = 0 if args.no_faults else len(scenarios) * sum(v.available() for v in variants)
+    runs += 0 if args.no_long else sum(v.available() for v in long_variants)
+    progress = Progress(runs, enabled=not args.quiet, unit="runs")
 
     command = _command(args)
     rows, pickup, lrows, lres = [], {}, [], {}
