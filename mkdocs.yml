@@ -55,6 +55,7 @@ nav:
       - Reliability: reliability.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
+      - Robustness campaigns: campaigns.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md
@@ -65,3 +66,4 @@ nav:
       - api/controllers.md
       - api/trajectories.md
       - api/errors.md
+      - api/campaigns.md
