@@ -211,6 +211,10 @@ def run(
         from ..io import check_writable
 
         check_writable(outp / "results.jsonl", "--out")
+    if outp is not None and figures:
+        from ..extras import require
+
+        require("matplotlib", "the campaign's figures (figures=False to go without)")
     per_case = check(spec)
     pool = _Executor(scheduler, n_workers, scheduler_timeout)  # connects (or refuses) before any simulation
     try:
@@ -293,10 +297,11 @@ class _Executor:
         self.cluster = None
         if scheduler is None:
             return
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise PinadaptError("--scheduler needs Dask: pip install 'pinadapt[dask]'") from None
+        from ..extras import require
+
+        require("distributed", "pinadapt campaign --scheduler")
+        from distributed import Client, LocalCluster
+
         if scheduler == "local":
             self.cluster = LocalCluster(
                 n_workers=workers,
