@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import InvalidParameterError, PinadaptError, UnknownNameError
+from ..exceptions import InvalidParameterError, UnknownNameError
 
 #: Top-level keys of a spec.
 SPEC_KEYS = ("name", "cases", "seed", "baseline", "duration", "parameters", "controllers")
@@ -437,21 +437,19 @@ def settings_for(spec: Spec, case: int, entry: ControllerEntry, params: dict | N
 
 
 def _scaled_effects(p: dict) -> dict:
-    """viscous/coulomb/armature arrays: the ``effects`` preset's, multiplied by the drawn scales."""
+    """viscous/coulomb/armature arrays: the ``effects`` preset's (:func:`pinadapt.effects.load_preset`),
+    multiplied by the drawn scales (explicit arrays override the preset in the settings)."""
     if not any(k in p for k in SCALE_PARAMETERS):
         return {}
-    from .. import closed_loop
+    from ..effects import load_preset
 
-    preset = getattr(closed_loop, "effects_preset", None)
-    if preset is None:
-        raise PinadaptError("friction_scale / armature_scale need the plant effects presets (not in this version)")
-    base = preset(p["effects"])
+    base = load_preset(p["effects"])
     out = {}
     if "friction_scale" in p:
-        out["viscous"] = (np.asarray(base["viscous"]) * p["friction_scale"]).tolist()
-        out["coulomb"] = (np.asarray(base["coulomb"]) * p["friction_scale"]).tolist()
+        out["viscous"] = tuple((np.asarray(base["viscous"]) * p["friction_scale"]).tolist())
+        out["coulomb"] = tuple((np.asarray(base["coulomb"]) * p["friction_scale"]).tolist())
     if "armature_scale" in p:
-        out["armature"] = (np.asarray(base["armature"]) * p["armature_scale"]).tolist()
+        out["armature"] = tuple((np.asarray(base["armature"]) * p["armature_scale"]).tolist())
     return out
 
 
