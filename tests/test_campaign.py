@@ -270,3 +270,36 @@ def test_the_docs_example_runs(tmp_path, monkeypatch, capsys):
     exec(compile(code, "docs/campaigns.md", "exec"), {})
     assert 0.0 <= float(capsys.readouterr().out.split()[-1]) <= 1.0
     assert (tmp_path / "campaign-small" / "summary.md").exists()
+
+
+def test_friction_and_armature_scale_the_preset_and_delay_reaches_the_controller():
+    from pinadapt import SimulationSettings
+
+    if "effects" not in SimulationSettings.__dataclass_fields__:
+        pytest.skip("the plant effects are not in this version's SimulationSettings")
+    from pinadapt.effects import load_preset
+
+    spec = campaign.parse(
+        {
+            "cases": 2,
+            "duration": 0.05,
+            "parameters": {
+                "period": 0.01,
+                "effects": "puma560",
+                "friction_scale": {"uniform": [0.0, 1.5]},
+                "armature_scale": {"uniform": [0.0, 1.5]},
+                "delay": {"choice": [0, 1]},
+            },
+            "controllers": ["pd", {"name": "dob", "options": {"delay": "$delay"}}],
+        }
+    )
+    base = load_preset("puma560")
+    for i in range(2):
+        p = campaign.draw_case(spec, i)
+        s = campaign.settings_for(spec, i, spec.controllers[1], p)
+        assert s.viscous == tuple((base["viscous"] * p["friction_scale"]).tolist())
+        assert s.coulomb == tuple((base["coulomb"] * p["friction_scale"]).tolist())
+        assert s.armature == tuple((base["armature"] * p["armature_scale"]).tolist())
+        assert s.delay == p["delay"] and s.options == {"delay": p["delay"]}
+    rows, _ = campaign.run_case(spec, 0)
+    assert [r["error"] for r in rows] == [None, None]
