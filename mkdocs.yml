@@ -54,8 +54,11 @@ nav:
       - Controllers in the real loop: real_loop_controllers.md
       - Any arm: arms.md
       - Reliability: reliability.md
+      - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
+      - Robustness campaigns: campaigns.md
+      - PUMA campaign (generated): campaign_puma/summary.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md
@@ -66,3 +69,4 @@ nav:
       - api/controllers.md
       - api/trajectories.md
       - api/errors.md
+      - api/campaigns.md
