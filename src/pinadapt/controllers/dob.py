@@ -45,8 +45,8 @@ from .timing import TorqueHistory, aligned_deviation, check_delay, check_delay_f
 #: Tuned defaults per sampling period [s] and form (``scripts/tune_peers.py --controller dob``).
 DEFAULT_GAINS: dict[float, dict[str, dict[str, float]]] = {
     1e-3: {
-        "plain": {"Kp": 400.0, "Kv": 80.0, "cutoff": 1000.0},
-        "aligned": {"Kp": 400.0, "Kv": 80.0, "cutoff": 1000.0},
+        "plain": {"Kp": 800.0, "Kv": 80.0, "cutoff": 1000.0},
+        "aligned": {"Kp": 800.0, "Kv": 80.0, "cutoff": 1000.0},
     },
     5e-3: {"plain": {"Kp": 200.0, "Kv": 80.0, "cutoff": 50.0}, "aligned": {"Kp": 400.0, "Kv": 80.0, "cutoff": 1000.0}},
     1e-2: {"plain": {"Kp": 200.0, "Kv": 20.0, "cutoff": 50.0}, "aligned": {"Kp": 100.0, "Kv": 40.0, "cutoff": 1000.0}},

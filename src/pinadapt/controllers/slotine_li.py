@@ -58,7 +58,7 @@ BODIES = ("payload", "all")
 DEFAULT_GAINS: dict[float, dict[str, dict[str, float]]] = {
     1e-3: {
         "plain": {"Lambda": 160.0, "Kd": 40.0, "gamma": 3.0},
-        "aligned": {"Lambda": 160.0, "Kd": 40.0, "gamma": 3.0},
+        "aligned": {"Lambda": 160.0, "Kd": 40.0, "gamma": 10.0},
     },
     5e-3: {"plain": {"Lambda": 80.0, "Kd": 10.0, "gamma": 1.0}, "aligned": {"Lambda": 80.0, "Kd": 20.0, "gamma": 3.0}},
     1e-2: {"plain": {"Lambda": 10.0, "Kd": 20.0, "gamma": 3.0}, "aligned": {"Lambda": 40.0, "Kd": 10.0, "gamma": 1.0}},
