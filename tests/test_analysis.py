@@ -166,6 +166,7 @@ def test_auto_compare_can_be_switched_off():
     assert "A_hat" in res.diagnostics and "A_true" not in res.diagnostics
 
 
+@pytest.mark.rounding
 def test_the_surprise_B_found_A_not(paper_deg_run):
     """Along the paper's motion (2.3 kg, degrees), after the first 0.1 s: B is identified within tens of percent
     (median error < 1), better than the nominal model knows it, while A is off by more than an order of
