@@ -201,8 +201,9 @@ def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> d
     second = good[1] if len(good) > 1 else (good[0] if len(good) else nan_j)
     last = good[-1] if len(good) else nan_j
     rest = rest_errors(res, leg, motion)
-    tr = _trace_of(res)
-    finite_tr = tr is not None and bool(np.isfinite(tr).any())
+    traced = _trace_of(res)
+    tr = traced if traced is not None else np.full(0, np.nan)  # empty: no finite trace
+    finite_tr = bool(np.isfinite(tr).any())
     wind = dwell_windup(tr, res.period, leg, motion) if finite_tr else np.full(0, np.nan)
     guard = res.diagnostics.get("guard_active")
     return {

@@ -145,7 +145,10 @@ def run(args: argparse.Namespace) -> int:
     progress = Progress(runs, enabled=not args.quiet, unit="runs")
 
     command = _command(args)
-    rows, pickup, lrows, lres = [], {}, [], {}
+    rows: list[dict] = []
+    lrows: list[dict] = []
+    pickup: dict = {}
+    lres: dict = {}
     if not args.no_faults:
         rows, pickup = fault_study(
             period=args.period, seed=args.seed, variants=variants, scenarios=scenarios, progress=progress

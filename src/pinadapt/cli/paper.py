@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable(out / "report.md", "--out")
     val.integer("--jobs", args.jobs, low=1)
     pr = run_paper(out, quick=args.quick, jobs=args.jobs, progress=not args.no_progress, controllers=args.controllers)
-    counts = {}
+    counts: dict[str, int] = {}
     for c in pr.claims:
         counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
     print(f"wrote {len(pr.files)} files and {len(pr.figures)} figures to {out}/ in {pr.runtime_s:.1f} s")

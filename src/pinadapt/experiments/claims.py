@@ -230,7 +230,8 @@ def claim_joint_two(rows: Sequence[dict]) -> dict:
 
 
 def claim_sensitive(tuning_summary: Sequence[dict], ratio: float) -> dict:
-    per, ev, count, total = {}, [], 0, 0
+    per: dict = {}
+    ev, count, total = [], 0, 0
     if not tuning_summary:
         return _not_evaluated(
             {"id": "sensitive_QRP0", "claim": "Given A(0) and B(0), the adaptive controller's performance is quite "

@@ -14,6 +14,9 @@ since the prediction is linear in dtau it tells how much mismatch torque the pap
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 import scipy.linalg
 
@@ -58,7 +61,7 @@ def pd_error_prediction(
 
 
 def pd_explanation(
-    setups: dict[float, object], measured_deg: dict[float, list[float]], paper_deg: dict[float, list[float] | None]
+    setups: Mapping[float, Any], measured_deg: dict[float, list[float]], paper_deg: dict[float, list[float] | None]
 ) -> dict:
     """Predicted vs measured PD max errors per load, and what the paper's printed errors imply.
 

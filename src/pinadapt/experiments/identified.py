@@ -56,7 +56,7 @@ def comparison(result: SimulationResult, setup=None) -> dict[str, np.ndarray] | 
 
 def summary(cmp: dict[str, np.ndarray]) -> dict[str, float]:
     """Medians over the run of the relative errors (identified vs true, and the nominal model's own error)."""
-    out = {}
+    out: dict[str, float] = {}
     for key in ("A_dyn_rel_err_true", "A_rel_err_true", "B_rel_err_true", "B_rel_err_nom_vs_true",
                 "A_rel_err_nom_vs_true"):  # fmt: skip
         if key in cmp:

@@ -18,6 +18,7 @@ import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from ..io import atomic_write_json, atomic_write_text
 from . import claims as claims_mod
 from . import explain, identified, report, sensitivity, table1
 from . import paper_values as pv
-from .runner import Progress, available_specs, limit_blas_threads, run_cases
+from .runner import CaseResult, Progress, available_specs, limit_blas_threads, run_cases
 
 #: Keys of :data:`.runner.ALL_SPECS` swept for sensitivity to T and the inertia error (PD and adaptive variants).
 SWEPT_CONTROLLERS = ("pd", "adaptive", "adaptive-residual")
@@ -147,7 +148,7 @@ def run_paper(
 
     from .runner import _setup_for
 
-    by_variant = {}
+    by_variant: dict[str, CaseResult] = {}
     for cr in t1_res:
         by_variant.setdefault(cr.case.spec.key, cr)
     load_setups = {c.payload: _setup_for(c) for c in t1_cases if c.spec.key == specs[0].key}
@@ -169,6 +170,8 @@ def run_paper(
     for cr in t1_res:
         if cr.result is not None and cr.case.payload == pv.PAYLOADS[-1] and "A_hat" in cr.result.diagnostics:
             cmp = identified.comparison(cr.result, load_setups[cr.case.payload])
+            if cmp is None:
+                continue
             comparisons[cr.case.spec.key] = cmp
             ident[cr.case.spec.key] = identified.summary(cmp)
     bar.step("identified vs analytic A, B")
@@ -252,7 +255,7 @@ def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plot
             )  # fmt: skip
             save(fig, f"fig{3 + j:02d}_linearization_joint{j + 1}.png",
                  f"Paper's Fig. {3 + j}: linearization validity along the motion, joint {j + 1}")  # fmt: skip
-    grid: dict[str, dict[float, object]] = {}
+    grid: dict[str, dict[float, Any]] = {}  # CaseResults whose result is set
     for cr in t1_res:
         if cr.result is not None:
             grid.setdefault(cr.case.spec.key, {})[cr.case.payload] = cr

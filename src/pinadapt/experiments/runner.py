@@ -211,9 +211,9 @@ def run_cases(
     out: list[CaseResult | None] = [None] * len(cases)
     if jobs <= 1 or len(cases) < 2:
         for i in order:
-            out[i] = run_case(cases[i])
+            done = out[i] = run_case(cases[i])
             if progress is not None:
-                progress.step(f"{cases[i].describe()}  {out[i].seconds:.2f} s")
+                progress.step(f"{cases[i].describe()}  {done.seconds:.2f} s")
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -223,7 +223,7 @@ def run_cases(
             futures = {pool.submit(run_case, cases[i]): i for i in order}
             for f in as_completed(futures):
                 i = futures[f]
-                out[i] = f.result()
+                done = out[i] = f.result()
                 if progress is not None:
-                    progress.step(f"{cases[i].describe()}  {out[i].seconds:.2f} s")
+                    progress.step(f"{cases[i].describe()}  {done.seconds:.2f} s")
     return out  # type: ignore[return-value]

@@ -40,8 +40,8 @@ QUICK_PERIODS_S: tuple[float, ...] = (1e-3, 10e-3)
 
 #: The 8 sign patterns of the +-10% inertia error (link 1, link 2, link 3); ours by default is (+, -, +).
 SIGN_PATTERNS: tuple[tuple[float, float, float], ...] = tuple(
-    tuple(1.0 + 0.1 * s for s in signs) for signs in itertools.product((1, -1), repeat=3)
-)  # type: ignore[assignment]
+    (1.0 + 0.1 * a, 1.0 + 0.1 * b, 1.0 + 0.1 * c) for a, b, c in itertools.product((1, -1), repeat=3)
+)
 QUICK_SIGN_PATTERNS = ((1.1, 0.9, 1.1),)
 
 #: Decade sweeps around the paper's values (the paper's value is in each).
@@ -208,7 +208,7 @@ def tuning_summary(table: Sequence[dict]) -> list[dict]:
             lo = min(finite) if finite else math.nan
             hi = max(scores) if scores else math.nan
             ratio = hi / lo if finite and lo > 0 else math.inf
-            nr = noise.get((variant, sweep[0]["payload_kg"]) if sweep else None, 1.0)
+            nr = noise.get((variant, sweep[0]["payload_kg"]), 1.0) if sweep else 1.0
             out.append(
                 {
                     "variant": variant,

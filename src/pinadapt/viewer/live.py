@@ -258,7 +258,7 @@ def view_result(
     """
     robot, t, q, q_ref = result_motion(result, robot, measured)
     own = viewer is None
-    if own:
+    if viewer is None:
         viewer = LiveViewer(robot, open=open, **viewer_kwargs)
     try:
         viewer.play(t, q, q_ref, speed=speed, loop=loop, fps=fps)

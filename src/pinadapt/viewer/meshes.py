@@ -13,6 +13,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -91,7 +92,7 @@ def _creased_part(vertices, faces, color, crease_deg: float = 30.0) -> MeshPart 
     normals_sorted = np.stack(
         [np.bincount(a[near], weights=fn[fb[near], d], minlength=len(sorted_v)) for d in range(3)], axis=1
     )
-    normals = np.empty_like(normals_sorted)
+    normals = np.empty_like(normals_sorted, dtype=np.float64)  # bincount with weights: float64 already
     normals[order] = normals_sorted
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     # merge corners with the same vertex and normal back into shared vertices
@@ -181,13 +182,13 @@ def _coal_mesh_parts(geom, color) -> list[MeshPart] | None:
 def _mesh_file_parts(path: str, scale, color, override: bool) -> list[MeshPart]:
     """A mesh file read with trimesh, one part per sub-mesh (Collada: one per material), node transforms applied."""
     p = Path(path)
-    key = (str(p.resolve()), p.stat().st_mtime_ns, tuple(np.asarray(scale, dtype=float).round(12)))
+    key: tuple = (str(p.resolve()), p.stat().st_mtime_ns, tuple(np.asarray(scale, dtype=float).round(12)))
     key += (tuple(np.asarray(color, dtype=float).round(6)), bool(override))
     return list(_mesh_file_parts_cached(*key))
 
 
 @functools.lru_cache(maxsize=256)
-def _mesh_file_parts_cached(path: str, _mtime: int, scale: tuple, color: tuple, override: bool) -> tuple:
+def _mesh_file_parts_cached(path: str, _mtime: int, scale: Any, color: Any, override: bool) -> tuple:
     """(Parsing Collada is slow: each file is read once per process; the parts are never modified.)"""
     trimesh = _trimesh()
 
@@ -260,12 +261,12 @@ def _stick_items(model: pin.Model, payload_frame: str | None) -> list[Item]:
         R = pin.Quaternion.FromTwoVectors(z, d).toRotationMatrix()
         pl = pin.SE3(R, 0.5 * np.asarray(p, dtype=float))
         part = _creased_part(m.vertices, m.faces, grey)
-        items.append(Item(name, joint, pl, [part]))
+        items.append(Item(name, joint, pl, [cast(MeshPart, part)]))
 
     for j in range(1, model.njoints):
         ball = trimesh.creation.icosphere(subdivisions=2, radius=0.035)
         part = _creased_part(ball.vertices, ball.faces, dark)
-        items.append(Item(f"joint_{model.names[j]}", j, pin.SE3.Identity(), [part]))
+        items.append(Item(f"joint_{model.names[j]}", j, pin.SE3.Identity(), [cast(MeshPart, part)]))
         link(f"link_{model.names[j]}", model.parents[j], model.jointPlacements[j].translation)
     if payload_frame and model.existFrame(payload_frame):
         f = model.frames[frame_id(model, payload_frame)]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from typing import Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -202,6 +203,7 @@ class Scene:
             self._ghost_visible = visible
 
     def trail_points(self, q: np.ndarray) -> np.ndarray:
+        assert self.trail_frame is not None  # trails are drawn only for a frame
         fid = frame_id(self.model, self.trail_frame)
         out = np.empty((len(q), 3))
         for k, qk in enumerate(q):
@@ -252,7 +254,7 @@ class Scene:
         if self.ghost and q_ref is not None:
             sets.append((_GHOST, resample(self.model, t, q_ref, times)))
         for root, qs in sets:
-            pos = [[[] for _ in self.items], [[] for _ in self.items]]
+            pos: list[list[list[list[float]]]] = [[[] for _ in self.items], [[] for _ in self.items]]
             for qk in qs:
                 for i, T in enumerate(self._placements(qk)):
                     pos[0][i].append([float(x) for x in T.translation])
@@ -308,14 +310,14 @@ def result_motion(result, robot, measured: bool):
         name = robot if robot is not None else result.robot
         if not name:
             raise InvalidParameterError("robot", robot, "the result names no robot: pass one")
-        robot = load_robot(name)
+        robot = load_robot(cast(Any, name))
     t = np.asarray(result.t, dtype=float)
     q = np.asarray(result.q, dtype=float)
     q_true = np.asarray(getattr(result, "q_true", np.zeros(0)), dtype=float)
     if not measured and q_true.shape == q.shape:
         q = q_true
-    q_ref = np.asarray(result.q_ref, dtype=float)
-    if q_ref.shape != q.shape:
+    q_ref: np.ndarray | None = np.asarray(result.q_ref, dtype=float)
+    if q_ref is not None and q_ref.shape != q.shape:
         q_ref = None
     n = len(t)
     steps = int(getattr(result, "steps", 0) or 0)
