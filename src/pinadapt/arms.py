@@ -32,6 +32,7 @@ from .exceptions import InvalidParameterError, PinadaptError, UnknownNameError
 from .metrics import compute_metrics
 from .model import ERD_ARMS, RobotModel, load_robot
 from .progress import Progress
+from .tables import num, separator
 
 #: The paper's payload-to-arm mass ratio: its "maximum load (~2.3 kg)" over the PUMA's three links (29.54 kg).
 PAPER_LOAD_RATIO: float = puma_params.MAX_LOAD / sum(puma_params.MASSES)
@@ -267,15 +268,14 @@ def compare_arms(
 
 
 def _num(x: float, fmt: str) -> str:
-    return "-" if not math.isfinite(x) else format(x, fmt)
+    return num(x, fmt, nan="-", inf="-")
 
 
 def format_markdown(rows: Sequence[ArmRow]) -> str:
     """The comparison as a Markdown table, one line per run, the best max error of each arm in bold."""
     head = (
         "| arm | dof (nq) | payload [kg] | controller | max \\|e\\| [deg] (joint) | end-effector max error [mm] "
-        "| final \\|e\\| [deg] | peak \\|tau\\| / limit | saturated steps | diverged |\n"
-        "|---|---|---|---|---|---|---|---|---|---|\n"
+        "| final \\|e\\| [deg] | peak \\|tau\\| / limit | saturated steps | diverged |\n" + separator("l", 10) + "\n"
     )
     best: dict[str, float] = {}
     for r in rows:

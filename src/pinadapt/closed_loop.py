@@ -267,7 +267,18 @@ def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
 def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setup:
     """Build the true robot, the nominal model, the plant, the reference and the controller.
 
-    ``robot``: an already loaded model to use instead of loading ``settings.robot`` (which is then a label).
+    Parameters
+    ----------
+    settings : SimulationSettings
+        Every parameter of the run (SI units: kg, m, s; angles of ``q0_deg``/``qf_deg`` in deg).
+    robot : RobotModel, optional
+        An already loaded model to use instead of loading ``settings.robot`` (which is then a label).
+
+    Returns
+    -------
+    Setup
+        ``true_robot`` (with the payload), ``nominal`` (the controller's model, with the inertia error),
+        ``plant``, ``reference`` (sampled at ``settings.period``), ``controller`` and ``settings``.
     """
     s = settings
     if s.controller not in CONTROLLERS:
@@ -329,7 +340,20 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
 
 
 def run(settings: SimulationSettings | None = None, **overrides) -> SimulationResult:
-    """Build and simulate one run; ``overrides`` replace fields of ``settings`` (e.g. ``controller="adaptive"``).
+    """Build and simulate one run.
+
+    Parameters
+    ----------
+    settings : SimulationSettings, optional
+        The run's parameters (default: the paper's set-up, :class:`SimulationSettings()`).
+    **overrides
+        Fields of :class:`SimulationSettings` replacing those of ``settings`` (e.g. ``controller="adaptive"``,
+        ``payload=2.3`` [kg], ``period=1e-3`` [s]); an unknown name raises ``InvalidParameterError``.
+
+    Returns
+    -------
+    SimulationResult
+        Times [s], states [rad, rad/s], torques [N m], errors [rad] and the controller's diagnostics.
 
     Examples
     --------
@@ -367,7 +391,7 @@ def run_setup(
     compare : add the identified-vs-analytic A, B comparison to an adaptive run's diagnostics
         (default :data:`pinadapt.analysis.AUTO_COMPARE`; it costs about 0.1 s per simulated second).
     """
-    from . import analysis  # identified A, B beside the analytic ones (issue 4)
+    from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
 
     s = setup.settings if settings is None else settings
     ctrl = setup.controller if controller is None else controller

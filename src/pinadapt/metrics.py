@@ -73,12 +73,22 @@ def _radii(result: SimulationResult, radii) -> np.ndarray:
 
 
 def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics:
-    """Measures of ``result``.
+    """Measures of ``result``: the paper's error measures and the rest.
 
     Parameters
     ----------
-    radii : (n,) [m] turning joint errors into distances (default: the run's ``table_radii``, else 1 m).
-    robot : RobotModel, optional; with it the end-effector error is computed by forward kinematics.
+    result : SimulationResult
+        A finished (or diverged) run.
+    radii : array_like, shape (n,), optional
+        Lengths [m] turning joint errors [rad] into distances [mm] (default: the run's ``table_radii``, else 1 m).
+    robot : RobotModel, optional
+        With it the end-effector error [mm] is computed by forward kinematics.
+
+    Returns
+    -------
+    Metrics
+        Per joint: max error [deg] and [mm], final error [mm], RMS error [deg], peak torque [N m]; the paper's
+        worst case [mm], saturated steps, divergence and its reason.
     """
     r = _radii(result, radii)
     e = result.error  # (N+1, n) [rad]

@@ -25,6 +25,7 @@ from .closed_loop import SimulationSettings, build, run, run_setup
 from .controllers import CONTROLLERS
 from .metrics import compute_metrics
 from .progress import Progress
+from .tables import num, nums, separator
 
 #: Encoder resolution of the quantization scenario: a 16-bit absolute encoder, 2 pi / 2^16 [rad].
 ENCODER_RESOLUTION = 2 * math.pi / 2**16
@@ -371,11 +372,11 @@ def fault_study(
 
 # ------------------------------------------------------------------------------------------------- tables
 def _fmt(xs, digits: int = 4) -> str:
-    return " ".join(f"{x:.{digits}f}" if math.isfinite(x) else "nan" for x in xs)
+    return nums(xs, f".{digits}f", inf="nan")
 
 
 def _g(x: float) -> str:
-    return f"{x:.3g}" if math.isfinite(x) else "-"
+    return num(x, ".3g", nan="-", inf="-")
 
 
 def long_run_markdown(rows: list[dict]) -> str:
@@ -384,7 +385,7 @@ def long_run_markdown(rows: list[dict]) -> str:
         "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | last/2nd | "
         "creep deg/cycle | error at last rest deg | max trace(P) | final trace(P) | trace(P) growth per rest "
         "(median, max) | NaN | diverged |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        separator("l", 13),
     ]
     for r in rows:
         rest = r["rest_error_deg"][-1] if r["rest_error_deg"] else math.nan
@@ -404,7 +405,7 @@ def fault_markdown(rows: list[dict]) -> str:
     out = [
         f"| scenario | controller | max error deg (j1 j2 j3) | error at {FAULT_RUN_DURATION:g} s deg | "
         "peak torque N m | saturated steps | diverged |",
-        "|---|---|---|---|---|---|---|",
+        separator("l", 7),
     ]
     for r in rows:
         out.append(

@@ -12,9 +12,18 @@ import csv
 import io
 import math
 from collections.abc import Iterable, Sequence
+from typing import Any
 
 
-def num(x: float | int | None, spec: str = ".3g", *, none: str = "-", nan: str = "nan", inf: str | None = None) -> str:
+def num(
+    x: float | int | None,
+    spec: str = ".3g",
+    *,
+    none: str = "-",
+    nan: str = "nan",
+    inf: str | None = None,
+    plain_ints: bool = False,
+) -> str:
     """One number as a table cell.
 
     Parameters
@@ -28,7 +37,9 @@ def num(x: float | int | None, spec: str = ".3g", *, none: str = "-", nan: str =
     nan : str
         The cell for NaN.
     inf : str or None
-        The cell for an infinity (``-`` prefixed for minus infinity); None writes ``inf`` / ``-inf``.
+        The cell for an infinity of either sign; None formats it (``inf``, ``-inf``).
+    plain_ints : bool
+        Write a value that is not a float (an int) with ``str``, unformatted.
 
     Returns
     -------
@@ -37,17 +48,20 @@ def num(x: float | int | None, spec: str = ".3g", *, none: str = "-", nan: str =
     """
     if x is None:
         return none
-    if isinstance(x, float):
-        if math.isnan(x):
-            return nan
-        if math.isinf(x):
-            if inf is None:
-                return "inf" if x > 0 else "-inf"
-            return inf if x > 0 else "-" + inf
+    if not isinstance(x, float):
+        if plain_ints:
+            return str(x)
+        if isinstance(x, int):
+            return format(x, spec)
+        x = float(x)
+    if math.isnan(x):
+        return nan
+    if math.isinf(x) and inf is not None:
+        return inf
     return format(x, spec)
 
 
-def nums(xs: Iterable[float | None], spec: str = ".3g", *, sep: str = " ", **cell: str) -> str:
+def nums(xs: Iterable[float | None], spec: str = ".3g", *, sep: str = " ", **cell: Any) -> str:
     """Several numbers in one cell, separated by ``sep`` (keywords as in :func:`num`)."""
     return sep.join(num(x, spec, **cell) for x in xs)
 

@@ -127,7 +127,24 @@ TRAJECTORIES: dict[str, type[Trajectory]] = {cls.name: cls for cls in (ConstantA
 
 
 def make_trajectory(name: str, q0, qf, duration: float, **options) -> Trajectory:
-    """A trajectory by registry name (``paper``, ``quintic``, ``trapezoidal``)."""
+    """A trajectory by registry name.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`TRAJECTORIES` (``paper``, ``quintic``, ``trapezoidal``).
+    q0, qf : array_like, shape (nv,)
+        Start and goal joint angles [rad] (tangent coordinates from the neutral configuration).
+    duration : float
+        Time of the motion [s].
+    **options
+        Options of that trajectory class (e.g. ``blend`` for ``trapezoidal``); others are refused.
+
+    Returns
+    -------
+    Trajectory
+        Rest-to-rest motion; ``sample(t)`` gives angles [rad], velocities [rad/s], accelerations [rad/s^2].
+    """
     val.choice("trajectory", name, TRAJECTORIES)
     cls = TRAJECTORIES[name]
     accepted = [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "q0", "qf", "duration")]
@@ -142,7 +159,18 @@ def make_trajectory(name: str, q0, qf, duration: float, **options) -> Trajectory
 
 
 def paper_trajectory(name: str = "paper") -> Trajectory:
-    """The paper's motion: (0, 45, 45) deg to (90, -45, 135) deg in 1 s; fully stretched at 0.5 s."""
+    """The paper's motion: (0, 45, 45) deg to (90, -45, 135) deg in 1 s; fully stretched at 0.5 s.
+
+    Parameters
+    ----------
+    name : str
+        The profile (default ``paper``: constant acceleration switching sign at half time).
+
+    Returns
+    -------
+    Trajectory
+        The PUMA's three-joint motion [rad].
+    """
     return make_trajectory(
         name, np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG), puma_params.MOTION_DURATION
     )
@@ -180,8 +208,19 @@ def sample_reference(trajectory: Trajectory, period: float, duration: float | No
 
     Parameters
     ----------
+    trajectory : Trajectory
+        The motion to sample.
+    period : float
+        Sampling period T [s].
+    duration : float, optional
+        Length of the reference [s]; past the motion's end it holds the goal.
     robot : RobotModel, optional
         Maps angles to configurations (needed when nq != nv); without it q == theta.
+
+    Returns
+    -------
+    Reference
+        Samples k = 0 .. N of t [s], q, v [rad/s], a [rad/s^2] and theta [rad].
     """
     T = val.positive("period", period)
     D = trajectory.duration if duration is None else val.positive("duration", duration)

@@ -28,27 +28,13 @@ def add_parser(sub) -> None:
     p.add_argument("--dwell", type=float, default=0.5, help="rest at each end of the long runs' legs [s] (default 0.5)")
     p.add_argument("--period", type=float, default=1e-3, help="sampling period T [s]")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
-    p.add_argument(
-        "--variants",
-        nargs="+",
-        default=None,
-        metavar="KEY",
-        help="controllers of the fault study (default all): " + ", ".join(v.key for v in FAULT_VARIANTS),
-    )
-    p.add_argument(
-        "--scenarios",
-        nargs="+",
-        default=None,
-        metavar="KEY",
-        help="fault scenarios (default all): " + ", ".join(s.key for s in FAULT_SCENARIOS),
-    )
-    p.add_argument(
-        "--long-variants",
-        nargs="+",
-        default=None,
-        metavar="KEY",
-        help="variants of the long runs (default all): " + ", ".join(v.key for v in LONG_RUN_VARIANTS),
-    )
+    for flag, items, what in (
+        ("--variants", FAULT_VARIANTS, "controllers of the fault study"),
+        ("--scenarios", FAULT_SCENARIOS, "fault scenarios"),
+        ("--long-variants", LONG_RUN_VARIANTS, "variants of the long runs"),
+    ):
+        keys = ", ".join(it.key for it in items)
+        p.add_argument(flag, nargs="+", default=None, metavar="KEY", help=f"{what} (default all): {keys}")
     p.add_argument("--no-long", action="store_true", help="skip the long runs")
     p.add_argument("--no-faults", action="store_true", help="skip the fault scenarios")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -36,7 +36,23 @@ def register(cls: type[Controller]) -> type[Controller]:
 
 
 def make_controller(name: str, model: RobotModel, **options) -> Controller:
-    """A controller by name, on its nominal model; ``options`` go to its constructor."""
+    """A controller by name, on its nominal model.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`CONTROLLERS` (``pd``, ``adaptive``, ``adaptive-residual``, ...).
+    model : RobotModel
+        The controller's nominal model (it never sees the plant's).
+    **options
+        Keyword arguments of the controller's constructor (gains, weights, ``units``, ...); an option the class
+        does not take raises ``InvalidParameterError`` naming the ones it does.
+
+    Returns
+    -------
+    Controller
+        A new controller, to be reset on a reference before the run.
+    """
     if name not in CONTROLLERS:
         raise UnknownNameError("controller", name, CONTROLLERS)
     cls = CONTROLLERS[name]

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..tables import num
 from . import paper_values as pv
 
 REPRODUCED, PARTLY, NOT_REPRODUCED = "reproduced", "partly", "not reproduced"
@@ -56,7 +57,7 @@ def _score(r: dict) -> float:
 
 
 def _g(x: float) -> str:
-    return "inf (diverged)" if math.isinf(x) else f"{x:.3g}"
+    return num(x, ".3g", inf="inf (diverged)")
 
 
 def adaptive_variants(rows: Sequence[dict]) -> list[str]:

@@ -12,20 +12,14 @@ import re
 
 import numpy as np
 
+from ..tables import num, separator
 from . import claims as claims_mod
 from . import paper_values as pv
 from . import sensitivity, table1
 
 
 def _f(x, digits: int = 3) -> str:
-    if x is None:
-        return "-"
-    x = float(x)
-    if math.isinf(x):
-        return "inf"
-    if math.isnan(x):
-        return "nan"
-    return f"{x:.{digits}g}"
+    return num(x, f".{digits}g", inf="inf")
 
 
 #: Median relative error of the identified B against the true arm's below which we call B identified.
@@ -92,13 +86,13 @@ def open_choices(settings: dict) -> str:
         ("PD gains", "Kp = 100, Kv = 20", "the same (computed torque on the nominal model)", "-"),
         ("Divergence", "-", f"a run stops when an error exceeds {s['divergence_bound_deg']:g} deg", "-"),
     ]
-    lines = ["| choice | the paper | ours | swept |", "|---|---|---|---|"]
+    lines = ["| choice | the paper | ours | swept |", separator("l", 4)]
     lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
     return "\n".join(lines)
 
 
 def verdict_table(claims: list[dict]) -> str:
-    lines = ["| # | claim | source | verdict |", "|---:|---|---|---|"]
+    lines = ["| # | claim | source | verdict |", separator("r l l l")]
     for i, c in enumerate(claims, 1):
         lines.append(f"| {i} | {c['claim']} | {c['source']} | **{c['verdict']}** |")
     return "\n".join(lines)
@@ -133,7 +127,7 @@ def explanation(pr) -> str:
             "Integrating this linear system predicts the PD's max errors from the models alone:\n"
         )
         out.append("| load kg | predicted deg | closed loop deg | paper deg | peak dtau N m |")
-        out.append("|---:|---|---|---|---|")
+        out.append(separator("r l l l l"))
         for L in ex["loads"]:
             out.append(
                 f"| {L['payload_kg']:g} | {_vec(L['predicted_deg'])} | {_vec(L['measured_deg'])} | "
@@ -232,7 +226,7 @@ def explanation(pr) -> str:
                 "(diagonals, in SI: du = -K dx):\n"
             )
             out.append("| units | position gain N m/rad | velocity gain N m s/rad | diag B'QB (vs R = 1e-6) |")
-            out.append("|---|---|---|---|")
+            out.append(separator("l", 4))
             for u, g in gains.items():
                 out.append(f"| {u} | {_vec(g['position_gain'])} | {_vec(g['velocity_gain'])} | {_vec(g['BQB'])} |")
             out.append("\nFor comparison the PD's gains are D^(q) Kp and D^(q) Kv, i.e. 100 and 20 times the inertia.")
@@ -316,7 +310,7 @@ def render(pr) -> str:
             "the first-order term A_c dx + B_c du and of the higher-order remainder, per joint [rad/s^2].",
             "",
             "| joint | max first order | max higher order | ratio | ratio, q alone | v alone | tau alone |",
-            "|---:|---:|---:|---:|---:|---:|---:|",
+            separator("r", 7),
         ]
         for j in range(len(v["ratio"])):
             md.append(

@@ -24,14 +24,14 @@ the same factor, and Eqs. (14)-(15) do not involve Q or R, so only the ratio R/Q
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import math
 from collections.abc import Sequence
 
 import numpy as np
 
+from ..tables import csv_text as csv_text_of
+from ..tables import num, separator
 from . import paper_values as pv
 from .runner import Case, CaseResult, ControllerSpec
 
@@ -261,15 +261,7 @@ def spread_summary(table: Sequence[dict], experiment: str) -> list[dict]:
 
 
 def _f(x, digits=3) -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, float):
-        if math.isinf(x):
-            return "inf"
-        if math.isnan(x):
-            return "nan"
-        return f"{x:.{digits}g}"
-    return str(x)
+    return num(x, f".{digits}g", inf="inf", plain_ints=True)
 
 
 def markdown(sens: dict) -> str:
@@ -280,7 +272,7 @@ def markdown(sens: dict) -> str:
     ps = [r for r in table if r["experiment"] == "period_sign"]
     pats = list(dict.fromkeys(r["sign_pattern"] for r in ps))
     out.append("| controller | T ms | " + " | ".join(pats) + " |")
-    out.append("|---|---:|" + "---:|" * len(pats))
+    out.append(separator(["l"] + ["r"] * (len(pats) + 1)))
     for variant in dict.fromkeys(r["variant"] for r in ps):
         for T in sorted({r["period_s"] for r in ps if r["variant"] == variant}):
             cells = []
@@ -299,7 +291,7 @@ def markdown(sens: dict) -> str:
         out.append(
             "| controller | case | max error deg (1, 2, 3) | worst case mm | peak torque N m | saturated | diverged |"
         )
-        out.append("|---|---|---|---:|---|---:|---|")
+        out.append(separator("l l l r l r l"))
         for r in rows_:
             out.append(
                 f"| {r['variant']} | {r[key]} | {', '.join(_f(x, 3) for x in r['max_error_deg'])} | "
@@ -312,7 +304,7 @@ def markdown(sens: dict) -> str:
         "error [mm] per value; ratio = largest / smallest over the sweep (a diverged run counts as infinite).\n"
     )
     out.append("| variant | parameter | values | worst case mm | ratio max/min | round-off ratio | sensitive |")
-    out.append("|---|---|---|---|---:|---:|---|")
+    out.append(separator("l l l l r r l"))
     for s in sens["tuning_summary"]:
         if s["parameter"] == "QR_x10":
             continue
@@ -336,7 +328,7 @@ def markdown(sens: dict) -> str:
         )
         out.append("| variant | load kg | worst case mm per replica | max/min | max error deg (worst replica) |"
                    " saturated steps |")  # fmt: skip
-        out.append("|---|---:|---|---:|---|---|")
+        out.append(separator("l r l r l l"))
         for s in ro:
             out.append(
                 f"| {s['variant']} | {s['payload_kg']:g} | {', '.join(_f(x) for x in s['worst_case_mm'])} | "
@@ -370,11 +362,9 @@ CSV_COLUMNS = (
 
 
 def csv_text(sens: dict) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
+    lines = []
     for r in sens["rows"]:
-        w.writerow(
+        lines.append(
             [
                 r["experiment"], r["variant"], r["controller"], r["units"] or "", r["payload_kg"], r["period_s"],
                 r["sign_pattern"], r["payload_place"], _blank(r["Q"]), _blank(r["R"]), _blank(r["P0"]),
@@ -382,7 +372,7 @@ def csv_text(sens: dict) -> str:
                 *(f"{x:.6g}" for x in r["final_error_mm"]), r["saturated_steps"], r["diverged"],
             ]
         )  # fmt: skip
-    return buf.getvalue()
+    return csv_text_of(CSV_COLUMNS, lines)
 
 
 def _blank(x) -> str:

@@ -7,11 +7,10 @@ saturated steps, diverged, and the paper's worst case sqrt(e1^2 + (e2 + e3)^2) i
 
 from __future__ import annotations
 
-import csv
-import io
-import math
 from collections.abc import Sequence
 
+from ..tables import csv_text as csv_text_of
+from ..tables import num, separator
 from . import paper_values as pv
 from .runner import Case, CaseResult, ControllerSpec
 
@@ -78,11 +77,7 @@ def table1_json(results: Sequence[CaseResult], settings: dict) -> dict:
 
 
 def _fmt(x, digits: int) -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, float) and not math.isfinite(x):
-        return "nan"
-    return f"{x:.{digits}f}"
+    return num(x, f".{digits}f", inf="nan")
 
 
 def markdown(table: dict) -> str:
@@ -90,7 +85,7 @@ def markdown(table: dict) -> str:
     lines = [
         "| load | controller | joint | max error deg | paper deg | max error mm | paper mm | final mm | paper final mm"
         " | peak torque N m | saturated steps | diverged |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        separator("l l r r r r r r r r r l"),
     ]
     for r in table["rows"]:
         ctrl = r["variant"] + (" (ours)" if r.get("origin") == "ours" else "")
@@ -133,9 +128,7 @@ CSV_COLUMNS = (
 
 def csv_text(table: dict) -> str:
     """Table 1 as CSV, one line per controller, load and joint (paper columns empty where not printed)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
+    lines = []
     for r in table["rows"]:
         paper_key = r["variant"] if r["variant"] == "pd" else ("adaptive" if r["controller"] == "adaptive" else None)
         for j in range(len(r["max_error_deg"])):
@@ -143,14 +136,14 @@ def csv_text(table: dict) -> str:
             for k in ("max_error_deg", "max_error_mm", "final_error_mm"):
                 v = pv.paper_value(paper_key, r["payload_kg"], k) if paper_key else None
                 pvals.append("" if v is None else v[j])
-            w.writerow(
+            lines.append(
                 [
                     r["variant"], r["controller"], r["units"] or "", r["origin"], r["payload_kg"], r["period_s"], j + 1,
                     f"{r['max_error_deg'][j]:.6g}", f"{r['max_error_mm'][j]:.6g}", f"{r['final_error_mm'][j]:.6g}",
                     f"{r['peak_torque_nm'][j]:.6g}", r["saturated_steps"], r["diverged"], *pvals,
                 ]
             )  # fmt: skip
-    return buf.getvalue()
+    return csv_text_of(CSV_COLUMNS, lines)
 
 
 def summary_markdown(table: dict) -> str:
@@ -163,7 +156,7 @@ def summary_markdown(table: dict) -> str:
         "| controller | "
         + " | ".join(f"({CASE_LETTERS.get(p, '?')}) {p:g} kg" for p in loads)
         + " | saturated steps |",
-        "|---|" + "---|" * len(loads) + "---|",
+        separator("l", len(loads) + 2),
     ]
 
     def cell(v) -> str:
