@@ -98,7 +98,7 @@ def figures(case: rl.LoopCase, folder: Path) -> list[Path]:
         )  # fmt: skip
     tag = f"real_loop_T{case.period * 1e3:g}ms_D{case.delay}_{case.effects or 'none'}_{case.plant}"
     paths = [
-        save_figure(plot_errors(results, labels=list(keys)), folder / f"{tag}_errors.png"),
+        save_figure(plot_errors(results, titles=list(keys)), folder / f"{tag}_errors.png"),
         save_figure(plot_torques(results, labels=list(keys)), folder / f"{tag}_torques.png"),
     ]
     return paths
@@ -114,10 +114,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-off-by-one", action="store_true", help="skip the wrong assumed delays")
     p.add_argument("--update", type=Path, default=None, help="markdown file whose real-loop block is replaced")
     p.add_argument("--figures", type=Path, default=None, help="folder for the figures of the hardest case")
+    p.add_argument("--figures-only", default=None, metavar="T,D,EFFECTS,PLANT", help="only the figures of this case")
     p.add_argument("--json", type=Path, default=None, help="write every outcome to this JSON file")
     args = p.parse_args(argv)
     if args.update is not None and START not in args.update.read_text():
         p.error(f"--update: {args.update} has no {START} marker")
+    if args.figures_only is not None:
+        T, D, E, P = args.figures_only.split(",")
+        case = rl.LoopCase(float(T), int(D), None if E == "none" else E, P)
+        print("\n".join(str(p) for p in figures(case, args.figures or Path("."))))
+        return 0
     t0 = time.perf_counter()
     count = [0]
 
