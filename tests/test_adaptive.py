@@ -115,7 +115,7 @@ def test_feedback_is_the_textbook_eq_23_bit_for_bit(options):
     setup = pinadapt.build(s)
     res = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
     ctrl, d = setup.controller, res.diagnostics
-    x = ctrl.S * np.hstack((res.q - res.q_ref, res.v - res.v_ref))
+    x = ctrl.scale * np.hstack((res.q - res.q_ref, res.v - res.v_ref))
     for k in range(res.steps):
         A, B = d["A_hat"][k], d["B_hat"][k]
         QB = ctrl.Q @ B

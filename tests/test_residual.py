@@ -84,8 +84,8 @@ def test_rls_trace_guard_bounds_the_covariance():
     np.testing.assert_allclose(rls.bias, 1.0, atol=1e-3)
 
 
-def test_rls_equals_the_generic_rls_with_its_trace_guard():
-    """The in-place square-root update is Eqs. (14)-(15) of identification.RecursiveLeastSquares, guard included."""
+def test_rls_is_the_generic_rls_with_its_trace_guard():
+    """ResidualRLS only names the pieces of identification.RecursiveLeastSquares: the same numbers, bit for bit."""
     rng = np.random.default_rng(5)
     P0 = np.array([1.0, 1e3, 1e3, 1e3])
     rls = ResidualRLS(6, 3, P0=(1.0, 1e3), forgetting=0.95, trace_max=200.0)
@@ -94,16 +94,16 @@ def test_rls_equals_the_generic_rls_with_its_trace_guard():
         u = rng.standard_normal(3) * (0.01 if k % 50 < 25 else 1.0)  # stretches of poor excitation: guard acts
         phi = np.concatenate(([1.0], u))
         y = rng.standard_normal(6)
-        np.testing.assert_allclose(rls.update(phi, y), ref.update(phi, y), rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(rls.update(phi, y), ref.update(phi, y))
     assert ref.guard_count > 0 and rls.guard_count == ref.guard_count
-    # well excited random data: rounding only (measured 1e-14 relative)
-    np.testing.assert_allclose(rls.Theta, ref.Theta, rtol=0, atol=1e-10 * np.abs(ref.Theta).max())
-    np.testing.assert_allclose(rls.P, ref.P, rtol=0, atol=1e-10 * np.abs(ref.P).max())
-    assert rls.trace == pytest.approx(np.trace(ref.P), rel=1e-12)
+    np.testing.assert_array_equal(rls.Theta, ref.Theta)
+    np.testing.assert_array_equal(rls.P, ref.P)
+    np.testing.assert_array_equal(rls.bias, ref.Theta[0])
+    np.testing.assert_array_equal(rls.correction, ref.Theta[1:].T)
 
 
 def test_rls_covariance_stays_exactly_symmetric():
-    """The square-root form subtracts h h', whose entries h_i h_j = h_j h_i are exactly equal: no symmetrization."""
+    """Eq. (15) is followed by P <- (P + P') / 2 (as X + X'), exactly symmetric whatever the rounding."""
     rng = np.random.default_rng(6)
     rls = ResidualRLS(6, 3, P0=(1.0, 1e3), forgetting=0.99)
     for _ in range(500):

@@ -137,6 +137,11 @@ class RecursiveLeastSquares:
         """trace(P)."""
         return float(self._P.trace())
 
+    @property
+    def forgetting(self) -> float:
+        """The forgetting factor r."""
+        return self.r
+
     def reset(self) -> None:
         """Back to Theta0, P0."""
         self._Theta[...] = self.Theta0
@@ -170,13 +175,27 @@ class RecursiveLeastSquares:
         """
         phi, y = np.asarray(phi, dtype=float), np.asarray(y, dtype=float)
         m, p = self.Theta0.shape
-        for name, arr, size in (("phi", phi, m), ("y", y, p)):  # a scalar or (1,) y would broadcast in _update
+        for name, arr, size in (("phi", phi, m), ("y", y, p)):  # a scalar or (1,) y would broadcast
             if arr.shape != (size,):
                 raise InvalidParameterError(name, arr, f"expected shape ({size},), got {arr.shape}")
-        return -self._update(phi, y)
+        if not np.isfinite(y).all():  # refused before it reaches the state, which stays as it was
+            raise DivergenceError(
+                self.updates + 1, f"RLS a-priori error is not finite (a non-finite y), guard {self.guard!r}"
+            )
+        return -self.update_inplace(phi, y)
 
-    def _update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """:meth:`update` returning Theta' phi - y in an internal buffer (overwritten by the next update).
+    @property
+    def state(self) -> np.ndarray:
+        """(m, p + m) the block [Theta | P] that every update corrects in place (a view: copy it to keep it)."""
+        return self._M
+
+    def update_inplace(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`update` without its input checks, for a control loop; returns Theta' phi - y in a buffer.
+
+        ``phi`` (m,) and ``y`` (p,) must be float arrays of the right shapes (not checked). The returned (p,) array
+        is the a-priori error with the opposite sign of :meth:`update`'s, Theta' phi - y, in an internal buffer
+        that the next update overwrites. Raises :class:`~pinadapt.exceptions.DivergenceError` as :meth:`update`
+        does; a non-finite y is caught only after it has reached the state (as an overflow).
 
         The operations, and their order, are those of the textbook expressions
         ``Theta -= g[:, None] * (Theta.T @ phi - y)``, ``P = (P - g[:, None] * (P @ phi)) / r``,
@@ -236,6 +255,61 @@ class RecursiveLeastSquares:
                     f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
                 )
         return err
+
+
+class ResidualRLS(RecursiveLeastSquares):
+    """RLS of the residual of a nominal linear model, ``y(k) = c + dB phi_u(k)``, with forgetting and trace guard.
+
+    :class:`RecursiveLeastSquares` with zero initial parameters ``Theta = [c'; dB']`` (1 + m, p), the regressor
+    ``phi = [1; phi_u]`` and ``guard="trace"``; this class only names the pieces.
+
+    Parameters
+    ----------
+    outputs : int, p, the length of y (2n for the perturbation state).
+    inputs : int, m, the length of phi_u (0: bias only).
+    P0 : float or (bias, B) pair, initial covariance of the bias entry and of the m correction entries
+        (dimensionless when phi_u is normalized); P(0) = diag(P0_bias, P0_B, ..., P0_B).
+    forgetting : float in (0, 1], r; the memory is about 1 / (1 - r) samples.
+    trace_max : float > 0, the trace guard's bound on trace(P) (default 10 trace(P0)).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a forgetting factor outside (0, 1], a non-positive P0 or trace_max, negative sizes.
+    """
+
+    def __init__(self, outputs: int, inputs: int = 0, *, P0=1.0, forgetting: float = 0.99, trace_max=None):
+        self.p = p = val.integer("outputs", outputs, low=1)
+        self.m = m = val.integer("inputs", inputs, low=0)
+        P0 = np.asarray(P0, dtype=float)
+        if P0.ndim == 0:
+            P0 = np.array([float(P0), float(P0)])
+        P0 = val.vector("P0", P0, 2)
+        if np.any(P0 <= 0):
+            raise InvalidParameterError("P0", P0.tolist(), "initial covariances must be > 0")
+        self.P0_bias, self.P0_B = float(P0[0]), float(P0[1])
+        diag = np.concatenate(([self.P0_bias], np.full(m, self.P0_B)))
+        if trace_max is None:
+            trace_max = 10.0 * float(diag.sum())
+        self._phi = np.zeros(1 + m)
+        super().__init__(np.zeros((1 + m, p)), diag, forgetting, "trace", trace_max)
+
+    def regressor(self, phi_u=None) -> np.ndarray:
+        """phi = [1; phi_u], (1 + m,) (a buffer reused between calls: copy it to keep it)."""
+        self._phi[0] = 1.0
+        if self.m:
+            self._phi[1:] = phi_u
+        return self._phi
+
+    @property
+    def bias(self) -> np.ndarray:
+        """c, (p,) (a view of the state)."""
+        return self._Theta[0]
+
+    @property
+    def correction(self) -> np.ndarray:
+        """dB, (p, m) per unit of phi_u (a view of the state; empty for a bias-only model)."""
+        return self._Theta[1:].T
 
 
 def perturbation_rls(

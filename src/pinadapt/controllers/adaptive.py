@@ -5,7 +5,7 @@ Each sampling period (the paper's Figure 2):
 3. nominal torque u_n(k) = RNEA of the nominal model along the reference (precomputed in ``reset``);
 4. applied torque u_a(k) = u_n(k) + du(k);
 5-6. the plant integrates over one period (outside the controller);
-7. perturbation state x(k+1) = S [q(k+1) (-) q_d(k+1); qd(k+1) - qd_d(k+1)], S = 1 (``si``) or 180/pi (``deg``);
+7. perturbation state x(k+1) = D [q(k+1) (-) q_d(k+1); qd(k+1) - qd_d(k+1)], D = I (``si``) or 180/pi I (``deg``);
 8. RLS update of A, B (Eqs. 14-15) with phi = [x(k); du(k)] and y = x(k+1), du(k) = torque actually applied
    (after saturation) minus u_n(k) [N m];
 9. gain K(k+1) = (R + B' Q B)^-1 B' Q A (Eq. 23) from the updated A, B, and du(k+1) = -K(k+1) x(k+1) (Eq. 22).
@@ -26,13 +26,6 @@ from ..exceptions import DivergenceError
 from ..identification import perturbation_rls
 from ..model import RobotModel
 from .base import Controller, state_scale
-
-#: np.linalg.solve's own LAPACK kernel (gesv) without its Python-side checks and error state: 4 us -> 1 us on a
-#: 3x3 W, the same numbers bit for bit. That matters: the closed loop amplifies a 1-ulp change of K to an O(1)
-#: change of the torques within a second (another LAPACK build's solve changed a paper run's torques by 50%).
-#: A non-finite result is recomputed with np.linalg.solve, which raises LinAlgError for a singular W as before
-#: (after numpy's RuntimeWarning "invalid value encountered in solve" from the first call).
-_solve = getattr(getattr(np.linalg, "_umath_linalg", None), "solve", np.linalg.solve)
 
 
 class PaperAdaptive(Controller):
@@ -56,7 +49,7 @@ class PaperAdaptive(Controller):
     P_eig_min, P_eig_max : its smallest and largest eigenvalue (their ratio is the condition number whose growth
         to ~1/eps makes the rounding in Eq. (15) destroy positive definiteness).
     cond_W : 2-norm condition number of W = R + B' Q B, the matrix inverted in Eq. (23).
-    K_norm : spectral norm of the gain in SI units, |K S| [N m/rad mixed with N m s/rad]: comparable between
+    K_norm : spectral norm of the gain in SI units, |K D| [N m/rad mixed with N m s/rad]: comparable between
         ``si`` and ``deg`` runs.
     A_hat, B_hat : (N, 2n, 2n), (N, 2n, n) the identified model used at step k, in the controller's units.
     prediction_error : |x(k) - A x(k-1) - B du(k-1)| before the update (controller units).
@@ -84,7 +77,7 @@ class PaperAdaptive(Controller):
         self.R = val.weight("R", R, n)  # (n, n)
         self.P0 = val.positive("P0", P0)
         self.A0 = val.scalar("A0", A0)
-        self.S = state_scale(n, units)  # (2n,) SI -> controller units; validates ``units``
+        self.scale = state_scale(n, units)  # (2n,) SI -> controller units (diagonal of D); validates ``units``
         self.units = units
         self.rls = perturbation_rls(n, A0=self.A0, P0=self.P0, forgetting=forgetting, guard=guard, trace_max=trace_max)
 
@@ -97,7 +90,7 @@ class PaperAdaptive(Controller):
         self._phi = np.zeros(3 * n)
         self._have_prev = False  # whether phi holds x(k-1) (from the second step on)
         self._x = np.empty(p)  # x(k), controller units, reused every step
-        self._si = self.units == "si"  # S = 1: no scaling to do
+        self._si = self.units == "si"  # D = I: no scaling to do
         self._zero_n = np.zeros(n)
         # Eq. (23) with -Q: C = (-Q B)' [A B] = -[B'Q A, B'Q B] in one product, W = R - (B'Q B)' = R + B'Q B, and
         # the solve gives -K = W^-1 (-B'Q A) (LU with partial pivoting is odd in its right-hand side, bit for bit),
@@ -117,23 +110,16 @@ class PaperAdaptive(Controller):
         self._link()
 
     def _link(self) -> None:
-        """Views of the buffers made in reset, and the tuple of what compute reads every step."""
+        """Views of the buffers made in reset."""
         n, p = self.n, 2 * self.n
         self._u_prev = self._phi[p:]  # du(k-1) as applied [N m], a view of phi
+        self._phi_x = self._phi[:p]  # x(k-1), a view of phi
         self._xq, self._xv = self._x[:n], self._x[n:]
         self._C_A, self._C_B_T = self._C[:, :p], self._C[:, p:].T  # -B'Q A (n, 2n) and -(B'Q B)' (n, n): views
-        self._AB = self.rls.Theta.T  # (2n, 3n) = [A B], a view of the identifier's state (updated in place)
-        self._B = self._AB[:, p:]  # (2n, n)
         self._u_n_ro = self.u_n.view()  # u_n(k) is returned as a read-only view of this (no copy per step)
         self._u_n_ro.flags.writeable = False
-        ref = self.reference
-        self._loop = (
-            ref.q, ref.v, self._xq, self._xv, self._phi, self._phi[:p], self._pred_err, self._guard,
-            self._QBn, self._q_neg, self._Q_neg, self._B, self._AB, self._C, self._W, self.R, self._C_B_T,
-            self._Kn, self._C_A, self._zero_n, self._M, self.rls._M, self._u_n_ro,
-        )  # fmt: skip
 
-    _VIEWS = ("_u_prev", "_xq", "_xv", "_C_A", "_C_B_T", "_AB", "_B", "_u_n_ro", "_loop")
+    _VIEWS = ("_u_prev", "_phi_x", "_xq", "_xv", "_C_A", "_C_B_T", "_u_n_ro")
 
     def __getstate__(self) -> dict:
         # copies and pickles keep the buffers only: views would come back as independent arrays
@@ -145,45 +131,46 @@ class PaperAdaptive(Controller):
             self._link()
 
     def compute(self, k, q, v):
-        (ref_q, ref_v, xq, xv, phi, phi_x, pred_err, guard, QBn, q_neg, Q_neg, B, AB, C, W_log, R, C_B_T, Kn_log,
-         C_A, zero_n, M_log, M, u_n) = self._loop  # fmt: skip
-        # Step 7, Eq. (7): y(k) = x(k) = S [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
+        ref, rls = self.reference, self.rls
+        # Step 7, Eq. (7): y(k) = x(k) = D [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
         x = self._x
         if self._same_space:
-            np.subtract(q, ref_q[k], out=xq)
+            np.subtract(q, ref.q[k], out=self._xq)
         else:
-            xq[:] = self.model.difference(ref_q[k], q)
-        np.subtract(v, ref_v[k], out=xv)
+            self._xq[:] = self.model.difference(ref.q[k], q)
+        np.subtract(v, ref.v[k], out=self._xv)
         if not self._si:
-            x *= self.S
+            x *= self.scale
+        phi = self._phi
         if self._have_prev:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
-            rls = self.rls
             try:
-                err = rls._update(phi, x)  # Eqs. (14)-(15), phi of Eq. (11); err = Theta' phi - x(k)
+                err = rls.update_inplace(phi, x)  # Eqs. (14)-(15), phi of Eq. (11); err = Theta' phi - x(k)
             except DivergenceError as exc:
                 raise DivergenceError(k, exc.reason) from exc
-            pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
-            guard[k] = rls.guard_active
-        # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22). A, B: views of Theta'.
-        if q_neg is not None:
-            np.multiply(q_neg, B, out=QBn)  # -Q B, Q diagonal
+            self._pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
+            self._guard[k] = rls.guard_active
+        # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22), from [A B] = Theta'.
+        AB = rls.Theta.T  # (2n, 3n), a view of the identifier's state
+        B = AB[:, 2 * self.n :]
+        QBn = self._QBn
+        if self._q_neg is not None:
+            np.multiply(self._q_neg, B, out=QBn)  # -Q B, Q diagonal
         else:
-            np.matmul(Q_neg, B, out=QBn)  # -Q B
-        np.matmul(QBn.T, AB, out=C)  # (n, 3n) = -[B'Q A, B'Q B]
-        W = W_log[k]
-        np.subtract(R, C_B_T, out=W)  # (n, n), R + B' Q B
-        Kn = Kn_log[k]
-        _solve(W, C_A, out=Kn)  # (n, 2n), -K of Eq. (23)
+            np.matmul(self._Q_neg, B, out=QBn)  # -Q B
+        np.matmul(QBn.T, AB, out=self._C)  # (n, 3n) = -[B'Q A, B'Q B]
+        W = self._W[k]
+        np.subtract(self.R, self._C_B_T, out=W)  # (n, n), R + B' Q B
+        # (n, 2n), -K of Eq. (23); a singular W raises LinAlgError
+        self._Kn[k] = Kn = np.linalg.solve(W, self._C_A)
         du = Kn.dot(x)  # (n,) [N m], Eq. (22): du = -K x
-        if not math.isfinite(du.dot(zero_n)):  # NaN iff an entry of du is not finite
-            np.linalg.solve(W, -C_A)  # a singular W raises LinAlgError here, as it always did
-            state = f"trace(P) = {np.trace(self.rls.P):.3g}, cond(W) = {np.linalg.cond(W):.3g}"
+        if not math.isfinite(du.dot(self._zero_n)):  # NaN iff an entry of du is not finite
+            state = f"trace(P) = {rls.trace:.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
-        phi_x[...] = x  # x(k) becomes x(k-1) of the next update's regressor
+        self._phi_x[...] = x  # x(k) becomes x(k-1) of the next update's regressor
         self._have_prev = True
-        M_log[k] = M
+        self._M[k] = rls.state
         self._steps = k + 1
-        return u_n[k], du  # u_n(k): a read-only view
+        return self._u_n_ro[k], du  # u_n(k): a read-only view
 
     def observe(self, k, tau):
         np.subtract(tau, self.u_n[k], out=self._u_prev)  # du(k) as applied, after saturation [N m]
@@ -200,8 +187,8 @@ class PaperAdaptive(Controller):
             eig_P[:m] = w_P[:, [0, -1]]
             w_W = np.linalg.eigvalsh(self._W[:m])  # (m, n)
             cond[:m] = w_W[:, -1] / w_W[:, 0]
-            K_si = self._Kn[:m] * self.S  # (m, n, 2n) -K on the SI state (the sign cancels in K K')
-            knorm[:m] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.transpose(0, 2, 1))[:, -1])  # spectral norm |K S|
+            K_si = self._Kn[:m] * self.scale  # (m, n, 2n) -K on the SI state (the sign cancels in K K')
+            knorm[:m] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.transpose(0, 2, 1))[:, -1])  # spectral norm |K D|
         AB = self._M[:, :, : 2 * n].transpose(0, 2, 1)  # (N, 2n, 3n) = [A B]
         return {
             "trace_P": np.trace(P, axis1=1, axis2=2),

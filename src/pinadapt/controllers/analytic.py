@@ -16,11 +16,10 @@ Both precompute every gain in ``reset``: a control step is one matrix-vector pro
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from .. import validation as val
 from ..model import DISCRETIZATIONS, RobotModel
-from .base import Controller, one_step_gain, riccati_step, state_scale
+from .base import Controller, backward_riccati, one_step_gain, state_scale
 
 
 def reference_linearization(
@@ -52,9 +51,9 @@ def reference_linearization(
     return A, B
 
 
-def scale_model(A: np.ndarray, B: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A, B in scaled state units x_s = S x: A_s = S A S^-1, B_s = S B (works on stacks (..., 2n, .))."""
-    return A * S[:, None] / S[None, :], B * S[:, None]
+def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A, B in scaled state units x_s = D x, D = diag(scale): A_s = D A D^-1, B_s = D B (on stacks (..., 2n, .))."""
+    return A * scale[:, None] / scale[None, :], B * scale[:, None]
 
 
 class _AnalyticBase(Controller):
@@ -77,19 +76,22 @@ class _AnalyticBase(Controller):
         n = self.n
         self.Q = val.weight("Q", Q, 2 * n)
         self.R = val.weight("R", R, n)
-        self.S = state_scale(n, units)
+        self.scale = state_scale(n, units)  # (2n,) SI -> controller units
         self.units = units
         self.discretization = val.choice("discretization", discretization, DISCRETIZATIONS)
 
     def reset(self, reference) -> None:
         super().reset(reference)
         A, B = reference_linearization(self.model, reference, self.u_n, self.discretization)
-        self.A, self.B = scale_model(A, B, self.S)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
-        self.K, self._cond = self._gains()  # (N+1, n, 2n) in controller units; (N+1,)
-        self.K_si = self.K * self.S[None, None, :]  # du = -K_si dx with dx in SI
-        self._knorm = np.linalg.norm(self.K_si, ord=2, axis=(1, 2))
+        self.A, self.B = scale_model(A, B, self.scale)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
+        self.K = self._gains()  # (N+1, n, 2n) in controller units
+        self.K_si = self.K * self.scale[None, None, :]  # du = -K_si dx with dx in SI
 
-    def _gains(self) -> tuple[np.ndarray, np.ndarray]:
+    def _gains(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _inverted(self) -> np.ndarray:
+        """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic)."""
         raise NotImplementedError
 
     def compute(self, k, q, v):
@@ -98,7 +100,10 @@ class _AnalyticBase(Controller):
 
     def diagnostics(self):
         N = self.reference.steps
-        return {"K_norm": self._knorm[:N].copy(), "cond_W": self._cond[:N].copy()}
+        return {
+            "K_norm": np.linalg.norm(self.K_si[:N], ord=2, axis=(1, 2)),
+            "cond_W": np.linalg.cond(self._inverted()[:N]),
+        }
 
     def settings(self):
         return {
@@ -114,9 +119,10 @@ class OneStepAnalytic(_AnalyticBase):
 
     def _gains(self):
         Q, R = self.Q, self.R
-        K = np.array([one_step_gain(self.A[k], self.B[k], Q, R) for k in range(len(self.A))])
-        W = R[None] + np.einsum("kji,jl,klm->kim", self.B, Q, self.B)  # R + B' Q B, (N+1, n, n)
-        return K, np.linalg.cond(W)
+        return np.array([one_step_gain(self.A[k], self.B[k], Q, R) for k in range(len(self.A))])
+
+    def _inverted(self):
+        return self.R[None] + np.einsum("kji,jl,klm->kim", self.B, self.Q, self.B)  # R + B' Q B
 
 
 class TVLQRAnalytic(_AnalyticBase):
@@ -125,20 +131,19 @@ class TVLQRAnalytic(_AnalyticBase):
     name = "tvlqr-analytic"
 
     def _gains(self):
-        A, B, Q, R = self.A, self.B, self.Q, self.R
-        N1 = len(A)
-        P = scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R)  # S of Eq. (20)
-        self.P_final = P
-        K = np.empty((N1, self.n, 2 * self.n))
-        cond = np.empty(N1)
-        for k in range(N1 - 1, -1, -1):  # Eqs. (18)-(19), backward from P(N+1) = S
-            cond[k] = np.linalg.cond(R + B[k].T @ P @ B[k])
-            K[k], P = riccati_step(A[k], B[k], Q, R, P)
-        return K, cond
+        K, self.P_next = backward_riccati(self.A, self.B, self.Q, self.R)
+        self.P_final = self.P_next[-1]  # S of Eq. (20)
+        return K
+
+    def _inverted(self):
+        B = self.B
+        return np.array([self.R + B[k].T @ self.P_next[k] @ B[k] for k in range(len(B))])  # R + B' P(k+1) B
 
 
 def stationary_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Infinite-horizon discrete LQ gain and cost-to-go for a time-invariant (A, B) (scipy's DARE)."""
+    import scipy.linalg
+
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
     return K, P

@@ -132,3 +132,30 @@ def riccati_step(A, B, Q, R, P_next) -> tuple[np.ndarray, np.ndarray]:
     K = np.linalg.solve(R + B.T @ PB, PB.T @ A)  # Eq. (18)
     P = A.T @ P_next @ A + Q - A.T @ PB @ K  # Eq. (19)
     return K, 0.5 * (P + P.T)
+
+
+def backward_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The finite-horizon time-varying LQ (Eqs. 16-20) along a sequence A(k), B(k), k = 0..N.
+
+    The terminal weight S of Eq. (20) is the stationary (DARE) solution for (A(N), B(N)), so the gain at the end is
+    the stationary gain of the final sample; then :func:`riccati_step` backward from k = N to 0.
+
+    Parameters
+    ----------
+    A : (N+1, 2n, 2n), B : (N+1, 2n, n), Q : (2n, 2n), R : (n, n), in consistent units.
+
+    Returns
+    -------
+    K : (N+1, n, 2n), the gains of Eq. (18); P_next : (N+1, 2n, 2n), P(k+1), the cost-to-go after step k
+    (P_next[N] = S).
+    """
+    import scipy.linalg
+
+    N1, p, n = B.shape
+    P = scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R)  # S of Eq. (20)
+    K = np.empty((N1, n, p))
+    P_next = np.empty((N1, p, p))
+    for k in range(N1 - 1, -1, -1):  # Eqs. (18)-(19), backward
+        P_next[k] = P
+        K[k], P = riccati_step(A[k], B[k], Q, R, P)
+    return K, P_next
