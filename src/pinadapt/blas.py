@@ -1,34 +1,53 @@
-"""Threads of the BLAS library: pinadapt's matrices are 3x3 to 24x24, where threads only contend."""
+"""Threads of the BLAS libraries: pinadapt's matrices are 3x3 to 24x24, where threads only contend.
+
+On a busy 2-core machine a threaded ``scipy.linalg.expm`` made a 0.1 s run take 2-5 s. The environment variables
+(``OPENBLAS_NUM_THREADS``) act only before numpy is imported, so the limit is set through threadpoolctl, which
+calls each loaded library's own setter. scipy is imported lazily, and its BLAS with it: :func:`scipy_linalg`
+imports it and applies the limit set here to it.
+"""
 
 from __future__ import annotations
 
-import ctypes
 import os
+import types
+
+#: The limit set by :func:`limit_blas_threads` (None: none set), applied to libraries loaded later.
+_LIMIT: int | None = None
+_SCIPY_LIMITED = False
 
 
 def limit_blas_threads(n: int = 1) -> list[str]:
-    """Limit the OpenBLAS libraries numpy and scipy loaded to ``n`` threads; returns the libraries limited.
+    """Limit the BLAS libraries loaded in this process to ``n`` threads; returns their file names.
 
-    The controllers multiply and factorize 3x3 to 9x9 matrices: BLAS threads only contend there, and on a busy
-    2-core machine a threaded ``scipy.linalg.expm`` made a 0.1 s run take 2-5 s. The environment variables
-    (``OPENBLAS_NUM_THREADS``) act only before numpy is imported, so this calls the libraries' own setters.
+    Libraries loaded later (scipy's, on its first import through :func:`scipy_linalg`) get the same limit.
     """
-    done: list[str] = []
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = {line.split()[-1] for line in fh if "openblas" in line.lower() and "/" in line}
-    except OSError:  # not Linux: nothing to do
-        return done
-    names = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads")
-    for path in sorted(paths):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in names:
-            fn = getattr(lib, name, None)
-            if fn is not None:
-                fn(int(n))
-                done.append(os.path.basename(path))
-                break
-    return done
+    global _LIMIT, _SCIPY_LIMITED
+    from threadpoolctl import threadpool_limits
+
+    _LIMIT, _SCIPY_LIMITED = int(n), False
+    threadpool_limits(limits=_LIMIT, user_api="blas")
+    return [lib["library"] for lib in blas_threads()]
+
+
+def blas_threads() -> list[dict]:
+    """The BLAS libraries loaded in this process: ``library`` (file name), ``api`` and ``threads``."""
+    from threadpoolctl import threadpool_info
+
+    return [
+        {"library": os.path.basename(i["filepath"]), "api": i["internal_api"], "threads": int(i["num_threads"])}
+        for i in threadpool_info()
+        if i["user_api"] == "blas"
+    ]
+
+
+def scipy_linalg() -> types.ModuleType:
+    """``scipy.linalg``, imported on first use, its BLAS held to the limit of :func:`limit_blas_threads`."""
+    global _SCIPY_LIMITED
+    import scipy.linalg
+
+    if _LIMIT is not None and not _SCIPY_LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=_LIMIT, user_api="blas")
+        _SCIPY_LIMITED = True
+    return scipy.linalg
