@@ -27,7 +27,6 @@ the per-sample floor (one RNEA, or one linearization for the analytic controller
 
 from __future__ import annotations
 
-import ctypes
 import gc
 import math
 import os
@@ -44,6 +43,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import validation as val
+from .blas import blas_threads
+from .blas import limit_blas_threads as _limit_blas_threads
 from .closed_loop import Setup, SimulationSettings, build, simulate
 from .controllers import CONTROLLERS
 from .exceptions import PinadaptError, UnknownNameError
@@ -67,47 +68,23 @@ def limit_blas_threads(threads: int = 1) -> dict:
     Threaded OpenBLAS gains nothing on the tiny matrices of a control step, and when another process keeps a core
     busy its threads wait for each other: on this 2-core machine, with one CPU-bound process beside it, the reset
     of ``onestep-analytic`` on the PUMA took 1.56 s with two threads against 0.17 s with one (0.053 s either way
-    on an idle machine). The cap is :func:`pinadapt.blas.limit_blas_threads` (which every ``pinadapt`` command
-    applies); the environment variables are set too, for subprocesses, and each library's own
-    ``*_get_num_threads`` reports what it runs with.
+    on an idle machine). The cap is :func:`pinadapt.blas.limit_blas_threads` (threadpoolctl, which every
+    ``pinadapt`` command applies); the environment variables are set too, for subprocesses.
 
     Returns
     -------
     dict : ``threads``, ``env``, ``method`` and the libraries with their thread counts after the call.
     """
-    from .blas import limit_blas_threads as _limit
-
     threads = val.integer("threads", threads, low=1)
     for name in THREAD_ENV:
         os.environ[name] = str(threads)
-    _limit(threads)
+    _limit_blas_threads(threads)
     return {
         "threads": threads,
         "env": {k: os.environ[k] for k in THREAD_ENV},
-        "method": "pinadapt.blas (OpenBLAS *_set_num_threads through ctypes)",
+        "method": "threadpoolctl",
         "libraries": blas_threads(),
     }
-
-
-def blas_threads() -> list[dict]:
-    """The OpenBLAS libraries loaded in this process (found in ``/proc/self/maps``) and their thread counts."""
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({line.split()[-1] for line in fh if "openblas" in line.lower()})
-    except OSError:
-        return []
-    out = []
-    for path in (p for p in paths if p.startswith("/")):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads", "openblas_get_num_threads"):
-            getter = getattr(lib, name, None)
-            if getter is not None:
-                out.append({"library": Path(path).name, "threads": int(getter())})
-                break
-    return out
 
 
 def _cpu_model() -> str:
