@@ -147,12 +147,12 @@ def test_report_schema(report):
 
 
 def test_bench_paper_missing_failing_and_timed(monkeypatch):
-    monkeypatch.setattr(bench, "paper_command", lambda: None)
+    monkeypatch.setattr(bench.entries, "paper_command", lambda: None)
     assert "does not exist" in bench.bench_paper(10).note
-    monkeypatch.setattr(bench, "paper_command", lambda: [sys.executable, "-c", "import sys; sys.exit(3)"])
+    monkeypatch.setattr(bench.entries, "paper_command", lambda: [sys.executable, "-c", "import sys; sys.exit(3)"])
     t = bench.bench_paper(10)
     assert t.median_us is None and "exit status 3" in t.note
-    monkeypatch.setattr(bench, "paper_command", lambda: [sys.executable, "-c", "pass"])
+    monkeypatch.setattr(bench.entries, "paper_command", lambda: [sys.executable, "-c", "pass"])
     t = bench.bench_paper(10, repeat=2)
     assert t.samples == 2 and t.median_us > 0
 

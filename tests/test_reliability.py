@@ -292,7 +292,7 @@ def test_atomic_write_makes_a_normal_file(tmp_path):
 
 #: Places in the package that write a file without pinadapt.io, with the reason they may: a new one fails.
 KNOWN_DIRECT_WRITES = {
-    ("bench.py", "path.write_text(chain_urdf(n))"): "a scratch URDF in a temporary folder of the benchmark",
+    ("entries.py", "path.write_text(chain_urdf(n))"): "a scratch URDF in a temporary folder of the benchmark",
 }
 _WRITE = re.compile(
     r"\.write_text\(|\.write_bytes\(|savefig\((?!buf)|np\.savez(_compressed)?\((?!buf)|open\([^)]*['\"][wax]b?['\"]"

@@ -1,0 +1,97 @@
+"""Benchmarks: control-step latency, plant and simulation speed, growth with n, against the Pinocchio floor.
+
+Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test. Every figure is a median (and a
+90th percentile) over repetitions after a warm-up, in microseconds, with the garbage collector off while timing:
+
+``step/<controller>/<robot>``
+    one control step, ``compute(k, q, v)`` then ``observe(k, tau)``, replayed along a recorded closed-loop run (the
+    same inputs the controller saw in the simulation, so the RLS evolves exactly as it did there).
+``reset/<controller>/<robot>``
+    ``reset(reference)``: everything precomputed from the reference (nominal torques, linearization, the backward
+    Riccati pass of Eqs. (18)-(19)).
+``plant-step/<robot>``
+    one RK4 period of the true plant, replaying the recorded torques.
+``sim/<controller>/<robot>``
+    the wall time of :func:`pinadapt.simulate` over the whole run (1 s at 1 kHz), reset included.
+``paper``
+    the wall time of the ``pinadapt paper`` command, in a subprocess.
+``floor/<what>/<robot>``
+    the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
+    the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
+    linearization (RNEA + ``computeABADerivatives``). A result with a floor carries ``floor_us`` and
+    ``ratio = median_us / floor_us``.
+
+The floor of a simulation is ``floor(reset) + N (floor(step) + floor(rk4))``; that of a reset is ``N + 1`` times
+the per-sample floor (one RNEA, or one linearization for the analytic controllers).
+
+
+The package: :mod:`~pinadapt.bench.harness` (figures, timing, the configuration), :mod:`~pinadapt.bench.machine`
+(machine description, BLAS threads), :mod:`~pinadapt.bench.floors`, :mod:`~pinadapt.bench.entries` (the registry
+:data:`~pinadapt.bench.entries.ENTRIES` of benchmark entries and :func:`run_benchmarks`) and
+:mod:`~pinadapt.bench.report`.
+"""
+
+from __future__ import annotations
+
+from .entries import (
+    ENTRIES,
+    bench_paper,
+    bench_robot,
+    chain_urdf,
+    closed_loop,
+    entry,
+    paper_command,
+    replay_plant,
+    replay_steps,
+    run_benchmarks,
+    write_chain,
+)
+from .floors import RESET_FLOOR, STEP_FLOOR, floor_functions
+from .harness import (
+    CONTROLLER_NAMES,
+    ROBOTS,
+    SCALING_CONTROLLERS,
+    SCALING_N,
+    BenchConfig,
+    Timing,
+    missing,
+    summarize,
+    time_calls,
+)
+from .machine import THREAD_ENV, blas_threads, limit_blas_threads, machine_info
+from .report import format_table, growth_exponent, plot_scaling, result_map, scaling_points
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "ENTRIES",
+    "RESET_FLOOR",
+    "ROBOTS",
+    "SCALING_CONTROLLERS",
+    "SCALING_N",
+    "STEP_FLOOR",
+    "THREAD_ENV",
+    "BenchConfig",
+    "Timing",
+    "bench_paper",
+    "bench_robot",
+    "blas_threads",
+    "chain_urdf",
+    "closed_loop",
+    "entry",
+    "floor_functions",
+    "format_table",
+    "growth_exponent",
+    "limit_blas_threads",
+    "machine_info",
+    "missing",
+    "paper_command",
+    "plot_scaling",
+    "replay_plant",
+    "replay_steps",
+    "result_map",
+    "run_benchmarks",
+    "scaling_points",
+    "summarize",
+    "time_calls",
+    "write_chain",
+]
