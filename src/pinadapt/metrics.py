@@ -108,8 +108,8 @@ def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics
     if robot is not None:
         idx = np.flatnonzero(good)
         if idx.size:
-            d = [np.linalg.norm(robot.frame_position(result.q[k]) - robot.frame_position(result.q_ref[k])) for k in idx]
-            ee = float(np.max(d) * 1e3)
+            d = robot.frame_positions(result.q[idx]) - robot.frame_positions(result.q_ref[idx])
+            ee = max(math.sqrt(e.dot(e)) for e in d) * 1e3  # |e| as np.linalg.norm computes it
     st = result.step_time_s[np.isfinite(result.step_time_s)] if result.step_time_s.size else np.zeros(0)
     return Metrics(
         max_error_deg=np.degrees(max_rad).tolist(),

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
 
 from . import puma_params
 from . import validation as val
+from .blas import scipy_linalg
 from .exceptions import InvalidParameterError, ModelError, UnknownNameError
 from .urdf_safety import check_urdf
 
@@ -232,6 +232,7 @@ class RobotModel:
         """A deep copy (own ``pin.Model`` and ``pin.Data``)."""
         new = RobotModel.__new__(RobotModel)
         new.__dict__.update(self.__dict__)
+        new.__dict__.pop("_frame_ids", None)  # frames looked up in this model, not necessarily the copy's
         new.model = pin.Model(self.model)
         new.data = new.model.createData()
         new.table_radii = self.table_radii.copy()
@@ -407,9 +408,17 @@ class RobotModel:
 
     def frame_position(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
         """World position (3,) [m] of a frame (default: the payload frame)."""
+        return self.frame_positions(np.asarray(q)[None], frame)[0]
+
+    def frame_positions(self, qs: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """World positions (K, 3) [m] of a frame (default: the payload frame) at the K configurations ``qs``."""
         fid = self._frame_id(frame or self.payload_frame)
-        pin.forwardKinematics(self.model, self.data, q)
-        return pin.updateFramePlacement(self.model, self.data, fid).translation.copy()
+        model, data = self.model, self.data
+        out = np.empty((len(qs), 3))
+        for i, q in enumerate(qs):
+            pin.forwardKinematics(model, data, q)
+            out[i] = pin.updateFramePlacement(model, data, fid).translation
+        return out
 
     # ------------------------------------------------------------------ linearization
     def linearize(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -424,19 +433,24 @@ class RobotModel:
         A_c : (2 nv, 2 nv)
         B_c : (2 nv, nv)
         """
-        n = self.nv
-        pin.computeABADerivatives(self.model, self.data, q, v, tau)
-        # The arrays are views into data: copy them before the next call overwrites them.
-        dq = np.array(self.data.ddq_dq, copy=True)
-        dv = np.array(self.data.ddq_dv, copy=True)
-        Minv = np.array(self.data.Minv, copy=True)
-        Minv = np.triu(Minv) + np.triu(Minv, 1).T  # only the upper triangle is guaranteed
-        A_c = np.zeros((2 * n, 2 * n))
-        A_c[:n, n:] = np.eye(n)
-        A_c[n:, :n] = dq
-        A_c[n:, n:] = dv
-        B_c = np.zeros((2 * n, n))
-        B_c[n:, :] = Minv
+        A_c, B_c = self.linearize_many(np.asarray(q)[None], np.asarray(v)[None], np.asarray(tau)[None])
+        return A_c[0], B_c[0]
+
+    def linearize_many(self, qs: np.ndarray, vs: np.ndarray, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`linearize` at K points at once: A_c (K, 2 nv, 2 nv), B_c (K, 2 nv, nv)."""
+        n, K = self.nv, len(qs)
+        A_c = np.zeros((K, 2 * n, 2 * n))
+        A_c[:, :n, n:] = np.eye(n)
+        Minv = np.empty((K, n, n))
+        model, data = self.model, self.data
+        for i in range(K):
+            pin.computeABADerivatives(model, data, qs[i], vs[i], taus[i])
+            # The arrays are views into data: copy them before the next call overwrites them.
+            A_c[i, n:, :n] = data.ddq_dq
+            A_c[i, n:, n:] = data.ddq_dv
+            Minv[i] = data.Minv
+        B_c = np.zeros((K, 2 * n, n))
+        B_c[:, n:, :] = np.triu(Minv) + np.swapaxes(np.triu(Minv, 1), 1, 2)  # only the upper triangle is guaranteed
         return A_c, B_c
 
     def linearize_discrete(
@@ -447,9 +461,12 @@ class RobotModel:
 
     # ------------------------------------------------------------------ helpers
     def _frame_id(self, frame: str) -> int:
-        if not self.model.existFrame(frame):
-            raise UnknownNameError("frame", frame, self.frame_names)
-        return frame_index(self.model, frame)
+        ids = self.__dict__.setdefault("_frame_ids", {})  # the model's frames never change: look each up once
+        if frame not in ids:
+            if not self.model.existFrame(frame):
+                raise UnknownNameError("frame", frame, self.frame_names)
+            ids[frame] = frame_index(self.model, frame)
+        return ids[frame]
 
     def _last_frame(self) -> str:
         last = self.model.njoints - 1
@@ -517,17 +534,20 @@ def discretize(A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "z
 
     ``euler``: the paper's Eq. (6), ``A = I + T A_c``, ``B = T B_c``.
     ``zoh``: exact, ``[[A, B], [0, I]] = expm(T [[A_c, B_c], [0, 0]])``.
+
+    A_c (..., p, p) and B_c (..., p, m) may be stacks: they are discretized at once (one stacked
+    ``scipy.linalg.expm``, which gives every matrix bit for bit what it gives it alone).
     """
     T = val.positive("period", period)
     val.choice("discretization", method, DISCRETIZATIONS)
-    p, m = B_c.shape
+    p, m = B_c.shape[-2:]
     if method == "euler":
         return np.eye(p) + T * A_c, T * B_c
-    blk = np.zeros((p + m, p + m))
-    blk[:p, :p] = A_c
-    blk[:p, p:] = B_c
-    E = scipy.linalg.expm(T * blk)
-    return E[:p, :p].copy(), E[:p, p:].copy()
+    blk = np.zeros(A_c.shape[:-2] + (p + m, p + m))
+    blk[..., :p, :p] = A_c
+    blk[..., :p, p:] = B_c
+    E = scipy_linalg().expm(T * blk)
+    return E[..., :p, :p].copy(), E[..., :p, p:].copy()
 
 
 def frame_index(model: pin.Model, name: str) -> int:

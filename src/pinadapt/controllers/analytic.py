@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import validation as val
-from ..model import DISCRETIZATIONS, RobotModel
+from ..model import DISCRETIZATIONS, RobotModel, discretize
 from .base import Controller, backward_riccati, one_step_gain, state_scale
 
 
@@ -37,18 +37,19 @@ def reference_linearization(
     -------
     A : (M, 2n, 2n), B : (M, 2n, n) with M = len(indices).
     """
-    T = reference.period
     idx = np.arange(len(reference.t)) if indices is None else np.asarray(indices, dtype=int)
-    n = model.nv
-    A = np.empty((len(idx), 2 * n, 2 * n))
-    B = np.empty((len(idx), 2 * n, n))
-    cache: dict = {}
+    slot: dict = {}  # holds repeat the same point: linearize and discretize it once
+    first = []  # the first sample of every distinct point
+    where = np.empty(len(idx), dtype=int)
     for i, k in enumerate(idx):
         key = (reference.q[k].tobytes(), reference.v[k].tobytes(), u_n[k].tobytes())
-        if key not in cache:  # holds repeat the same point: linearize it once
-            cache[key] = model.linearize_discrete(reference.q[k], reference.v[k], u_n[k], T, method)
-        A[i], B[i] = cache[key]
-    return A, B
+        if key not in slot:
+            slot[key] = len(first)
+            first.append(k)
+        where[i] = slot[key]
+    A_c, B_c = model.linearize_many(reference.q[first], reference.v[first], u_n[first])
+    A, B = discretize(A_c, B_c, reference.period, method)  # all points at once
+    return A[where], B[where]
 
 
 def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
