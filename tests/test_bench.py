@@ -27,6 +27,7 @@ TINY = dict(
     scaling_controllers=("adaptive",),
     paper=False,
     duration=0.01,  # 10 steps of 1 ms
+    skip=("processes",),  # timed below with stand-in commands
 )
 
 
@@ -108,6 +109,27 @@ def test_floor_functions_compute_the_same_maths():
     assert f["gain"]().shape == (3,)
     assert f["residual"]().shape == (3,)
     assert np.all(np.isfinite(f["residual"]()))
+
+
+def test_metrics_entry_is_a_ratio_to_the_pd_run(report):
+    r = bench.result_map(report)["metrics/puma3"]
+    assert r["median_us"] > 0 and r["floor_us"] > 0
+    assert r["ratio"] == pytest.approx(r["median_us"] / r["floor_us"])
+
+
+def test_processes_are_timed_against_the_baseline(monkeypatch):
+    fake = {name: ["-c", "pass"] for name in bench.PROCESSES}
+    monkeypatch.setattr(bench.processes, "PROCESSES", fake)
+    out = {t.name: t for t in bench.time_processes(1)}
+    assert set(out) == set(fake)
+    base = out[bench.processes.BASELINE]
+    assert base.ratio is None and base.median_us > 0
+    for name, t in out.items():
+        if name != bench.processes.BASELINE:
+            assert t.ratio == pytest.approx(t.median_us / base.median_us)
+    monkeypatch.setattr(bench.processes, "PROCESSES", {**fake, "process/help": ["-c", "import sys; sys.exit(3)"]})
+    (bad,) = bench.time_processes(1)
+    assert bad.median_us is None and "exit status 3" in bad.note
 
 
 def test_report_schema(report):

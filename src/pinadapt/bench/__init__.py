@@ -59,6 +59,7 @@ from .harness import (
     time_calls,
 )
 from .machine import THREAD_ENV, blas_threads, limit_blas_threads, machine_info
+from .processes import PROCESSES, time_processes
 from .report import format_table, growth_exponent, plot_scaling, result_map, scaling_points
 
 __all__ = [
@@ -84,6 +85,8 @@ __all__ = [
     "limit_blas_threads",
     "machine_info",
     "missing",
+    "PROCESSES",
+    "time_processes",
     "paper_command",
     "plot_scaling",
     "replay_plant",
