@@ -138,7 +138,7 @@ class TVLQRAnalytic(_AnalyticBase):
 
     def _inverted(self):
         B = self.B
-        return np.array([self.R + B[k].T @ self.P_next[k] @ B[k] for k in range(len(B))])  # R + B' P(k+1) B
+        return self.R + np.swapaxes(B, 1, 2) @ self.P_next @ B  # R + B' P(k+1) B
 
 
 def stationary_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
