@@ -8,22 +8,74 @@ baselines, and a controller of our own that identifies only what the nominal mod
 >>> pinadapt.compute_metrics(result).max_error_deg               # doctest: +SKIP
 """
 
-from .blas import limit_blas_threads
-from .closed_loop import SimulationSettings, build, run, run_setup, simulate
-from .controllers import CONTROLLERS, Controller, make_controller
-from .exceptions import (
-    DivergenceError,
-    InvalidParameterError,
-    ModelError,
-    PinadaptError,
-    TrajectoryError,
-    UnknownNameError,
-)
-from .metrics import Metrics, compute_metrics
-from .model import RobotModel, available_robots, discretize, load_robot
-from .plant import Plant
-from .result import SimulationResult
-from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
+from typing import TYPE_CHECKING
+
+# The names below are imported on first use (PEP 562), so that ``import pinadapt`` and ``pinadapt --help`` do not
+# load Pinocchio, scipy or matplotlib before they are needed; static tools read the imports in the block below.
+if TYPE_CHECKING:
+    from .blas import limit_blas_threads
+    from .closed_loop import SimulationSettings, build, run, run_setup, simulate
+    from .controllers import CONTROLLERS, Controller, make_controller
+    from .exceptions import (
+        DivergenceError,
+        InvalidParameterError,
+        ModelError,
+        PinadaptError,
+        TrajectoryError,
+        UnknownNameError,
+    )
+    from .metrics import Metrics, compute_metrics
+    from .model import RobotModel, available_robots, discretize, load_robot
+    from .plant import Plant
+    from .result import SimulationResult
+    from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
+
+#: Where each public name lives.
+_LAZY = {
+    "limit_blas_threads": "blas",
+    "SimulationSettings": "closed_loop",
+    "build": "closed_loop",
+    "run": "closed_loop",
+    "run_setup": "closed_loop",
+    "simulate": "closed_loop",
+    "CONTROLLERS": "controllers",
+    "Controller": "controllers",
+    "make_controller": "controllers",
+    "DivergenceError": "exceptions",
+    "InvalidParameterError": "exceptions",
+    "ModelError": "exceptions",
+    "PinadaptError": "exceptions",
+    "TrajectoryError": "exceptions",
+    "UnknownNameError": "exceptions",
+    "Metrics": "metrics",
+    "compute_metrics": "metrics",
+    "RobotModel": "model",
+    "available_robots": "model",
+    "discretize": "model",
+    "load_robot": "model",
+    "Plant": "plant",
+    "SimulationResult": "result",
+    "TRAJECTORIES": "trajectory",
+    "Reference": "trajectory",
+    "make_trajectory": "trajectory",
+    "paper_trajectory": "trajectory",
+    "sample_reference": "trajectory",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value  # later look-ups skip this function
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __version__ = "0.1.0"
 

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import puma_params
-from .closed_loop import SimulationSettings, build, run, run_setup
-from .controllers import CONTROLLERS
-from .metrics import compute_metrics
+
+# The closed loop, the controllers and the metrics are imported where used, so that the CLI can list this module's
+# variants and scenarios (``pinadapt faults --help``) without loading Pinocchio.
 
 #: Encoder resolution of the quantization scenario: a 16-bit absolute encoder, 2 pi / 2^16 [rad].
 ENCODER_RESOLUTION = 2 * math.pi / 2**16
@@ -43,6 +43,8 @@ class Variant:
     options: dict = field(default_factory=dict)
 
     def available(self) -> bool:
+        from .controllers import CONTROLLERS
+
         return self.controller in CONTROLLERS
 
 
@@ -192,6 +194,8 @@ def _nanmax(a: np.ndarray, axis: int) -> np.ndarray:
 
 def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> dict:
     """The row of :func:`long_run_study` for one finished run."""
+    from .metrics import compute_metrics
+
     m = compute_metrics(res)
     ce = cycle_errors(res, leg)
     worst = _nanmax(ce, axis=1)  # (cycles,) max over joints
@@ -253,6 +257,7 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
+    from .closed_loop import SimulationSettings, build, run_setup
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
@@ -293,6 +298,9 @@ def fault_study(
     Returns rows (one per controller and scenario: max error per joint [deg], error at the end of the run, peak
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     """
+    from .closed_loop import SimulationSettings, run
+    from .metrics import compute_metrics
+
     if scenarios is None:
         scenarios = FAULT_SCENARIOS
     elif isinstance(scenarios, dict):
