@@ -55,6 +55,8 @@ nav:
       - Reliability: reliability.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
+      - Robustness campaigns: campaigns.md
+      - PUMA campaign (generated): campaign_puma/summary.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md
@@ -65,3 +67,4 @@ nav:
       - api/controllers.md
       - api/trajectories.md
       - api/errors.md
+      - api/campaigns.md

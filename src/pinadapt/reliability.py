@@ -15,12 +15,13 @@ rest periods are [i L + t_f, (i+1) L) for legs i = 0, 1, ...
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import puma_params
+from .progress import Progress
 
 # The closed loop, the controllers and the metrics are imported where used, so that the CLI can list this module's
 # variants and scenarios (``pinadapt faults --help``) without loading Pinocchio.
@@ -234,6 +235,34 @@ def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> d
     }
 
 
+def check_budgets(
+    duration: float | None = 60.0,
+    *,
+    period: float = 1e-3,
+    dwell: float = 0.5,
+    long_variants: Sequence[Variant] = (),
+    fault_variants: Sequence[Variant] = (),
+) -> None:
+    """Refuse, before the first run, a study whose runs are above the memory or time budget (:mod:`.budget`).
+
+    ``duration``: of the long runs (None: no long runs). The PUMA (3 joints) is the arm of both studies.
+    """
+    from . import budget
+    from . import validation as val
+
+    period = val.positive("period", period)
+    runs = [(puma_params.MOTION_DURATION, v.controller) for v in fault_variants]
+    if duration is not None and long_variants:
+        leg = puma_params.MOTION_DURATION + val.scalar("dwell", dwell, low=0.0)
+        cycles = max(1, int(round(val.positive("duration", duration) / (2 * leg))))
+        runs += [(cycles * 2 * leg, v.controller) for v in long_variants]
+    for length, controller in runs:
+        budget.check_run(
+            math.ceil(length / period - 1e-9), 3, 3, controller=controller, period=period,
+            hint="shorten --duration or --dwell, or lengthen --period",
+        )  # fmt: skip
+
+
 def long_run_study(
     duration: float = 60.0,
     *,
@@ -241,7 +270,7 @@ def long_run_study(
     period: float = 1e-3,
     dwell: float = 0.5,
     variants: Sequence[Variant] = LONG_RUN_VARIANTS,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[list[dict], dict]:
     """The paper's motion forth and back for ``duration`` seconds with each variant.
 
@@ -267,8 +296,6 @@ def long_run_study(
     for var in variants:
         if not var.available():
             continue
-        if progress:
-            progress(f"long run ({cycles} cycles): {var.label}")
         s = SimulationSettings(
             controller=var.controller,
             payload=payload,
@@ -280,6 +307,8 @@ def long_run_study(
         res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
         rows.append(long_run_row(var, res, cycles, leg, motion))
         results[var.label] = res
+        if progress is not None:
+            progress.step(f"long run ({cycles} cycles): {var.label}")
     return rows, results
 
 
@@ -291,7 +320,7 @@ def fault_study(
     seed: int = 0,
     variants: Sequence[Variant] = FAULT_VARIANTS,
     scenarios: Sequence[Scenario] | dict[str, dict] | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[list[dict], dict]:
     """Each controller under each fault scenario (default :data:`FAULT_SCENARIOS`), saturation on.
 
@@ -311,8 +340,6 @@ def fault_study(
         for var in variants:
             if not var.available():
                 continue
-            if progress:
-                progress(f"faults: {sc.label} / {var.label}")
             res = run(
                 SimulationSettings(
                     controller=var.controller,
@@ -344,6 +371,8 @@ def fault_study(
             )
             if "payload_pickup_time" in over and len(over) == 1:
                 pickup[var.label] = res
+            if progress is not None:
+                progress.step(f"faults: {sc.label} / {var.label}")
     return rows, pickup
 
 

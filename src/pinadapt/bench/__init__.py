@@ -15,6 +15,10 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     the wall time of :func:`pinadapt.simulate` over the whole run (1 s at 1 kHz), reset included.
 ``paper``
     the wall time of the ``pinadapt paper`` command, in a subprocess.
+``campaign/<how>``
+    the wall time per case of a small campaign (:mod:`pinadapt.campaign.scaling`) with 1 worker, 2 local workers
+    and a 2-worker Dask cluster on 127.0.0.1; ``floor_us`` is the seconds inside the runs per case and worker, the
+    notes give the speed-ups over 1 worker and the machinery's overhead (drawing, scheduling, recording).
 ``floor/<what>/<robot>``
     the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
     the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
@@ -33,6 +37,7 @@ The package: :mod:`~pinadapt.bench.harness` (figures, timing, the configuration)
 
 from __future__ import annotations
 
+from .campaign import bench_campaign
 from .entries import (
     ENTRIES,
     bench_paper,
@@ -73,6 +78,7 @@ __all__ = [
     "THREAD_ENV",
     "BenchConfig",
     "Timing",
+    "bench_campaign",
     "bench_paper",
     "bench_robot",
     "blas_threads",

@@ -100,6 +100,7 @@ class BenchConfig:
     scaling_n : joint counts of the synthetic chains (empty: no scaling benchmark).
     paper : time ``pinadapt paper``; ``paper_timeout`` [s].
     duration : length of a run [s] (None: the motion's 1 s; shorter only for smoke tests).
+    campaign, campaign_dask : time the campaign benchmark (with its Dask cluster).
     skip : names of entries of :data:`~pinadapt.bench.entries.ENTRIES` not to run.
     """
 
@@ -117,6 +118,8 @@ class BenchConfig:
     duration: float | None = None
     payload: dict = field(default_factory=lambda: {"puma3": 2.3})
     skip: tuple[str, ...] = ()
+    campaign: bool = True
+    campaign_dask: bool = True
 
     def __post_init__(self) -> None:
         # Refuse a bad value before any timing (unregistered controllers stay: they are reported as missing).
@@ -133,5 +136,5 @@ class BenchConfig:
     @classmethod
     def quick(cls, **overrides) -> BenchConfig:
         """Few repetitions (a rough look in well under a minute, without ``pinadapt paper``)."""
-        base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False}
+        base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False, "campaign": False}
         return cls(**{**base, **overrides})
