@@ -134,12 +134,22 @@ def summarize(spec: Spec, rows: list[dict], timing: dict | None = None) -> dict:
                 for r, b in pairs
                 if not _beats(r, b, MARGIN)
             ]
+        d["diverged_by"] = {
+            name: {_key(v): [sum(1 for r in rs if r["diverged"] and r["params"].get(name) == v),
+                             sum(1 for r in rs if r["params"].get(name) == v)] for v in dist.args}
+            for name, dist in spec.parameters.items()
+            if dist.kind == "choice" and d["diverged"]
+        }  # fmt: skip
         secs = [timing[(r["case"], label)] for r in rs if (r["case"], label) in timing]
         d["runs_per_second_per_worker"] = len(secs) / sum(secs) if secs and sum(secs) > 0 else None
         ctrls.append(d)
     out["controllers"] = ctrls
     out["importance"] = importance(spec, rows)
     return out
+
+
+def _key(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def _why(r: dict, b: dict | None) -> str:
@@ -185,6 +195,10 @@ def summary_markdown(summary: dict) -> str:
         lines += ["", "Parameters that matter (mean |Spearman rho| with the worst-joint error over the controllers):"]
         lines += [f"{d['parameter']} {d['abs_spearman']:.2f}" for d in imp]
         lines[-len(imp) :] = ["; ".join(lines[-len(imp) :])]
+    for c in summary["controllers"]:
+        for name, counts in c.get("diverged_by", {}).items():
+            parts = ", ".join(f"{v}: {k} of {n}" for v, (k, n) in counts.items())
+            lines += ["", f"{c['controller']} diverged by {name}: {parts}."]
     if summary.get("constants"):
         lines += ["", "Fixed: " + ", ".join(f"{k} {_short(v)}" for k, v in summary["constants"].items()) + "."]
     for c in summary["controllers"]:
