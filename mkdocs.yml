@@ -51,8 +51,10 @@ nav:
       - PD computed torque: pd.md
       - The paper's adaptive controller: adaptive.md
       - adaptive-residual: residual.md
+      - Controllers in the real loop: real_loop_controllers.md
       - Any arm: arms.md
       - Reliability: reliability.md
+      - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md
