@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..tables import num
 from . import paper_values as pv
 
 REPRODUCED, PARTLY, NOT_REPRODUCED = "reproduced", "partly", "not reproduced"
@@ -56,7 +57,7 @@ def _score(r: dict) -> float:
 
 
 def _g(x: float) -> str:
-    return "inf (diverged)" if math.isinf(x) else f"{x:.3g}"
+    return num(x, ".3g", inf="inf (diverged)")
 
 
 def adaptive_variants(rows: Sequence[dict]) -> list[str]:
@@ -230,7 +231,8 @@ def claim_joint_two(rows: Sequence[dict]) -> dict:
 
 
 def claim_sensitive(tuning_summary: Sequence[dict], ratio: float) -> dict:
-    per, ev, count, total = {}, [], 0, 0
+    per: dict = {}
+    ev, count, total = [], 0, 0
     if not tuning_summary:
         return _not_evaluated(
             {"id": "sensitive_QRP0", "claim": "Given A(0) and B(0), the adaptive controller's performance is quite "
