@@ -12,7 +12,9 @@ import pytest
 import scipy.optimize
 
 import pinadapt
+from delayed import Delayed
 from pinadapt import analysis
+from pinadapt.controllers import PaperAdaptive
 from pinadapt.controllers.base import one_step_cost, one_step_gain
 from pinadapt.exceptions import InvalidParameterError, UnknownNameError
 from pinadapt.identification import perturbation_rls, split_AB
@@ -311,3 +313,31 @@ def test_unknown_names_are_refused_with_the_choices(nominal, options, kind):
     assert exc.value.kind == kind
     with pytest.raises(UnknownNameError):
         pinadapt.run(controller="adaptive", options=options)
+
+
+# ---------------------------------------------------------------------------------------------- delayed loop
+@pytest.fixture(scope="module")
+def delayed_setup():
+    """The paper's case at 5 ms over 0.6 s (the literal controller diverges at 0.24 s with one period of delay)."""
+    return pinadapt.build(pinadapt.SimulationSettings(payload=2.3, period=5e-3, duration=0.6))
+
+
+def test_aligned_without_delay_is_the_paper_bit_for_bit(delayed_setup):
+    s = delayed_setup
+    a = pinadapt.simulate(PaperAdaptive(s.nominal, units="deg"), s.plant, s.reference)
+    b = pinadapt.simulate(PaperAdaptive(s.nominal, units="deg", aligned=True, delay=0), s.plant, s.reference)
+    np.testing.assert_array_equal(a.tau, b.tau)
+
+
+def test_time_aligned_rls_survives_a_delay_the_paper_does_not(delayed_setup):
+    """One period of delay: the literal algorithm (the default, whatever the delay) diverges; identifying with
+    time-aligned data and predicting over the delay keeps the error small (measured 0.17 0.08 1.0 deg over the
+    whole motion; asserted below 3 deg here, over 0.6 s)."""
+    s = delayed_setup
+    literal = pinadapt.simulate(Delayed(PaperAdaptive(s.nominal, units="deg", delay=1), 1), s.plant, s.reference)
+    aligned = pinadapt.simulate(
+        Delayed(PaperAdaptive(s.nominal, units="deg", aligned=True, delay=1), 1), s.plant, s.reference
+    )
+    assert literal.diverged
+    assert not aligned.diverged, aligned.reason
+    assert np.degrees(np.abs(aligned.error).max()) < 3.0

@@ -1,14 +1,20 @@
-"""Tests of ``pinadapt.controllers.residual_delay``: the delayed loop's history, aligned residual and prediction.
+"""Tests of ``pinadapt.controllers.residual_delay`` and of ``adaptive-residual`` with a known loop delay.
 
-Oracle: a synthetic linear system whose residual is known exactly (the aligned residual must return it and the
-prediction must reproduce the true state).
+Oracles: a synthetic linear system whose residual is known exactly (the aligned residual must return it and the
+prediction must reproduce the true state); the delayed loop (``tests/delayed.py``, the shared delay convention)
+against PD; ``delay=0`` against the controller without the option.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+import pinadapt
+from delayed import Delayed
+from pinadapt.controllers import AdaptiveResidual, make_controller
 from pinadapt.controllers.residual_delay import DelayCompensation
+from pinadapt.exceptions import InvalidParameterError
 
 
 def test_aligned_residual_and_prediction_on_a_known_system():
@@ -38,3 +44,58 @@ def test_aligned_residual_and_prediction_on_a_known_system():
             np.testing.assert_allclose(phi, np.concatenate(([1.0], tau[j - 1] / tau_s)), atol=0)
         np.testing.assert_allclose(dc.predict(j, k, Theta_T), x[k], atol=1e-12)
         dc.record(k, tau[k])
+
+
+@pytest.fixture(scope="module")
+def loop():
+    """The paper's case at 5 ms over the first 0.6 s (the acceleration switch included), built once."""
+    return pinadapt.build(pinadapt.SimulationSettings(payload=2.3, period=5e-3, duration=0.6))
+
+
+@pytest.mark.parametrize("delay", [1, 2])
+def test_knowing_the_delay_keeps_the_loop_below_pd_over_5(loop, delay):
+    """With D = 1, 2 the controller that knows its delay stays below PD / 5 on every joint (measured over the
+    whole motion: 0.024 0.027 0.086 deg and 0.036 0.043 0.206 deg against PD's 1.9 2.1 25 deg and 2.1 2.8 26)."""
+    ctrl = Delayed(AdaptiveResidual(loop.nominal, delay=delay), delay)
+    res = pinadapt.simulate(ctrl, loop.plant, loop.reference)
+    pd = pinadapt.simulate(Delayed(make_controller("pd", loop.nominal), delay), loop.plant, loop.reference)
+    assert not res.diverged, res.reason
+    e, e_pd = np.abs(res.error).max(axis=0), np.abs(pd.error).max(axis=0)
+    assert np.all(e < e_pd / 5), (np.degrees(e), np.degrees(e_pd))
+
+
+def test_rank_guard_falls_back_to_the_nominal_input_matrix(loop):
+    """An identified dB = -B tau_s (B_e = 0, no control authority left) trips the guard: the cancellation is then
+    -G(k) c_e through the nominal B, finite."""
+    ctrl = AdaptiveResidual(loop.nominal, delay=1)
+    ctrl.reset(loop.reference)
+    n = ctrl.n
+    ctrl.rls.Theta[1:, :] = -(ctrl.B[0] * ctrl.tau_s[None, :]).T  # dB' rows
+    ctrl.rls.Theta[0, :] = 1e-3
+    x = np.zeros(2 * n)
+    du = ctrl._act(0, ctrl.samples[0], x, ctrl.samples[0].u_n)
+    assert ctrl._guarded[0]
+    assert np.all(np.isfinite(du))
+
+
+def test_delay_zero_is_the_controller_without_the_option(loop):
+    """delay=0 takes the original path: the same torques bit for bit as a controller built without it."""
+    a = pinadapt.simulate(AdaptiveResidual(loop.nominal), loop.plant, loop.reference)
+    b = pinadapt.simulate(AdaptiveResidual(loop.nominal, delay=0), loop.plant, loop.reference)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    assert "rank_guarded" not in a.diagnostics
+
+
+@pytest.mark.parametrize(
+    "options, fragment",
+    [
+        ({"delay": -1}, "delay"),
+        ({"delay": 1.5}, "delay"),
+        ({"delay": 1, "prior": "payload-mass"}, "not delay-aware"),
+        ({"rank_guard": -0.1}, "rank_guard"),
+        ({"rank_guard": 2.0}, "rank_guard"),
+    ],
+)
+def test_bad_options(puma, options, fragment):
+    with pytest.raises(InvalidParameterError, match=fragment):
+        AdaptiveResidual(puma, **options)

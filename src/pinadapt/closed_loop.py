@@ -7,6 +7,7 @@ trajectory, controller) from :class:`SimulationSettings`.
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -333,7 +334,10 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
         plant = PayloadPickupPlant(robot, true_robot, s.payload_pickup_time, **plant_options)
     else:
         plant = Plant(true_robot, **plant_options)
-    controller = make_controller(s.controller, nominal, **s.options)
+    options = dict(s.options)
+    if "delay" not in options and "delay" in inspect.signature(CONTROLLERS[s.controller].__init__).parameters:
+        options["delay"] = getattr(s, "delay", 0)  # a delay-aware controller assumes the plant's delay by default
+    controller = make_controller(s.controller, nominal, **options)
     if isinstance(getattr(controller, "delay", None), int):  # a delay-aware controller: refuse it before the run
         check_delay_fits(controller.delay, reference.steps)
     return Setup(true_robot, nominal, plant, reference, controller, s)

@@ -26,6 +26,7 @@ from ..exceptions import DivergenceError
 from ..identification import perturbation_rls
 from ..model import RobotModel
 from .base import Controller, state_scale
+from .timing import check_delay, check_delay_fits
 
 
 class PaperAdaptive(Controller):
@@ -42,6 +43,12 @@ class PaperAdaptive(Controller):
     units : ``si`` (rad, rad/s; the literal reading) or ``deg`` (the state in degrees, deg/s).
     guard : RLS covariance guard, ``none`` (paper), ``trace`` or ``eig`` (see :mod:`pinadapt.identification`).
     trace_max : bound of the guard (default: see :class:`~pinadapt.identification.RecursiveLeastSquares`).
+    aligned : not the paper's: for a loop with a delay of ``delay`` periods, identify with time-aligned data (the
+        measurement received at k describes j = k - D: phi = [x(j-1); du(j-1)] with the torque applied then,
+        y = x(j), both deviations from the reference of their own instant) and apply the gain of Eq. (23) to the
+        state predicted through the committed torques with the identified A, B. Default False: the paper's
+        algorithm, whatever the loop's delay. With ``delay`` 0 both are the same.
+    delay : D >= 0 [periods], the loop delay the aligned form assumes (default: the plant's in a simulation).
 
     Diagnostics (per step k, leading axis N; NaN after a divergence)
     -----------------------------------------------------------------
@@ -70,8 +77,12 @@ class PaperAdaptive(Controller):
         units: str = "si",
         guard: str = "none",
         trace_max: float | None = None,
+        aligned: bool = False,
+        delay: int = 0,
     ):
         super().__init__(model)
+        self.aligned = bool(aligned)
+        self.delay = check_delay(delay)
         n = self.n
         self.Q = val.weight("Q", Q, 2 * n)  # (2n, 2n)
         self.R = val.weight("R", R, n)  # (n, n)
@@ -107,6 +118,12 @@ class PaperAdaptive(Controller):
         self._Kn = np.full((N, n, p), np.nan)  # -K, the gain of Eq. (23) negated, controller units
         self._pred_err = np.full(N, np.nan)
         self._guard = np.zeros(N, dtype=bool)
+        self._D = self.delay if self.aligned else 0
+        if self._D:
+            check_delay_fits(self._D, N)
+            self._x_hist = np.zeros((N + 1, p))  # x(j) of every measured instant
+            self._du_hist = np.zeros((N + 1, n))  # du(i) as applied
+            self._last_j = -1
         self._link()
 
     def _link(self) -> None:
@@ -131,6 +148,8 @@ class PaperAdaptive(Controller):
             self._link()
 
     def compute(self, k, q, v):
+        if self._D:
+            return self._compute_aligned(k, q, v)
         ref, rls = self.reference, self.rls
         # Step 7, Eq. (7): y(k) = x(k) = D [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
         x = self._x
@@ -149,7 +168,16 @@ class PaperAdaptive(Controller):
                 raise DivergenceError(k, exc.reason) from exc
             self._pred_err[k] = math.sqrt(err.dot(err))  # |err|, computed as np.linalg.norm does
             self._guard[k] = rls.guard_active
-        # Step 9: one-step optimal gain, Eq. (23), and the variational torque, Eq. (22), from [A B] = Theta'.
+        du = self._act(k, x)
+        self._phi_x[...] = x  # x(k) becomes x(k-1) of the next update's regressor
+        self._have_prev = True
+        self._M[k] = rls.state
+        self._steps = k + 1
+        return self._u_n_ro[k], du  # u_n(k): a read-only view
+
+    def _act(self, k: int, x: np.ndarray) -> np.ndarray:
+        """Step 9: the one-step optimal gain, Eq. (23), from [A B] = Theta' and du = -K x, Eq. (22)."""
+        rls = self.rls
         AB = rls.Theta.T  # (2n, 3n), a view of the identifier's state
         B = AB[:, 2 * self.n :]
         QBn = self._QBn
@@ -166,13 +194,46 @@ class PaperAdaptive(Controller):
         if not math.isfinite(du.dot(self._zero_n)):  # NaN iff an entry of du is not finite
             state = f"trace(P) = {rls.trace:.3g}, cond(W) = {np.linalg.cond(W):.3g}"
             raise DivergenceError(k, f"non-finite variational torque ({state})")
-        self._phi_x[...] = x  # x(k) becomes x(k-1) of the next update's regressor
-        self._have_prev = True
+        return du
+
+    def _compute_aligned(self, k, q, v):
+        """The time-aligned form with D >= 1: identify with the period the measurement completes, predict."""
+        ref, rls, D = self.reference, self.rls, self._D
+        j = k - D if k >= D else 0  # the instant the measurement describes
+        x = self._x
+        if self._same_space:
+            np.subtract(q, ref.q[j], out=self._xq)
+        else:
+            self._xq[:] = self.model.difference(ref.q[j], q)
+        np.subtract(v, ref.v[j], out=self._xv)
+        if not self._si:
+            x *= self.scale
+        if j != self._last_j:
+            self._x_hist[j] = x
+            if j >= 1:  # Eqs. (14)-(15) with phi = [x(j-1); du(j-1)] and y = x(j), du(j-1) as applied then
+                self._phi_x[...] = self._x_hist[j - 1]
+                self._u_prev[...] = self._du_hist[j - 1]
+                try:
+                    err = rls.update_inplace(self._phi, x)
+                except DivergenceError as exc:
+                    raise DivergenceError(k, exc.reason) from exc
+                self._pred_err[k] = math.sqrt(err.dot(err))
+                self._guard[k] = rls.guard_active
+            self._last_j = j
+        AB = rls.Theta.T
+        p = 2 * self.n
+        x_hat = x.copy()
+        for i in range(j, k):  # x(i+1) = A x(i) + B du(i): the identified model through the committed torques
+            x_hat = AB[:, :p].dot(x_hat) + AB[:, p:].dot(self._du_hist[i])
+        du = self._act(k, x_hat)
         self._M[k] = rls.state
         self._steps = k + 1
-        return self._u_n_ro[k], du  # u_n(k): a read-only view
+        return self._u_n_ro[k], du
 
     def observe(self, k, tau):
+        if self._D:
+            np.subtract(tau, self.u_n[k], out=self._du_hist[k])
+            return
         np.subtract(tau, self.u_n[k], out=self._u_prev)  # du(k) as applied, after saturation [N m]
 
     def diagnostics(self):
@@ -210,6 +271,7 @@ class PaperAdaptive(Controller):
             "A0": self.A0,
             "guard": self.rls.guard,
             "trace_max": self.rls.trace_max,
+            **({"aligned": True, "delay": self.delay} if self.aligned else {}),
         }
 
 

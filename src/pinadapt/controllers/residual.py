@@ -62,6 +62,8 @@ from ..model import DISCRETIZATIONS, RobotModel
 from .analytic import reference_linearization, scale_model
 from .base import Controller, backward_riccati, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
+from .residual_delay import DelayCompensation
+from .timing import check_delay, check_delay_fits
 
 #: Residual models: ``none`` (bias c only), ``B`` (bias and a correction of B on the normalized total torque).
 CORRECTIONS = ("none", "B")
@@ -126,6 +128,14 @@ class AdaptiveResidual(Controller):
         how heavy is not) and feed it forward; see below.
     payload_frame, payload_offset : where the prior's payload sits (default: the model's payload frame, offset 0).
     P0_mass : initial variance of m_hat [kg^2] (default 1e3: the first residual taken at face value).
+    delay : D >= 0, the loop's delay [periods] (default 0; in a simulation built from settings, the plant's).
+        With D >= 1 (:mod:`~pinadapt.controllers.residual_delay`) the residual is identified from time-aligned
+        data (the period the measurement completes, with the torque applied then) and the control law acts on the
+        state predicted over the delay through the committed torques with the identified model. D = 0 is the
+        controller without the option, bit for bit. Not combined with ``prior="payload-mass"``.
+    rank_guard : rho in [0, 1], the guard of the cancellation where the identified input matrix loses rank: when
+        det(B_e' P(k+1) B_e) < rho det(B' P(k+1) B), du_c = -G(k) c_e through the nominal B instead. Default 1e-3
+        with a delay, 0 (off) without.
 
     With ``prior="payload-mass"``, a payload m changes the torque by m Y_p(q, qd, qdd) and the inertia by m M_p(q)
     (:func:`payload_regressor`, exact). The nominal model's one-step error is then y(k) ~ -B(k) Y_p(k) m, where Y_p
@@ -146,7 +156,8 @@ class AdaptiveResidual(Controller):
     ``trace_P`` (N,) trace of the RLS covariance; ``tau_comp`` (N, n) the cancelling torque du_c [N m];
     ``dB_norm`` (N,) spectral norm of the B correction (controller units per N m);
     ``prediction_error`` (N,) norm of the a-priori residual error (controller units); ``K_norm`` (N,) |K S|;
-    with ``prior="payload-mass"`` also ``m_hat`` (N,) [kg], the payload mass used at step k.
+    with ``prior="payload-mass"`` also ``m_hat`` (N,) [kg], the payload mass used at step k; with a rank guard
+    ``rank_guarded`` (N,) whether it replaced B_e at step k.
     """
 
     name = "adaptive-residual"
@@ -169,9 +180,21 @@ class AdaptiveResidual(Controller):
         payload_frame: str | None = None,
         payload_offset=(0.0, 0.0, 0.0),
         P0_mass: float = 1.0e3,
+        delay: int = 0,
+        rank_guard: float | None = None,
     ):
         super().__init__(model)
         n = self.n
+        self.delay = check_delay(delay)
+        if self.delay and prior != "none":
+            raise InvalidParameterError(
+                "prior", prior, f"is not delay-aware: with delay = {self.delay} use prior='none' (or delay 0)"
+            )
+        self.rank_guard = (
+            (1e-3 if self.delay else 0.0)
+            if rank_guard is None
+            else val.scalar("rank_guard", rank_guard, low=0.0, high=1.0)
+        )
         if Q is None:
             Q = np.concatenate((np.full(n, DEFAULT_Q[0]), np.full(n, DEFAULT_Q[1])))
         self.Q = val.weight("Q", Q, 2 * n)
@@ -254,6 +277,13 @@ class AdaptiveResidual(Controller):
         self._err_log = np.full((N, p), np.nan)  # a-priori error Theta' phi - y of step k's update
         self._E_log = np.full((N, p, n + 1), np.nan)  # [B_e -c_e] (B correction only)
         self._comp = np.full((N, n), np.nan)
+        self._dc = None
+        if self.delay:
+            check_delay_fits(self.delay, N)
+            self._dc = DelayCompensation(self.delay, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
+        self._guarded = np.zeros(N, dtype=bool)
+        if self.rank_guard and self.rls.m and self.cancel:
+            self._det_n = list(np.linalg.det(np.swapaxes(self.B, 1, 2) @ self.PB))  # det(B' P(k+1) B)
         if self.payload is not None:
             Y_p, M_p = payload_regressor(self.model, reference, self.payload_frame, self.payload_offset)
             M_n = np.array([self.model.mass_matrix(q) for q in reference.q])  # (N+1, n, n)
@@ -263,6 +293,8 @@ class AdaptiveResidual(Controller):
 
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
+        if self._dc is not None:
+            return self._compute_delayed(k, q, v)
         s = self.samples[k]
         x, u_n = self._x, s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
         if self._same_space:
@@ -285,6 +317,17 @@ class AdaptiveResidual(Controller):
             self._v_prev[:] = v
             self._m_log[k] = m_hat = payload.m_hat
             u_n = u_n + m_hat * payload.samples[k].Y_p  # the payload's torque along the reference, fed forward
+        du = self._act(k, s, x, u_n)
+        if payload is not None:
+            du += m_hat * payload.samples[k].W.dot(du)  # (I + m_hat M_p M_n^-1) du: the LQ's action loaded
+        self._check(k, du)
+        self._have_prev = True
+        self._xz_prev[:] = x  # x(k) is the next step's x(k-1)
+        return u_n.copy(), du
+
+    def _act(self, k: int, s: Sample, x: np.ndarray, u_n: np.ndarray) -> np.ndarray:
+        """du(k) = du_fb + du_c: the LQ feedback on the state x and the cancellation of the identified residual."""
+        rls = self.rls
         du_fb = s.minus_K.dot(x)  # Eq. (17): -K(k) x(k) [N m]
         n = self.n
         if rls.m:
@@ -294,24 +337,55 @@ class AdaptiveResidual(Controller):
             E += s.B0
             if self.cancel:
                 M = E.T.dot(s.P_next.dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
-                du_c = np.linalg.solve(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
+                if self.rank_guard and np.linalg.det(M[:n, :n]) < self.rank_guard * self._det_n[k]:
+                    # B_e has (nearly) lost rank in the metric P(k+1): cancel c_e through the nominal B instead
+                    du_c = s.minus_G.dot(-E[:, n])
+                    self._guarded[k] = True
+                else:
+                    du_c = np.linalg.solve(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
             else:
                 du_c = self._zero
             self._E_log[k] = E
         else:
             du_c = s.minus_G.dot(rls.bias) if self.cancel else self._zero  # -G(k) c
-        du = du_fb + du_c
-        if payload is not None:
-            du += m_hat * payload.samples[k].W.dot(du)  # (I + m_hat M_p M_n^-1) du: the LQ's action loaded
-        if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
-            raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {rls.trace:.3g})")
-        self._state_log[k] = rls.state
         self._comp[k] = du_c
-        self._have_prev = True
-        self._xz_prev[:] = x  # x(k) is the next step's x(k-1)
-        return u_n.copy(), du
+        return du_fb + du_c
+
+    def _check(self, k: int, du: np.ndarray) -> None:
+        """Stop on a non-finite torque; record the RLS state of step k."""
+        if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
+            raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {self.rls.trace:.3g})")
+        self._state_log[k] = self.rls.state
+
+    def _compute_delayed(self, k, q, v):
+        """A step of the delay-aware controller (:mod:`~pinadapt.controllers.residual_delay`): identify the
+        period the new measurement completes, predict the state at k through the committed torques with the
+        identified model, act on the prediction."""
+        dc, rls = self._dc, self.rls
+        j = dc.instant(k)
+        x = self._x  # x(j) = D [q (-) q_d(j); v - v_d(j)]: the deviation at the instant the measurement describes
+        if self._same_space:
+            np.subtract(q, self.samples[j].x_ref[: self.n], out=self._x_q)
+            np.subtract(v, self.samples[j].x_ref[self.n :], out=self._x_v)
+        else:
+            self._x_q[:] = self.model.difference(self.reference.q[j], q)
+            np.subtract(v, self.reference.v[j], out=self._x_v)
+        if self._scaled:
+            x *= self.scale
+        new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
+        if new is not None:
+            y, phi = new  # the residual of period j - 1, with the torque applied then
+            self._err_log[k] = rls.update_inplace(phi, y)
+        x_hat = dc.predict(j, k, rls.Theta.T)
+        s = self.samples[k]
+        du = self._act(k, s, x_hat, s.u_n)
+        self._check(k, du)
+        return s.u_n.copy(), du
 
     def observe(self, k, tau):
+        if self._dc is not None:
+            self._dc.record(k, tau)
+            return
         np.subtract(tau, self.samples[k].u_n, out=self._du_prev)  # du(k) = tau(k) - u_n(k), as applied
         if self.payload is not None:
             self._du_prev -= self.payload.m_hat * self.payload.samples[k].Y_p  # ... minus the payload's feed-forward
@@ -331,6 +405,7 @@ class AdaptiveResidual(Controller):
             "prediction_error": np.linalg.norm(self._err_log, axis=1),
             "K_norm": np.linalg.norm(self.K_si[: len(state)], ord=2, axis=(1, 2)),
             **({"m_hat": self._m_log} if self.payload is not None else {}),
+            **({"rank_guarded": self._guarded} if self.rank_guard else {}),
         }
 
     def _dB_norm(self) -> np.ndarray:
