@@ -8,6 +8,7 @@ gripper closing on an object changes them.
 from __future__ import annotations
 
 from . import validation as val
+from .effects import with_armature
 from .exceptions import InvalidParameterError
 from .model import RobotModel
 from .plant import Plant
@@ -21,7 +22,7 @@ class PayloadPickupPlant(Plant):
     robot : RobotModel, the arm before the pick-up (no payload).
     loaded : RobotModel, the same arm carrying the payload (``robot.with_payload(...)``); same nq, nv.
     pickup_time : float, [s] from the start of the run, >= 0.
-    **kwargs : the :class:`Plant` options (period, substeps, torque_limit, quantization, noise_std, seed).
+    **kwargs : the :class:`Plant` options (period, substeps, torque_limit, quantization, noise_std, seed and the real-arm effects).
     """
 
     def __init__(self, robot: RobotModel, loaded: RobotModel, pickup_time: float, **kwargs):
@@ -30,6 +31,7 @@ class PayloadPickupPlant(Plant):
         self.loaded = loaded
         self.pickup_time = val.scalar("pickup time", pickup_time, low=0.0)
         super().__init__(robot, **kwargs)
+        self.loaded = with_armature(loaded, self.effects.armature)  # the rotor inertia stays after the pick-up
 
     def reset(self, q0, v0) -> None:
         super().reset(q0, v0)

@@ -4,6 +4,10 @@ This is steps 5-6 of the paper's Figure 2: the torque u(k) is held over [kT, (k+
 forward dynamics (Pinocchio's ABA) are integrated with fourth-order Runge-Kutta in ``substeps`` steps, and the
 state x(k+1) is measured. The plant clips the torque at the effort limits (and counts it), and can quantize and
 perturb what it measures, with a seeded generator.
+
+The effects of a real arm (:mod:`pinadapt.effects`: viscous and smooth Coulomb friction, rotor inertia, a
+first-order actuator lag) are options of the plant, all off by default; with friction or a lag on, RK4 runs on
+the state extended by the actuator torque, with the friction evaluated at every stage.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import validation as val
+from .effects import COULOMB_VELOCITY, PlantEffects, with_armature
 from .exceptions import InvalidParameterError
 from .model import RobotModel
 
@@ -35,6 +40,19 @@ class Plant:
         Standard deviation of Gaussian noise on measured positions [rad] and velocities [rad/s].
     seed : int
         Seed of the measurement noise.
+    viscous : (nv,) array, optional
+        Viscous friction B [N m s/rad]: joint torque -B v.
+    coulomb : (nv,) array, optional
+        Coulomb friction F [N m], smooth: joint torque -F tanh(v / coulomb_velocity).
+    coulomb_velocity : float
+        Velocity scale v_s of the smooth Coulomb model [rad/s] (default 0.01).
+    armature : (nv,) array, optional
+        Rotor inertia reflected through the gearbox [kg m^2], added to the diagonal of the mass matrix.
+    actuator_lag : float
+        Time constant T_a of a first-order lag between the clipped command and the joint torque [s] (0: none).
+        The actuator starts in steady state with the first command.
+    effects : str, optional
+        A preset of :func:`pinadapt.effects.presets` (e.g. ``"puma560"``); explicit values override it.
     """
 
     def __init__(
@@ -47,7 +65,24 @@ class Plant:
         quantization=None,
         noise_std=None,
         seed: int = 0,
+        viscous=None,
+        coulomb=None,
+        coulomb_velocity: float = COULOMB_VELOCITY,
+        armature=None,
+        actuator_lag: float = 0.0,
+        effects: str | None = None,
     ):
+        self.effects = PlantEffects.make(
+            robot.nv,
+            viscous=viscous,
+            coulomb=coulomb,
+            coulomb_velocity=coulomb_velocity,
+            armature=armature,
+            actuator_lag=actuator_lag,
+            effects=effects,
+        )
+        robot = with_armature(robot, self.effects.armature)
+        self._dynamic = self.effects.friction or self.effects.actuator_lag > 0.0  # the extended-state RK4
         self.robot = robot
         self.period = val.positive("period", period)
         self.substeps = val.integer("substeps", substeps, low=1)
@@ -88,6 +123,7 @@ class Plant:
         self.v = val.vector("v0", v0, self.robot.nv).copy()
         self.rng = np.random.default_rng(self.seed)
         self.saturated_steps = 0
+        self.tau_actuator = None  # the lagged actuator torque [N m] (set by the first step)
 
     def __getstate__(self) -> dict:
         # copies and pickles keep q and v only: the stage buffer's views and the stacked state are remade from them
@@ -130,7 +166,9 @@ class Plant:
         h = self.period / self.substeps  # [s]
         h2, h6 = 0.5 * h, h / 6.0
         model, data = self._model, self._data
-        if model.nq != model.nv:
+        if self._dynamic:
+            self._step_effects(model, data, tau, h, h2, h6)
+        elif model.nq != model.nv:
             self._step_manifold(model, data, tau, h, h2, h6)
         else:
             self._step_vector(model, data, tau, h, h2, h6)
@@ -202,6 +240,42 @@ class Plant:
             q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
             v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.q, self.v = q, v
+
+    def _step_effects(self, model, data, u, h, h2, h6) -> None:
+        """RK4 on (q, v, tau_a) with friction and the actuator lag: tau_joint = tau_a + friction(v).
+
+        T_a dtau_a/dt = u - tau_a; without a lag tau_a = u over the period. q-increments go through
+        ``pin.integrate`` (q + dq on a vector space).
+        """
+        eff = self.effects
+        lag = eff.actuator_lag
+        fric = eff.friction_torque
+        aba, integrate = pin.aba, pin.integrate
+        q, v = self.q, self.v
+        if lag:
+            ta = u.copy() if self.tau_actuator is None else self.tau_actuator
+        else:
+            ta = u
+
+        def rates(q, v, ta):
+            a = aba(model, data, q, v, ta + fric(v)).copy()
+            return a, ((u - ta) / lag if lag else 0.0)
+
+        for _ in range(self.substeps):
+            a1, w1 = rates(q, v, ta)
+            v1 = v
+            q2, v2, t2 = integrate(model, q, h2 * v1), v + h2 * a1, ta + h2 * w1
+            a2, w2 = rates(q2, v2, t2)
+            q3, v3, t3 = integrate(model, q, h2 * v2), v + h2 * a2, ta + h2 * w2
+            a3, w3 = rates(q3, v3, t3)
+            q4, v4, t4 = integrate(model, q, h * v3), v + h * a3, ta + h * w3
+            a4, w4 = rates(q4, v4, t4)
+            q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
+            v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            ta = ta + h6 * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
+        self.q, self.v = q, v
+        if lag:
+            self.tau_actuator = ta
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """The measured state: the true one, quantized and with noise where configured (copies)."""

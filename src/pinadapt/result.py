@@ -30,7 +30,9 @@ class SimulationResult:
     tau_ff : (N, nv) nominal (feed-forward) part of the command [N m]
     tau_fb : (N, nv) variational (feedback) part of the command [N m]
     saturated : (N, nv) bool, where the plant clipped the torque
-    error : (N+1, nv) tracking error q (-) q_ref in the tangent space [rad]
+    error : (N+1, nv) tracking error of the true state, q_true (-) q_ref in the tangent space [rad]
+    error_measured : (N+1, nv) that of the measured state, q (-) q_ref [rad] (equal to ``error`` without sensor
+        noise or encoders; under a delay the controller at step k saw the measurement of step k - D)
     diagnostics : dict of arrays with a leading axis of N (controller-specific: trace_P, cond, K_norm, A_hat, ...)
     settings : dict of every parameter of the run (JSON-able)
     diverged : bool
@@ -54,6 +56,7 @@ class SimulationResult:
     tau_fb: np.ndarray
     saturated: np.ndarray
     error: np.ndarray
+    error_measured: np.ndarray | None = None
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     diverged: bool = False
@@ -66,6 +69,7 @@ class SimulationResult:
         "t", "q", "v", "q_true", "v_true", "q_ref", "v_ref", "a_ref", "tau", "tau_cmd", "tau_ff", "tau_fb",
         "saturated", "error", "step_time_s",
     )  # fmt: skip
+    _OPTIONAL = ("error_measured",)  # arrays of newer runs: absent from older files
 
     @property
     def period(self) -> float:
@@ -85,6 +89,7 @@ class SimulationResult:
         import io
 
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
+        arrays.update({k: getattr(self, k) for k in self._OPTIONAL if getattr(self, k) is not None})
         arrays.update({f"diag__{k}": np.asarray(v) for k, v in self.diagnostics.items()})
         meta = {
             "settings": self.settings,
@@ -112,6 +117,7 @@ class SimulationResult:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta_json"]))
                 kwargs = {k: z[k] for k in cls._ARRAYS}
+                kwargs.update({k: z[k] for k in cls._OPTIONAL if k in z.files})
                 diag = {k[len("diag__") :]: z[k] for k in z.files if k.startswith("diag__")}
         except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
             # An empty file raises EOFError and a truncated one BadZipFile: neither is an OSError.

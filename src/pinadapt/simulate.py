@@ -16,12 +16,16 @@ import numpy as np
 from . import puma_params
 from . import validation as val
 from .controllers import CONTROLLERS, Controller, make_controller
+from .effects import COULOMB_VELOCITY, resolve
 from .exceptions import DivergenceError, InvalidParameterError
 from .faults import PayloadPickupPlant
 from .model import RobotModel, load_robot
 from .plant import Plant
 from .result import SimulationResult
 from .trajectory import TRAJECTORIES, BackAndForth, Reference, check_feasible, make_trajectory, sample_reference
+
+#: Plants of :class:`SimulationSettings` (``mujoco`` needs the ``mujoco`` extra).
+PLANTS = ("pinocchio", "mujoco")
 
 #: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
 ERROR_BOUND = math.pi / 2
@@ -34,6 +38,7 @@ def simulate(
     *,
     settings: dict | None = None,
     error_bound: float = ERROR_BOUND,
+    delay: int = 0,
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` along ``reference`` from the reference's initial state.
 
@@ -41,9 +46,15 @@ def simulate(
     the plant applies the (possibly clipped) torque over one period, and the controller is told what was applied.
     A non-finite torque or state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set
     and a ``reason``; the arrays then hold NaN after the last good step, never silently.
+
+    With ``delay`` = D >= 0 whole periods, ``compute(k, q, v)`` receives the state measured at step k - D (the
+    measurement of step 0, the initial state, for k < D); the torque it returns is held over [kT, (k+1)T) and
+    ``observe(k, tau)`` gets the torque applied at step k. The result's ``error`` is that of the true state at
+    each sample (what the metrics and the divergence bound read); ``error_measured`` that of the measurement.
     """
     if not error_bound > 0:  # NaN would switch the divergence check off
         raise InvalidParameterError("error_bound", error_bound, "must be > 0 [rad] (inf for no bound)")
+    delay = val.integer("delay", delay)
     robot = plant.robot
     N = reference.steps
     nq, nv = robot.nq, robot.nv
@@ -54,12 +65,13 @@ def simulate(
     tau_fb = np.full((N, nv), np.nan)
     sat = np.zeros((N, nv), dtype=bool)
     step_time = np.full(N, np.nan)
-    err = np.full((N + 1, nv), np.nan)
+    err = np.full((N + 1, nv), np.nan)  # of the true state
     # Without noise or quantization the measurement is the true state: the controller is handed read-only views of
     # the rows of q_true, v_true (instead of plant.measure()'s copies), and q, v are their copies at the end.
     exact = type(plant).measure is Plant.measure and plant.quantization is None and plant.noise_std is None
     q = None if exact else np.full((N + 1, nq), np.nan)
     v = None if exact else np.full((N + 1, nv), np.nan)
+    err_m = None if exact else np.full((N + 1, nv), np.nan)  # of the measurement (the true state's when exact)
     X_seen = X_true.view()
     X_seen.flags.writeable = False
     q_seen, v_seen = X_seen[:, :nq], X_seen[:, nq:]
@@ -88,16 +100,27 @@ def simulate(
             else:
                 x = X_true[k]
                 x[:nq], x[nq:] = plant.q, plant.v
+            j = k - delay if k > delay else 0  # the step whose measurement the controller gets
             if exact:
-                qm, vm = q_seen[k], v_seen[k]
+                qt = qm = q_seen[k]
+                vm = v_seen[k]
+                if delay:
+                    qm, vm = q_seen[j], v_seen[j]
             else:
+                qt = x[:nq]
                 qm, vm = measure()
                 q[k], v[k] = qm, vm
+                if same:
+                    np.subtract(qm, q_ref[k], out=err_m[k])
+                else:
+                    err_m[k] = robot.difference(q_ref[k], qm)
+                if delay:
+                    qm, vm = q[j], v[j]
             e = err[k]
             if same:
-                np.subtract(qm, q_ref[k], out=e)
+                np.subtract(qt, q_ref[k], out=e)
             else:
-                e[...] = robot.difference(q_ref[k], qm)
+                e[...] = robot.difference(q_ref[k], qt)
             if not isfinite(x.dot(zx)):
                 raise DivergenceError(k, "the plant's state is not finite")
             if not e.dot(e) <= bound2:
@@ -130,7 +153,7 @@ def simulate(
     steps = k if diverged else N
     q_true, v_true = X_true[:, :nq].copy(), X_true[:, nq:].copy()
     if exact:
-        q, v = q_true.copy(), v_true.copy()
+        q, v, err_m = q_true.copy(), v_true.copy(), err.copy()
     diag = controller.diagnostics()
     s = {"controller": controller.name, **controller.settings(), **(settings or {})}
     return SimulationResult(
@@ -148,6 +171,7 @@ def simulate(
         tau_fb=tau_fb,
         saturated=sat,
         error=err,
+        error_measured=err_m,
         diagnostics=diag,
         settings=s,
         diverged=diverged,
@@ -183,6 +207,16 @@ class SimulationSettings:
     payload_pickup_time : None (the payload is carried from the start, as in the paper) or the time [s] at which
         the plant picks it up.
     options : keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
+    plant : ``pinocchio`` (Pinocchio's ABA) or ``mujoco`` (MuJoCo's forward dynamics, the ``mujoco`` extra).
+    delay : whole periods D between a measurement and the torque computed from it (the controller at step k gets
+        the state measured at step k - D; :func:`simulate`).
+    viscous : per-joint viscous friction B [N m s/rad] of the plant (torque -B v), or None.
+    coulomb : per-joint Coulomb friction F [N m] (torque -F tanh(v / coulomb_velocity)), or None.
+    coulomb_velocity : the smooth Coulomb model's velocity scale v_s [rad/s].
+    armature : per-joint rotor inertia reflected to the joint [kg m^2], added to the plant's mass matrix, or None.
+    actuator_lag : time constant of a first-order lag between command and joint torque [s] (0: none).
+    effects : a preset of :func:`pinadapt.effects.presets` (``puma560``); the explicit values above override it.
+        Every effect is the plant's alone: the controllers' nominal models stay as they are.
     """
 
     robot: str = "puma3"
@@ -208,9 +242,20 @@ class SimulationSettings:
     package_dirs: tuple[str, ...] | None = None
     check_feasible: bool = True
     options: dict = field(default_factory=dict)
+    plant: str = "pinocchio"
+    delay: int = 0
+    viscous: tuple[float, ...] | None = None
+    coulomb: tuple[float, ...] | None = None
+    coulomb_velocity: float = COULOMB_VELOCITY
+    armature: tuple[float, ...] | None = None
+    actuator_lag: float = 0.0
+    effects: str | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        for k in ("viscous", "coulomb", "armature"):
+            if d[k] is not None:
+                d[k] = np.asarray(d[k], dtype=float).tolist()
         d["options"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.options.items()}
         return d
 
@@ -299,6 +344,9 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     reference = sample_reference(traj, s.period, run_time, robot)
     if s.check_feasible:
         check_feasible(nominal, reference)
+    val.choice("plant", s.plant, PLANTS)
+    val.integer("delay", s.delay)
+    eff = resolve(s, n)
     plant_options = dict(
         period=s.period,
         substeps=s.substeps,
@@ -306,8 +354,19 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
         quantization=s.quantization,
         noise_std=s.noise_std,
         seed=s.seed,
+        viscous=eff.viscous,
+        coulomb=eff.coulomb,
+        coulomb_velocity=eff.coulomb_velocity,
+        armature=eff.armature,
+        actuator_lag=eff.actuator_lag,
     )
-    if s.payload_pickup_time is not None:
+    if s.plant == "mujoco":
+        from .mujoco_plant import MujocoPlant
+
+        if s.payload_pickup_time is not None:
+            raise InvalidParameterError("plant", s.plant, "the payload pick-up runs on the pinocchio plant only")
+        plant = MujocoPlant(robot, true_robot, **plant_options)
+    elif s.payload_pickup_time is not None:
         plant = PayloadPickupPlant(robot, true_robot, s.payload_pickup_time, **plant_options)
     else:
         plant = Plant(true_robot, **plant_options)
@@ -358,7 +417,7 @@ def run_setup(
 
     s = setup.settings if settings is None else settings
     ctrl = setup.controller if controller is None else controller
-    res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict())
+    res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict(), delay=s.delay)
     if compare is None:
         compare = analysis.AUTO_COMPARE
     if compare and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
@@ -370,4 +429,7 @@ def run_setup(
     # Echo the values used, not their placeholders ("default" scales, None for the robot's payload frame).
     res.settings["payload_frame"] = setup.true_robot.payload_frame
     res.settings["inertia_scale"] = setup.nominal.inertia_scale.tolist()
+    effects = getattr(setup.plant, "effects", None)
+    if effects is not None:
+        res.settings["plant_effects"] = effects.describe()  # the values used (a preset resolved)
     return res
