@@ -152,6 +152,26 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --qf 0 0 0 0", ("qf", "expected 3 values", "got 4")),
     (f"simulate --q0 {NAN} 0 0", ("q0", "finite")),
     ("simulate --q0", ("--q0", "expected at least one argument")),
+    # simulate: plant effects (counts for the robot's 3 joints)
+    ("simulate --plant nope", ("unknown plant 'nope'", "pinocchio", "mujoco")),
+    ("simulate --delay -1", ("--delay", ">= 0")),
+    ("simulate --delay 1.5", ("--delay", "invalid int value")),
+    ("simulate --viscous 1 1", ("viscous", "expected 3 values", "got 2")),
+    ("simulate --viscous 1 -1 1", ("--viscous", ">= 0")),
+    (f"simulate --viscous {NAN} 1 1", ("--viscous", "finite")),
+    ("simulate --coulomb 1 1 1 1", ("coulomb", "expected 3 values", "got 4")),
+    ("simulate --coulomb -1 0 0", ("--coulomb", ">= 0")),
+    (f"simulate --coulomb {INF} 0 0", ("--coulomb", "finite")),
+    ("simulate --coulomb-velocity 0", ("--coulomb-velocity", "(0, inf)")),
+    (f"simulate --coulomb-velocity {NAN}", ("--coulomb-velocity", "finite")),
+    ("simulate --armature 0.1", ("armature", "expected 3 values", "got 1")),
+    ("simulate --armature 0.1 -0.1 0", ("--armature", ">= 0")),
+    (f"simulate --armature {NAN} 0 0", ("--armature", "finite")),
+    ("simulate --actuator-lag -0.001", ("--actuator-lag", "[0, inf)")),
+    (f"simulate --actuator-lag {NAN}", ("--actuator-lag", "finite")),
+    ("simulate --effects nope", ("unknown effects preset 'nope'", "puma560")),
+    ("simulate --robot ur5 --effects puma560", ("effects", "preset is for 3 joints", "has 6")),
+    ("simulate --plant mujoco --viscous 1 1", ("viscous", "expected 3 values")),
     # simulate: outputs that cannot be written
     ("simulate --json {d}/afile/m.json", ("--json", "is a file, not a folder")),
     ("simulate --save {d}/afile/r.npz", ("--save", "is a file, not a folder")),
@@ -171,6 +191,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"faults --dwell {NAN}", ("--dwell", "finite")),
     ("faults --variants nope", ("unknown fault variant 'nope'", "pd", "adaptive-deg")),
     ("faults --scenarios nope", ("unknown fault scenario 'nope'", "pickup", "noise")),
+    ("faults --delay -1", ("--delay", ">= 0")),
+    ("faults --plant mujoco --no-long", ("--plant", "pick-up scenarios run on the pinocchio plant only")),
     ("faults --long-variants nope", ("unknown long-run variant 'nope'", "adaptive-deg", "onestep-deg")),
     # paper
     ("paper --out {d}/afile/x", ("--out", "is a file, not a folder")),
@@ -199,6 +221,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"arms --period {INF}", ("--period", "finite")),
     ("arms --motion-duration 0", ("--motion-duration", "(0, inf)")),
     ("arms --duration -1", ("--duration", "(0, inf)")),
+    ("arms --viscous -1", ("--viscous", ">= 0")),
+    ("arms --effects nope", ("unknown effects preset 'nope'", "puma560")),
     ("arms --json {d}/afile/a.json", ("--json", "is a file, not a folder")),
     ("arms --update {d}/afile/a.md", ("--update", "is a file, not a folder")),
     ("arms --update {d}/missing.md", ("--update", "cannot be read")),
@@ -217,6 +241,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"view --period {NAN} --html {{d}}/v.html", ("--period", "finite")),
     ("view --controller nope --html {d}/v.html", ("unknown controller 'nope'", "pd")),
     ("view --inertia-scale 1 1 --html {d}/v.html", ("inertia scale", "expected 3 values")),
+    ("view --delay -2 --html {d}/v.html", ("--delay", ">= 0")),
     ("view --urdf {d}/escape.urdf --html {d}/v.html", ("outside the allowed folders",)),
     ("view --urdf {d}/laughs.urdf --html {d}/v.html", ("DTD/entity",)),
     # plot
@@ -230,7 +255,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
 
 #: Option groups that every simulation command shares (cli/_common.add_run_options): the rows of ``simulate``
 #: cover them for the other commands (``view``, ...), which get a few rows of their own above.
-SHARED_GROUPS = ("run", "controller options")
+SHARED_GROUPS = ("run", "plant", "controller options")
 
 #: Rows whose command validates only after it has started (a progress line before the error): known gaps, each
 #: marked xfail(strict) with its reason, so that the fix shows. (None at the moment.)
@@ -280,6 +305,14 @@ def _value_options(p) -> list[str]:
             continue
         out.append(max(a.option_strings, key=len))
     return out
+
+
+def test_mujoco_plant_without_the_extra(monkeypatch, capsys):
+    """Without the ``mujoco`` package, ``--plant mujoco`` says in one line how to install it."""
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco then raises ImportError
+    assert main(["simulate", "--plant", "mujoco"]) == 2
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "pip install 'pinadapt[mujoco]'" in lines[0], lines
 
 
 def test_every_option_has_a_row():
@@ -376,6 +409,14 @@ def _api_cases():
         ("Plant noise len", lambda r, d: Plant(r, 1e-3, noise_std=(1.0,)), E.InvalidParameterError, ("2",)),
         ("Plant noise neg", lambda r, d: Plant(r, 1e-3, noise_std=(-1, 0)), E.InvalidParameterError, (">= 0",)),
         ("Plant seed", lambda r, d: Plant(r, 1e-3, seed=-1), E.InvalidParameterError, ("seed",)),
+        ("Plant viscous len", lambda r, d: Plant(r, 1e-3, viscous=[1, 1]), E.InvalidParameterError, ("3 values",)),
+        ("Plant viscous neg", lambda r, d: Plant(r, 1e-3, viscous=-1.0), E.InvalidParameterError, (">= 0",)),
+        ("Plant coulomb nan", lambda r, d: Plant(r, 1e-3, coulomb=[0, nan, 0]), E.InvalidParameterError, ("finite",)),
+        ("Plant v_s 0", lambda r, d: Plant(r, 1e-3, coulomb_velocity=0.0), E.InvalidParameterError, ("(0, inf)",)),
+        ("Plant armature", lambda r, d: Plant(r, 1e-3, armature=[0, -1, 0]), E.InvalidParameterError, (">= 0",)),
+        ("Plant lag", lambda r, d: Plant(r, 1e-3, actuator_lag=-1.0), E.InvalidParameterError, ("[0, inf)",)),
+        ("Plant lag nan", lambda r, d: Plant(r, 1e-3, actuator_lag=nan), E.InvalidParameterError, ("finite",)),
+        ("Plant effects", lambda r, d: Plant(r, 1e-3, effects="nope"), E.UnknownNameError, ("puma560",)),
         ("Plant reset len", lambda r, d: Plant(r, 1e-3).reset(Z3[:2], Z3), E.InvalidParameterError, ("3 values",)),
         (
             "PayloadPickupPlant time",
@@ -479,6 +520,19 @@ def _api_cases():
         ),
         ("run option", lambda r, d: pinadapt.run(options={"bogus": 1}), E.InvalidParameterError, ("not an option",)),
         ("run seed", lambda r, d: pinadapt.run(seed=-1), E.InvalidParameterError, ("seed",)),
+        ("run plant", lambda r, d: pinadapt.run(plant="nope"), E.UnknownNameError, ("pinocchio", "mujoco")),
+        ("run delay", lambda r, d: pinadapt.run(delay=-1), E.InvalidParameterError, ("delay", ">= 0")),
+        ("run delay float", lambda r, d: pinadapt.run(delay=0.5), E.InvalidParameterError, ("integer",)),
+        ("run armature", lambda r, d: pinadapt.run(armature=(1, 1)), E.InvalidParameterError, ("3 values",)),
+        ("run effects", lambda r, d: pinadapt.run(effects="nope"), E.UnknownNameError, ("puma560",)),
+        (
+            "simulate delay",
+            lambda r, d: pinadapt.simulate(
+                make_controller("pd", r), Plant(r, 1e-3), sample_reference(traj(), 1e-3), delay=-1
+            ),
+            E.InvalidParameterError,
+            ("delay",),
+        ),
         (
             "run settings",
             lambda r, d: pinadapt.run(pinadapt.SimulationSettings(period=0.0)),

@@ -139,9 +139,11 @@ def arm_settings(
     period: float = 1e-3,
     motion_duration: float | None = None,
     duration: float | None = None,
+    plant_settings: dict | None = None,
 ) -> SimulationSettings:
     """The settings of one comparison run: the scaled payload at the robot's payload frame, the alternating
-    inertia error (none when ``inertia_error`` is 0), the paper's motion profile along the default motion."""
+    inertia error (none when ``inertia_error`` is 0), the paper's motion profile along the default motion;
+    ``plant_settings``: plant fields of :class:`SimulationSettings` (plant, delay, viscous, ..., effects)."""
     e = val.scalar("inertia error", inertia_error, low=0.0, high=1.0, high_open=True)
     links = robot.model.njoints - 1
     return SimulationSettings(
@@ -156,16 +158,17 @@ def arm_settings(
         inertia_scale=alternating_scale(links, e) if e > 0 else None,
         package_dirs=robot.package_dirs or None,
         options=dict(variant.options),
+        **(plant_settings or {}),
     )
 
 
 def run_arm(robot: RobotModel | str, variant: Variant, **scenario) -> ArmRow:
     """One comparison run of ``variant`` on ``robot`` (a name or a loaded model); ``scenario``: see
-    :func:`arm_settings` (load_fraction, inertia_error, period, motion_duration, duration)."""
+    :func:`arm_settings` (load_fraction, inertia_error, period, motion_duration, duration, plant_settings)."""
     model = load_robot(robot) if isinstance(robot, str) else robot
     s = arm_settings(model, variant, **scenario)
     setup = build(s, robot=model)
-    res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict())
+    res = simulate(setup.controller, setup.plant, setup.reference, settings=s.to_dict(), delay=s.delay)
     m = compute_metrics(res, robot=setup.true_robot)
     e = np.asarray(m.max_error_deg)
     j = int(np.nanargmax(e)) if np.any(np.isfinite(e)) else 0
@@ -206,8 +209,9 @@ def compare_arms(
     motion_duration: float | None = None,
     duration: float | None = None,
     progress: Callable[[str], None] | None = None,
+    plant_settings: dict | None = None,
 ) -> list[ArmRow]:
-    """Every variant on every arm.
+    """Every variant on every arm (``plant_settings``: the plant fields of :class:`SimulationSettings`).
 
     Every input is checked and every arm loaded before the first run, so a bad name or value fails at once; a run
     that is refused (a default motion beyond an arm's effort limits, ...) becomes a row that says why.
@@ -232,6 +236,7 @@ def compare_arms(
         period=period,
         motion_duration=motion_duration,
         duration=duration,
+        plant_settings=plant_settings,
     )
     models = [load_robot(arm) for arm in arms]
     rows: list[ArmRow] = []

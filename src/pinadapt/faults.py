@@ -22,7 +22,8 @@ class PayloadPickupPlant(Plant):
     robot : RobotModel, the arm before the pick-up (no payload).
     loaded : RobotModel, the same arm carrying the payload (``robot.with_payload(...)``); same nq, nv.
     pickup_time : float, [s] from the start of the run, >= 0.
-    **kwargs : the :class:`Plant` options (period, substeps, torque_limit, quantization, noise_std, seed and the real-arm effects).
+    **kwargs : the :class:`Plant` options (period, substeps, torque_limit, quantization, noise_std, seed, the
+        real-arm effects).
     """
 
     def __init__(self, robot: RobotModel, loaded: RobotModel, pickup_time: float, **kwargs):

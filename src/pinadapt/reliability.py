@@ -238,8 +238,10 @@ def long_run_study(
     dwell: float = 0.5,
     variants: Sequence[Variant] = LONG_RUN_VARIANTS,
     progress: Callable[[str], None] | None = None,
+    plant_settings: dict | None = None,
 ) -> tuple[list[dict], dict]:
-    """The paper's motion forth and back for ``duration`` seconds with each variant.
+    """The paper's motion forth and back for ``duration`` seconds with each variant (``plant_settings``: the
+    plant fields of :class:`SimulationSettings`, plant, delay, viscous, ..., effects).
 
     The number of cycles is ``round(duration / (2 (t_f + dwell)))``, at least one: 60 s with the paper's 1 s
     motion and a 0.5 s rest is 20 cycles.
@@ -271,6 +273,7 @@ def long_run_study(
             cycles=cycles,
             dwell=dwell,
             options=dict(var.options),
+            **(plant_settings or {}),
         )
         res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
         rows.append(long_run_row(var, res, cycles, leg, motion))
@@ -287,8 +290,10 @@ def fault_study(
     variants: Sequence[Variant] = FAULT_VARIANTS,
     scenarios: Sequence[Scenario] | dict[str, dict] | None = None,
     progress: Callable[[str], None] | None = None,
+    plant_settings: dict | None = None,
 ) -> tuple[list[dict], dict]:
-    """Each controller under each fault scenario (default :data:`FAULT_SCENARIOS`), saturation on.
+    """Each controller under each fault scenario (default :data:`FAULT_SCENARIOS`), saturation on, on the plant
+    of ``plant_settings`` (the plant fields of :class:`SimulationSettings`; default the Pinocchio plant as is).
 
     Returns rows (one per controller and scenario: max error per joint [deg], error at the end of the run, peak
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
@@ -313,7 +318,7 @@ def fault_study(
                     seed=seed,
                     duration=FAULT_RUN_DURATION,
                     options=dict(var.options),
-                    **over,
+                    **{**(plant_settings or {}), **over},
                 )
             )
             m = compute_metrics(res)

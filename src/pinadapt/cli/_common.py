@@ -35,6 +35,7 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
     g.add_argument("--quantization", type=float, default=None, help="encoder resolution [rad]")
     g.add_argument("--noise", type=float, nargs=2, default=None, metavar=("SQ", "SV"), help="noise std [rad] [rad/s]")
     g.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    add_plant_options(p)
     c = p.add_argument_group("controller options")
     c.add_argument("--units", default=None, help="state units of the adaptive/LQ controllers: si or deg")
     c.add_argument("--guard", default=None, help="RLS covariance guard: none, trace, eig")
@@ -45,6 +46,72 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
     c.add_argument("--Kp", type=float, default=None, help="PD position gain")
     c.add_argument("--Kv", type=float, default=None, help="PD velocity gain")
     c.add_argument("--discretization", default=None, help="euler or zoh (analytic controllers)")
+
+
+def add_plant_options(p: argparse.ArgumentParser) -> None:
+    """The real-loop options of the plant (see :mod:`pinadapt.effects`), all off by default."""
+    from ..effects import presets
+
+    g = p.add_argument_group("plant")
+    g.add_argument("--plant", default="pinocchio", help="pinocchio (default) or mujoco (the extra pinadapt[mujoco])")
+    g.add_argument("--delay", type=int, default=0, help="whole periods between measurement and torque (default 0)")
+    g.add_argument("--viscous", type=float, nargs="+", default=None, metavar="B", help="viscous friction [N m s/rad]")
+    g.add_argument("--coulomb", type=float, nargs="+", default=None, metavar="F", help="Coulomb friction [N m]")
+    g.add_argument(
+        "--coulomb-velocity", type=float, default=0.01, help="v_s of the smooth Coulomb F tanh(v/v_s) [rad/s]"
+    )
+    g.add_argument("--armature", type=float, nargs="+", default=None, metavar="J", help="rotor inertia [kg m^2]")
+    g.add_argument("--actuator-lag", type=float, default=0.0, help="first-order actuator lag [s] (default 0)")
+    g.add_argument("--effects", default=None, help="named preset of plant effects: " + ", ".join(presets()))
+
+
+def plant_settings_from_args(args: argparse.Namespace) -> dict:
+    """The plant fields of :class:`pinadapt.SimulationSettings` from parsed options, checked (counts: by the run)."""
+    from ..closed_loop import PLANTS
+    from ..effects import presets
+
+    val.choice("plant", args.plant, PLANTS)
+    if args.plant == "mujoco":
+        from ..mujoco_plant import require_mujoco
+
+        require_mujoco()
+    val.integer("--delay", args.delay)
+    arrays = {}
+    for k in ("viscous", "coulomb", "armature"):
+        x = getattr(args, k)
+        if x is not None:
+            arr = val.vector("--" + k, x)
+            if (arr < 0).any():
+                raise InvalidParameterError("--" + k, x, "every value must be >= 0")
+            arrays[k] = tuple(arr.tolist())
+    val.positive("--coulomb-velocity", args.coulomb_velocity)
+    val.scalar("--actuator-lag", args.actuator_lag, low=0.0)
+    if args.effects is not None:
+        val.choice("effects preset", args.effects, presets())
+    return dict(
+        plant=args.plant,
+        delay=args.delay,
+        viscous=arrays.get("viscous"),
+        coulomb=arrays.get("coulomb"),
+        coulomb_velocity=args.coulomb_velocity,
+        armature=arrays.get("armature"),
+        actuator_lag=args.actuator_lag,
+        effects=args.effects,
+    )
+
+
+def plant_arguments(args: argparse.Namespace) -> list[str]:
+    """The plant options of ``args`` that differ from their defaults, as command-line words (to echo a command)."""
+    words = []
+    for k, default in (("plant", "pinocchio"), ("delay", 0), ("coulomb_velocity", 0.01), ("actuator_lag", 0.0)):
+        if getattr(args, k) != default:
+            words += ["--" + k.replace("_", "-"), f"{getattr(args, k):g}" if k != "plant" else args.plant]
+    for k in ("viscous", "coulomb", "armature"):
+        if getattr(args, k) is not None:
+            words += ["--" + k, *(f"{x:g}" for x in getattr(args, k))]
+    if args.effects is not None:
+        words += ["--effects", args.effects]
+    return words
 
 
 _OPTION_KEYS = ("units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "discretization")
@@ -93,6 +160,7 @@ def settings_from_args(args: argparse.Namespace):
         seed=args.seed,
         package_dirs=tuple(args.package_dir) if args.package_dir else None,
         options=options,
+        **plant_settings_from_args(args),
     )
 
 

@@ -9,6 +9,8 @@ import argparse
 import shlex
 import sys
 
+from ._common import add_plant_options, plant_settings_from_args
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("arms", help="compare the controllers on example-robot-data arms (Markdown table)")
@@ -34,6 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", default=None, help="write the rows to this JSON file")
     p.add_argument("--update", default=None, metavar="FILE", help="replace the generated table inside FILE")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_plant_options(p)
     p.set_defaults(func=run)
 
 
@@ -61,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, k) is not None:
             val.positive("--" + k.replace("_", "-"), getattr(args, k))
     variants = variants_by_label(args.controllers) if args.controllers else default_variants()
+    plant = plant_settings_from_args(args)
 
     def progress(msg: str) -> None:
         if not args.quiet:
@@ -75,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         motion_duration=args.motion_duration,
         duration=args.duration,
         progress=progress,
+        plant_settings=plant,
     )
     table = format_markdown(rows)
     print(table, end="")

@@ -12,6 +12,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from ._common import add_plant_options, plant_arguments, plant_settings_from_args
+
 
 def add_parser(sub) -> None:
     from ..reliability import FAULT_SCENARIOS, FAULT_VARIANTS, LONG_RUN_VARIANTS
@@ -46,6 +48,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-long", action="store_true", help="skip the long runs")
     p.add_argument("--no-faults", action="store_true", help="skip the fault scenarios")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_plant_options(p)
     p.set_defaults(func=run)
 
 
@@ -66,6 +69,7 @@ def _command(args: argparse.Namespace) -> str:
         if getattr(args, opt):
             parts += ["--" + opt.replace("_", "-"), *getattr(args, opt)]
     parts += [f"--{f.replace('_', '-')}" for f in ("no_long", "no_faults") if getattr(args, f)]
+    parts += plant_arguments(args)
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -99,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
     variants = select(FAULT_VARIANTS, args.variants, "fault variant")
     scenarios = select(FAULT_SCENARIOS, args.scenarios, "fault scenario")
     long_variants = select(LONG_RUN_VARIANTS, args.long_variants, "long-run variant")
+    plant = plant_settings_from_args(args)
+    pickups = [s.key for s in scenarios if "payload_pickup_time" in s.overrides]
+    if plant["plant"] == "mujoco" and not args.no_faults and pickups:
+        raise InvalidParameterError("--plant", "mujoco", "the pick-up scenarios run on the pinocchio plant only")
 
     def progress(msg: str) -> None:
         if not args.quiet:
@@ -108,11 +116,21 @@ def run(args: argparse.Namespace) -> int:
     rows, pickup, lrows, lres = [], {}, [], {}
     if not args.no_faults:
         rows, pickup = fault_study(
-            period=args.period, seed=args.seed, variants=variants, scenarios=scenarios, progress=progress
+            period=args.period,
+            seed=args.seed,
+            variants=variants,
+            scenarios=scenarios,
+            progress=progress,
+            plant_settings=plant,
         )
     if not args.no_long:
         lrows, lres = long_run_study(
-            args.duration, period=args.period, dwell=args.dwell, variants=long_variants, progress=progress
+            args.duration,
+            period=args.period,
+            dwell=args.dwell,
+            variants=long_variants,
+            progress=progress,
+            plant_settings=plant,
         )
 
     # All runs done: write the files (each atomically: a temporary file, then a rename).
