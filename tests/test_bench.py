@@ -184,3 +184,10 @@ def test_cli_writes_json(tmp_path, capsys):
     assert not any("chain" in n for n in names)
     assert "step/pd/puma3" in capsys.readouterr().out
     assert math.isfinite(rep["machine"]["bench_wall_s"])
+
+
+def test_plant_entry_compares_mujoco_with_pinocchio(report):
+    """The MuJoCo plant's replay carries the Pinocchio plant's median as its floor (the ratio is the cost)."""
+    res = bench.result_map(report)
+    pin_t, mj_t = res["plant-run/pinocchio/puma3"], res["plant-run/mujoco/puma3"]
+    assert mj_t["floor_us"] == pin_t["median_us"] and mj_t["ratio"] > 0

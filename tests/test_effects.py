@@ -2,7 +2,8 @@
 
 Tolerances: definitions that are the same floating-point operations are asserted exactly or to 1e-12 relative;
 the lag's step response against RK4's exact factor on the linear lag to 1e-14 and against 1 - exp(-t / T_a) to
-3e-6 (RK4's error at T / T_a = 0.1 is (0.1)^5 / 120 = 8e-8 per step); the PD numbers of an independent computation to 0.5% (the issue's tolerance).
+3e-6 (RK4's error at T / T_a = 0.1 is (0.1)^5 / 120 = 8e-8 per step); the PD numbers of an independent
+computation to 0.5% (the issue's tolerance).
 """
 
 from __future__ import annotations

@@ -231,6 +231,7 @@ class BenchConfig:
     floor_reps : timed repetitions of each floor call (after ``floor_reps // 10`` warm-up calls).
     scaling_n : joint counts of the synthetic chains (empty: no scaling benchmark).
     paper : time ``pinadapt paper``; ``paper_timeout`` [s].
+    plants : time the MuJoCo plant against the Pinocchio plant (:func:`bench_plants`).
     duration : length of a run [s] (None: the motion's 1 s; shorter only for smoke tests).
     """
 
@@ -245,6 +246,7 @@ class BenchConfig:
     scaling_controllers: tuple[str, ...] = SCALING_CONTROLLERS
     paper: bool = True
     paper_timeout: float = 900.0
+    plants: bool = True
     duration: float | None = None
     payload: dict = field(default_factory=lambda: {"puma3": 2.3})
 
@@ -577,6 +579,36 @@ def bench_robot(
     return out
 
 
+def bench_plants(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) -> list[Timing]:
+    """The MuJoCo plant against the Pinocchio plant: one 1-s run's torques replayed through each (plant alone).
+
+    ``plant-run/mujoco/<robot>`` carries the Pinocchio plant's median as its floor, so its ratio is the cost of
+    MuJoCo relative to Pinocchio; replays alternate between the plants so that both see the same load.
+    """
+    try:
+        from .mujoco_plant import MujocoPlant
+    except ImportError as exc:  # pragma: no cover - the extra is part of the test install
+        return [missing(f"plant-run/mujoco/{robot}", f"mujoco not installed: {exc}")]
+    setup, result = closed_loop(robot, "pd", payload=payload, duration=cfg.duration)
+    s = setup.settings
+    mj = MujocoPlant(setup.true_robot, period=s.period, substeps=s.substeps)
+    plants = {"pinocchio": setup.plant, "mujoco": mj}
+    q0, v0, taus = setup.reference.q[0], setup.reference.v[0], list(result.tau[: result.steps])
+
+    def replay(plant) -> None:
+        plant.reset(q0, v0)
+        for tau in taus:
+            plant.step(tau)
+
+    samples: dict[str, list[float]] = {k: [] for k in plants}
+    for _ in range(max(2, cfg.sims)):
+        for k, p in plants.items():
+            samples[k].extend(time_calls(lambda p=p: replay(p), 1, warmup=1))
+    pin_t = summarize(f"plant-run/pinocchio/{robot}", samples["pinocchio"], n=setup.nominal.nv)
+    mj_t = summarize(f"plant-run/mujoco/{robot}", samples["mujoco"], n=setup.nominal.nv, note="floor: pinocchio")
+    return [pin_t, mj_t.with_floor(pin_t.median_us)]
+
+
 def paper_command() -> list[str] | None:
     """The command line of ``pinadapt paper``, or None when that subcommand does not exist yet."""
     import importlib.util
@@ -634,6 +666,9 @@ def run_benchmarks(
                 path = write_chain(n, tmp)
                 log(f"chain of {n} joints")
                 results += bench_robot(str(path), cfg.scaling_controllers, cfg, label=f"chain{n}", log=log)
+    if cfg.plants:
+        log("plants: pinocchio and mujoco")
+        results += bench_plants(cfg)
     if cfg.paper:
         log("pinadapt paper")
         results.append(bench_paper(cfg.paper_timeout))

@@ -365,7 +365,7 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
 
         if s.payload_pickup_time is not None:
             raise InvalidParameterError("plant", s.plant, "the payload pick-up runs on the pinocchio plant only")
-        plant = MujocoPlant(robot, true_robot, **plant_options)
+        plant = MujocoPlant(true_robot, **plant_options)
     elif s.payload_pickup_time is not None:
         plant = PayloadPickupPlant(robot, true_robot, s.payload_pickup_time, **plant_options)
     else:

@@ -22,7 +22,6 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from .effects import COULOMB_VELOCITY
 from .exceptions import InvalidParameterError, PinadaptError
 from .model import RobotModel
 from .plant import Plant
@@ -138,20 +137,16 @@ class MujocoPlant(Plant):
     Parameters
     ----------
     robot : RobotModel
-        The arm without payload (its URDF is what MuJoCo loads).
-    true_robot : RobotModel
-        The same arm with its payloads (``robot.with_payload(...)``), for the payload bodies and the limits.
+        The true arm with its payloads (``with_payload``): MuJoCo loads its URDF and adds each payload as a body.
     **kwargs : the :class:`Plant` options (period, substeps, torque_limit, quantization, noise_std, seed, viscous,
         coulomb, coulomb_velocity, armature, actuator_lag, effects).
     """
 
-    def __init__(self, robot: RobotModel, true_robot: RobotModel | None = None, **kwargs):
+    def __init__(self, robot: RobotModel, **kwargs):
         mujoco = require_mujoco()
-        true_robot = robot if true_robot is None else true_robot
-        kwargs.setdefault("coulomb_velocity", COULOMB_VELOCITY)
-        super().__init__(true_robot, **kwargs)
+        super().__init__(robot, **kwargs)
         self._dynamic = False
-        self.mj_model, self._dof, self._qadr = build_model(true_robot, self.effects, self.period, self.substeps)
+        self.mj_model, self._dof, self._qadr = build_model(robot, self.effects, self.period, self.substeps)
         self.mj_data = mujoco.MjData(self.mj_model)
         self._mj_step = mujoco.mj_step
         self._mj_forward = mujoco.mj_forward

@@ -1,0 +1,117 @@
+"""MuJoCo as an independent plant: its dynamics and closed loops against the Pinocchio plant's.
+
+Tolerances: mass matrix, bias forces and forward accelerations at 1,000 random states agree to 1e-12 relative
+(to the largest entry of each; measured ~1e-14); every controller's max errors agree to 1e-9 relative, except the
+paper's unguarded ``adaptive`` at 1 ms, whose outcome depends on rounding: there the MuJoCo run must lie within
+twice the spread of Pinocchio runs whose initial state is nudged by 1 to 3 ulp (marked ``rounding``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pinadapt
+from pinadapt.closed_loop import build, simulate
+
+mujoco = pytest.importorskip("mujoco")  # part of the ``test`` extra: CI runs this file
+
+from pinadapt.mujoco_plant import MujocoPlant  # noqa: E402
+
+B = (5.80, 9.50, 3.98)  # viscous [N m s/rad] (the puma560 preset's values)
+J = (0.784, 2.325, 0.577)  # armature [kg m^2]
+EFFECTS = {"none": {}, "viscous+armature": {"viscous": B, "armature": J}}
+LOADS = (0.0, 1.15, 2.3)
+CONTROLLERS = ("pd", "adaptive", "onestep-analytic", "tvlqr-analytic", "adaptive-residual")
+
+
+def test_dynamics_agree_at_random_states(puma):
+    """M(q) + diag(J), the bias forces and qdd = ABA(q, v, tau - B v) against MuJoCo's, 2.3 kg at the tool."""
+    true = puma.with_payload(2.3)
+    plant = MujocoPlant(true, period=1e-3, viscous=B, armature=J)
+    m, d = plant.mj_model, plant.mj_data
+    arm = plant.robot  # the Pinocchio model with the armature
+    model, data = arm.model, arm.model.createData()
+    rng = np.random.default_rng(0)
+    M = np.zeros((3, 3))
+    worst = np.zeros(3)
+    for _ in range(1000):
+        q, v, tau = rng.uniform(-np.pi, np.pi, 3), rng.uniform(-5, 5, 3), rng.uniform(-100, 100, 3)
+        d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, v, tau
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        Mp = pin.crba(model, data, q)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        b = pin.nonLinearEffects(model, data, q, v)
+        a = pin.aba(model, data, q, v, tau - np.asarray(B) * v)
+        worst = np.maximum(
+            worst,
+            [
+                np.abs(M - Mp).max() / np.abs(Mp).max(),
+                np.abs(d.qfrc_bias - b).max() / np.abs(b).max(),
+                np.abs(d.qacc - a).max() / np.abs(a).max(),
+            ],
+        )
+    assert np.all(worst < 1e-12), worst
+
+
+def _max_errors(settings: pinadapt.SimulationSettings, plant: str, nudge_ulp: int = 0) -> np.ndarray:
+    setup = build(dataclasses.replace(settings, plant=plant))
+    ref = setup.reference
+    if nudge_ulp:
+        q = ref.q.copy()
+        for _ in range(nudge_ulp):
+            q[0] = np.nextafter(q[0], np.inf)
+        ref = dataclasses.replace(ref, q=q)
+    res = simulate(setup.controller, setup.plant, ref, delay=settings.delay)
+    return np.asarray(pinadapt.compute_metrics(res).max_error_deg)
+
+
+def _cases(rounding: bool):
+    for c in CONTROLLERS:
+        for T in (1e-3, 5e-3):
+            if (c == "adaptive" and T == 1e-3) != rounding:
+                continue
+            for load in LOADS:
+                for label in EFFECTS:
+                    yield pytest.param(c, T, load, label, id=f"{c}-{T * 1e3:g}ms-{load:g}kg-{label}")
+
+
+@pytest.mark.parametrize(("controller", "period", "load", "effects"), list(_cases(rounding=False)))
+def test_closed_loop_agrees(controller, period, load, effects):
+    s = pinadapt.SimulationSettings(controller=controller, payload=load, period=period, **EFFECTS[effects])
+    e_pin, e_mj = _max_errors(s, "pinocchio"), _max_errors(s, "mujoco")
+    np.testing.assert_allclose(e_mj, e_pin, rtol=1e-9, atol=0)
+
+
+@pytest.mark.rounding
+@pytest.mark.parametrize(("controller", "period", "load", "effects"), list(_cases(rounding=True)))
+def test_closed_loop_agrees_within_rounding(controller, period, load, effects):
+    s = pinadapt.SimulationSettings(controller=controller, payload=load, period=period, **EFFECTS[effects])
+    e_pin = _max_errors(s, "pinocchio")
+    spread = np.max([np.abs(_max_errors(s, "pinocchio", u) - e_pin) for u in (1, 2, 3)], axis=0)
+    dev = np.abs(_max_errors(s, "mujoco") - e_pin)
+    assert np.all(dev <= 2 * spread + 1e-9 * e_pin), (dev, spread)
+
+
+def test_payload_is_a_body_at_its_frame(puma):
+    true = puma.with_payload(1.5, offset=(0.01, 0.02, 0.03))
+    plant = MujocoPlant(true, period=1e-3)
+    m = plant.mj_model
+    body = m.body("pinadapt_payload_0")
+    assert body.mass[0] == 1.5 and m.body(body.parentid[0]).name == "tool"
+    np.testing.assert_array_equal(body.pos, [0.01, 0.02, 0.03])
+    assert not m.jnt_limited.any()
+    np.testing.assert_array_equal(m.opt.gravity, puma.model.gravity.linear)
+
+
+def test_coulomb_frictionloss_and_lag_run_and_differ_from_tanh():
+    """frictionloss is MuJoCo's soft-constraint friction, not tanh(v / v_s): close, not equal (documented)."""
+    kw = dict(controller="pd", payload=2.3, duration=0.3, coulomb=(25.98, 10.62, 6.36), actuator_lag=0.002)
+    a = pinadapt.compute_metrics(pinadapt.run(**kw)).max_error_deg
+    b = pinadapt.compute_metrics(pinadapt.run(plant="mujoco", **kw)).max_error_deg
+    assert np.all(np.isfinite(b)) and not np.allclose(a, b, rtol=1e-9)
+    np.testing.assert_allclose(b, a, rtol=0.5)  # the same effect, of the same size
