@@ -54,6 +54,7 @@ nav:
       - Any arm: arms.md
       - Reliability: reliability.md
       - Faults (generated): faults/faults.md
+      - The real loop: real_loop.md
       - Benchmarks: bench.md
   - Viewer: viewer.md
   - Design: design.md

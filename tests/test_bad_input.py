@@ -194,6 +194,15 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("faults --delay -1", ("--delay", ">= 0")),
     ("faults --plant mujoco --no-long", ("--plant", "pick-up scenarios run on the pinocchio plant only")),
     ("faults --long-variants nope", ("unknown long-run variant 'nope'", "adaptive-deg", "onestep-deg")),
+    # real-loop
+    ("real-loop --out {d}/afile", ("--out", "is a file, not a folder")),
+    ("real-loop --payload -1", ("--payload", "[0, inf)")),
+    ("real-loop --periods 0.001 0", ("--periods", "(0, inf)")),
+    (f"real-loop --periods {NAN}", ("--periods", "finite")),
+    ("real-loop --lag 0", ("--lag", "(0, inf)")),
+    ("real-loop --variants nope", ("unknown real-loop variant 'nope'", "pd", "adaptive-residual")),
+    ("real-loop --cases nope", ("unknown real-loop case 'nope'", "none", "delay1", "puma560")),
+    ("real-loop --plants nope", ("unknown plant 'nope'", "pinocchio", "mujoco")),
     # paper
     ("paper --out {d}/afile/x", ("--out", "is a file, not a folder")),
     ("paper --jobs 0", ("--jobs", ">= 1")),

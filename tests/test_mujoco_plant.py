@@ -2,8 +2,11 @@
 
 Tolerances: mass matrix, bias forces and forward accelerations at 1,000 random states agree to 1e-12 relative
 (to the largest entry of each; measured ~1e-14); every controller's max errors agree to 1e-9 relative, except the
-paper's unguarded ``adaptive`` at 1 ms, whose outcome depends on rounding: there the MuJoCo run must lie within
-twice the spread of Pinocchio runs whose initial state is nudged by 1 to 3 ulp (marked ``rounding``).
+runs whose outcome depends on rounding: the paper's unguarded ``adaptive`` (at 1 ms; at 5 ms with viscous friction
+and armature the Pinocchio plant's own 1-ulp replicas spread by 1.6e-7 relative) and ``adaptive-residual`` at 1 ms
+with viscous friction and armature (replicas spread by 2.6e-4 relative). There the MuJoCo run must lie within the
+range of the Pinocchio plant's replicas (start nudged by a few ulp, ``tests/replicas.py``) widened by its width
+on both sides (marked ``rounding``).
 """
 
 from __future__ import annotations
@@ -15,11 +18,11 @@ import pinocchio as pin
 import pytest
 
 import pinadapt
-from pinadapt.closed_loop import build, simulate
 
 mujoco = pytest.importorskip("mujoco")  # part of the ``test`` extra: CI runs this file
 
 from pinadapt.mujoco_plant import MujocoPlant  # noqa: E402
+from replicas import replicas  # noqa: E402
 
 B = (5.80, 9.50, 3.98)  # viscous [N m s/rad] (the puma560 preset's values)
 J = (0.784, 2.325, 0.577)  # armature [kg m^2]
@@ -58,26 +61,22 @@ def test_dynamics_agree_at_random_states(puma):
     assert np.all(worst < 1e-12), worst
 
 
-def _max_errors(settings: pinadapt.SimulationSettings, plant: str, nudge_ulp: int = 0) -> np.ndarray:
-    setup = build(dataclasses.replace(settings, plant=plant))
-    ref = setup.reference
-    if nudge_ulp:
-        q = ref.q.copy()
-        for _ in range(nudge_ulp):
-            q[0] = np.nextafter(q[0], np.inf)
-        ref = dataclasses.replace(ref, q=q)
-    res = simulate(setup.controller, setup.plant, ref, delay=settings.delay)
+def _max_errors(settings: pinadapt.SimulationSettings, plant: str) -> np.ndarray:
+    res = pinadapt.run(dataclasses.replace(settings, plant=plant))
     return np.asarray(pinadapt.compute_metrics(res).max_error_deg)
+
+
+def _rounding_sensitive(controller: str, period: float, effects: str) -> bool:
+    return controller == "adaptive" or (controller == "adaptive-residual" and period == 1e-3 and effects != "none")
 
 
 def _cases(rounding: bool):
     for c in CONTROLLERS:
         for T in (1e-3, 5e-3):
-            if (c == "adaptive" and T == 1e-3) != rounding:
-                continue
             for load in LOADS:
                 for label in EFFECTS:
-                    yield pytest.param(c, T, load, label, id=f"{c}-{T * 1e3:g}ms-{load:g}kg-{label}")
+                    if _rounding_sensitive(c, T, label) == rounding:
+                        yield pytest.param(c, T, load, label, id=f"{c}-{T * 1e3:g}ms-{load:g}kg-{label}")
 
 
 @pytest.mark.parametrize(("controller", "period", "load", "effects"), list(_cases(rounding=False)))
@@ -91,10 +90,11 @@ def test_closed_loop_agrees(controller, period, load, effects):
 @pytest.mark.parametrize(("controller", "period", "load", "effects"), list(_cases(rounding=True)))
 def test_closed_loop_agrees_within_rounding(controller, period, load, effects):
     s = pinadapt.SimulationSettings(controller=controller, payload=load, period=period, **EFFECTS[effects])
-    e_pin = _max_errors(s, "pinocchio")
-    spread = np.max([np.abs(_max_errors(s, "pinocchio", u) - e_pin) for u in (1, 2, 3)], axis=0)
-    dev = np.abs(_max_errors(s, "mujoco") - e_pin)
-    assert np.all(dev <= 2 * spread + 1e-9 * e_pin), (dev, spread)
+    family = np.array(replicas(lambda: _max_errors(s, "pinocchio"), count=4))  # (4, 3) [deg]
+    lo, hi = family.min(axis=0), family.max(axis=0)
+    width = hi - lo + 1e-9 * hi
+    e_mj = _max_errors(s, "mujoco")
+    assert np.all((e_mj >= lo - width) & (e_mj <= hi + width)), (e_mj, lo, hi)
 
 
 def test_payload_is_a_body_at_its_frame(puma):

@@ -108,7 +108,9 @@ def build_model(robot: RobotModel, effects, period: float, substeps: int):
         sj.limited = mujoco.mjtLimited.mjLIMITED_FALSE
         sj.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
         if effects.viscous is not None:
-            sj.damping = [float(effects.viscous[j])]
+            d = np.zeros(np.size(sj.damping))  # a scalar, or (newer MuJoCo) polynomial coefficients: linear first
+            d[0] = effects.viscous[j]
+            sj.damping = d if d.size > 1 else float(d[0])
         if effects.armature is not None:
             sj.armature = float(effects.armature[j])
         if effects.coulomb is not None:

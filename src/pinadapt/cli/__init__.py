@@ -13,7 +13,7 @@ import os
 import sys
 
 #: Subcommands, in the order ``--help`` lists them.
-COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults")
+COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults", "real-loop")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,9 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:
-            mod = importlib.import_module(f"{__name__}.{name}")
+            mod = importlib.import_module(f"{__name__}.{name.replace('-', '_')}")
         except ModuleNotFoundError as exc:  # a command whose module is not there
-            if exc.name != f"{__name__}.{name}":
+            if exc.name != f"{__name__}.{name.replace('-', '_')}":
                 raise
             continue
         mod.add_parser(sub)
