@@ -68,6 +68,39 @@ class TrajectoryError(PinadaptError, ValueError):
         super().__init__(message)
 
 
+class OutputError(PinadaptError):
+    """An output that cannot be written: a device or a link in its place, a full disk, a read-only folder.
+
+    Attributes
+    ----------
+    path : str
+        The output path.
+    """
+
+    def __init__(self, path: str, problem: str):
+        self.path = path
+        self.problem = problem
+        super().__init__(f"cannot write {path!r}: {problem}")
+
+
+class BudgetError(PinadaptError):
+    """A request whose estimated memory or time is above the budget (see :mod:`pinadapt.budget`).
+
+    Attributes
+    ----------
+    kind : str
+        ``"memory"`` [bytes] or ``"time"`` [s].
+    estimate, budget : float
+        The estimate and the budget, in the kind's unit.
+    """
+
+    def __init__(self, kind: str, estimate: float, budget: float, message: str):
+        self.kind = kind
+        self.estimate = estimate
+        self.budget = budget
+        super().__init__(message)
+
+
 class DivergenceError(PinadaptError):
     """A closed-loop run that left the region where it means anything (non-finite state or a huge error).
 
@@ -83,3 +116,21 @@ class DivergenceError(PinadaptError):
         self.step = step
         self.reason = reason
         super().__init__(f"diverged at step {step}: {reason}")
+
+
+class MissingDependencyError(PinadaptError, ImportError):
+    """An optional dependency that a feature needs is not installed; the message names the extra to install.
+
+    Attributes
+    ----------
+    module : str
+        The module that could not be imported.
+    extra : str
+        The ``pinadapt[...]`` extra that provides it.
+    """
+
+    def __init__(self, module: str, extra: str, feature: str):
+        self.module = module
+        self.extra = extra
+        super().__init__(f"{feature} needs {module}, which is not installed: pip install 'pinadapt[{extra}]'")
+        self.name = module

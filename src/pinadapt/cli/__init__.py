@@ -13,7 +13,7 @@ import os
 import sys
 
 #: Subcommands, in the order ``--help`` lists them.
-COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults", "real-loop")
+COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults", "campaign", "real-loop")
 
 
 class _Parser(argparse.ArgumentParser):

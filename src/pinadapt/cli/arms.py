@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 
 from ._common import add_plant_options, plant_settings_from_args
 
@@ -51,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
         variants_by_label,
     )
     from ..io import atomic_write_json, atomic_write_text, check_writable
+    from ..progress import Progress
 
     for path, name in ((args.json, "--json"), (args.update, "--update")):
         if path:
@@ -66,12 +66,10 @@ def run(args: argparse.Namespace) -> int:
     variants = variants_by_label(args.controllers) if args.controllers else default_variants()
     plant = plant_settings_from_args(args)
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"[arms] {msg}", file=sys.stderr, flush=True)
-
+    arms = list(args.arms or DEFAULT_ARMS)
+    progress = Progress(len(arms) * len(variants), enabled=not args.quiet, unit="runs")
     rows = compare_arms(
-        args.arms or DEFAULT_ARMS,
+        arms,
         variants,
         load_fraction=args.load_fraction,
         inertia_error=args.inertia_error,
