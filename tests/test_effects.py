@@ -1,9 +1,8 @@
 """The plant's real-arm effects against their definitions, and the loop's measurement delay.
 
 Tolerances: definitions that are the same floating-point operations are asserted exactly or to 1e-12 relative;
-the lag's step response against RK4's exact factor on the linear lag to 1e-14 and against 1 - exp(-t / T_a) to
-3e-6 (RK4's error at T / T_a = 0.1 is (0.1)^5 / 120 = 8e-8 per step); the PD numbers of an independent
-computation to 0.5% (the issue's tolerance).
+the lag's step response against 1 - exp(-t / T_a) to 1e-14 (the plant uses the exact solution over a held
+step); the PD numbers of an independent computation to 0.5% (the issue's tolerance).
 """
 
 from __future__ import annotations
@@ -96,18 +95,16 @@ def test_effects_off_is_the_plant_of_today_bit_for_bit(puma):
 
 
 def test_actuator_lag_step_response(puma):
-    """T_a dtau/dt = u - tau: after the first command (0: steady state at 0), a unit step gives 1 - exp(-t/T_a)."""
-    lag, T = 0.01, 1e-3
-    plant = Plant(puma, T, torque_limit=None, actuator_lag=lag)
-    plant.reset(puma.neutral(), np.zeros(3))
-    plant.step(np.zeros(3))
-    np.testing.assert_array_equal(plant.tau_actuator, np.zeros(3))  # started in steady state with the command
-    x = T / lag
-    g = 1 - x + x**2 / 2 - x**3 / 6 + x**4 / 24  # RK4's factor per step on dtau/dt = -tau / T_a
-    for k in range(1, 31):
-        plant.step(np.ones(3))
-        np.testing.assert_allclose(plant.tau_actuator, 1.0 - g**k, rtol=0, atol=1e-14)
-        np.testing.assert_allclose(plant.tau_actuator, 1.0 - math.exp(-k * T / lag), rtol=0, atol=3e-6)
+    """T_a dtau/dt = u - tau: after the first command (0: steady state at 0), a unit step gives 1 - exp(-t/T_a),
+    also for a stiff lag (T = 2.5 T_a, where RK4 on the lag would be off by 0.57)."""
+    for lag, T in ((0.01, 1e-3), (0.002, 5e-3)):
+        plant = Plant(puma, T, torque_limit=None, actuator_lag=lag)
+        plant.reset(puma.neutral(), np.zeros(3))
+        plant.step(np.zeros(3))
+        np.testing.assert_array_equal(plant.tau_actuator, np.zeros(3))  # started in steady state with the command
+        for k in range(1, 31):
+            plant.step(np.ones(3))
+            np.testing.assert_allclose(plant.tau_actuator, 1.0 - math.exp(-k * T / lag), rtol=0, atol=1e-14)
 
 
 class _Recorder(Controller):

@@ -6,6 +6,8 @@ the torque reaching the joint from the commanded (and clipped) torque u is
     tau_joint = tau_a - B_j v_j - F_j tanh(v_j / v_s)          (viscous and smooth Coulomb friction)
     T_a dtau_a/dt = u - tau_a                                   (first-order actuator lag; tau_a = u without it)
 
+(the lag integrated exactly over each held step, see :class:`pinadapt.Plant`)
+
 and the rotor inertia J_j reflected through the gearbox is added to the diagonal of the mass matrix,
 M(q) + diag(J), through Pinocchio's ``model.armature`` (honoured by its ABA, CRBA and RNEA: checked in
 ``tests/test_effects.py``). ``tanh(v / v_s)`` is a smooth stand-in for sign(v): within 1% of it beyond

@@ -12,8 +12,11 @@ Effects map to MuJoCo's joint parameters: viscous friction to ``damping`` (-B v,
 to ``armature`` (added to the mass matrix's diagonal, the same model), Coulomb friction to ``frictionloss``. The
 last is not the tanh model: MuJoCo solves it as a soft constraint (a friction force bounded by F, regularised by
 the solver's impedance), which holds a joint at rest up to F (stiction) where tanh(v / v_s) gives no torque at
-v = 0. The actuator lag is a ``filterexact`` actuator per joint (T_a dtau/dt = u - tau), started at the first
-command as on the Pinocchio plant. Delay, torque limits and measurement effects are the loop's, shared by both.
+v = 0. The actuator lag is a ``filter`` actuator per joint (T_a dtau/dt = u - tau), started at the first command
+as on the Pinocchio plant; MuJoCo's RK4 integrates its state (accurate for T_a >> T, where the Pinocchio plant
+uses the exact solution; MuJoCo's ``filterexact`` under RK4 does not follow the exact solution: 0.309 after a
+1-ms unit step from rest, where 1 - exp(-0.5) = 0.393). Delay, torque limits and measurement effects are the
+loop's, shared by both plants.
 """
 
 from __future__ import annotations
@@ -118,7 +121,7 @@ def build_model(robot: RobotModel, effects, period: float, substeps: int):
         if effects.actuator_lag > 0.0:
             act = spec.add_actuator(name=f"pinadapt_motor_{name}", target=name)
             act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-            act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+            act.dyntype = mujoco.mjtDyn.mjDYN_FILTER
             act.dynprm[0] = effects.actuator_lag
             act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
             act.gainprm[0] = 1.0

@@ -6,11 +6,13 @@ state x(k+1) is measured. The plant clips the torque at the effort limits (and c
 perturb what it measures, with a seeded generator.
 
 The effects of a real arm (:mod:`pinadapt.effects`: viscous and smooth Coulomb friction, rotor inertia, a
-first-order actuator lag) are options of the plant, all off by default; with friction or a lag on, RK4 runs on
-the state extended by the actuator torque, with the friction evaluated at every stage.
+first-order actuator lag) are options of the plant, all off by default; with friction or a lag on, RK4 evaluates
+the friction at every stage and takes the lagged torque from its exact solution over the step.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -242,37 +244,34 @@ class Plant:
         self.q, self.v = q, v
 
     def _step_effects(self, model, data, u, h, h2, h6) -> None:
-        """RK4 on (q, v, tau_a) with friction and the actuator lag: tau_joint = tau_a + friction(v).
+        """RK4 on (q, v) with friction and the actuator lag: tau_joint = tau_a(t) + friction(v).
 
-        T_a dtau_a/dt = u - tau_a; without a lag tau_a = u over the period. q-increments go through
-        ``pin.integrate`` (q + dq on a vector space).
+        With u held over the step, T_a dtau_a/dt = u - tau_a has the exact solution
+        tau_a(t) = u + (tau_a(0) - u) exp(-t / T_a); the stages take it at t = 0, h/2, h/2, h and the step ends on
+        it (RK4 on the lag itself would lose accuracy, and beyond h = 2.8 T_a stability, at a stiff lag). Without a
+        lag tau_a = u. q-increments go through ``pin.integrate`` (q + dq on a vector space).
         """
         eff = self.effects
         lag = eff.actuator_lag
         fric = eff.friction_torque
         aba, integrate = pin.aba, pin.integrate
         q, v = self.q, self.v
-        if lag:
-            ta = u.copy() if self.tau_actuator is None else self.tau_actuator
-        else:
-            ta = u
-
-        def rates(q, v, ta):
-            a = aba(model, data, q, v, ta + fric(v)).copy()
-            return a, ((u - ta) / lag if lag else 0.0)
-
+        ta = (u.copy() if self.tau_actuator is None else self.tau_actuator) if lag else u
+        e_half, e_full = (math.exp(-h2 / lag), math.exp(-h / lag)) if lag else (0.0, 0.0)
         for _ in range(self.substeps):
-            a1, w1 = rates(q, v, ta)
+            d = ta - u
+            t_mid, t_end = u + d * e_half, u + d * e_full  # tau_a(h/2), tau_a(h)
+            a1 = aba(model, data, q, v, ta + fric(v)).copy()
             v1 = v
-            q2, v2, t2 = integrate(model, q, h2 * v1), v + h2 * a1, ta + h2 * w1
-            a2, w2 = rates(q2, v2, t2)
-            q3, v3, t3 = integrate(model, q, h2 * v2), v + h2 * a2, ta + h2 * w2
-            a3, w3 = rates(q3, v3, t3)
-            q4, v4, t4 = integrate(model, q, h * v3), v + h * a3, ta + h * w3
-            a4, w4 = rates(q4, v4, t4)
+            q2, v2 = integrate(model, q, h2 * v1), v + h2 * a1
+            a2 = aba(model, data, q2, v2, t_mid + fric(v2)).copy()
+            q3, v3 = integrate(model, q, h2 * v2), v + h2 * a2
+            a3 = aba(model, data, q3, v3, t_mid + fric(v3)).copy()
+            q4, v4 = integrate(model, q, h * v3), v + h * a3
+            a4 = aba(model, data, q4, v4, t_end + fric(v4)).copy()
             q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
             v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            ta = ta + h6 * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
+            ta = t_end
         self.q, self.v = q, v
         if lag:
             self.tau_actuator = ta
