@@ -91,7 +91,7 @@ def build_model(robot: RobotModel, effects, period: float, substeps: int):
     for i, p in enumerate(robot.payloads):
         if p.mass == 0.0:
             continue
-        name, X = _payload_body(robot, p.frame, root)
+        name, X = _payload_body(robot, p.frame or robot.payload_frame, root)
         pos = X[:3, :3] @ np.asarray(p.offset, dtype=float) + X[:3, 3]
         I_c = X[:3, :3] @ np.asarray(p.inertia, dtype=float) @ X[:3, :3].T
         body = spec.body(name).add_body(name=f"pinadapt_payload_{i}", pos=pos)
