@@ -27,6 +27,7 @@ TINY = dict(
     scaling_controllers=("adaptive",),
     paper=False,
     duration=0.01,  # 10 steps of 1 ms
+    skip=("processes",),  # timed below with stand-in commands
 )
 
 
@@ -110,6 +111,27 @@ def test_floor_functions_compute_the_same_maths():
     assert np.all(np.isfinite(f["residual"]()))
 
 
+def test_metrics_entry_is_a_ratio_to_the_pd_run(report):
+    r = bench.result_map(report)["metrics/puma3"]
+    assert r["median_us"] > 0 and r["floor_us"] > 0
+    assert r["ratio"] == pytest.approx(r["median_us"] / r["floor_us"])
+
+
+def test_processes_are_timed_against_the_baseline(monkeypatch):
+    fake = {name: ["-c", "pass"] for name in bench.PROCESSES}
+    monkeypatch.setattr(bench.processes, "PROCESSES", fake)
+    out = {t.name: t for t in bench.time_processes(1)}
+    assert set(out) == set(fake)
+    base = out[bench.processes.BASELINE]
+    assert base.ratio is None and base.median_us > 0
+    for name, t in out.items():
+        if name != bench.processes.BASELINE:
+            assert t.ratio == pytest.approx(t.median_us / base.median_us)
+    monkeypatch.setattr(bench.processes, "PROCESSES", {**fake, "process/help": ["-c", "import sys; sys.exit(3)"]})
+    (bad,) = bench.time_processes(1)
+    assert bad.median_us is None and "exit status 3" in bad.note
+
+
 def test_report_schema(report):
     json.dumps(report, allow_nan=False)  # strict JSON
     m = report["machine"]
@@ -147,12 +169,12 @@ def test_report_schema(report):
 
 
 def test_bench_paper_missing_failing_and_timed(monkeypatch):
-    monkeypatch.setattr(bench, "paper_command", lambda: None)
+    monkeypatch.setattr(bench.entries, "paper_command", lambda: None)
     assert "does not exist" in bench.bench_paper(10).note
-    monkeypatch.setattr(bench, "paper_command", lambda: [sys.executable, "-c", "import sys; sys.exit(3)"])
+    monkeypatch.setattr(bench.entries, "paper_command", lambda: [sys.executable, "-c", "import sys; sys.exit(3)"])
     t = bench.bench_paper(10)
     assert t.median_us is None and "exit status 3" in t.note
-    monkeypatch.setattr(bench, "paper_command", lambda: [sys.executable, "-c", "pass"])
+    monkeypatch.setattr(bench.entries, "paper_command", lambda: [sys.executable, "-c", "pass"])
     t = bench.bench_paper(10, repeat=2)
     assert t.samples == 2 and t.median_us > 0
 
