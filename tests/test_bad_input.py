@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from pinadapt import exceptions as exc
+from pinadapt.bench import chain_urdf
 from pinadapt.cli import build_parser, main
 
 # --------------------------------------------------------------------------------------------- input files
@@ -53,6 +54,80 @@ def billion_laughs() -> str:
     return '<?xml version="1.0"?>\n<!DOCTYPE robot [\n' + "\n".join(ents) + "\n]>\n<robot name='x'>&lol9;</robot>\n"
 
 
+def two_joint_urdf(mimic: bool = False) -> str:
+    """A two-joint chain; ``mimic``: the second joint follows the first (and nothing is left to control)."""
+    j2 = (
+        JOINT.replace('"j1"', '"j2"')
+        .replace('link="base"', 'link="l1"')
+        .replace('link="l1"/><axis', 'link="l2"/><axis')
+    )
+    if mimic:
+        j2 = j2.replace("</joint>", '<mimic joint="j1"/></joint>')
+    links = GOOD_LINK.format(name="l1", visual="") + GOOD_LINK.format(name="l2", visual="")
+    return f'<robot name="two"><link name="base"/>{JOINT}{j2}{links}</robot>\n'
+
+
+#: URDFs that urdfdom would refuse with several lines on fd 2, or Pinocchio accept without a word: (file name,
+#: text, fragments of pinadapt's one line). Each is also run in a real process by ``test_bad_urdf_fd2_is_one_line``.
+def _bad_urdfs() -> list[tuple[str, str, tuple[str, ...]]]:
+    good = one_joint_urdf()
+
+    def sub(old: str, new: str) -> str:
+        assert old in good, old
+        return good.replace(old, new, 1)
+
+    return [
+        ("zero_axis.urdf", sub('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'), ("joint 'j1' has a zero axis",)),
+        ("nan_axis.urdf", sub('<axis xyz="0 0 1"/>', '<axis xyz="0 nan 1"/>'), ("<axis> xyz='0 nan 1'", "finite")),
+        (
+            "triangle.urdf",
+            sub('izz="0.01"', 'izz="0.05"'),
+            ("link 'l1'", "violates the triangle inequality", "0.01 + 0.01 < 0.05"),
+        ),
+        ("negative_inertia.urdf", sub('ixx="0.01"', 'ixx="-0.01"'), ("link 'l1'", "not positive semi-definite")),
+        ("nan_inertia.urdf", sub('ixx="0.01"', 'ixx="nan"'), ("link 'l1' <inertia> ixx='nan'", "finite")),
+        ("nan_mass.urdf", sub('<mass value="1"/>', '<mass value="nan"/>'), ("link 'l1' <mass> value='nan'",)),
+        ("inf_mass.urdf", sub('<mass value="1"/>', '<mass value="inf"/>'), ("<mass> value='inf'", "finite")),
+        (
+            "nan_origin.urdf",
+            sub('<axis xyz="0 0 1"/>', '<origin xyz="0 0 nan"/><axis xyz="0 0 1"/>'),
+            ("joint 'j1' <origin> xyz='0 0 nan'",),
+        ),
+        ("floating.urdf", sub('type="revolute"', 'type="floating"'), ("joint 'j1' is floating", "fixed-base")),
+        ("planar.urdf", sub('type="revolute"', 'type="planar"'), ("joint 'j1' is planar", "unactuated base")),
+        ("hinge.urdf", sub('type="revolute"', 'type="hinge"'), ("type 'hinge'", "valid types:", "continuous")),
+        ("effort0.urdf", sub('effort="100"', 'effort="0"'), ("effort='0'", "no torque at all", "(> 0)")),
+        ("effortnan.urdf", sub('effort="100"', 'effort="nan"'), ("<limit> effort='nan'", "finite")),
+        (
+            "nolimit.urdf",
+            sub('<limit lower="-3" upper="3" effort="100" velocity="10"/>', ""),
+            ("joint 'j1' (revolute) has no <limit>",),
+        ),
+        ("duplicate_link.urdf", sub('<link name="base"/>', '<link name="base"/><link name="base"/>'), ("two links",)),
+        (
+            "two_roots.urdf",
+            sub('<link name="base"/>', '<link name="base"/><link name="stray"/>'),
+            ("2 links have no parent",),
+        ),
+        (
+            "missing_child.urdf",
+            sub('<child link="l1"/>', '<child link="nope"/>'),
+            ("child link 'nope' is not defined",),
+        ),
+        ("empty.urdf", '<robot name="empty"/>', ("has no <link>",)),
+        ("noname.urdf", sub('<robot name="one">', "<robot>"), ("<robot> has no name",)),
+        (
+            "deep.urdf",
+            '<robot name="deep">' + "<a>" * 100_000 + "</a>" * 100_000 + "</robot>",
+            ("nested more than 64",),
+        ),
+        ("mimic_all.urdf", two_joint_urdf(mimic=True), ("every moving joint (j1, j2) is coupled by <mimic>",)),
+    ]
+
+
+BAD_URDFS = _bad_urdfs()
+
+
 @pytest.fixture(scope="module")
 def d(tmp_path_factory) -> Path:
     """A folder of bad inputs (names used by the tables as ``{d}/...``)."""
@@ -70,6 +145,9 @@ def d(tmp_path_factory) -> Path:
     (d / "absolute.urdf").write_text(one_joint_urdf(mesh="/etc/passwd"))
     (d / "http.urdf").write_text(one_joint_urdf(mesh="http://example.invalid/m.stl"))
     (d / "fixed.urdf").write_text('<robot name="f"><link name="base"/></robot>')
+    for name, text, _ in BAD_URDFS:
+        (d / name).write_text(text)
+    (d / "chain500.urdf").write_text(chain_urdf(500))
     (d / "afile").write_text("a file, not a folder\n")
     (d / "target.json").write_text("{}\n")
     (d / "link.json").symlink_to(d / "target.json")
@@ -109,6 +187,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --urdf {d}/absolute.urdf", ("/etc/passwd", "outside the allowed folders")),
     ("simulate --urdf {d}/http.urdf", ("http://", "not accepted")),
     ("simulate --urdf {d}/escape.urdf --package-dir {d}/afile", ("package dir", "is not a folder")),
+    *[(f"simulate --urdf {{d}}/{name}", frags) for name, _, frags in BAD_URDFS],
+    ("simulate --urdf {d}/chain500.urdf", ("500 degrees of freedom", "memory", "PINADAPT_MAX_MEMORY=")),
     # simulate: numbers
     ("simulate --period 0", ("--period", "(0, inf)")),
     ("simulate --period -1", ("--period", "(0, inf)")),
@@ -328,6 +408,48 @@ def test_a_real_process_exits_2_with_one_line():
         "pinadapt simulate: error: --period: must be finite (no NaN or infinity)"
     ]
     assert proc.stdout == ""
+
+
+_FD2_SCRIPT = """
+import os, sys
+from pinadapt.cli import main
+for path in sys.argv[1:]:
+    rc = main(["simulate", "--urdf", path])
+    sys.stderr.flush()
+    os.write(2, f"=== {rc}\\n".encode())
+"""
+
+
+def test_bad_urdf_fd2_is_one_line(d):
+    """The real file descriptor 2 of a process (capsys sees only Python's sys.stderr): urdfdom's own lines must not
+    reach it, only pinadapt's one line per file."""
+    paths = [str(d / name) for name, _, _ in BAD_URDFS]
+    proc = subprocess.run([sys.executable, "-c", _FD2_SCRIPT, *paths], capture_output=True, text=True, timeout=300)
+    segments, current, rcs = [], [], []
+    for line in proc.stderr.splitlines():
+        if line.startswith("=== "):
+            rcs.append(line[4:])
+            segments.append(current)
+            current = []
+        elif line.strip():
+            current.append(line)
+    assert rcs == ["2"] * len(paths) and not current, proc.stderr[-3000:]
+    for path, lines in zip(paths, segments, strict=True):
+        assert len(lines) == 1 and lines[0].startswith("pinadapt simulate: error: URDF file"), (path, lines)
+        assert "urdfdom" not in lines[0] and "Error:" not in lines[0], lines
+
+
+def test_urdfdom_fd2_is_captured_around_the_parse(tmp_path, capfd):
+    import pinocchio as pin
+
+    from pinadapt.loading import captured_fd2
+
+    p = tmp_path / "effortnan.urdf"
+    p.write_text(one_joint_urdf().replace('effort="100"', 'effort="nan"'))
+    with captured_fd2() as said, pytest.raises(ValueError):
+        pin.buildModelFromUrdf(str(p))
+    assert "effort value (nan) is not a valid float" in said[0]  # urdfdom's message, captured
+    assert capfd.readouterr().err == ""  # nothing reached the real fd 2
 
 
 @pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads a chmod 000 file anyway")

@@ -20,7 +20,8 @@ from .exceptions import (
     UnknownNameError,
 )
 from .metrics import Metrics, compute_metrics
-from .model import RobotModel, available_robots, discretize, load_robot
+from .loading import available_robots, load_robot
+from .model import RobotModel, discretize
 from .plant import Plant
 from .result import SimulationResult
 from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference

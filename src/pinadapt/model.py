@@ -11,7 +11,6 @@ States live in the tangent space: a state deviation is ``dx = [pin.difference(q_
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,47 +22,9 @@ import scipy.linalg
 from . import puma_params
 from . import validation as val
 from .exceptions import InvalidParameterError, ModelError, UnknownNameError
-from .urdf_safety import check_urdf
-
-#: The repository's robots folder (the PUMA URDF); also shipped inside the package for installed use.
-_ROBOTS_DIRS = (
-    Path(__file__).resolve().parent / "robots",
-    Path(__file__).resolve().parents[2] / "robots",
-)
-
-#: example-robot-data arms pinadapt knows, with the joints it locks (fingers, grippers) and a default payload frame.
-ERD_ARMS: dict[str, dict] = {
-    # example-robot-data 5.0 maps load("ur3") to the UR5's URDF: pinadapt uses its UR3 loader class directly.
-    "ur3": {"lock": [], "payload_frame": "tool0", "loader": "UR3Loader"},
-    "ur5": {"lock": [], "payload_frame": "tool0"},
-    "ur10": {"lock": [], "payload_frame": "tool0"},
-    "panda": {"lock": ["panda_finger_joint1", "panda_finger_joint2"], "payload_frame": "panda_hand_tcp"},
-    "z1": {"lock": ["jointGripper"], "payload_frame": "gripperStator"},
-    "kinova": {"lock": [], "payload_frame": "j2s6s200_end_effector"},
-    "xarm7": {"lock": [], "payload_frame": "link_eef"},
-    "talos_arm": {"lock": ["gripper_left_joint"], "payload_frame": "gripper_left_base_link"},
-}
 
 #: Methods of :func:`discretize`.
 DISCRETIZATIONS = ("euler", "zoh")
-
-
-def puma3_urdf_path() -> Path:
-    """Path of ``puma3.urdf`` (the repository's ``robots/`` or the copy installed with the package)."""
-    for d in _ROBOTS_DIRS:
-        p = d / "puma3.urdf"
-        if p.is_file():
-            return p
-    raise ModelError("puma3.urdf not found in " + ", ".join(str(d) for d in _ROBOTS_DIRS))
-
-
-def available_robots() -> dict[str, str]:
-    """Names :func:`load_robot` accepts, each with a one-line description."""
-    out = {"puma3": "the 3-joint PUMA of Lee & Chung (1982) (robots/puma3.urdf)"}
-    for name, spec in ERD_ARMS.items():
-        locked = f", locks {', '.join(spec['lock'])}" if spec["lock"] else ""
-        out[name] = f"example-robot-data '{name}'{locked}"
-    return out
 
 
 @dataclass(frozen=True)
@@ -154,42 +115,10 @@ class RobotModel:
         gravity : magnitude [m/s^2] along -z (default Pinocchio's 9.81).
         lock_joints : joints fixed at their neutral value (fingers, grippers).
         """
+        from .loading import urdf_model
+
         path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"URDF file {str(path)!r} does not exist or is not a file", path=str(path))
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelError(f"URDF file {str(path)!r} cannot be read: {exc}", path=str(path)) from exc
-        check_urdf(text, path, package_dirs)  # no DTD/entities, no xacro, meshes only in the allowed folders
-        _check_urdf_text(text, path)
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with the parser's message
-            raise ModelError(f"URDF file {str(path)!r} is malformed: {exc}", path=str(path)) from exc
-        if model.nv == 0:
-            raise ModelError(f"URDF file {str(path)!r} has no moving joint", path=str(path))
-        dirs = [str(p) for p in package_dirs] if package_dirs else [str(path.parent)]
-        visual = None
-        try:
-            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
-        except Exception:  # meshes not found: dynamics still work, viewers fall back to frames
-            visual = None
-        lock = list(lock_joints)
-        coupled = [j for j in _mimic_joints(text) if j not in lock and model.existJointName(j)]
-        if coupled:
-            # Pinocchio parses a <mimic> joint as an independent actuated joint (mimic=False) and its ABA refuses
-            # JointModelMimic (mimic=True): lock the coupled joints and the joints they follow (a gripper).
-            warnings.warn(
-                f"URDF file {str(path)!r}: joints {', '.join(coupled)} are coupled by <mimic>; pinadapt cannot "
-                "simulate coupled joints and locks them at their neutral value",
-                stacklevel=2,
-            )
-            lock += coupled
-        if lock:
-            model, visual = _lock(model, visual, lock)
-        if gravity is not None:
-            model.gravity.linear = np.array([0.0, 0.0, -val.positive("gravity", gravity)])
+        model, visual, dirs, _ = urdf_model(path, package_dirs=package_dirs, gravity=gravity, lock_joints=lock_joints)
         return cls(
             model,
             name=name or path.stem,
@@ -202,28 +131,19 @@ class RobotModel:
     @classmethod
     def from_example_robot_data(cls, name: str, *, payload_frame: str | None = None) -> RobotModel:
         """Load one of example-robot-data's arms (see :data:`ERD_ARMS`), fingers and grippers locked."""
-        if name not in ERD_ARMS:
-            raise UnknownNameError("robot", name, available_robots())
-        import example_robot_data
+        from .loading import example_robot_data_model
 
-        spec = ERD_ARMS[name]
-        if "loader" in spec:
-            from example_robot_data import robots_loader
-
-            robot = getattr(robots_loader, spec["loader"])(verbose=False).robot
-        else:
-            robot = example_robot_data.load(name)
-        model, visual = robot.model, robot.visual_model
-        if spec["lock"]:
-            model, visual = _lock(model, visual, spec["lock"])
+        model, visual, default_frame = example_robot_data_model(name)
         frame = payload_frame  # a frame the user names must exist (RobotModel raises with the valid ones)
         if frame is None:
-            frame = spec["payload_frame"] if model.existFrame(spec["payload_frame"]) else None
+            frame = default_frame if model.existFrame(default_frame) else None
         return cls(model, name=name, visual_model=visual, payload_frame=frame)
 
     @classmethod
     def puma3(cls) -> RobotModel:
         """The paper's 3-joint PUMA from ``robots/puma3.urdf`` with the paper's g = 9.8062 m/s^2."""
+        from .loading import puma3_urdf_path
+
         m = cls.from_urdf(puma3_urdf_path(), name="puma3", payload_frame="tool", gravity=puma_params.GRAVITY)
         m.table_radii = np.array(puma_params.TABLE1_RADII)
         return m
@@ -483,35 +403,6 @@ class RobotModel:
                 )
 
 
-def load_robot(
-    robot: str | Path,
-    *,
-    package_dirs: Sequence[str | Path] | None = None,
-    payload_frame: str | None = None,
-) -> RobotModel:
-    """Load a robot by name (``puma3`` or an example-robot-data arm) or from a URDF path.
-
-    Raises
-    ------
-    UnknownNameError
-        For a name that is neither a known robot nor an existing ``.urdf`` file; lists the valid names.
-    ModelError
-        For a missing or malformed URDF, or one without usable inertias.
-    """
-    name = str(robot)
-    if name == "puma3":
-        m = RobotModel.puma3()
-        if payload_frame:
-            m._frame_id(payload_frame)  # raises with the valid frames
-            m.payload_frame = payload_frame
-        return m
-    if name in ERD_ARMS:
-        return RobotModel.from_example_robot_data(name, payload_frame=payload_frame)
-    if name.endswith(".urdf") or Path(name).suffix or "/" in name:
-        return RobotModel.from_urdf(name, package_dirs=package_dirs, payload_frame=payload_frame)
-    raise UnknownNameError("robot", name, available_robots())
-
-
 def discretize(A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "zoh") -> tuple[np.ndarray, np.ndarray]:
     """Discretize ``d/dt x = A_c x + B_c u`` over a period T with the input held.
 
@@ -547,45 +438,17 @@ def _payload_inertia(model: pin.Model, payload: Payload) -> tuple[int, pin.Inert
     return f.parentJoint, f.placement.act(pin.Inertia(payload.mass, np.asarray(payload.offset), I_c))
 
 
-def _check_urdf_text(text: str, path: Path) -> None:
-    """Parse the URDF as XML first, so that a malformed file is named with the parser's line and column."""
-    import xml.etree.ElementTree as ET
+# Loading lives in .loading; its names stay importable from here.
+from .loading import ERD_ARMS, available_robots, load_robot, puma3_urdf_path  # noqa: E402
 
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise ModelError(f"URDF file {str(path)!r} is not well-formed XML: {exc}", path=str(path)) from exc
-    if root.tag != "robot":
-        raise ModelError(f"URDF file {str(path)!r}: root element is <{root.tag}>, expected <robot>", path=str(path))
-    if "<!ENTITY" in text or "<!DOCTYPE" in text:
-        raise ModelError(f"URDF file {str(path)!r}: DTD/entity declarations are not accepted", path=str(path))
-
-
-def _mimic_joints(text: str) -> list[str]:
-    """Moving joints of a URDF coupled by ``<mimic>``: each mimic joint and the joint it follows, in file order."""
-    import xml.etree.ElementTree as ET
-
-    root = ET.fromstring(text)
-    out: list[str] = []
-    for j in root.iter("joint"):
-        m = j.find("mimic")
-        if j.get("type", "fixed") == "fixed" or m is None:
-            continue
-        for name in (m.get("joint"), j.get("name")):
-            if name and name not in out:
-                out.append(name)
-    return out
-
-
-def _lock(model: pin.Model, visual: pin.GeometryModel | None, joints: Sequence[str]):
-    """Reduce a model by fixing ``joints`` at their neutral configuration."""
-    ids = []
-    for name in joints:
-        if not model.existJointName(name):
-            raise UnknownNameError("joint to lock", name, [model.names[j] for j in range(1, model.njoints)])
-        ids.append(model.getJointId(name))
-    q0 = pin.neutral(model)
-    if visual is not None:
-        reduced, (vis,) = pin.buildReducedModel(model, [visual], ids, q0)
-        return reduced, vis
-    return pin.buildReducedModel(model, ids, q0), None
+__all__ = [
+    "DISCRETIZATIONS",
+    "ERD_ARMS",
+    "Payload",
+    "RobotModel",
+    "available_robots",
+    "discretize",
+    "frame_index",
+    "load_robot",
+    "puma3_urdf_path",
+]

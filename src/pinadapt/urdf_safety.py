@@ -16,6 +16,13 @@ and ``model://p/x`` are looked up as ``dir/p/x`` in each package folder, ``file:
 relative ``x`` is ``dir/x`` in each package folder, an absolute ``/x`` is itself. Every candidate must lie inside
 an allowed folder; a mesh need not exist (the dynamics load without it, the viewers fall back to frames).
 
+:func:`check_structure` then checks what urdfdom would otherwise report with several lines of its own on fd 2 (or
+accept without a word): unknown joint types, duplicate names, a missing parent or child, several roots, no link,
+absurd nesting, numbers that are not finite, a revolute or prismatic joint without ``<limit>``, a zero joint axis,
+``effort`` <= 0, a mass that is not finite, inertias that are not positive semi-definite or violate the triangle
+inequality, a floating or planar joint (an unactuated base that pinadapt would drive as if actuated), a ``<mimic>``
+naming no joint. It returns the URDF's degrees of freedom, for the memory budget.
+
 Not covered: Pinocchio also searches ``ROS_PACKAGE_PATH`` / ``AMENT_PREFIX_PATH`` for ``package://`` files that
 are not in the given folders; the check keeps the *names* inside the allowed folders, so a traversal cannot be
 spelled, but a mesh missing from them may still be found in a ROS package on the machine.
@@ -27,7 +34,10 @@ import os
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from .exceptions import InvalidParameterError, ModelError
 
@@ -140,7 +150,7 @@ def check_mesh_paths(
 
 
 def check_urdf(text: str, urdf_path: str | Path, package_dirs: Sequence[str | Path] | None = None) -> list[str]:
-    """All the checks of this module on a URDF's text, before Pinocchio reads it.
+    """All the safety checks of this module on a URDF's text, before Pinocchio reads it.
 
     Refuses a DTD or entity declaration (before parsing), malformed XML, xacro elements and mesh paths outside the
     allowed folders (see :func:`check_mesh_paths`). Returns the resolved mesh paths.
@@ -149,6 +159,13 @@ def check_urdf(text: str, urdf_path: str | Path, package_dirs: Sequence[str | Pa
     ------
     ModelError
     """
+    return parse_urdf(text, urdf_path, package_dirs)[1]
+
+
+def parse_urdf(
+    text: str, urdf_path: str | Path, package_dirs: Sequence[str | Path] | None = None
+) -> tuple[ET.Element, list[str]]:
+    """Parse a URDF's text once, with the safety checks of :func:`check_urdf`: (the root element, mesh paths)."""
     refuse_dtd(text, urdf_path)
     try:
         root = ET.fromstring(text)
@@ -161,7 +178,204 @@ def check_urdf(text: str, urdf_path: str | Path, package_dirs: Sequence[str | Pa
                 "never runs xacro; expand the file first (xacro file.urdf.xacro > file.urdf)",
                 path=str(urdf_path),
             )
-    return check_mesh_paths(root, urdf_path, package_dirs)
+    return root, check_mesh_paths(root, urdf_path, package_dirs)
 
 
-__all__ = ["allowed_dirs", "check_mesh_paths", "check_urdf", "mesh_candidates", "refuse_dtd"]
+# ------------------------------------------------------------------------------------------------ structure
+#: Joint types of the URDF format, and the degrees of freedom of each.
+JOINT_DOFS = {"revolute": 1, "continuous": 1, "prismatic": 1, "fixed": 0, "floating": 6, "planar": 3}
+#: Joint types pinadapt drives (the others are an unactuated base).
+ACTUATED_TYPES = ("revolute", "continuous", "prismatic")
+#: Deepest element nesting accepted (a URDF needs 4-6 levels: robot/link/visual/geometry/mesh).
+MAX_DEPTH = 64
+#: Relative tolerance of the triangle inequality of principal moments (rounding of the printed inertias).
+TRIANGLE_RTOL = 1e-6
+
+
+@dataclass
+class UrdfStructure:
+    """What :func:`check_structure` found: joint types by name, the movable joints, the mimic-coupled ones."""
+
+    joint_types: dict[str, str] = field(default_factory=dict)
+    movable: list[str] = field(default_factory=list)
+    mimic: list[str] = field(default_factory=list)  # each mimic joint and the joint it follows, in file order
+    dofs: int = 0
+
+
+def _fail(path, msg: str, link: str | None = None):
+    raise ModelError(f"URDF file {str(path)!r}: {msg}", path=str(path), link=link)
+
+
+def _numbers(path, el: ET.Element, attr: str, what: str, count: int, default: str | None = None) -> np.ndarray:
+    raw = el.get(attr, default)
+    if raw is None:
+        _fail(path, f"{what} has no {attr}=")
+    parts = raw.split()
+    try:
+        vals = np.array([float(x) for x in parts])
+    except ValueError:
+        vals = np.full(0, np.nan)
+    if len(parts) != count or len(vals) != count or not np.all(np.isfinite(vals)):
+        _fail(path, f"{what} {attr}={raw!r}: expected {count} finite number{'s' if count > 1 else ''}")
+    return vals
+
+
+def _depth(root: ET.Element) -> int:
+    """The deepest nesting of elements, without recursion."""
+    deepest, stack = 0, [(root, 1)]
+    while stack:
+        el, d = stack.pop()
+        deepest = max(deepest, d)
+        if deepest > MAX_DEPTH:
+            break
+        stack.extend((c, d + 1) for c in el)
+    return deepest
+
+
+def _check_inertial(path, link: str, inertial: ET.Element) -> float:
+    """The link's mass [kg], after checking the numbers of its ``<inertial>``."""
+    what = f"link {link!r}"
+    for o in inertial.iter("origin"):
+        _numbers(path, o, "xyz", f"{what} <inertial><origin>", 3, "0 0 0")
+        _numbers(path, o, "rpy", f"{what} <inertial><origin>", 3, "0 0 0")
+    m_el = inertial.find("mass")
+    mass = 0.0 if m_el is None else float(_numbers(path, m_el, "value", f"{what} <mass>", 1)[0])
+    if mass < 0:
+        _fail(path, f"{what} has a negative mass {mass:g} kg", link)
+    i_el = inertial.find("inertia")
+    if i_el is None:
+        return mass
+    v = {
+        k: float(_numbers(path, i_el, k, f"{what} <inertia>", 1, "0")[0])
+        for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+    }
+    I = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+    w = np.linalg.eigvalsh(I)  # principal moments, ascending
+    scale = max(abs(w[-1]), 1e-300)
+    if w[0] < -TRIANGLE_RTOL * scale:
+        _fail(
+            path, f"{what}: the inertia tensor is not positive semi-definite (principal moments {_g(w)} kg m^2)", link
+        )
+    if w[0] + w[1] < w[2] * (1 - TRIANGLE_RTOL) - 1e-300:
+        _fail(
+            path,
+            f"{what}: the inertia violates the triangle inequality (principal moments {_g(w)} kg m^2: "
+            f"{w[0]:.6g} + {w[1]:.6g} < {w[2]:.6g}); no rigid body has it",
+            link,
+        )
+    return mass
+
+
+def _g(w) -> str:
+    return "(" + ", ".join(f"{x:.6g}" for x in w) + ")"
+
+
+def check_structure(root: ET.Element, urdf_path: str | Path) -> UrdfStructure:
+    """Check the URDF's tree, names and numbers before Pinocchio (urdfdom) reads the file.
+
+    Raises
+    ------
+    ModelError
+        Naming the link or joint and the problem (see the module's docstring for the list).
+    """
+    path = urdf_path
+    if root.tag != "robot":
+        _fail(path, f"root element is <{root.tag}>, expected <robot>")
+    if not root.get("name"):
+        _fail(path, "<robot> has no name")
+    if _depth(root) > MAX_DEPTH:
+        _fail(path, f"elements are nested more than {MAX_DEPTH} deep; a URDF needs about 6 levels")
+    links: dict[str, ET.Element] = {}
+    for el in root.findall("link"):
+        name = el.get("name")
+        if not name:
+            _fail(path, "a <link> has no name")
+        if name in links:
+            _fail(path, f"two links are named {name!r}", name)
+        links[name] = el
+    if not links:
+        _fail(path, "the robot has no <link>")
+    out = UrdfStructure()
+    children: dict[str, str] = {}
+    for j in root.findall("joint"):
+        name, jtype = j.get("name"), j.get("type")
+        if not name:
+            _fail(path, "a <joint> has no name")
+        if name in out.joint_types:
+            _fail(path, f"two joints are named {name!r}")
+        if jtype not in JOINT_DOFS:
+            _fail(path, f"joint {name!r} has type {jtype!r}; valid types: {', '.join(sorted(JOINT_DOFS))}")
+        out.joint_types[name] = jtype
+        what = f"joint {name!r}"
+        ends = {}
+        for end in ("parent", "child"):
+            e = j.find(end)
+            ln = e.get("link") if e is not None else None
+            if not ln:
+                _fail(path, f"{what} has no <{end} link=...>")
+            if ln not in links:
+                _fail(path, f"{what}: its {end} link {ln!r} is not defined")
+            ends[end] = ln
+        if ends["child"] in children:
+            _fail(path, f"link {ends['child']!r} is the child of two joints, {children[ends['child']]!r} and {name!r}")
+        children[ends["child"]] = name
+        for o in j.findall("origin"):
+            _numbers(path, o, "xyz", f"{what} <origin>", 3, "0 0 0")
+            _numbers(path, o, "rpy", f"{what} <origin>", 3, "0 0 0")
+        if jtype in ("floating", "planar"):
+            _fail(
+                path,
+                f"{what} is {jtype}: an unactuated base that pinadapt would drive as if it had motors; pinadapt "
+                "controls fixed-base arms (make the joint fixed, or remove it)",
+            )
+        if jtype == "fixed":
+            continue
+        axis = j.find("axis")
+        a = _numbers(path, axis, "xyz", f"{what} <axis>", 3, "1 0 0") if axis is not None else np.array([1.0, 0, 0])
+        if not np.linalg.norm(a) > 1e-12:
+            _fail(path, f"{what} has a zero axis xyz={axis.get('xyz')!r}: give the direction it turns or slides about")
+        limit = j.find("limit")
+        if limit is None and jtype != "continuous":
+            _fail(path, f"{what} ({jtype}) has no <limit>: give lower, upper, effort [N m or N] and velocity")
+        if limit is not None:
+            lo, hi = (float(_numbers(path, limit, k, f"{what} <limit>", 1, "0")[0]) for k in ("lower", "upper"))
+            effort = float(_numbers(path, limit, "effort", f"{what} <limit>", 1)[0])
+            _numbers(path, limit, "velocity", f"{what} <limit>", 1)
+            if jtype != "continuous" and lo > hi:
+                _fail(path, f"{what}: lower limit {lo:g} is above the upper limit {hi:g}")
+            if not effort > 0:
+                _fail(
+                    path,
+                    f"{what} has effort={limit.get('effort')!r}: no torque at all; give its rated effort "
+                    f"[{'N' if jtype == 'prismatic' else 'N m'}] (> 0)",
+                )
+        mim = j.find("mimic")
+        if mim is not None:
+            for n in (mim.get("joint"), name):
+                if n and n not in out.mimic:
+                    out.mimic.append(n)
+        out.movable.append(name)
+        out.dofs += JOINT_DOFS[jtype]
+    for name in out.mimic:
+        if name not in out.joint_types:
+            _fail(path, f"a <mimic> names joint {name!r}, which is not defined")
+    roots = [n for n in links if n not in children]
+    if len(roots) != 1:
+        _fail(path, f"{len(roots)} links have no parent ({', '.join(map(repr, roots[:5]))}); a robot is one tree")
+    for name, el in links.items():
+        inertial = el.find("inertial")
+        if inertial is not None:
+            _check_inertial(path, name, inertial)
+    return out
+
+
+__all__ = [
+    "UrdfStructure",
+    "allowed_dirs",
+    "check_mesh_paths",
+    "check_structure",
+    "check_urdf",
+    "mesh_candidates",
+    "parse_urdf",
+    "refuse_dtd",
+]
