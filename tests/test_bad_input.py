@@ -128,6 +128,91 @@ def _bad_urdfs() -> list[tuple[str, str, tuple[str, ...]]]:
 BAD_URDFS = _bad_urdfs()
 
 
+def _tamper(good: Path, out: Path, *, meta=None, **arrays) -> None:
+    """A copy of the saved run ``good`` with arrays replaced (None removes one) and/or meta_json replaced."""
+    import json
+
+    with np.load(good) as z:
+        data = {k: z[k] for k in z.files}
+    for k, v in arrays.items():
+        if v is None:
+            data.pop(k)
+        else:
+            data[k] = v
+    if meta is not None:
+        m = json.loads(str(data["meta_json"]))
+        data["meta_json"] = np.array(json.dumps(meta(m)))
+    np.savez_compressed(out, **data)
+
+
+def _corrupt_deflate(good: Path, out: Path) -> None:
+    """``good`` with bytes in the middle of its largest member's deflate stream flipped."""
+    import zipfile
+
+    raw = bytearray(good.read_bytes())
+    with zipfile.ZipFile(good) as z:
+        info = max(z.infolist(), key=lambda i: i.compress_size)
+    name_len = int.from_bytes(raw[info.header_offset + 26 : info.header_offset + 28], "little")
+    extra_len = int.from_bytes(raw[info.header_offset + 28 : info.header_offset + 30], "little")
+    start = info.header_offset + 30 + name_len + extra_len
+    mid = start + info.compress_size // 2
+    raw[mid : mid + 16] = bytes(b ^ 0x5A for b in raw[mid : mid + 16])
+    out.write_bytes(bytes(raw))
+
+
+def _declared_bomb(good: Path, out: Path, size: int = 4 * 2**30 - 2) -> None:
+    """``good`` rewritten with a member ``q.npy`` that declares ``size`` bytes uncompressed (as a zip bomb of 4 MB
+    does: the reader would be asked for 4 GiB); the sizes are patched, so the file itself stays small."""
+    import zipfile
+
+    with zipfile.ZipFile(good) as z:
+        members = {i.filename: z.read(i) for i in z.infolist()}
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    raw = bytearray(out.read_bytes())
+    name = b"q.npy"
+    pos = raw.find(b"PK\x03\x04")
+    while pos >= 0:  # local headers: uncompressed size at +22
+        if raw[pos + 30 : pos + 30 + len(name)] == name:
+            raw[pos + 22 : pos + 26] = size.to_bytes(4, "little")
+        pos = raw.find(b"PK\x03\x04", pos + 4)
+    pos = raw.find(b"PK\x01\x02")
+    while pos >= 0:  # central directory: uncompressed size at +24
+        if raw[pos + 46 : pos + 46 + len(name)] == name:
+            raw[pos + 24 : pos + 28] = size.to_bytes(4, "little")
+        pos = raw.find(b"PK\x01\x02", pos + 4)
+    out.write_bytes(bytes(raw))
+
+
+#: Hostile saved runs for ``pinadapt plot``: (file name, how it is made from a good run, fragments).
+def _hostile_runs():
+    def settings(value):
+        return lambda m: {**m, "settings": value}
+
+    def robot(name):
+        return lambda m: {**m, "settings": {**m["settings"], "robot": name}}
+
+    return [
+        ("corrupt_deflate.npz", _corrupt_deflate, ("not a pinadapt run",)),
+        ("meta_extra.npz", lambda g, o: _tamper(g, o, meta=lambda m: {**m, "evil": 1}), ("'evil' is unexpected",)),
+        ("meta_list.npz", lambda g, o: _tamper(g, o, meta=lambda m: [1, 2]), ("meta_json is a list",)),
+        ("settings_list.npz", lambda g, o: _tamper(g, o, meta=settings([1])), ("'settings' is list",)),
+        ("empty_t.npz", lambda g, o: _tamper(g, o, t=np.zeros(0)), ("t has 0 samples",)),
+        ("bomb.npz", _declared_bomb, ("uncompressed", "above the memory budget", "PINADAPT_MAX_MEMORY")),
+        ("passwd.npz", lambda g, o: _tamper(g, o, meta=robot("/etc/passwd")), ("'/etc/passwd'", "does not read it")),
+        ("q_1d.npz", lambda g, o: _tamper(g, o, q=np.zeros(11)), ("q has shape (11,)",)),
+        ("tau_short.npz", lambda g, o: _tamper(g, o, tau=np.zeros((3, 3))), ("tau has shape (3, 3)", "N = 10")),
+        ("q_str.npz", lambda g, o: _tamper(g, o, q_true=np.full((11, 3), "x")), ("q_true has shape", "dtype <U1")),
+        ("error_nan.npz", lambda g, o: _tamper(g, o, error=np.full((11, 3), np.nan)), ("error is not finite",)),
+        ("no_tau.npz", lambda g, o: _tamper(g, o, tau=None), ("no array 'tau'",)),
+        ("diag_bad.npz", lambda g, o: _tamper(g, o, diag__x=np.zeros(3)), ("diagnostic 'x' has shape (3,)",)),
+    ]
+
+
+HOSTILE_RUNS = _hostile_runs()
+
+
 @pytest.fixture(scope="module")
 def d(tmp_path_factory) -> Path:
     """A folder of bad inputs (names used by the tables as ``{d}/...``)."""
@@ -154,6 +239,8 @@ def d(tmp_path_factory) -> Path:
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
+    for name, make, _ in HOSTILE_RUNS:
+        make(d / "run.npz", d / name)
     return d
 
 
@@ -322,6 +409,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("plot {d}/afile", ("not a pinadapt run",)),
     ("plot {d}/run.npz --out {d}/afile/sub", ("--out", "is a file, not a folder")),
     ("plot {d}/missing.npz --prefix p", ("is not a file",)),
+    *[(f"plot {{d}}/{name}", frags) for name, _, frags in HOSTILE_RUNS],
 ]
 
 #: Option groups that every simulation command shares (cli/_common.add_run_options): the rows of ``simulate``

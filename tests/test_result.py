@@ -86,3 +86,16 @@ def test_load_refuses_what_is_not_a_run(res, tmp_path, kind):
         np.savez(path, t=np.zeros(3))
     with pytest.raises(PinadaptError, match="not a pinadapt run"):
         SimulationResult.load(path)
+
+
+def test_a_real_zip_bomb_is_refused_before_it_is_decompressed(res, tmp_path, monkeypatch):
+    """8 MiB of zeros deflate to about 8 KiB; with a 1 MiB budget the member's declared size refuses it."""
+    import zipfile
+
+    path = res.save(tmp_path / "run.npz")
+    with zipfile.ZipFile(path, "a", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("diag__bomb.npy", b"\0" * (8 * 2**20))
+    assert path.stat().st_size < 2**20
+    monkeypatch.setenv("PINADAPT_MAX_MEMORY", "1M")
+    with pytest.raises(PinadaptError, match=r"declare 8(\.\d+)? MiB uncompressed .* budget of 1 MiB"):
+        SimulationResult.load(path)

@@ -38,11 +38,18 @@ def run(args: argparse.Namespace) -> int:
     prefix = args.prefix or src.stem
     check_writable(out / f"{prefix}_errors.png", "--out")
     result = SimulationResult.load(src)
+    robot = result.settings.get("robot", "")
+    if ("/" in robot or Path(robot).suffix) and not robot.endswith(".urdf"):
+        # a path that is not a URDF: never read it (a hostile run could name any file on the machine)
+        raise PinadaptError(
+            f"{str(src)!r}: its settings name the robot {robot!r}, neither a known robot nor a .urdf file; "
+            "pinadapt plot does not read it"
+        )
     setup, limits, comparison = None, None, None
     try:  # the models of the run, for the torque limits and the analytic A, B
         setup = build(identified.settings_of(result))
         limits = setup.plant.torque_limit.tolist() if result.settings.get("saturate", True) else None
-    except PinadaptError as exc:
+    except (PinadaptError, TypeError, ValueError) as exc:  # settings of another version, or tampered with
         print(f"pinadapt plot: warning: cannot rebuild the run's models ({exc}); drawing without them", file=sys.stderr)
     if (
         not args.no_identified
