@@ -139,3 +139,41 @@ def test_a_real_full_disk(tiny_tmpfs):
 def test_dev_full_through_the_api():
     with pytest.raises(InvalidParameterError, match="character device"):
         pio.atomic_write_bytes("/dev/full", b"x")
+
+
+def test_sigterm_during_paper_keeps_the_previous_complete_run(tmp_path):
+    """A real ``pinadapt paper`` process, SIGTERM once its first figure exists: the folder still holds exactly the
+    previous (complete) run, no figure of the new one, no staging folder."""
+    import signal
+    import time
+
+    from pinadapt.experiments.reproduce import OUTPUTS
+
+    out = tmp_path / "results"
+    (out / "figures").mkdir(parents=True)
+    for name in OUTPUTS:
+        if name != "figures":
+            (out / name).write_text(f"previous {name}\n")
+    (out / "figures" / "old.png").write_bytes(b"previous figure")
+    (out / "faults").mkdir()  # another command's folder beside the run: left alone
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    argv = [sys.executable, "-m", "pinadapt", "paper", "--quick", "--controllers", "pd", "--out", str(out)]
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 400
+        while time.monotonic() < deadline and proc.poll() is None:
+            if list(out.glob(".pinadapt-staging-*/figures/*.png")):
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before its first figure"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err[-2000:]
+    assert err.strip().splitlines()[-1] == "pinadapt paper: interrupted"
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+    assert (out / "report.md").read_text() == "previous report.md\n"

@@ -19,8 +19,8 @@ from .exceptions import (
     TrajectoryError,
     UnknownNameError,
 )
-from .metrics import Metrics, compute_metrics
 from .loading import available_robots, load_robot
+from .metrics import Metrics, compute_metrics
 from .model import RobotModel, discretize
 from .plant import Plant
 from .result import SimulationResult

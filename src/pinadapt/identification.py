@@ -39,6 +39,12 @@ GUARDS = ("none", "trace", "eig")
 #: Default bound of the ``trace`` guard: trace(P) <= DEFAULT_TRACE_MAX (the paper's P(0) = 1500 I, 9 x 9, has
 #: trace 1.35e4). Chosen from the study in docs/adaptive.md (scripts/adaptive_table.py --guards).
 DEFAULT_TRACE_MAX = 1.0e5
+#: Largest entry of P(0): phi' P phi over a regressor of ~1e100 (already absurd) must stay below the 1.8e308 of a
+#: double, and trace(P) over a few hundred entries too.
+MAX_P0 = 1.0e100
+#: Largest entry of the initial A(0), B(0): the one-step gain multiplies three of them (B' Q A), 1e300^(1/3) ~ 1e100;
+#: 1e50 leaves room for Q and the state scale.
+MAX_THETA0 = 1.0e50
 
 
 class RecursiveLeastSquares:
@@ -75,6 +81,10 @@ class RecursiveLeastSquares:
         m, p = Theta0.shape
         self.Theta0 = val.matrix("Theta0", Theta0, Theta0.shape).copy()
         self.P0 = val.weight("P0", P0, m)
+        if not np.abs(self.P0).max() <= MAX_P0:
+            raise InvalidParameterError(
+                "P0", P0, f"must be at most {MAX_P0:g} (phi' P phi and trace(P) would overflow a double)"
+            )
         self.r = val.scalar("forgetting", forgetting, low=0.0, high=1.0, low_open=True)
         self.guard = val.choice("guard", guard, GUARDS)
         if trace_max is None:
@@ -190,6 +200,10 @@ class RecursiveLeastSquares:
         if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
             self.updates += 1
             what = "lost positive definiteness" if math.isfinite(denom) else "overflowed"
+            if not np.isfinite(phi).all():  # a NaN or inf measurement, not the covariance
+                raise DivergenceError(
+                    self.updates, f"RLS regressor phi is not finite ({phi}): NaN or inf in the state or the torque"
+                )
             raise DivergenceError(
                 self.updates,
                 f"RLS covariance {what} (phi' P phi + r = {denom:.3g}, trace(P) = {np.trace(P):.3g}, "
@@ -231,6 +245,8 @@ class RecursiveLeastSquares:
         if not flat.dot(flat) < 1e300:
             tr = P.trace()
             if not (math.isfinite(tr) and np.isfinite(Theta).all()):
+                if not np.isfinite(y).all():
+                    raise DivergenceError(self.updates, f"RLS measurement y is not finite ({y})")
                 raise DivergenceError(
                     self.updates,
                     f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
@@ -259,6 +275,14 @@ def perturbation_rls(
     if B0 is None:
         B0 = np.vstack((np.zeros((n, n)), np.eye(n)))
     B0 = val.matrix("B0", B0, (p, n))
+    for name, M in (("A0", A0), ("B0", B0)):
+        if not np.abs(M).max() <= MAX_THETA0:
+            raise InvalidParameterError(
+                name,
+                M,
+                f"entries must be at most {MAX_THETA0:g} in magnitude (the gain's products B' Q B, "
+                "B' Q A would overflow a double)",
+            )
     Theta0 = np.vstack((A0.T, B0.T))  # (3n, 2n): column l holds row l of [A B], Eq. (10)
     return RecursiveLeastSquares(Theta0, P0, forgetting, guard, trace_max)
 

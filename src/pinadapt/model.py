@@ -186,6 +186,9 @@ class RobotModel:
             )
         offset = val.vector("payload offset", offset, 3)
         I_c = np.zeros((3, 3)) if inertia is None else val.matrix("payload inertia", inertia, (3, 3))
+        problem = val.inertia_problem(I_c)
+        if problem:
+            raise InvalidParameterError("payload inertia", inertia, problem)
         new = self.copy()
         new.payloads = self.payloads + (Payload(mass, frame, tuple(offset), I_c),)
         if mass == 0.0:

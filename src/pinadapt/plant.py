@@ -15,6 +15,9 @@ from . import validation as val
 from .exceptions import InvalidParameterError
 from .model import RobotModel
 
+#: Finest encoder step accepted [rad]: 1e3 rad / 1e-12 rad = 1e15 stays below 2^53 = 9.0e15.
+MIN_QUANTIZATION = 1e-12
+
 
 class Plant:
     """The simulated arm.
@@ -70,6 +73,13 @@ class Plant:
             qz = np.full(n, float(qz)) if qz.ndim == 0 else val.vector("quantization", qz, n)
             if np.any(qz <= 0) or not np.all(np.isfinite(qz)):
                 raise InvalidParameterError("quantization", quantization, "must be finite and > 0 [rad]")
+            if np.any(qz < MIN_QUANTIZATION):
+                raise InvalidParameterError(
+                    "quantization",
+                    quantization,
+                    f"must be >= {MIN_QUANTIZATION:g} rad: a finer step makes angle / step overflow or exceed the "
+                    "integers a double holds exactly (2^53)",
+                )
             self.quantization = qz
         self.noise_std = None
         if noise_std is not None:

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import InvalidParameterError, ModelError
+from .validation import inertia_problem
 
 #: Namespace of xacro's elements.
 XACRO_NS = "http://www.ros.org/wiki/xacro"
@@ -250,24 +251,10 @@ def _check_inertial(path, link: str, inertial: ET.Element) -> float:
         for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
     }
     I = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
-    w = np.linalg.eigvalsh(I)  # principal moments, ascending
-    scale = max(abs(w[-1]), 1e-300)
-    if w[0] < -TRIANGLE_RTOL * scale:
-        _fail(
-            path, f"{what}: the inertia tensor is not positive semi-definite (principal moments {_g(w)} kg m^2)", link
-        )
-    if w[0] + w[1] < w[2] * (1 - TRIANGLE_RTOL) - 1e-300:
-        _fail(
-            path,
-            f"{what}: the inertia violates the triangle inequality (principal moments {_g(w)} kg m^2: "
-            f"{w[0]:.6g} + {w[1]:.6g} < {w[2]:.6g}); no rigid body has it",
-            link,
-        )
+    problem = inertia_problem(I, TRIANGLE_RTOL)
+    if problem:
+        _fail(path, f"{what}: {problem}", link)
     return mass
-
-
-def _g(w) -> str:
-    return "(" + ", ".join(f"{x:.6g}" for x in w) + ")"
 
 
 def check_structure(root: ET.Element, urdf_path: str | Path) -> UrdfStructure:

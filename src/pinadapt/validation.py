@@ -64,7 +64,9 @@ def scalar(
     low_open: bool = False,
     high_open: bool = False,
 ) -> float:
-    """Return a finite float within [low, high] (ends open where asked)."""
+    """Return a finite float within [low, high] (ends open where asked); a bool is not a number here."""
+    if isinstance(value, (bool, np.bool_)):
+        raise InvalidParameterError(name, value, f"expected a number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError) as exc:
@@ -95,6 +97,28 @@ def integer(name: str, value, *, low: int = 0) -> int:
     if value < low:
         raise InvalidParameterError(name, value, f"must be >= {low}, got {value}")
     return int(value)
+
+
+def inertia_problem(I: np.ndarray, rtol: float = 1e-6) -> str | None:
+    """Why a (3, 3) rotational inertia about the centre of mass [kg m^2] is not a rigid body's, or None.
+
+    It must be symmetric, positive semi-definite and its principal moments (eigenvalues) a <= b <= c must satisfy
+    the triangle inequality a + b >= c (both to ``rtol`` of the largest moment, the rounding of printed values).
+    """
+    I = np.asarray(I, dtype=float)
+    scale = max(float(np.abs(I).max()), 1e-300)
+    if not np.allclose(I, I.T, rtol=0.0, atol=rtol * scale):
+        return "the inertia tensor is not symmetric"
+    w = np.linalg.eigvalsh(0.5 * (I + I.T))
+    moments = "(" + ", ".join(f"{x:.6g}" for x in w) + ") kg m^2"
+    if w[0] < -rtol * scale:
+        return f"the inertia tensor is not positive semi-definite (principal moments {moments})"
+    if w[0] + w[1] < w[2] * (1 - rtol) - 1e-300:
+        return (
+            f"the inertia violates the triangle inequality (principal moments {moments}: "
+            f"{w[0]:.6g} + {w[1]:.6g} < {w[2]:.6g}); no rigid body has it"
+        )
+    return None
 
 
 def choice(kind: str, name: str, choices: Iterable[str]) -> str:

@@ -3,12 +3,16 @@
 :func:`run_paper` runs Table 1 and the sensitivity sweeps (:mod:`.runner`), the linearization validity of
 Figs. 3-5 and the identified-vs-analytic comparison (:mod:`pinadapt.analysis`), the PD explanation
 (:mod:`.explain`), evaluates the claims (:mod:`.claims`), draws the figures (:mod:`pinadapt.plots`) and writes,
-each file atomically, into ``out``::
+into ``out``::
 
     table1.md  table1_summary.md  table1.csv  table1.json
     sensitivity.md  sensitivity.csv  sensitivity.json
     claims.json  report.md
     figures/*.png
+
+The files are built in a staging folder inside ``out`` and swapped in at the end (:func:`pinadapt.io.staged_folder`,
+SIGINT/SIGTERM held back during the swap): an interrupted run leaves ``out`` with the previous complete run, or
+nothing, never a mix.
 """
 
 from __future__ import annotations
@@ -23,11 +27,17 @@ import numpy as np
 
 from .. import __version__
 from ..closed_loop import ERROR_BOUND
-from ..io import atomic_write_json, atomic_write_text
+from ..io import atomic_write_json, atomic_write_text, staged_folder
 from . import claims as claims_mod
 from . import explain, identified, report, sensitivity, table1
 from . import paper_values as pv
 from .runner import Progress, available_specs, limit_blas_threads, run_cases
+
+#: What :func:`run_paper` writes into its folder (a new run replaces every one of them).
+OUTPUTS = (
+    "table1.md", "table1_summary.md", "table1.csv", "table1.json", "sensitivity.md", "sensitivity.csv",
+    "sensitivity.json", "claims.json", "report.md", "figures",
+)  # fmt: skip
 
 #: Keys of :data:`.runner.ALL_SPECS` swept for sensitivity to T and the inertia error (PD and adaptive variants).
 SWEPT_CONTROLLERS = ("pd", "adaptive", "adaptive-residual")
@@ -114,6 +124,15 @@ def run_paper(
     controllers : keys of :data:`.runner.ALL_SPECS` to compare (default all registered; ``adaptive-residual``
         joins when its controller is registered).
     """
+    final = Path(out)
+    with staged_folder(final, OUTPUTS) as stage:
+        pr = _run_paper(stage, final, quick=quick, jobs=jobs, progress=progress, controllers=controllers, stream=stream)
+    pr.files = [final / f.relative_to(stage) for f in pr.files]
+    return pr
+
+
+def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, stream) -> PaperRun:
+    """:func:`run_paper` writing into ``out`` (the staging folder); the report names ``final``."""
     from .. import analysis, plots
 
     t_start = time.perf_counter()
@@ -208,7 +227,7 @@ def run_paper(
     ]
     runtime = time.perf_counter() - t_start
     timings["cpu of this process"] = time.process_time() - cpu_start
-    pr = PaperRun(out, quick, t1, sens, _jsonable(validity), ident, expl, claims, figs, files, timings, runtime,
+    pr = PaperRun(final, quick, t1, sens, _jsonable(validity), ident, expl, claims, figs, files, timings, runtime,
                   missing)  # fmt: skip
     files.append(atomic_write_text(out / "report.md", report.render(pr)))
     pr.runtime_s = time.perf_counter() - t_start
