@@ -145,3 +145,23 @@ def test_unwritable_output_is_refused_before_the_run(tmp_path, capsys):
     status = main(["simulate", "--json", str(tmp_path / "file" / "out.json")])
     err = capsys.readouterr()
     assert status == 2 and "--json" in err.err and err.out == ""  # refused before anything ran
+
+
+def test_a_prismatic_joint_is_printed_in_mm_and_newtons(tmp_path, capsys):
+    """Units per joint type: a prismatic joint's error is metres (printed in mm), its effort newtons."""
+    import json
+
+    link = '<link name="{n}"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>'  # noqa: E501
+    urdf = tmp_path / "rp.urdf"
+    urdf.write_text(
+        '<robot name="rp"><link name="base"/>'
+        '<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>'
+        '<limit lower="-3" upper="3" effort="100" velocity="10"/></joint>' + link.format(n="l1") + '<joint name="j2" '
+        'type="prismatic"><parent link="l1"/><child link="l2"/><origin xyz="0.3 0 0"/><axis xyz="1 0 0"/>'
+        '<limit lower="-0.2" upper="0.2" effort="200" velocity="1"/></joint>' + link.format(n="l2") + "</robot>"
+    )
+    out = tmp_path / "m.json"
+    assert main(["simulate", "--urdf", str(urdf), "--duration", "0.2", "--payload", "0.2", "--json", str(out)]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:4]
+    assert "mm" not in rows[0].split()[1] and rows[1].split()[2] == "mm" and "(prismatic: mm and N)" in rows[1]
+    assert json.loads(out.read_text())["joint_units"] == ["rad", "m"]

@@ -253,6 +253,20 @@ class RobotModel:
         return [f.name for f in self.model.frames]
 
     @property
+    def dof_units(self) -> list[str]:
+        """Unit of each velocity coordinate's position: ``"rad"`` (revolute, continuous) or ``"m"`` (prismatic)."""
+        out: list[str] = []
+        for jm in self.model.joints[1:]:
+            short = jm.shortname()
+            prismatic = short.startswith("JointModelPrismatic") or short in (
+                "JointModelPX",
+                "JointModelPY",
+                "JointModelPZ",
+            )
+            out += ["m" if prismatic else "rad"] * jm.nv
+        return out
+
+    @property
     def effort_limit(self) -> np.ndarray:
         """(nv,) [N m]; joints without a positive limit in the URDF get inf."""
         e = np.array(self.model.effortLimit, dtype=float)

@@ -20,14 +20,20 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def metrics_payload(result, metrics) -> dict:
-    """The JSON object of ``simulate --json``: metrics per joint, scalars and the settings."""
+def metrics_payload(result, metrics, units: list[str] | None = None) -> dict:
+    """The JSON object of ``simulate --json``: metrics per joint, scalars and the settings.
+
+    ``units``: the unit of each joint's coordinate (``rad`` or ``m``, :attr:`pinadapt.RobotModel.dof_units`); the
+    ``*_deg`` values of a prismatic joint are then degrees of metres, read them with ``joint_units``.
+    """
     m = metrics.to_dict()
     keys = (
         "max_error_deg", "max_error_mm", "final_error_mm", "rms_error_deg", "peak_torque_nm", "saturated_steps",
         "diverged", "reason", "wall_time_s", "worst_case_mm", "ee_max_error_mm", "step_time_us",
     )  # fmt: skip
     out = {k: m[k] for k in keys}
+    if units is not None:
+        out["joint_units"] = list(units)
     out["settings"] = result.settings
     return _strict_json(out)
 
@@ -43,15 +49,29 @@ def _strict_json(obj):
     return obj
 
 
-def format_table(result, metrics) -> str:
-    """A short human-readable table of the run."""
+def format_table(result, metrics, units: list[str] | None = None) -> str:
+    """A short human-readable table of the run.
+
+    ``units``: the unit of each joint's coordinate (``rad`` or ``m``); a prismatic joint's row gives its errors in
+    mm and its force in N, and says so.
+    """
     n = len(metrics.max_error_deg)
+    units = list(units) if units is not None else ["rad"] * n
     lines = [
         f"{result.settings.get('robot')} / {result.settings.get('controller')}  payload "
         f"{result.settings.get('payload', 0):g} kg  T = {result.period * 1e3:g} ms  {result.steps} steps",
         f"{'joint':>5} {'max |e| deg':>12} {'max |e| mm':>11} {'final mm':>9} {'rms deg':>9} {'peak |tau| Nm':>14}",
     ]
     for j in range(n):
+        if units[j] == "m":  # the "deg" metrics of a prismatic joint are degrees of metres: back to mm
+            mm = 1e3 * math.radians(metrics.max_error_deg[j])
+            final = metrics.final_error_mm[j] / result_radius(result, j)
+            rms = 1e3 * math.radians(metrics.rms_error_deg[j])
+            lines.append(
+                f"{j + 1:>5} {mm:>9.4f} mm {mm:>11.2f} {final:>9.2f} {rms:>6.4f} mm "
+                f"{metrics.peak_torque_nm[j]:>12.2f} N   (prismatic: mm and N)"
+            )
+            continue
         lines.append(
             f"{j + 1:>5} {metrics.max_error_deg[j]:>12.4f} {metrics.max_error_mm[j]:>11.2f} "
             f"{metrics.final_error_mm[j]:>9.2f} {metrics.rms_error_deg[j]:>9.4f} {metrics.peak_torque_nm[j]:>14.2f}"
@@ -63,6 +83,12 @@ def format_table(result, metrics) -> str:
     if metrics.diverged:
         lines.append(f"diverged: {metrics.reason}")
     return "\n".join(lines)
+
+
+def result_radius(result, j: int) -> float:
+    """The radius [m] by which the metrics turned joint j's error into a distance (the run's ``table_radii``)."""
+    radii = result.settings.get("table_radii") or []
+    return float(radii[j]) if j < len(radii) and radii[j] else 1.0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,9 +112,9 @@ def run(args: argparse.Namespace) -> int:
     metrics = compute_metrics(result, robot=robot)
     # stdout carries the table, or the one output sent there with "-" (then the table goes to stderr)
     to_stdout = is_stdout(args.json) or is_stdout(args.save)
-    print(format_table(result, metrics), file=sys.stderr if to_stdout else sys.stdout)
+    print(format_table(result, metrics, robot.dof_units), file=sys.stderr if to_stdout else sys.stdout)
     if args.json:
-        atomic_write_json(args.json, metrics_payload(result, metrics))
+        atomic_write_json(args.json, metrics_payload(result, metrics, robot.dof_units))
     if args.save:
         result.save(args.save)
     return 0
