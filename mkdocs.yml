@@ -53,6 +53,7 @@ nav:
       - adaptive-residual: residual.md
       - Any arm: arms.md
       - Reliability: reliability.md
+      - Limits and budgets: limits.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
   - Viewer: viewer.md

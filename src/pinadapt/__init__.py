@@ -12,9 +12,11 @@ from .blas import limit_blas_threads
 from .closed_loop import SimulationSettings, build, run, run_setup, simulate
 from .controllers import CONTROLLERS, Controller, make_controller
 from .exceptions import (
+    BudgetError,
     DivergenceError,
     InvalidParameterError,
     ModelError,
+    OutputError,
     PinadaptError,
     TrajectoryError,
     UnknownNameError,
@@ -29,12 +31,14 @@ from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajecto
 __version__ = "0.1.0"
 
 __all__ = [
+    "BudgetError",
     "CONTROLLERS",
     "Controller",
     "DivergenceError",
     "InvalidParameterError",
     "Metrics",
     "ModelError",
+    "OutputError",
     "PinadaptError",
     "Plant",
     "Reference",
