@@ -56,6 +56,7 @@ nav:
       - Limits and budgets: limits.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
+      - Robustness campaigns: campaigns.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md
@@ -66,3 +67,4 @@ nav:
       - api/controllers.md
       - api/trajectories.md
       - api/errors.md
+      - api/campaigns.md

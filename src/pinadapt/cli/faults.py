@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 from pathlib import Path
 
 #: The files ``pinadapt faults`` writes into ``--out`` (a new run replaces all of them, including the ones it skips).
@@ -107,7 +106,9 @@ def _write(stage: Path, args, command: str, rows, pickup, lrows, lres) -> str:
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
     from ..exceptions import InvalidParameterError
+    from ..extras import require
     from ..io import check_writable, staged_folder
+    from ..progress import Progress
     from ..reliability import (
         FAULT_SCENARIOS,
         FAULT_VARIANTS,
@@ -119,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     # Everything is checked before the first run: a bad option never costs minutes of simulation.
+    require("matplotlib", "pinadapt faults (its figures)")
     if args.no_long and args.no_faults:
         raise InvalidParameterError("--no-long/--no-faults", True, "together they leave nothing to run; give one")
     out = Path(args.out)
@@ -138,9 +140,9 @@ def run(args: argparse.Namespace) -> int:
         fault_variants=[] if args.no_faults else [v for v in variants if v.available()],
     )
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"[faults] {msg}", file=sys.stderr, flush=True)
+    runs = 0 if args.no_faults else len(scenarios) * sum(v.available() for v in variants)
+    runs += 0 if args.no_long else sum(v.available() for v in long_variants)
+    progress = Progress(runs, enabled=not args.quiet, unit="runs")
 
     command = _command(args)
     rows, pickup, lrows, lres = [], {}, [], {}
