@@ -191,7 +191,7 @@ def _hostile_runs():
         return lambda m: {**m, "settings": value}
 
     def robot(name):
-        return lambda m: {**m, "settings": {**m["settings"], "robot": name}}
+        return lambda m: {**m, "settings": {**m["settings"], "robot": name, "robot_source": name}}
 
     return [
         ("corrupt_deflate.npz", _corrupt_deflate, ("not a pinadapt run",)),
@@ -200,7 +200,7 @@ def _hostile_runs():
         ("settings_list.npz", lambda g, o: _tamper(g, o, meta=settings([1])), ("'settings' is list",)),
         ("empty_t.npz", lambda g, o: _tamper(g, o, t=np.zeros(0)), ("t has 0 samples",)),
         ("bomb.npz", _declared_bomb, ("uncompressed", "above the memory budget", "PINADAPT_MAX_MEMORY")),
-        ("passwd.npz", lambda g, o: _tamper(g, o, meta=robot("/etc/passwd")), ("'/etc/passwd'", "does not read it")),
+        ("passwd.npz", lambda g, o: _tamper(g, o, meta=robot("/etc/passwd")), ("'/etc/passwd'", "not read it")),
         ("q_1d.npz", lambda g, o: _tamper(g, o, q=np.zeros(11)), ("q has shape (11,)",)),
         ("tau_short.npz", lambda g, o: _tamper(g, o, tau=np.zeros((3, 3))), ("tau has shape (3, 3)", "N = 10")),
         ("q_str.npz", lambda g, o: _tamper(g, o, q_true=np.full((11, 3), "x")), ("q_true has shape", "dtype <U1")),
@@ -423,6 +423,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"view --seconds {NAN}", ("--seconds", "finite")),
     ("view --run {d}/missing.npz --html {d}/v.html", ("missing.npz", "not a pinadapt run")),
     ("view --run {d}/afile --html {d}/v.html", ("afile", "not a pinadapt run")),
+    ("view --run {d}/passwd.npz --html {d}/v.html", ("'/etc/passwd'", "not read it")),
     ("view --html {d}/afile/v.html", ("--html", "is a file, not a folder")),
     ("view --html {d}", ("--html", "is a folder")),
     (f"view --period {NAN} --html {{d}}/v.html", ("--period", "finite")),

@@ -197,6 +197,23 @@ def lock_joints_at_neutral(model: pin.Model, visual: pin.GeometryModel | None, j
     return pin.buildReducedModel(model, ids, q0), None
 
 
+def check_robot_source(robot: str, where: str) -> str:
+    """``robot`` if it may be loaded when a file (a saved run) names it: a robot name or a ``.urdf`` path.
+
+    A saved run's settings come from anywhere; a path that is not a URDF (``/etc/passwd``) is never read.
+
+    Raises
+    ------
+    ModelError
+    """
+    if not isinstance(robot, str) or (("/" in robot or Path(robot).suffix) and not robot.endswith(".urdf")):
+        raise ModelError(
+            f"{where}: its settings name the robot {robot!r}, neither a known robot nor a .urdf file; pinadapt does "
+            "not read it"
+        )
+    return robot
+
+
 def load_robot(
     robot: str | Path,
     *,
@@ -238,6 +255,7 @@ __all__ = [
     "ERD_ARMS",
     "available_robots",
     "captured_fd2",
+    "check_robot_source",
     "example_robot_data_model",
     "load_robot",
     "lock_joints_at_neutral",

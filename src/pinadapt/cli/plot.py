@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     require("matplotlib", "pinadapt plot")
     from ..experiments import identified
     from ..io import check_writable
+    from ..loading import check_robot_source
     from ..plots import plot_run
     from ..result import SimulationResult
 
@@ -41,13 +42,8 @@ def run(args: argparse.Namespace) -> int:
     prefix = args.prefix or src.stem
     check_writable(out / f"{prefix}_errors.png", "--out")
     result = SimulationResult.load(src)
-    robot = result.settings.get("robot", "")
-    if ("/" in robot or Path(robot).suffix) and not robot.endswith(".urdf"):
-        # a path that is not a URDF: never read it (a hostile run could name any file on the machine)
-        raise PinadaptError(
-            f"{str(src)!r}: its settings name the robot {robot!r}, neither a known robot nor a .urdf file; "
-            "pinadapt plot does not read it"
-        )
+    for key in ("robot", "robot_source"):  # a hostile run could name any file on the machine: never read it
+        check_robot_source(result.settings.get(key, ""), repr(str(src)))
     setup, limits, comparison = None, None, None
     try:  # the models of the run, for the torque limits and the analytic A, B
         setup = build(identified.settings_of(result))

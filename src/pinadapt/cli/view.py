@@ -27,6 +27,10 @@ def _robot_for(args: argparse.Namespace, result):
 
     explicit = args.urdf or (args.robot if args.robot != "puma3" or not args.run else None)
     source = explicit or result.settings.get("robot_source") or result.settings.get("robot") or "puma3"
+    if not explicit:
+        from ..loading import check_robot_source
+
+        check_robot_source(source, repr(str(args.run)))
     dirs = args.package_dir or result.settings.get("package_dirs")
     return load_robot(source, package_dirs=dirs, payload_frame=args.payload_frame)
 
