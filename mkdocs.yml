@@ -54,9 +54,11 @@ nav:
       - Any arm: arms.md
       - Reliability: reliability.md
       - Limits and budgets: limits.md
+      - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md
+      - PUMA campaign (generated): campaign_puma/summary.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md

@@ -15,8 +15,9 @@ Four sweeps, each a set of :class:`~pinadapt.experiments.runner.Case`:
     values (Q 0.1 I, R 1e-6 I, P(0) 1500 I), and Q and R scaled together by 10.
 
 ``roundoff``
-    the paper's controller at each load, with Q multiplied by 1 + k 1e-12 (k = 0..4): a change far below any
-    physical meaning, which shows how much of a result is the closed loop amplifying round-off.
+    the paper's controller at each load, with P(0) = 1500 I moved by k = 0, +1, -1, +2, -2 units in the last place
+    (:mod:`pinadapt.experiments.replicas`): a change far below any physical meaning, of the size by which another
+    machine's BLAS rounds, which shows how much of a result is the closed loop amplifying round-off.
 
 The ``QR_x10`` check holds exactly for any A, B: Eq. (23) K = (R + B'QB)^-1 B'QA is unchanged when Q and R are scaled by
 the same factor, and Eqs. (14)-(15) do not involve Q or R, so only the ratio R/Q matters for scalar weights.
@@ -24,15 +25,16 @@ the same factor, and Eqs. (14)-(15) do not involve Q or R, so only the ratio R/Q
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import math
 from collections.abc import Sequence
 
 import numpy as np
 
+from ..tables import csv_text as csv_text_of
+from ..tables import num, separator
 from . import paper_values as pv
+from .replicas import nudge_ulp, ulp_offsets
 from .runner import Case, CaseResult, ControllerSpec
 
 PERIODS_S: tuple[float, ...] = (1e-3, 2e-3, 5e-3, 10e-3)
@@ -40,8 +42,8 @@ QUICK_PERIODS_S: tuple[float, ...] = (1e-3, 10e-3)
 
 #: The 8 sign patterns of the +-10% inertia error (link 1, link 2, link 3); ours by default is (+, -, +).
 SIGN_PATTERNS: tuple[tuple[float, float, float], ...] = tuple(
-    tuple(1.0 + 0.1 * s for s in signs) for signs in itertools.product((1, -1), repeat=3)
-)  # type: ignore[assignment]
+    (1.0 + 0.1 * a, 1.0 + 0.1 * b, 1.0 + 0.1 * c) for a, b, c in itertools.product((1, -1), repeat=3)
+)
 QUICK_SIGN_PATTERNS = ((1.1, 0.9, 1.1),)
 
 #: Decade sweeps around the paper's values (the paper's value is in each).
@@ -61,8 +63,7 @@ PAYLOAD_PLACES: tuple[tuple[str, str | None, tuple[float, float, float]], ...] =
 #: at least the spread the round-off replicas show by themselves).
 SENSITIVE_RATIO = 2.0
 
-#: Relative change of Q per round-off replica, and the replicas k = 0..ROUNDOFF_REPLICAS-1 (k = 0: unchanged).
-ROUNDOFF_EPS = 1e-12
+#: Round-off replicas: P(0) moved by the first ROUNDOFF_REPLICAS of 0, +1, -1, +2, -2 ulp (0: the run itself).
 ROUNDOFF_REPLICAS = 5
 QUICK_ROUNDOFF_REPLICAS = 2
 
@@ -92,9 +93,9 @@ def cases(
             out.append(Case(s, 0.0, 1e-3, tuple(sc), experiment="pd_sign_noload", tag=sign_label(sc)))
     for s in paper_specs:
         for p in pv.PAYLOADS[-1:] if quick else pv.PAYLOADS:
-            for k in range(QUICK_ROUNDOFF_REPLICAS if quick else ROUNDOFF_REPLICAS):
-                q = pv.Q_DIAG * (1.0 + k * ROUNDOFF_EPS)
-                out.append(Case(s, p, extra=(("Q", q),), experiment="roundoff", tag=f"Q x (1 + {k}e-12)"))
+            for k in ulp_offsets(QUICK_ROUNDOFF_REPLICAS if quick else ROUNDOFF_REPLICAS):
+                p0 = float(nudge_ulp(pv.P0_DIAG, k))
+                out.append(Case(s, p, extra=(("P0", p0),), experiment="roundoff", tag=f"P0 {k:+d} ulp"))
     Qs, Rs, P0s = (QUICK_Q, QUICK_R, QUICK_P0) if quick else (Q_VALUES, R_VALUES, P0_VALUES)
     for s in paper_specs:
         seen = set()
@@ -208,7 +209,7 @@ def tuning_summary(table: Sequence[dict]) -> list[dict]:
             lo = min(finite) if finite else math.nan
             hi = max(scores) if scores else math.nan
             ratio = hi / lo if finite and lo > 0 else math.inf
-            nr = noise.get((variant, sweep[0]["payload_kg"]) if sweep else None, 1.0)
+            nr = noise.get((variant, sweep[0]["payload_kg"]), 1.0) if sweep else 1.0
             out.append(
                 {
                     "variant": variant,
@@ -261,15 +262,7 @@ def spread_summary(table: Sequence[dict], experiment: str) -> list[dict]:
 
 
 def _f(x, digits=3) -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, float):
-        if math.isinf(x):
-            return "inf"
-        if math.isnan(x):
-            return "nan"
-        return f"{x:.{digits}g}"
-    return str(x)
+    return num(x, f".{digits}g", inf="inf", plain_ints=True)
 
 
 def markdown(sens: dict) -> str:
@@ -280,7 +273,7 @@ def markdown(sens: dict) -> str:
     ps = [r for r in table if r["experiment"] == "period_sign"]
     pats = list(dict.fromkeys(r["sign_pattern"] for r in ps))
     out.append("| controller | T ms | " + " | ".join(pats) + " |")
-    out.append("|---|---:|" + "---:|" * len(pats))
+    out.append(separator(["l"] + ["r"] * (len(pats) + 1)))
     for variant in dict.fromkeys(r["variant"] for r in ps):
         for T in sorted({r["period_s"] for r in ps if r["variant"] == variant}):
             cells = []
@@ -299,7 +292,7 @@ def markdown(sens: dict) -> str:
         out.append(
             "| controller | case | max error deg (1, 2, 3) | worst case mm | peak torque N m | saturated | diverged |"
         )
-        out.append("|---|---|---|---:|---|---:|---|")
+        out.append(separator("l l l r l r l"))
         for r in rows_:
             out.append(
                 f"| {r['variant']} | {r[key]} | {', '.join(_f(x, 3) for x in r['max_error_deg'])} | "
@@ -312,7 +305,7 @@ def markdown(sens: dict) -> str:
         "error [mm] per value; ratio = largest / smallest over the sweep (a diverged run counts as infinite).\n"
     )
     out.append("| variant | parameter | values | worst case mm | ratio max/min | round-off ratio | sensitive |")
-    out.append("|---|---|---|---|---:|---:|---|")
+    out.append(separator("l l l l r r l"))
     for s in sens["tuning_summary"]:
         if s["parameter"] == "QR_x10":
             continue
@@ -329,14 +322,15 @@ def markdown(sens: dict) -> str:
             out.append(f"- {s['variant']}: {qr_sentence(s)}")
     ro = sens.get("roundoff_summary") or []
     if ro:
-        out.append("\n## Round-off: the paper's controller with Q x (1 + k 1e-12), k = 0..4\n")
+        out.append("\n## Round-off: the paper's controller with P(0) moved by 0, +1, -1, +2, -2 ulp (0, +1 quick)\n")
         out.append(
-            "A relative change of 1e-12 in Q means nothing physically; the spread it causes is how much the closed "
-            "loop amplifies round-off, i.e. how many digits of a single run mean anything.\n"
+            "A change of P(0) by one unit in the last place (1500 -> 1500 + 2.3e-13) means nothing physically and is "
+            "the size by which another machine's BLAS rounds; the spread it causes is how much the closed loop "
+            "amplifies round-off, i.e. how many digits of a single run mean anything.\n"
         )
         out.append("| variant | load kg | worst case mm per replica | max/min | max error deg (worst replica) |"
                    " saturated steps |")  # fmt: skip
-        out.append("|---|---:|---|---:|---|---|")
+        out.append(separator("l r l r l l"))
         for s in ro:
             out.append(
                 f"| {s['variant']} | {s['payload_kg']:g} | {', '.join(_f(x) for x in s['worst_case_mm'])} | "
@@ -370,11 +364,9 @@ CSV_COLUMNS = (
 
 
 def csv_text(sens: dict) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
+    lines = []
     for r in sens["rows"]:
-        w.writerow(
+        lines.append(
             [
                 r["experiment"], r["variant"], r["controller"], r["units"] or "", r["payload_kg"], r["period_s"],
                 r["sign_pattern"], r["payload_place"], _blank(r["Q"]), _blank(r["R"]), _blank(r["P0"]),
@@ -382,7 +374,7 @@ def csv_text(sens: dict) -> str:
                 *(f"{x:.6g}" for x in r["final_error_mm"]), r["saturated_steps"], r["diverged"],
             ]
         )  # fmt: skip
-    return buf.getvalue()
+    return csv_text_of(CSV_COLUMNS, lines)
 
 
 def _blank(x) -> str:
