@@ -12,6 +12,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,7 +125,8 @@ class SimulationResult:
         try:
             arrays, meta = _read_npz(path, cls._ARRAYS)
             diag = {k[len("diag__") :]: v for k, v in arrays.items() if k.startswith("diag__")}
-            result = cls(**{k: arrays[k] for k in cls._ARRAYS}, diagnostics=diag, **meta)
+            kwargs: dict[str, Any] = {k: arrays[k] for k in cls._ARRAYS}
+            result = cls(**kwargs, diagnostics=diag, **meta)
             _check_layout(result)
         except _BadRunError as exc:
             raise PinadaptError(f"{str(path)!r} is not a pinadapt run (.npz): {exc}") from None
@@ -139,7 +141,13 @@ class _BadRunError(Exception):
 
 
 #: Members a run may hold besides its arrays and diagnostics, and the keys of its metadata.
-_META_KEYS = {"settings": dict, "diverged": bool, "reason": str, "steps": int, "wall_time_s": (int, float)}
+_META_KEYS: dict[str, type | tuple[type, ...]] = {
+    "settings": dict,
+    "diverged": bool,
+    "reason": str,
+    "steps": int,
+    "wall_time_s": (int, float),
+}
 #: At most this many members (the arrays and a few dozen diagnostics).
 _MAX_MEMBERS = 512
 

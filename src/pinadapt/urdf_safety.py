@@ -36,6 +36,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -203,7 +204,7 @@ class UrdfStructure:
     dofs: int = 0
 
 
-def _fail(path, msg: str, link: str | None = None):
+def _fail(path, msg: str, link: str | None = None) -> NoReturn:
     raise ModelError(f"URDF file {str(path)!r}: {msg}", path=str(path), link=link)
 
 
@@ -320,7 +321,8 @@ def check_structure(root: ET.Element, urdf_path: str | Path) -> UrdfStructure:
         axis = j.find("axis")
         a = _numbers(path, axis, "xyz", f"{what} <axis>", 3, "1 0 0") if axis is not None else np.array([1.0, 0, 0])
         if not np.linalg.norm(a) > 1e-12:
-            _fail(path, f"{what} has a zero axis xyz={axis.get('xyz')!r}: give the direction it turns or slides about")
+            xyz = axis.get("xyz") if axis is not None else None
+            _fail(path, f"{what} has a zero axis xyz={xyz!r}: give the direction it turns or slides about")
         limit = j.find("limit")
         if limit is None and jtype != "continuous":
             _fail(path, f"{what} ({jtype}) has no <limit>: give lower, upper, effort [N m or N] and velocity")
