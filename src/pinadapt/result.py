@@ -241,6 +241,8 @@ def _check_layout(r: SimulationResult) -> None:
     for name, shape in want.items():
         a = getattr(r, name)
         kind = "b" if name == "saturated" else "f"
+        if name == "step_time_s" and a.shape == (0,):  # a hand-made result without timings (the default)
+            continue
         if a.shape != shape or a.dtype.kind != kind:
             raise _BadRunError(
                 f"{name} has shape {a.shape} and dtype {a.dtype}, expected {shape} "
