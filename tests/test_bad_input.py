@@ -766,7 +766,7 @@ def _api_cases():
             "RLS NaN measurement",
             lambda r, d: RecursiveLeastSquares(T0(), 1.0).update(np.ones(9), np.full(6, nan)),
             E.DivergenceError,
-            ("measurement y is not finite",),
+            ("a non-finite y",),
         ),
         # settings and run
         ("run unknown field", lambda r, d: pinadapt.run(bogus=1), E.InvalidParameterError, ("unknown fields",)),

@@ -264,8 +264,6 @@ class RecursiveLeastSquares:
         if not flat.dot(flat) < 1e300:
             tr = P.trace()
             if not (math.isfinite(tr) and np.isfinite(Theta).all()):
-                if not np.isfinite(y).all():
-                    raise DivergenceError(self.updates, f"RLS measurement y is not finite ({y})")
                 raise DivergenceError(
                     self.updates,
                     f"RLS covariance overflowed (trace(P) = {tr:.3g}, forgetting {r:g}, guard {self.guard!r})",
