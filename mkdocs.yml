@@ -57,6 +57,7 @@ nav:
       - Limits and budgets: limits.md
       - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
+      - The real loop: real_loop.md
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md
       - PUMA campaign (generated): campaign_puma/summary.md

@@ -4,14 +4,21 @@ This is steps 5-6 of the paper's Figure 2: the torque u(k) is held over [kT, (k+
 forward dynamics (Pinocchio's ABA) are integrated with fourth-order Runge-Kutta in ``substeps`` steps, and the
 state x(k+1) is measured. The plant clips the torque at the effort limits (and counts it), and can quantize and
 perturb what it measures, with a seeded generator.
+
+The effects of a real arm (:mod:`pinadapt.effects`: viscous and smooth Coulomb friction, rotor inertia, a
+first-order actuator lag) are options of the plant, all off by default; with friction or a lag on, RK4 evaluates
+the friction at every stage and takes the lagged torque from its exact solution over the step.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
 
 from . import validation as val
+from .effects import COULOMB_VELOCITY, PlantEffects, with_armature
 from .exceptions import InvalidParameterError
 from .model import RobotModel
 
@@ -38,6 +45,19 @@ class Plant:
         Standard deviation of Gaussian noise on measured positions [rad] and velocities [rad/s].
     seed : int
         Seed of the measurement noise.
+    viscous : (nv,) array, optional
+        Viscous friction B [N m s/rad]: joint torque -B v.
+    coulomb : (nv,) array, optional
+        Coulomb friction F [N m], smooth: joint torque -F tanh(v / coulomb_velocity).
+    coulomb_velocity : float
+        Velocity scale v_s of the smooth Coulomb model [rad/s] (default 0.01).
+    armature : (nv,) array, optional
+        Rotor inertia reflected through the gearbox [kg m^2], added to the diagonal of the mass matrix.
+    actuator_lag : float
+        Time constant T_a of a first-order lag between the clipped command and the joint torque [s] (0: none).
+        The actuator starts in steady state with the first command.
+    effects : str, optional
+        A preset of :func:`pinadapt.effects.presets` (e.g. ``"puma560"``); explicit values override it.
     """
 
     def __init__(
@@ -50,7 +70,24 @@ class Plant:
         quantization=None,
         noise_std=None,
         seed: int = 0,
+        viscous=None,
+        coulomb=None,
+        coulomb_velocity: float = COULOMB_VELOCITY,
+        armature=None,
+        actuator_lag: float = 0.0,
+        effects: str | None = None,
     ):
+        self.effects = PlantEffects.make(
+            robot.nv,
+            viscous=viscous,
+            coulomb=coulomb,
+            coulomb_velocity=coulomb_velocity,
+            armature=armature,
+            actuator_lag=actuator_lag,
+            effects=effects,
+        )
+        robot = with_armature(robot, self.effects.armature)
+        self._dynamic = self.effects.friction or self.effects.actuator_lag > 0.0  # the extended-state RK4
         self.robot = robot
         self.period = val.positive("period", period)
         self.substeps = val.integer("substeps", substeps, low=1)
@@ -98,6 +135,7 @@ class Plant:
         self.v = val.vector("v0", v0, self.robot.nv).copy()
         self.rng = np.random.default_rng(self.seed)
         self.saturated_steps = 0
+        self.tau_actuator = None  # the lagged actuator torque [N m] (set by the first step)
 
     def __getstate__(self) -> dict:
         # copies and pickles keep q and v only: the stage buffer's views and the stacked state are remade from them
@@ -140,7 +178,9 @@ class Plant:
         h = self.period / self.substeps  # [s]
         h2, h6 = 0.5 * h, h / 6.0
         model, data = self._model, self._data
-        if model.nq != model.nv:
+        if self._dynamic:
+            self._step_effects(model, data, tau, h, h2, h6)
+        elif model.nq != model.nv:
             self._step_manifold(model, data, tau, h, h2, h6)
         else:
             self._step_vector(model, data, tau, h, h2, h6)
@@ -212,6 +252,39 @@ class Plant:
             q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
             v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.q, self.v = q, v
+
+    def _step_effects(self, model, data, u, h, h2, h6) -> None:
+        """RK4 on (q, v) with friction and the actuator lag: tau_joint = tau_a(t) + friction(v).
+
+        With u held over the step, T_a dtau_a/dt = u - tau_a has the exact solution
+        tau_a(t) = u + (tau_a(0) - u) exp(-t / T_a); the stages take it at t = 0, h/2, h/2, h and the step ends on
+        it (RK4 on the lag itself would lose accuracy, and beyond h = 2.8 T_a stability, at a stiff lag). Without a
+        lag tau_a = u. q-increments go through ``pin.integrate`` (q + dq on a vector space).
+        """
+        eff = self.effects
+        lag = eff.actuator_lag
+        fric = eff.friction_torque
+        aba, integrate = pin.aba, pin.integrate
+        q, v = self.q, self.v
+        ta = (u.copy() if self.tau_actuator is None else self.tau_actuator) if lag else u
+        e_half, e_full = (math.exp(-h2 / lag), math.exp(-h / lag)) if lag else (0.0, 0.0)
+        for _ in range(self.substeps):
+            d = ta - u
+            t_mid, t_end = u + d * e_half, u + d * e_full  # tau_a(h/2), tau_a(h)
+            a1 = aba(model, data, q, v, ta + fric(v)).copy()
+            v1 = v
+            q2, v2 = integrate(model, q, h2 * v1), v + h2 * a1
+            a2 = aba(model, data, q2, v2, t_mid + fric(v2)).copy()
+            q3, v3 = integrate(model, q, h2 * v2), v + h2 * a2
+            a3 = aba(model, data, q3, v3, t_mid + fric(v3)).copy()
+            q4, v4 = integrate(model, q, h * v3), v + h * a3
+            a4 = aba(model, data, q4, v4, t_end + fric(v4)).copy()
+            q = integrate(model, q, h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4))
+            v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            ta = t_end
+        self.q, self.v = q, v
+        if lag:
+            self.tau_actuator = ta
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """The measured state: the true one, quantized and with noise where configured (copies)."""

@@ -34,7 +34,9 @@ class SimulationResult:
     tau_ff : (N, nv) nominal (feed-forward) part of the command [N m]
     tau_fb : (N, nv) variational (feedback) part of the command [N m]
     saturated : (N, nv) bool, where the plant clipped the torque
-    error : (N+1, nv) tracking error q (-) q_ref in the tangent space [rad]
+    error : (N+1, nv) tracking error of the true state, q_true (-) q_ref in the tangent space [rad]
+    error_measured : (N+1, nv) that of the measured state, q (-) q_ref [rad] (equal to ``error`` without sensor
+        noise or encoders; under a delay the controller at step k saw the measurement of step k - D)
     diagnostics : dict of arrays with a leading axis of N (controller-specific: trace_P, cond, K_norm, A_hat, ...)
     settings : dict of every parameter of the run (JSON-able)
     diverged : bool
@@ -58,6 +60,7 @@ class SimulationResult:
     tau_fb: np.ndarray
     saturated: np.ndarray
     error: np.ndarray
+    error_measured: np.ndarray | None = None
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     diverged: bool = False
@@ -70,6 +73,7 @@ class SimulationResult:
         "t", "q", "v", "q_true", "v_true", "q_ref", "v_ref", "a_ref", "tau", "tau_cmd", "tau_ff", "tau_fb",
         "saturated", "error", "step_time_s",
     )  # fmt: skip
+    _OPTIONAL = ("error_measured",)  # arrays of newer runs: absent from older files
 
     @property
     def period(self) -> float:
@@ -89,6 +93,7 @@ class SimulationResult:
         import io
 
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
+        arrays.update({k: getattr(self, k) for k in self._OPTIONAL if getattr(self, k) is not None})
         arrays.update({f"diag__{k}": np.asarray(v) for k, v in self.diagnostics.items()})
         meta = {
             "settings": self.settings,
@@ -123,9 +128,9 @@ class SimulationResult:
 
         path = Path(path)
         try:
-            arrays, meta = _read_npz(path, cls._ARRAYS)
+            arrays, meta = _read_npz(path, cls._ARRAYS + cls._OPTIONAL)
             diag = {k[len("diag__") :]: v for k, v in arrays.items() if k.startswith("diag__")}
-            kwargs: dict[str, Any] = {k: arrays[k] for k in cls._ARRAYS}
+            kwargs: dict[str, Any] = {k: arrays[k] for k in cls._ARRAYS + cls._OPTIONAL if k in arrays}
             result = cls(**kwargs, diagnostics=diag, **meta)
             _check_layout(result)
         except _BadRunError as exc:
@@ -169,7 +174,7 @@ def _read_npz(path: Path, names: tuple[str, ...]) -> tuple[dict[str, np.ndarray]
                 f"{budget.gib(limit)} ({budget.ENV_MEMORY} raises it)"
             )
         members = {i.filename[:-4]: i for i in infos if i.filename.endswith(".npy")}
-        missing = [k for k in ("meta_json", *names) if k not in members]
+        missing = [k for k in ("meta_json", *names) if k not in members and k not in SimulationResult._OPTIONAL]
         if missing:
             raise _BadRunError(f"no array {missing[0]!r}")
         extra = sorted(set(members) - {"meta_json", *names} - {k for k in members if k.startswith("diag__")})
@@ -248,6 +253,9 @@ def _check_layout(r: SimulationResult) -> None:
                 f"{name} has shape {a.shape} and dtype {a.dtype}, expected {shape} "
                 f"{'booleans' if kind == 'b' else 'floats'} (N = {N}, nq = {nq}, nv = {nv})"
             )
+    em = r.error_measured
+    if em is not None and (em.shape != (N + 1, nv) or em.dtype.kind != "f"):
+        raise _BadRunError(f"error_measured has shape {em.shape} and dtype {em.dtype}, expected ({N + 1}, {nv}) floats")
     for name, a in r.diagnostics.items():
         if a.ndim < 1 or a.shape[0] != N or a.dtype.kind not in "fbiu":
             raise _BadRunError(

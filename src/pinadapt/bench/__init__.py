@@ -64,12 +64,14 @@ from .harness import (
     time_calls,
 )
 from .machine import THREAD_ENV, blas_threads, limit_blas_threads, machine_info
+from .plants import bench_plants
 from .processes import PROCESSES, time_processes
 from .report import format_table, growth_exponent, plot_scaling, result_map, scaling_points
 
 __all__ = [
     "CONTROLLER_NAMES",
     "ENTRIES",
+    "bench_plants",
     "RESET_FLOOR",
     "ROBOTS",
     "SCALING_CONTROLLERS",

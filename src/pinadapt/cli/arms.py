@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import shlex
 
+from ._common import add_plant_options, plant_settings_from_args
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("arms", help="compare the controllers on example-robot-data arms (Markdown table)")
@@ -33,6 +35,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", default=None, help="write the rows to this JSON file")
     p.add_argument("--update", default=None, metavar="FILE", help="replace the generated table inside FILE")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_plant_options(p)
     p.set_defaults(func=run)
 
 
@@ -61,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, k) is not None:
             val.positive("--" + k.replace("_", "-"), getattr(args, k))
     variants = variants_by_label(args.controllers) if args.controllers else default_variants()
+    plant = plant_settings_from_args(args)
 
     arms = list(args.arms or DEFAULT_ARMS)
     progress = Progress(len(arms) * len(variants), enabled=not args.quiet, unit="runs")
@@ -73,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         motion_duration=args.motion_duration,
         duration=args.duration,
         progress=progress,
+        plant_settings=plant,
     )
     table = format_markdown(rows)
     print(table, end="")
