@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 from ._common import add_run_options, settings_from_args
 
@@ -36,11 +37,13 @@ def run(args: argparse.Namespace) -> int:
     from ..closed_loop import run as run_sim
     from ..extras import require
     from ..io import check_writable
-
-    for module in ("meshcat", "trimesh"):
-        require(module, "pinadapt view")
     from ..result import SimulationResult
     from ..viewer import html_from_result, view_result
+
+    with warnings.catch_warnings():  # meshcat's server module imports a deprecated pyzmq module
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        for module in ("meshcat", "trimesh"):
+            require(module, "pinadapt view")
 
     speed = val.positive("--speed", args.speed)
     if args.html:
