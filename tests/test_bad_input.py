@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from pinadapt import exceptions as exc
+from pinadapt.bench import chain_urdf
 from pinadapt.cli import build_parser, main
 
 # --------------------------------------------------------------------------------------------- input files
@@ -53,6 +54,165 @@ def billion_laughs() -> str:
     return '<?xml version="1.0"?>\n<!DOCTYPE robot [\n' + "\n".join(ents) + "\n]>\n<robot name='x'>&lol9;</robot>\n"
 
 
+def two_joint_urdf(mimic: bool = False) -> str:
+    """A two-joint chain; ``mimic``: the second joint follows the first (and nothing is left to control)."""
+    j2 = (
+        JOINT.replace('"j1"', '"j2"')
+        .replace('link="base"', 'link="l1"')
+        .replace('link="l1"/><axis', 'link="l2"/><axis')
+    )
+    if mimic:
+        j2 = j2.replace("</joint>", '<mimic joint="j1"/></joint>')
+    links = GOOD_LINK.format(name="l1", visual="") + GOOD_LINK.format(name="l2", visual="")
+    return f'<robot name="two"><link name="base"/>{JOINT}{j2}{links}</robot>\n'
+
+
+#: URDFs that urdfdom would refuse with several lines on fd 2, or Pinocchio accept without a word: (file name,
+#: text, fragments of pinadapt's one line). Each is also run in a real process by ``test_bad_urdf_fd2_is_one_line``.
+def _bad_urdfs() -> list[tuple[str, str, tuple[str, ...]]]:
+    good = one_joint_urdf()
+
+    def sub(old: str, new: str) -> str:
+        assert old in good, old
+        return good.replace(old, new, 1)
+
+    return [
+        ("zero_axis.urdf", sub('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'), ("joint 'j1' has a zero axis",)),
+        ("nan_axis.urdf", sub('<axis xyz="0 0 1"/>', '<axis xyz="0 nan 1"/>'), ("<axis> xyz='0 nan 1'", "finite")),
+        (
+            "triangle.urdf",
+            sub('izz="0.01"', 'izz="0.05"'),
+            ("link 'l1'", "violates the triangle inequality", "0.01 + 0.01 < 0.05"),
+        ),
+        ("negative_inertia.urdf", sub('ixx="0.01"', 'ixx="-0.01"'), ("link 'l1'", "not positive semi-definite")),
+        ("nan_inertia.urdf", sub('ixx="0.01"', 'ixx="nan"'), ("link 'l1' <inertia> ixx='nan'", "finite")),
+        ("nan_mass.urdf", sub('<mass value="1"/>', '<mass value="nan"/>'), ("link 'l1' <mass> value='nan'",)),
+        ("inf_mass.urdf", sub('<mass value="1"/>', '<mass value="inf"/>'), ("<mass> value='inf'", "finite")),
+        (
+            "nan_origin.urdf",
+            sub('<axis xyz="0 0 1"/>', '<origin xyz="0 0 nan"/><axis xyz="0 0 1"/>'),
+            ("joint 'j1' <origin> xyz='0 0 nan'",),
+        ),
+        ("floating.urdf", sub('type="revolute"', 'type="floating"'), ("joint 'j1' is floating", "fixed-base")),
+        ("planar.urdf", sub('type="revolute"', 'type="planar"'), ("joint 'j1' is planar", "unactuated base")),
+        ("hinge.urdf", sub('type="revolute"', 'type="hinge"'), ("type 'hinge'", "valid types:", "continuous")),
+        ("effort0.urdf", sub('effort="100"', 'effort="0"'), ("effort='0'", "no torque at all", "(> 0)")),
+        ("effortnan.urdf", sub('effort="100"', 'effort="nan"'), ("<limit> effort='nan'", "finite")),
+        (
+            "nolimit.urdf",
+            sub('<limit lower="-3" upper="3" effort="100" velocity="10"/>', ""),
+            ("joint 'j1' (revolute) has no <limit>",),
+        ),
+        ("duplicate_link.urdf", sub('<link name="base"/>', '<link name="base"/><link name="base"/>'), ("two links",)),
+        (
+            "two_roots.urdf",
+            sub('<link name="base"/>', '<link name="base"/><link name="stray"/>'),
+            ("2 links have no parent",),
+        ),
+        (
+            "missing_child.urdf",
+            sub('<child link="l1"/>', '<child link="nope"/>'),
+            ("child link 'nope' is not defined",),
+        ),
+        ("empty.urdf", '<robot name="empty"/>', ("has no <link>",)),
+        ("noname.urdf", sub('<robot name="one">', "<robot>"), ("<robot> has no name",)),
+        (
+            "deep.urdf",
+            '<robot name="deep">' + "<a>" * 100_000 + "</a>" * 100_000 + "</robot>",
+            ("nested more than 64",),
+        ),
+        ("mimic_all.urdf", two_joint_urdf(mimic=True), ("every moving joint (j1, j2) is coupled by <mimic>",)),
+    ]
+
+
+BAD_URDFS = _bad_urdfs()
+
+
+def _tamper(good: Path, out: Path, *, meta=None, **arrays) -> None:
+    """A copy of the saved run ``good`` with arrays replaced (None removes one) and/or meta_json replaced."""
+    import json
+
+    with np.load(good) as z:
+        data = {k: z[k] for k in z.files}
+    for k, v in arrays.items():
+        if v is None:
+            data.pop(k)
+        else:
+            data[k] = v
+    if meta is not None:
+        m = json.loads(str(data["meta_json"]))
+        data["meta_json"] = np.array(json.dumps(meta(m)))
+    np.savez_compressed(out, **data)
+
+
+def _corrupt_deflate(good: Path, out: Path) -> None:
+    """``good`` with bytes in the middle of its largest member's deflate stream flipped."""
+    import zipfile
+
+    raw = bytearray(good.read_bytes())
+    with zipfile.ZipFile(good) as z:
+        info = max(z.infolist(), key=lambda i: i.compress_size)
+    name_len = int.from_bytes(raw[info.header_offset + 26 : info.header_offset + 28], "little")
+    extra_len = int.from_bytes(raw[info.header_offset + 28 : info.header_offset + 30], "little")
+    start = info.header_offset + 30 + name_len + extra_len
+    mid = start + info.compress_size // 2
+    raw[mid : mid + 16] = bytes(b ^ 0x5A for b in raw[mid : mid + 16])
+    out.write_bytes(bytes(raw))
+
+
+def _declared_bomb(good: Path, out: Path, size: int = 4 * 2**30 - 2) -> None:
+    """``good`` rewritten with a member ``q.npy`` that declares ``size`` bytes uncompressed (as a zip bomb of 4 MB
+    does: the reader would be asked for 4 GiB); the sizes are patched, so the file itself stays small."""
+    import zipfile
+
+    with zipfile.ZipFile(good) as z:
+        members = {i.filename: z.read(i) for i in z.infolist()}
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    raw = bytearray(out.read_bytes())
+    name = b"q.npy"
+    pos = raw.find(b"PK\x03\x04")
+    while pos >= 0:  # local headers: uncompressed size at +22
+        if raw[pos + 30 : pos + 30 + len(name)] == name:
+            raw[pos + 22 : pos + 26] = size.to_bytes(4, "little")
+        pos = raw.find(b"PK\x03\x04", pos + 4)
+    pos = raw.find(b"PK\x01\x02")
+    while pos >= 0:  # central directory: uncompressed size at +24
+        if raw[pos + 46 : pos + 46 + len(name)] == name:
+            raw[pos + 24 : pos + 28] = size.to_bytes(4, "little")
+        pos = raw.find(b"PK\x01\x02", pos + 4)
+    out.write_bytes(bytes(raw))
+
+
+#: Hostile saved runs for ``pinadapt plot``: (file name, how it is made from a good run, fragments).
+def _hostile_runs():
+    def settings(value):
+        return lambda m: {**m, "settings": value}
+
+    def robot(name):
+        return lambda m: {**m, "settings": {**m["settings"], "robot": name, "robot_source": name}}
+
+    return [
+        ("corrupt_deflate.npz", _corrupt_deflate, ("not a pinadapt run",)),
+        ("meta_extra.npz", lambda g, o: _tamper(g, o, meta=lambda m: {**m, "evil": 1}), ("'evil' is unexpected",)),
+        ("meta_list.npz", lambda g, o: _tamper(g, o, meta=lambda m: [1, 2]), ("meta_json is a list",)),
+        ("settings_list.npz", lambda g, o: _tamper(g, o, meta=settings([1])), ("'settings' is list",)),
+        ("empty_t.npz", lambda g, o: _tamper(g, o, t=np.zeros(0)), ("t has 0 samples",)),
+        ("bomb.npz", _declared_bomb, ("uncompressed", "above the memory budget", "PINADAPT_MAX_MEMORY")),
+        ("passwd.npz", lambda g, o: _tamper(g, o, meta=robot("/etc/passwd")), ("'/etc/passwd'", "not read it")),
+        ("q_1d.npz", lambda g, o: _tamper(g, o, q=np.zeros(11)), ("q has shape (11,)",)),
+        ("tau_short.npz", lambda g, o: _tamper(g, o, tau=np.zeros((3, 3))), ("tau has shape (3, 3)", "N = 10")),
+        ("q_str.npz", lambda g, o: _tamper(g, o, q_true=np.full((11, 3), "x")), ("q_true has shape", "dtype <U1")),
+        ("error_nan.npz", lambda g, o: _tamper(g, o, error=np.full((11, 3), np.nan)), ("error is not finite",)),
+        ("no_tau.npz", lambda g, o: _tamper(g, o, tau=None), ("no array 'tau'",)),
+        ("diag_bad.npz", lambda g, o: _tamper(g, o, diag__x=np.zeros(3)), ("diagnostic 'x' has shape (3,)",)),
+    ]
+
+
+HOSTILE_RUNS = _hostile_runs()
+
+
 @pytest.fixture(scope="module")
 def d(tmp_path_factory) -> Path:
     """A folder of bad inputs (names used by the tables as ``{d}/...``)."""
@@ -70,12 +230,17 @@ def d(tmp_path_factory) -> Path:
     (d / "absolute.urdf").write_text(one_joint_urdf(mesh="/etc/passwd"))
     (d / "http.urdf").write_text(one_joint_urdf(mesh="http://example.invalid/m.stl"))
     (d / "fixed.urdf").write_text('<robot name="f"><link name="base"/></robot>')
+    for name, text, _ in BAD_URDFS:
+        (d / name).write_text(text)
+    (d / "chain500.urdf").write_text(chain_urdf(500))
     (d / "afile").write_text("a file, not a folder\n")
     (d / "target.json").write_text("{}\n")
     (d / "link.json").symlink_to(d / "target.json")
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
+    for name, make, _ in HOSTILE_RUNS:
+        make(d / "run.npz", d / name)
     ok = 'cases = 2\nduration = 0.02\n[parameters]\nperiod = 0.01\n[[controllers]]\nname = "pd"\n'
     (d / "c_ok.toml").write_text(ok)
     (d / "c_key.toml").write_text("bogus = 1\n" + ok)
@@ -120,6 +285,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --urdf {d}/absolute.urdf", ("/etc/passwd", "outside the allowed folders")),
     ("simulate --urdf {d}/http.urdf", ("http://", "not accepted")),
     ("simulate --urdf {d}/escape.urdf --package-dir {d}/afile", ("package dir", "is not a folder")),
+    *[(f"simulate --urdf {{d}}/{name}", frags) for name, _, frags in BAD_URDFS],
+    ("simulate --urdf {d}/chain500.urdf", ("500 degrees of freedom", "memory", "PINADAPT_MAX_MEMORY=")),
     # simulate: numbers
     ("simulate --period 0", ("--period", "(0, inf)")),
     ("simulate --period -1", ("--period", "(0, inf)")),
@@ -139,6 +306,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --seed -1", ("seed", ">= 0")),
     ("simulate --quantization 0", ("quantization", "> 0")),
     (f"simulate --quantization {NAN}", ("quantization",)),
+    ("simulate --quantization 1e-320", ("quantization", ">= 1e-12 rad", "2^53")),
     ("simulate --noise -1 0", ("noise", ">= 0")),
     (f"simulate --noise {NAN} 0", ("noise", "finite")),
     ("simulate --noise 1", ("--noise", "expected 2 arguments")),
@@ -154,6 +322,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"simulate --controller adaptive --R {NAN}", ("R", "finite")),
     ("simulate --controller adaptive --P0 0", ("P0", "(0, inf)")),
     (f"simulate --controller adaptive --P0 {INF}", ("P0", "finite")),
+    ("simulate --controller adaptive --P0 1e308", ("P0", "at most 1e+100", "overflow")),
     ("simulate --Kp -1", ("Kp", "(0, inf)")),
     (f"simulate --Kp {NAN}", ("Kp", "finite")),
     ("simulate --Kv 0", ("Kv", "(0, inf)")),
@@ -287,6 +456,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"view --seconds {NAN}", ("--seconds", "finite")),
     ("view --run {d}/missing.npz --html {d}/v.html", ("missing.npz", "not a pinadapt run")),
     ("view --run {d}/afile --html {d}/v.html", ("afile", "not a pinadapt run")),
+    ("view --run {d}/passwd.npz --html {d}/v.html", ("'/etc/passwd'", "not read it")),
     ("view --html {d}/afile/v.html", ("--html", "is a file, not a folder")),
     ("view --html {d}", ("--html", "is a folder")),
     (f"view --period {NAN} --html {{d}}/v.html", ("--period", "finite")),
@@ -321,6 +491,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("plot {d}/afile", ("not a pinadapt run",)),
     ("plot {d}/run.npz --out {d}/afile/sub", ("--out", "is a file, not a folder")),
     ("plot {d}/missing.npz --prefix p", ("is not a file",)),
+    *[(f"plot {{d}}/{name}", frags) for name, _, frags in HOSTILE_RUNS],
 ]
 
 #: Option groups that every simulation command shares (cli/_common.add_run_options): the rows of ``simulate``
@@ -417,6 +588,48 @@ def test_a_real_process_exits_2_with_one_line():
     assert proc.stdout == ""
 
 
+_FD2_SCRIPT = """
+import os, sys
+from pinadapt.cli import main
+for path in sys.argv[1:]:
+    rc = main(["simulate", "--urdf", path])
+    sys.stderr.flush()
+    os.write(2, f"=== {rc}\\n".encode())
+"""
+
+
+def test_bad_urdf_fd2_is_one_line(d):
+    """The real file descriptor 2 of a process (capsys sees only Python's sys.stderr): urdfdom's own lines must not
+    reach it, only pinadapt's one line per file."""
+    paths = [str(d / name) for name, _, _ in BAD_URDFS]
+    proc = subprocess.run([sys.executable, "-c", _FD2_SCRIPT, *paths], capture_output=True, text=True, timeout=300)
+    segments, current, rcs = [], [], []
+    for line in proc.stderr.splitlines():
+        if line.startswith("=== "):
+            rcs.append(line[4:])
+            segments.append(current)
+            current = []
+        elif line.strip():
+            current.append(line)
+    assert rcs == ["2"] * len(paths) and not current, proc.stderr[-3000:]
+    for path, lines in zip(paths, segments, strict=True):
+        assert len(lines) == 1 and lines[0].startswith("pinadapt simulate: error: URDF file"), (path, lines)
+        assert "urdfdom" not in lines[0] and "Error:" not in lines[0], lines
+
+
+def test_urdfdom_fd2_is_captured_around_the_parse(tmp_path, capfd):
+    import pinocchio as pin
+
+    from pinadapt.loading import captured_fd2
+
+    p = tmp_path / "effortnan.urdf"
+    p.write_text(one_joint_urdf().replace('effort="100"', 'effort="nan"'))
+    with captured_fd2() as said, pytest.raises(ValueError):
+        pin.buildModelFromUrdf(str(p))
+    assert "effort value (nan) is not a valid float" in said[0]  # urdfdom's message, captured
+    assert capfd.readouterr().err == ""  # nothing reached the real fd 2
+
+
 @pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads a chmod 000 file anyway")
 def test_unreadable_by_permission(d, tmp_path):
     from pinadapt import load_robot
@@ -464,6 +677,18 @@ def _api_cases():
         ("with_payload nan", lambda r, d: r.with_payload(nan), E.InvalidParameterError, ("finite",)),
         ("with_payload frame", lambda r, d: r.with_payload(1.0, "nope"), E.UnknownNameError, ("'nope'", "tool")),
         ("with_payload offset", lambda r, d: r.with_payload(1.0, offset=(0, 0)), E.InvalidParameterError, ("3",)),
+        (
+            "with_payload -I",
+            lambda r, d: r.with_payload(1.0, inertia=-np.eye(3)),
+            E.InvalidParameterError,
+            ("payload inertia", "not positive semi-definite"),
+        ),
+        (
+            "with_payload triangle",
+            lambda r, d: r.with_payload(1.0, inertia=np.diag([0.01, 0.01, 0.05])),
+            E.InvalidParameterError,
+            ("payload inertia", "triangle inequality"),
+        ),
         ("inertia scale len", lambda r, d: r.with_inertia_scale([1, 1]), E.InvalidParameterError, ("3 values",)),
         ("inertia scale nan", lambda r, d: r.with_inertia_scale(nan), E.InvalidParameterError, ("finite",)),
         ("inertia scale 0", lambda r, d: r.with_inertia_scale(0.0), E.InvalidParameterError, ("> 0",)),
@@ -548,6 +773,20 @@ def _api_cases():
         ("adaptive guard", lambda r, d: PaperAdaptive(r, guard="x"), E.UnknownNameError, ("trace",)),
         ("adaptive P0", lambda r, d: PaperAdaptive(r, P0=math.inf), E.InvalidParameterError, ("finite",)),
         ("adaptive A0", lambda r, d: PaperAdaptive(r, A0=nan), E.InvalidParameterError, ("finite",)),
+        ("adaptive A0 1e308", lambda r, d: PaperAdaptive(r, A0=1e308), E.InvalidParameterError, ("A0", "at most")),
+        ("adaptive P0 1e308", lambda r, d: PaperAdaptive(r, P0=1e308), E.InvalidParameterError, ("P0", "at most")),
+        (
+            "adaptive forgetting True",
+            lambda r, d: PaperAdaptive(r, forgetting=True),
+            E.InvalidParameterError,
+            ("forgetting", "expected a number, got True"),
+        ),
+        (
+            "Plant quantization 1e-320",
+            lambda r, d: Plant(r, 1e-3, quantization=1e-320),
+            E.InvalidParameterError,
+            (">= 1e-12",),
+        ),
         ("tvlqr Q", lambda r, d: TVLQRAnalytic(r, Q=0.0), E.InvalidParameterError, ("positive definite",)),
         ("tvlqr disc", lambda r, d: TVLQRAnalytic(r, discretization="x"), E.UnknownNameError, ("zoh",)),
         # identification
@@ -567,6 +806,18 @@ def _api_cases():
         ("RLS guard", lambda r, d: RecursiveLeastSquares(T0(), 1.0, guard="x"), E.UnknownNameError, ("trace",)),
         ("RLS trace_max", lambda r, d: RecursiveLeastSquares(T0(), 1.0, trace_max=0), E.InvalidParameterError, ()),
         ("RLS n = 0", lambda r, d: perturbation_rls(0), E.InvalidParameterError, ("n", ">= 1")),
+        (
+            "RLS NaN regressor",
+            lambda r, d: RecursiveLeastSquares(T0(), 1.0).update(np.full(9, nan), np.zeros(6)),
+            E.DivergenceError,
+            ("regressor phi is not finite",),
+        ),
+        (
+            "RLS NaN measurement",
+            lambda r, d: RecursiveLeastSquares(T0(), 1.0).update(np.ones(9), np.full(6, nan)),
+            E.DivergenceError,
+            ("a non-finite y",),
+        ),
         # settings and run
         ("run unknown field", lambda r, d: pinadapt.run(bogus=1), E.InvalidParameterError, ("unknown fields",)),
         ("run robot", lambda r, d: pinadapt.run(robot="nope"), E.UnknownNameError, ("puma3",)),

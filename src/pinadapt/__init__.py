@@ -17,15 +17,18 @@ if TYPE_CHECKING:
     from .closed_loop import SimulationSettings, build, run, run_setup, simulate
     from .controllers import CONTROLLERS, Controller, make_controller
     from .exceptions import (
+        BudgetError,
         DivergenceError,
         InvalidParameterError,
         ModelError,
+        OutputError,
         PinadaptError,
         TrajectoryError,
         UnknownNameError,
     )
+    from .loading import available_robots, load_robot
     from .metrics import Metrics, compute_metrics
-    from .model import RobotModel, available_robots, discretize, load_robot
+    from .model import RobotModel, discretize
     from .plant import Plant
     from .result import SimulationResult
     from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
@@ -41,18 +44,20 @@ _LAZY = {
     "CONTROLLERS": "controllers",
     "Controller": "controllers",
     "make_controller": "controllers",
+    "BudgetError": "exceptions",
     "DivergenceError": "exceptions",
     "InvalidParameterError": "exceptions",
     "ModelError": "exceptions",
+    "OutputError": "exceptions",
     "PinadaptError": "exceptions",
     "TrajectoryError": "exceptions",
     "UnknownNameError": "exceptions",
     "Metrics": "metrics",
     "compute_metrics": "metrics",
     "RobotModel": "model",
-    "available_robots": "model",
+    "available_robots": "loading",
     "discretize": "model",
-    "load_robot": "model",
+    "load_robot": "loading",
     "Plant": "plant",
     "SimulationResult": "result",
     "TRAJECTORIES": "trajectory",
@@ -80,12 +85,14 @@ def __dir__() -> list[str]:
 __version__ = "0.1.0"
 
 __all__ = [
+    "BudgetError",
     "CONTROLLERS",
     "Controller",
     "DivergenceError",
     "InvalidParameterError",
     "Metrics",
     "ModelError",
+    "OutputError",
     "PinadaptError",
     "Plant",
     "Reference",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 from ._common import add_run_options, settings_from_args
 
@@ -27,6 +28,10 @@ def _robot_for(args: argparse.Namespace, result):
 
     explicit = args.urdf or (args.robot if args.robot != "puma3" or not args.run else None)
     source = explicit or result.settings.get("robot_source") or result.settings.get("robot") or "puma3"
+    if not explicit:
+        from ..loading import check_robot_source
+
+        check_robot_source(source, repr(str(args.run)))
     dirs = args.package_dir or result.settings.get("package_dirs")
     return load_robot(source, package_dirs=dirs, payload_frame=args.payload_frame)
 
@@ -36,11 +41,13 @@ def run(args: argparse.Namespace) -> int:
     from ..closed_loop import run as run_sim
     from ..extras import require
     from ..io import check_writable
-
-    for module in ("meshcat", "trimesh"):
-        require(module, "pinadapt view")
     from ..result import SimulationResult
     from ..viewer import html_from_result, view_result
+
+    with warnings.catch_warnings():  # meshcat's server module imports a deprecated pyzmq module
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        for module in ("meshcat", "trimesh"):
+            require(module, "pinadapt view")
 
     speed = val.positive("--speed", args.speed)
     if args.html:
