@@ -121,7 +121,8 @@ def test_rls_refuses_a_non_finite_residual_and_keeps_its_state():
     assert exc.value.step == 2
     np.testing.assert_array_equal(rls.Theta, Theta)
     np.testing.assert_array_equal(rls.P, P)
-    with pytest.raises(DivergenceError, match="overflowed"), np.errstate(invalid="ignore"):
+    # an infinite regressor is named as such, not as an overflow of the covariance
+    with pytest.raises(DivergenceError, match="regressor phi is not finite"), np.errstate(invalid="ignore"):
         rls.update(rls.regressor([np.inf]), np.array([1.0, 2.0]))
 
 
