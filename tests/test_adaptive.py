@@ -12,7 +12,6 @@ import pytest
 import scipy.optimize
 
 import pinadapt
-from pinadapt import analysis
 from pinadapt.controllers.base import one_step_cost, one_step_gain
 from pinadapt.exceptions import InvalidParameterError, UnknownNameError
 from pinadapt.identification import perturbation_rls, split_AB
@@ -20,22 +19,16 @@ from pinadapt.identification import perturbation_rls, split_AB
 PAYLOADS = (0.0, 1.15, 2.3)  # the paper's three loads [kg]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _no_auto_compare():
-    """The analytic comparison (tested in test_analysis.py) is not needed here: skip its 0.1 s per run."""
-    analysis.AUTO_COMPARE = False
-    yield
-    analysis.AUTO_COMPARE = True
-
-
 @pytest.fixture(scope="module")
 def pd_runs():
-    return {m: pinadapt.run(controller="pd", payload=m) for m in PAYLOADS}
+    return {m: pinadapt.run(compare=False, controller="pd", payload=m) for m in PAYLOADS}
 
 
 @pytest.fixture(scope="module")
 def deg_runs():
-    return {m: pinadapt.run(controller="adaptive", payload=m, options={"units": "deg"}) for m in PAYLOADS}
+    return {
+        m: pinadapt.run(compare=False, controller="adaptive", payload=m, options={"units": "deg"}) for m in PAYLOADS
+    }
 
 
 # ---------------------------------------------------------------------------------------------- Eq. (23)
@@ -159,7 +152,7 @@ def test_literal_si_reading_is_worse_than_deg_under_load(deg_runs):
     """The units question: read literally in SI, the one-step criterion has almost no position action, and
     under a load the error is larger than in degrees on every joint (the SI numbers are in docs/adaptive.md)."""
     for m in (1.15, 2.3):
-        si = pinadapt.compute_metrics(pinadapt.run(controller="adaptive", payload=m)).max_error_deg
+        si = pinadapt.compute_metrics(pinadapt.run(compare=False, controller="adaptive", payload=m)).max_error_deg
         deg = pinadapt.compute_metrics(deg_runs[m]).max_error_deg
         assert all(a > b for a, b in zip(si, deg, strict=True)), (m, si, deg)
 
@@ -199,12 +192,12 @@ def test_trace_guard_bounds_trace_P_in_the_closed_loop():
     would grow to ~1e9 without it), and the controller still beats PD at 2.3 kg on every joint."""
     from pinadapt.identification import DEFAULT_TRACE_MAX
 
-    res = pinadapt.run(controller="adaptive", payload=2.3, options={"units": "deg", "guard": "trace"})
+    res = pinadapt.run(compare=False, controller="adaptive", payload=2.3, options={"units": "deg", "guard": "trace"})
     d = res.diagnostics
     assert np.all(d["trace_P"] <= DEFAULT_TRACE_MAX * (1 + 1e-12))
     assert d["guard_active"].any()
     assert res.settings["trace_max"] == DEFAULT_TRACE_MAX
-    pd = pinadapt.compute_metrics(pinadapt.run(controller="pd", payload=2.3)).max_error_deg
+    pd = pinadapt.compute_metrics(pinadapt.run(compare=False, controller="pd", payload=2.3)).max_error_deg
     ad = pinadapt.compute_metrics(res).max_error_deg
     assert all(a < b for a, b in zip(ad, pd, strict=True))
 
@@ -214,7 +207,9 @@ def test_default_trace_guard_keeps_P_positive_definite_through_a_hold():
     positive definiteness after about 4.7 s of hold, docs/adaptive.md): with the default trace bound trace(P)
     stays bounded, P positive definite with eps * trace(P) far (> 1e3 x) below its smallest eigenvalue, and the run
     completes."""
-    res = pinadapt.run(controller="adaptive", payload=2.3, duration=6.0, options={"units": "deg", "guard": "trace"})
+    res = pinadapt.run(
+        compare=False, controller="adaptive", payload=2.3, duration=6.0, options={"units": "deg", "guard": "trace"}
+    )
     d = res.diagnostics
     assert not res.diverged, res.reason
     assert np.all(d["P_eig_min"] > 1e3 * np.finfo(float).eps * d["trace_P"])  # measured: > 2e4
@@ -224,7 +219,7 @@ def test_default_trace_guard_keeps_P_positive_definite_through_a_hold():
 def test_diverging_run_stops_with_reason_and_step():
     """Forgetting 0.5 and no guard over a hold: P doubles every step in unexcited directions until rounding in
     Eq. (15) makes it indefinite; the run stops there, with the reason and the step, and NaN after it."""
-    res = pinadapt.run(controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5})
+    res = pinadapt.run(compare=False, controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5})
     assert res.diverged
     assert "RLS covariance" in res.reason and f"step {res.steps} " in res.reason
     assert 1000 < res.steps < 2000  # during the hold
@@ -235,7 +230,10 @@ def test_diverging_run_stops_with_reason_and_step():
 
 def test_the_guard_keeps_the_same_run_alive():
     res = pinadapt.run(
-        controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5, "guard": "trace"}
+        compare=False,
+        controller="adaptive",
+        duration=2.0,
+        options={"units": "deg", "forgetting": 0.5, "guard": "trace"},
     )
     assert not res.diverged, res.reason
 
@@ -272,4 +270,4 @@ def test_unknown_names_are_refused_with_the_choices(nominal, options, kind):
         pinadapt.make_controller("adaptive", nominal, **options)
     assert exc.value.kind == kind
     with pytest.raises(UnknownNameError):
-        pinadapt.run(controller="adaptive", options=options)
+        pinadapt.run(compare=False, controller="adaptive", options=options)

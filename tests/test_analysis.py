@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 import pinadapt
-from pinadapt import analysis
 from pinadapt.analysis import (
     compare_identified,
     linearization_validity,
@@ -157,12 +156,8 @@ def test_run_adds_the_comparison_for_identifying_controllers(paper_deg_run):
     assert "A_true" not in pinadapt.run(controller="pd", duration=0.01).diagnostics
 
 
-def test_auto_compare_can_be_switched_off():
-    analysis.AUTO_COMPARE = False
-    try:
-        res = pinadapt.run(controller="adaptive", duration=0.01)
-    finally:
-        analysis.AUTO_COMPARE = True
+def test_compare_can_be_switched_off():
+    res = pinadapt.run(controller="adaptive", duration=0.01, compare=False)
     assert "A_hat" in res.diagnostics and "A_true" not in res.diagnostics
 
 

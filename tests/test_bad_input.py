@@ -71,6 +71,10 @@ def d(tmp_path_factory) -> Path:
     (d / "http.urdf").write_text(one_joint_urdf(mesh="http://example.invalid/m.stl"))
     (d / "fixed.urdf").write_text('<robot name="f"><link name="base"/></robot>')
     (d / "afile").write_text("a file, not a folder\n")
+    (d / "badheader.csv").write_text("t,a,b,c\n0,0,45,45\n1,10,40,50\n")
+    (d / "backwards.csv").write_text("t,q1,q2,q3\n0,0,45,45\n1,10,40,50\n0.5,0,45,45\n")
+    (d / "w.csv").write_text("t,q1,q2,q3\n0,0,45,45\n1,10,40,50\n")
+    (d / "s5ms.csv").write_text("t,q1,q2,q3\n" + "".join(f"{k * 0.005!r},{k * 0.1!r},45,45\n" for k in range(5)))
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
@@ -107,6 +111,24 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --urdf {d}/absolute.urdf", ("/etc/passwd", "outside the allowed folders")),
     ("simulate --urdf {d}/http.urdf", ("http://", "not accepted")),
     ("simulate --urdf {d}/escape.urdf --package-dir {d}/afile", ("package dir", "is not a folder")),
+    # simulate: one's own trajectory
+    ("simulate --waypoints {d}/missing.csv", ("missing.csv", "does not exist")),
+    ("simulate --waypoints {d}/badheader.csv", ("header must start with t,q1,q2,q3",)),
+    ("simulate --waypoints {d}/backwards.csv", ("times must strictly increase",)),
+    ("simulate --waypoints {d}/w.csv --trajectory-file {d}/s5ms.csv", ("not both",)),
+    ("simulate --waypoints {d}/w.csv --q0 0 0 0", ("q0_deg", "built-in trajectories only")),
+    ("simulate --trajectory-file {d}/s5ms.csv --period 0.001", ("every 5 ms", "the plant's period is 1 ms")),
+    ("simulate --trajectory-file {d}/afile", ("expected a .csv",)),
+    # simulate: adaptive-residual options
+    ("simulate --controller adaptive-residual --prior nope", ("unknown prior 'nope'", "none", "payload-mass")),
+    ("simulate --controller adaptive-residual --correction nope", ("unknown correction 'nope'", "B", "none")),
+    ("simulate --controller pd --prior payload-mass", ("--prior", "not an option of controller 'pd'", "--Kp")),
+    ("simulate --controller adaptive-residual --P0-mass 0", ("P0_mass", "(0, inf)")),
+    ("simulate --controller adaptive-residual --trace-max -1", ("trace_max", "(0, inf)")),
+    ("simulate --controller adaptive-residual --tau-scale 1 2", ("tau_scale", "expected 3 values")),
+    ("simulate --controller adaptive-residual --P0 1 2 3", ("P0", "expected 2 values")),
+    ("simulate --controller adaptive-residual --prior payload-mass --prior-frame nope", ("frame 'nope'",)),
+    (f"simulate --controller adaptive-residual --prior-offset 0 0 {NAN}", ("payload offset", "finite")),
     # simulate: numbers
     ("simulate --period 0", ("--period", "(0, inf)")),
     ("simulate --period -1", ("--period", "(0, inf)")),

@@ -72,7 +72,7 @@ def test_save_loads_back(loaded):
 def test_prints_a_table(tmp_path, capsys):
     assert main(["simulate", "--period", "0.005"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("puma3 / pd") and "max |e| deg" in lines[1]
+    assert lines[0].startswith("puma3 / pd") and "max |e| mm" in lines[1] and " deg " in lines[2]
     assert [ln.split()[0] for ln in lines[2:5]] == ["1", "2", "3"]
 
 

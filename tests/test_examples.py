@@ -52,3 +52,13 @@ def test_watch_in_browser_example_writes_an_html_file(tmp_path, monkeypatch, cap
     html = (tmp_path / "puma3_adaptive_residual.html").read_text()
     assert "<script" in html and 'src="http' not in html and "src='http" not in html  # nothing fetched
     assert "wrote" in capsys.readouterr().out
+
+
+def test_own_loop_tracks_on_its_own_plant(capsys):
+    """examples/own_loop.py: adaptive-residual through Tracker on a semi-implicit Euler plant at 2 ms (UR5 + 1 kg),
+    within 0.01 deg over the waypoints and the hold."""
+    runpy.run_path(str(ROOT / "examples" / "own_loop.py"), run_name="__main__")
+    out = capsys.readouterr().out
+    err = float(re.search(r"max \|error\| over the motion and the hold: ([0-9.]+) deg", out).group(1))
+    assert err < 0.01, out
+    assert "holding after the end: True" in out

@@ -192,9 +192,13 @@ def test_check_feasible(puma):
     with pytest.raises(TrajectoryError, match="joint3") as info:
         check_feasible(puma, sample_reference(beyond, 1e-2, robot=puma))
     assert info.value.joint == "joint3"
-    fast = make_trajectory("paper", Q0, QF, 0.2)  # 25x the paper's accelerations: far beyond the effort limits
-    with pytest.raises(TrajectoryError, match="effort limit"):
+    fast = make_trajectory("paper", Q0, QF, 0.2)  # 5x the paper's velocity: 15.7 rad/s on joint 1, limit 8 rad/s
+    with pytest.raises(TrajectoryError, match="velocity of joint 'joint1' reaches 15.708"):
         check_feasible(puma, sample_reference(fast, 1e-3, robot=puma))
+    free = puma.copy()
+    free.model.velocityLimit[:] = 0.0  # no velocity limits (0: not given): the effort limits are checked next
+    with pytest.raises(TrajectoryError, match="effort limit"):  # 25x the paper's accelerations
+        check_feasible(free, sample_reference(fast, 1e-3, robot=free))
 
 
 def test_a_period_that_does_not_divide_the_duration_still_reaches_the_goal():

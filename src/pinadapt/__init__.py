@@ -8,6 +8,7 @@ baselines, and a controller of our own that identifies only what the nominal mod
 >>> pinadapt.compute_metrics(result).max_error_deg               # doctest: +SKIP
 """
 
+from .analysis import identified_vs_analytic
 from .blas import limit_blas_threads
 from .closed_loop import SimulationSettings, build, run, run_setup, simulate
 from .controllers import CONTROLLERS, Controller, make_controller
@@ -23,7 +24,9 @@ from .metrics import Metrics, compute_metrics
 from .model import RobotModel, available_robots, discretize, load_robot
 from .plant import Plant
 from .result import SimulationResult
+from .tracker import Tracker
 from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
+from .waypoints import Samples, Waypoints, read_samples, read_waypoints
 
 __version__ = "0.1.0"
 
@@ -40,18 +43,24 @@ __all__ = [
     "RobotModel",
     "SimulationResult",
     "SimulationSettings",
+    "Samples",
     "TRAJECTORIES",
+    "Tracker",
     "TrajectoryError",
     "UnknownNameError",
+    "Waypoints",
     "available_robots",
     "build",
     "compute_metrics",
     "discretize",
+    "identified_vs_analytic",
     "limit_blas_threads",
     "load_robot",
     "make_controller",
     "make_trajectory",
     "paper_trajectory",
+    "read_samples",
+    "read_waypoints",
     "run",
     "run_setup",
     "sample_reference",

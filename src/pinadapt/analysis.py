@@ -11,8 +11,8 @@ Two questions a control engineer asks of the paper's controller:
 
    Because A(k) = I + T A_c + O(T^2) is close to the identity, e_A is dominated by I; the error of the *dynamics*
    part, e_A,dyn(k) = ||A_hat(k) - A(k)||_F / ||A(k) - I||_F, says how well the small part that carries the
-   physics was found. :func:`pinadapt.closed_loop.run` adds these arrays to the diagnostics of every run whose
-   controller reports ``A_hat``/``B_hat``.
+   physics was found. :func:`pinadapt.run` (``compare=True``, the default) adds these arrays to the diagnostics of
+   every run whose controller reports ``A_hat``/``B_hat``.
 
 2. *Is the linear perturbation model valid along the motion?* (the paper's Figures 3-5)
    :func:`linearization_validity` perturbs position, velocity and torque at every sample of the reference and
@@ -40,10 +40,6 @@ from .trajectory import Reference
 
 #: Longest run compared sample by sample; longer runs are decimated to at most this many samples.
 MAX_SAMPLES = 5000
-
-#: Whether :func:`pinadapt.closed_loop.run` adds :func:`add_comparison`'s arrays to the diagnostics of a run whose
-#: controller identifies A, B (about 0.1 s for the paper's 1000-step run); set False for long sweeps.
-AUTO_COMPARE = True
 
 
 def model_torques(model: RobotModel, reference: Reference, indices=None) -> np.ndarray:
@@ -208,6 +204,36 @@ def add_comparison(
     return result
 
 
+def identified_vs_analytic(result: SimulationResult, setup=None) -> dict[str, np.ndarray]:
+    """The identified A_hat, B_hat of any run of an identifying controller beside the analytic A, B.
+
+    Taken from the run's diagnostics when it was made with ``compare=True`` (:func:`pinadapt.run`'s default),
+    else computed by :func:`compare_identified` with the models of ``setup`` (anything with ``true_robot``,
+    ``nominal`` and ``reference``, e.g. :func:`pinadapt.build`'s), or rebuilt from the settings the run recorded.
+    Keys as :func:`compare_identified`'s (``k``, ``t``, ``A_hat``, ``A_true``, ``A_rel_err_true``, ...).
+
+    Raises
+    ------
+    InvalidParameterError
+        For a run that identifies nothing, or one made by :func:`pinadapt.simulate` (which records no robot)
+        without ``setup``.
+    """
+    from .experiments import identified
+
+    d = result.diagnostics
+    if "A_hat" not in d or "B_hat" not in d:
+        raise InvalidParameterError("result", result.controller, "its controller identifies no A_hat/B_hat")
+    if setup is None and "A_true" not in d and "robot" not in result.settings:
+        raise InvalidParameterError(
+            "result",
+            result.controller,
+            "records no robot (made by simulate()): pass setup=..., or simulate(..., compare=True)",
+        )
+    cmp = identified.comparison(result, setup)
+    cmp.setdefault("k", cmp.get("compare_k"))
+    return cmp
+
+
 def linearization_validity(
     model: RobotModel,
     reference: Reference,
@@ -273,7 +299,7 @@ def _per_joint(name: str, value, n: int) -> np.ndarray:
 
 
 __all__ = [
-    "AUTO_COMPARE",
+    "identified_vs_analytic",
     "MAX_SAMPLES",
     "add_comparison",
     "compare_identified",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -21,7 +21,17 @@ from .faults import PayloadPickupPlant
 from .model import RobotModel, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .trajectory import TRAJECTORIES, BackAndForth, Reference, check_feasible, make_trajectory, sample_reference
+from .trajectory import (
+    TRAJECTORIES,
+    BackAndForth,
+    Reference,
+    Trajectory,
+    check_feasible,
+    check_reference,
+    make_trajectory,
+    sample_reference,
+)
+from .waypoints import Samples, array_hash, read_samples, read_waypoints, samples_reference
 
 #: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
 ERROR_BOUND = math.pi / 2
@@ -34,17 +44,33 @@ def simulate(
     *,
     settings: dict | None = None,
     error_bound: float = ERROR_BOUND,
+    compare: bool = False,
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` along ``reference`` from the reference's initial state.
 
-    The plant starts at the reference's first sample; each period k the controller gets the measured state,
-    the plant applies the (possibly clipped) torque over one period, and the controller is told what was applied.
-    A non-finite torque or state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set
-    and a ``reason``; the arrays then hold NaN after the last good step, never silently.
+    The low-level loop (:func:`run` builds everything from settings and records them). The plant starts at the
+    reference's first sample; each period k the controller gets the measured state, the plant applies the
+    (possibly clipped) torque over one period, and the controller is told what was applied. A non-finite torque or
+    state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set and a ``reason``; the
+    arrays then hold NaN after the last good step, never silently.
+
+    The three are checked together first: the reference's sample period must be the plant's (to 1e-6 of it), its
+    columns the plant robot's nq and nv, and the controller's model must have the plant's nq and nv.
+    ``compare``: add the identified-vs-analytic A, B comparison (:func:`pinadapt.analysis.add_comparison`: the
+    plant's robot as the true model, the controller's as the nominal) to an identifying controller's diagnostics.
     """
     if not error_bound > 0:  # NaN would switch the divergence check off
         raise InvalidParameterError("error_bound", error_bound, "must be > 0 [rad] (inf for no bound)")
     robot = plant.robot
+    check_reference(reference, robot, getattr(plant, "period", None))
+    cm = getattr(controller, "model", None)
+    if cm is not None and (cm.nq, cm.nv) != (robot.nq, robot.nv):
+        raise InvalidParameterError(
+            "controller",
+            controller.name,
+            f"its model has nq = {cm.nq}, nv = {cm.nv}, the plant's robot {robot.name!r} nq = {robot.nq}, "
+            f"nv = {robot.nv}",
+        )
     N = reference.steps
     nq, nv = robot.nq, robot.nv
     X_true = np.full((N + 1, nq + nv), np.nan)  # [q_true | v_true], filled from the plant's stacked state
@@ -133,7 +159,7 @@ def simulate(
         q, v = q_true.copy(), v_true.copy()
     diag = controller.diagnostics()
     s = {"controller": controller.name, **controller.settings(), **(settings or {})}
-    return SimulationResult(
+    res = SimulationResult(
         t=reference.t.copy(),
         q=q,
         v=v,
@@ -156,6 +182,11 @@ def simulate(
         wall_time_s=wall,
         step_time_s=step_time,
     )
+    if compare and "A_hat" in diag and "B_hat" in diag:
+        from . import analysis
+
+        analysis.add_comparison(res, robot, controller.model, reference)
+    return res
 
 
 @dataclass
@@ -171,7 +202,12 @@ class SimulationSettings:
     payload_offset : its position in that frame [m].
     period : sampling period T [s] (the paper does not give it; default 1 ms).
     substeps : RK4 steps per period in the plant.
-    trajectory : ``paper``, ``quintic`` or ``trapezoidal``.
+    trajectory : ``paper``, ``quintic`` or ``trapezoidal`` (from q0_deg to qf_deg), or one's own:
+        :class:`pinadapt.Waypoints`, :class:`pinadapt.Samples`, any :class:`pinadapt.trajectory.Trajectory`, or a
+        :class:`pinadapt.Reference` already sampled at ``period`` (a reference at another period is refused).
+    waypoints : a CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
+    trajectory_file : a CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
+    resample : interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
     q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
     motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
     inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
@@ -192,7 +228,10 @@ class SimulationSettings:
     payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     period: float = 1e-3
     substeps: int = 1
-    trajectory: str = "paper"
+    trajectory: str | Trajectory | Samples | Reference = "paper"
+    waypoints: str | None = None
+    trajectory_file: str | None = None
+    resample: bool = False
     q0_deg: tuple[float, ...] | None = None
     qf_deg: tuple[float, ...] | None = None
     motion_duration: float | None = None
@@ -210,7 +249,10 @@ class SimulationSettings:
     options: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        """The settings as JSON-able values; a trajectory object is recorded by its kind (``waypoints``, ...)."""
+        traj = self.trajectory
+        d = asdict(replace(self, trajectory="paper"))
+        d["trajectory"] = traj if isinstance(traj, str) else _kind(traj)
         d["options"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.options.items()}
         return d
 
@@ -225,6 +267,8 @@ class Setup:
     reference: Reference
     controller: Controller
     settings: SimulationSettings
+    #: How the reference was given: None for a built-in motion, else kind, source (a file or "array") and sha256.
+    trajectory_source: dict | None = None
 
 
 def alternating_scale(links: int, error: float = 0.1) -> tuple[float, ...]:
@@ -273,10 +317,22 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
         from .exceptions import UnknownNameError
 
         raise UnknownNameError("controller", s.controller, CONTROLLERS)
-    val.choice("trajectory", s.trajectory, TRAJECTORIES)
+    if isinstance(s.trajectory, str) and not (s.waypoints or s.trajectory_file):
+        if s.trajectory in _OWN:
+            raise InvalidParameterError(
+                "trajectory",
+                s.trajectory,
+                "this run's trajectory was given as arrays and cannot be rebuilt from its settings; pass it again",
+            )
+        val.choice("trajectory", s.trajectory, TRAJECTORIES)
+    elif not isinstance(s.trajectory, (str, Trajectory, Samples, Reference)):
+        raise InvalidParameterError(
+            "trajectory",
+            type(s.trajectory).__name__,
+            "expected a name (paper, quintic, trapezoidal), Waypoints, Samples, a Trajectory or a Reference",
+        )
     if robot is None:
         robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
-    n = robot.nv
     true_robot = robot.with_payload(s.payload, s.payload_frame, s.payload_offset) if s.payload else robot
     scale = s.inertia_scale
     if isinstance(scale, str):
@@ -284,19 +340,7 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
             raise InvalidParameterError("inertia_scale", scale, "expected 'default', None or one factor per link")
         scale = puma_params.INERTIA_SCALE if robot.name == "puma3" else alternating_scale(robot.model.njoints - 1)
     nominal = robot.with_inertia_scale(scale) if scale is not None else robot.copy()
-    q0, qf = default_motion(robot)
-    if s.q0_deg is not None:
-        q0 = np.radians(val.vector("q0", s.q0_deg, n))
-    if s.qf_deg is not None:
-        qf = np.radians(val.vector("qf", s.qf_deg, n))
-    mdur = (
-        puma_params.MOTION_DURATION if s.motion_duration is None else val.positive("motion duration", s.motion_duration)
-    )
-    traj = make_trajectory(s.trajectory, q0, qf, mdur)
-    if s.cycles:
-        traj = BackAndForth(traj, s.cycles, s.dwell)
-    run_time = s.duration if s.duration is not None else traj.duration
-    reference = sample_reference(traj, s.period, run_time, robot)
+    reference, source = _reference(s, robot)
     if s.check_feasible:
         check_feasible(nominal, reference)
     plant_options = dict(
@@ -312,11 +356,77 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     else:
         plant = Plant(true_robot, **plant_options)
     controller = make_controller(s.controller, nominal, **s.options)
-    return Setup(true_robot, nominal, plant, reference, controller, s)
+    return Setup(true_robot, nominal, plant, reference, controller, s, source)
 
 
-def run(settings: SimulationSettings | None = None, **overrides) -> SimulationResult:
-    """Build and simulate one run; ``overrides`` replace fields of ``settings`` (e.g. ``controller="adaptive"``).
+#: Recorded kinds of one's own trajectories (``SimulationSettings.to_dict``).
+_OWN = ("waypoints", "samples", "reference", "trajectory")
+
+
+def _kind(traj) -> str:
+    if isinstance(traj, Reference):
+        return "reference"
+    return getattr(traj, "name", "") if getattr(traj, "name", "") in _OWN else "trajectory"
+
+
+def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dict | None]:
+    """The run's reference at ``s.period`` and how it was given (None for a built-in motion)."""
+    n = robot.nv
+    traj = s.trajectory
+    if s.waypoints and s.trajectory_file:
+        raise InvalidParameterError("waypoints", s.waypoints, "give waypoints or a trajectory file, not both")
+    if s.waypoints or s.trajectory_file:
+        if not (isinstance(traj, str) and traj in ("paper", *_OWN)):
+            raise InvalidParameterError("trajectory", _kind(traj), "give a trajectory or a file, not both")
+        if s.waypoints:
+            traj = read_waypoints(s.waypoints, robot)
+        else:
+            traj = read_samples(s.trajectory_file, robot, resample=s.resample)
+    if not isinstance(traj, str):
+        for name in ("q0_deg", "qf_deg", "motion_duration"):
+            if getattr(s, name) is not None:
+                raise InvalidParameterError(name, getattr(s, name), "applies to the built-in trajectories only")
+    if isinstance(traj, Reference):
+        if s.cycles or s.duration is not None:
+            raise InvalidParameterError("trajectory", "a Reference", "is used as sampled: no cycles or duration")
+        check_reference(traj, robot, s.period)
+        return traj, {"kind": "reference", "source": "array", "sha256": array_hash(traj.t, traj.q, traj.v, traj.a)}
+    if isinstance(traj, Samples):
+        if s.cycles:
+            raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
+        if s.resample:
+            traj.resample = True
+        return samples_reference(traj, s.period, robot, s.duration), traj.record()
+    if isinstance(traj, str):
+        q0, qf = default_motion(robot)
+        if s.q0_deg is not None:
+            q0 = np.radians(val.vector("q0", s.q0_deg, n))
+        if s.qf_deg is not None:
+            qf = np.radians(val.vector("qf", s.qf_deg, n))
+        mdur = (
+            puma_params.MOTION_DURATION
+            if s.motion_duration is None
+            else val.positive("motion duration", s.motion_duration)
+        )
+        traj, source = make_trajectory(traj, q0, qf, mdur), None
+    else:
+        if traj.q0.shape != (n,):
+            raise InvalidParameterError(
+                "trajectory", f"{traj.q0.shape[0]} joints", f"robot {robot.name!r} has nv = {n}"
+            )
+        source = traj.record() if hasattr(traj, "record") else {"kind": _kind(traj), "source": "array"}
+    if s.cycles:
+        traj = BackAndForth(traj, s.cycles, s.dwell)
+    run_time = s.duration if s.duration is not None else traj.duration
+    return sample_reference(traj, s.period, run_time, robot), source
+
+
+def run(settings: SimulationSettings | None = None, *, compare: bool = True, **overrides) -> SimulationResult:
+    """Build and simulate one run, recording its settings: the one way to run from settings.
+
+    ``overrides`` replace fields of ``settings`` (e.g. ``controller="adaptive"``, ``trajectory=Waypoints(...)``).
+    ``compare``: add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
+    (default True; it costs about 0.1 s per simulated second).
 
     Examples
     --------
@@ -334,7 +444,7 @@ def run(settings: SimulationSettings | None = None, **overrides) -> SimulationRe
                 f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}",
             )
         s = SimulationSettings(**{**s.__dict__, **overrides})
-    return run_setup(build(s))
+    return run_setup(build(s), compare=compare)
 
 
 def run_setup(
@@ -342,7 +452,7 @@ def run_setup(
     controller: Controller | None = None,
     *,
     settings: SimulationSettings | None = None,
-    compare: bool | None = None,
+    compare: bool = True,
 ) -> SimulationResult:
     """Simulate a built :class:`Setup` and record in the result's settings the values actually used.
 
@@ -351,18 +461,18 @@ def run_setup(
     setup : from :func:`build` (its plant, reference and nominal model can be reused across runs).
     controller : a controller on ``setup.nominal`` to run instead of ``setup.controller``.
     settings : the settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
-    compare : add the identified-vs-analytic A, B comparison to an adaptive run's diagnostics
-        (default :data:`pinadapt.analysis.AUTO_COMPARE`; it costs about 0.1 s per simulated second).
+    compare : add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
+        (default True; it costs about 0.1 s per simulated second).
     """
-    from . import analysis  # identified A, B beside the analytic ones (issue 4)
+    from . import analysis  # identified A, B beside the analytic ones
 
     s = setup.settings if settings is None else settings
     ctrl = setup.controller if controller is None else controller
     res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict())
-    if compare is None:
-        compare = analysis.AUTO_COMPARE
     if compare and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
         analysis.add_comparison(res, setup.true_robot, setup.nominal, setup.reference)
+    if setup.trajectory_source is not None:
+        res.settings["trajectory_source"] = setup.trajectory_source
     res.settings["controller"] = ctrl.name
     res.settings["robot"] = setup.true_robot.name
     res.settings["robot_source"] = str(s.robot)

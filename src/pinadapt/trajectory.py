@@ -150,29 +150,121 @@ def paper_trajectory(name: str = "paper") -> Trajectory:
 
 @dataclass
 class Reference:
-    """A trajectory sampled at the controller's period: k = 0 .. N.
+    """A trajectory sampled at the controller's period: k = 0 .. N, checked on construction.
 
     Attributes
     ----------
-    t : (N+1,) [s]
+    t : (N+1,) [s], strictly increasing with a constant step ``period`` (to 1e-6 of it)
     q : (N+1, nq) configurations
-    v : (N+1, nv) velocities [rad/s]
-    a : (N+1, nv) accelerations [rad/s^2]
-    theta : (N+1, nv) joint angles in the tangent space [rad]
-    period : float, T [s]
+    v : (N+1, nv) velocities [rad/s, m/s for prismatic joints]
+    a : (N+1, nv) accelerations [rad/s^2, m/s^2]
+    theta : (N+1, nv) joint angles in the tangent space [rad]; optional when nq == nv (then q)
+    period : float, T [s]; optional (then t[1] - t[0])
+
+    Raises
+    ------
+    InvalidParameterError
+        For arrays of the wrong shape, non-finite entries, fewer than two samples, times that do not increase or
+        a step that is not ``period`` -- at construction, naming the array.
     """
 
     t: np.ndarray
     q: np.ndarray
     v: np.ndarray
     a: np.ndarray
-    theta: np.ndarray
-    period: float
+    theta: np.ndarray | None = None
+    period: float | None = None
+
+    def __post_init__(self):
+        t = _array("reference t", self.t, 1)
+        if len(t) < 2:
+            raise InvalidParameterError("reference t", self.t, f"needs at least 2 samples, got {len(t)}")
+        steps = np.diff(t)
+        if not np.all(steps > 0):
+            k = int(np.argmin(steps > 0))
+            raise InvalidParameterError(
+                "reference t", f"t[{k}] = {t[k]:g}, t[{k + 1}] = {t[k + 1]:g}", "times must strictly increase"
+            )
+        T = float(steps[0]) if self.period is None else val.positive("reference period", self.period)
+        worst = float(np.abs(steps - T).max())
+        if worst > GRID_TOLERANCE * T:
+            raise InvalidParameterError(
+                "reference t",
+                f"steps from {steps.min():g} to {steps.max():g} s",
+                f"must be sampled every period T = {T:g} s (to {GRID_TOLERANCE:g} T); resample it first "
+                "(pinadapt.Samples(..., resample=True))",
+            )
+        n1 = len(t)
+        q = _array("reference q", self.q, 2, rows=n1)
+        v = _array("reference v", self.v, 2, rows=n1)
+        a = _array("reference a", self.a, 2, rows=n1, cols=v.shape[1])
+        if self.theta is None:
+            if q.shape[1] != v.shape[1]:
+                raise InvalidParameterError(
+                    "reference theta",
+                    None,
+                    f"needed when nq ({q.shape[1]}) != nv ({v.shape[1]}): the joint angles (N+1, nv) [rad]",
+                )
+            theta = q.copy()
+        else:
+            theta = _array("reference theta", self.theta, 2, rows=n1, cols=v.shape[1])
+        self.t, self.q, self.v, self.a, self.theta, self.period = t, q, v, a, theta, T
 
     @property
     def steps(self) -> int:
         """N, the number of sampling periods."""
         return len(self.t) - 1
+
+    @property
+    def duration(self) -> float:
+        """t[N] - t[0] [s]."""
+        return float(self.t[-1] - self.t[0])
+
+
+#: How far [fraction of the period] the sample times of a :class:`Reference` may stray from a uniform grid.
+GRID_TOLERANCE = 1e-6
+
+
+def _array(name: str, value, ndim: int, rows: int | None = None, cols: int | None = None) -> np.ndarray:
+    """``value`` as a finite float array of ``ndim`` dimensions, with ``rows`` rows and ``cols`` columns if given."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(name, type(value).__name__, "expected an array of numbers") from exc
+    if arr.ndim != ndim:
+        raise InvalidParameterError(name, f"shape {arr.shape}", f"expected a {ndim}-d array")
+    if rows is not None and arr.shape[0] != rows:
+        raise InvalidParameterError(name, f"shape {arr.shape}", f"expected {rows} rows (one per sample of t)")
+    if cols is not None and arr.shape[1] != cols:
+        raise InvalidParameterError(name, f"shape {arr.shape}", f"expected {cols} columns (one per joint)")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise InvalidParameterError(name, f"entry {idx} = {arr[idx]}", "must be finite (no NaN or infinity)")
+    return arr
+
+
+def check_reference(reference: Reference, robot, period: float | None = None) -> None:
+    """Refuse a reference that does not fit ``robot`` (its nq, nv) or whose period is not ``period``.
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming the mismatch and both values (a 5 ms reference on a 1 ms plant is refused, never run).
+    """
+    if reference.q.shape[1] != robot.nq or reference.v.shape[1] != robot.nv:
+        raise InvalidParameterError(
+            "reference",
+            f"q {reference.q.shape[1]} columns, v {reference.v.shape[1]}",
+            f"robot {robot.name!r} has nq = {robot.nq}, nv = {robot.nv}",
+        )
+    if period is not None and abs(reference.period - period) > GRID_TOLERANCE * period:
+        raise InvalidParameterError(
+            "reference period",
+            reference.period,
+            f"the reference is sampled every {reference.period * 1e3:g} ms but the plant's period is "
+            f"{period * 1e3:g} ms; sample it at the plant's period (or resample it)",
+        )
 
 
 def sample_reference(trajectory: Trajectory, period: float, duration: float | None = None, robot=None) -> Reference:
@@ -200,7 +292,8 @@ def sample_reference(trajectory: Trajectory, period: float, duration: float | No
 
 
 def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -> None:
-    """Refuse a reference outside the joint limits, or whose nominal torques exceed the effort limits.
+    """Refuse a reference outside the joint limits, beyond the velocity limits (where the URDF gives them, > 0), or
+    whose nominal torques exceed the effort limits.
 
     Raises
     ------
@@ -231,6 +324,15 @@ def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -
                     joint=model.names[j],
                     value=float(qmax),
                 )
+    vmax = np.array(model.velocityLimit, dtype=float)
+    for i in range(robot.nv):
+        peak = float(np.abs(reference.v[:, i]).max())
+        if vmax[i] > 0 and np.isfinite(vmax[i]) and peak > vmax[i] * (1 + 1e-9):
+            raise TrajectoryError(
+                f"the velocity of joint {names[i]!r} reaches {peak:.3f} (rad or m)/s, beyond its limit {vmax[i]:.3f}",
+                joint=names[i],
+                value=peak,
+            )
     limit = robot.effort_limit * torque_margin
     for k in range(len(reference.t)):
         tau = robot.rnea(reference.q[k], reference.v[k], reference.a[k])

@@ -19,7 +19,20 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
     g.add_argument("--payload-frame", default=None, help="frame holding the payload (default: tool / chain end)")
     g.add_argument("--period", type=float, default=1e-3, help="sampling period T [s] (default 0.001)")
     g.add_argument("--substeps", type=int, default=1, help="RK4 steps per period in the plant")
-    g.add_argument("--trajectory", default="paper", help="paper, quintic or trapezoidal")
+    g.add_argument("--trajectory", default="paper", help="paper, quintic or trapezoidal (from --q0 to --qf)")
+    g.add_argument(
+        "--waypoints",
+        default=None,
+        metavar="FILE.csv",
+        help="waypoints t,q1,...,qn[,v1,...,vn] (s; deg, m for prismatic joints), monotone C2 quintic spline",
+    )
+    g.add_argument(
+        "--trajectory-file",
+        default=None,
+        metavar="FILE",
+        help="samples: .csv t,q1..qn[,v1..vn[,a1..an]] (s; deg or m) or .npz t, q[, v, a] (SI)",
+    )
+    g.add_argument("--resample", action="store_true", help="interpolate --trajectory-file samples to --period")
     g.add_argument("--q0", type=float, nargs="+", default=None, help="start joint angles [deg]")
     g.add_argument("--qf", type=float, nargs="+", default=None, help="goal joint angles [deg]")
     g.add_argument("--motion-duration", type=float, default=None, help="duration of the motion [s] (default 1)")
@@ -41,13 +54,34 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
     c.add_argument("--forgetting", type=float, default=None, help="RLS forgetting factor r in (0, 1]")
     c.add_argument("--Q", type=float, default=None, help="state weight (scalar x I)")
     c.add_argument("--R", type=float, default=None, help="input weight (scalar x I)")
-    c.add_argument("--P0", type=float, default=None, help="initial RLS covariance (scalar x I)")
+    c.add_argument(
+        "--P0",
+        type=float,
+        nargs="+",
+        default=None,
+        help="initial RLS covariance (scalar x I; adaptive-residual: BIAS B)",
+    )
+    c.add_argument("--trace-max", type=float, default=None, help="bound of the RLS trace guard")
+    c.add_argument("--correction", default=None, help="adaptive-residual residual model: B or none")
+    c.add_argument("--prior", default=None, help="adaptive-residual prior: none or payload-mass")
+    c.add_argument("--prior-frame", default=None, help="frame of the payload-mass prior (default: the payload frame)")
+    c.add_argument("--prior-offset", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"), help="its offset [m]")
+    c.add_argument("--P0-mass", type=float, default=None, help="initial variance of the prior's mass [kg^2]")
+    c.add_argument("--tau-scale", type=float, nargs="+", default=None, help="regressor torque scales [N m] per joint")
+    c.add_argument("--no-cancel", action="store_true", help="adaptive-residual: identify but do not cancel")
     c.add_argument("--Kp", type=float, default=None, help="PD position gain")
     c.add_argument("--Kv", type=float, default=None, help="PD velocity gain")
     c.add_argument("--discretization", default=None, help="euler or zoh (analytic controllers)")
 
 
-_OPTION_KEYS = ("units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "discretization")
+#: parsed name -> controller keyword (the CLI option is ``--`` + the parsed name with ``-`` for ``_``).
+_OPTIONS = {
+    **{k: k for k in ("units", "guard", "forgetting", "Q", "R", "P0", "Kp", "Kv", "discretization", "trace_max")},
+    **{k: k for k in ("correction", "prior", "P0_mass", "tau_scale")},
+    "prior_frame": "payload_frame",
+    "prior_offset": "payload_offset",
+    "no_cancel": "cancel",
+}
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -57,15 +91,26 @@ def settings_from_args(args: argparse.Namespace):
 
     if args.controller not in CONTROLLERS:
         val.choice("controller", args.controller, CONTROLLERS)
-    options = {k: getattr(args, k) for k in _OPTION_KEYS if getattr(args, k, None) is not None}
+    options, flags = {}, {}
+    for dest, key in _OPTIONS.items():
+        x = getattr(args, dest, None)
+        if x is None or x is False:
+            continue
+        if dest == "no_cancel":
+            x = False
+        elif dest == "P0" and len(x) == 1:
+            x = x[0]
+        options[key] = x
+        flags[key] = "--" + dest.replace("_", "-")
     accepted = _accepted_options(CONTROLLERS[args.controller])
-    extra = sorted(set(options) - accepted)
+    extra = sorted(set(options) - accepted, key=lambda k: flags[k])
     if extra:
+        names = {v: "--" + d.replace("_", "-") for d, v in _OPTIONS.items()}
         raise InvalidParameterError(
-            "--" + extra[0],
+            flags[extra[0]],
             options[extra[0]],
             f"not an option of controller {args.controller!r}; "
-            f"it takes: {', '.join('--' + a for a in sorted(accepted)) or 'none'}",
+            f"it takes: {', '.join(sorted(names[a] for a in accepted if a in names)) or 'none'}",
         )
     for k in ("period", "motion_duration", "duration"):
         x = getattr(args, k, None)
@@ -82,6 +127,9 @@ def settings_from_args(args: argparse.Namespace):
         period=args.period,
         substeps=args.substeps,
         trajectory=args.trajectory,
+        waypoints=getattr(args, "waypoints", None),
+        trajectory_file=getattr(args, "trajectory_file", None),
+        resample=bool(getattr(args, "resample", False)),
         q0_deg=tuple(args.q0) if args.q0 else None,
         qf_deg=tuple(args.qf) if args.qf else None,
         motion_duration=args.motion_duration,

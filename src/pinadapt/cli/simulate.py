@@ -39,19 +39,38 @@ def _strict_json(obj):
     return obj
 
 
-def format_table(result, metrics) -> str:
-    """A short human-readable table of the run."""
+def format_table(result, metrics, robot=None) -> str:
+    """A short human-readable table of the run.
+
+    Errors per joint in degrees (mm for prismatic joints, given ``robot``). The mm columns of the paper's Table 1
+    (joint errors times link radii) only for the paper's PUMA, whose radii the paper gives; for any other arm the
+    end-effector error by forward kinematics instead (when ``metrics`` has it).
+    """
+    from .. import units
+
     n = len(metrics.max_error_deg)
+    if robot is not None:
+        scale, unit = units.error_columns(robot)
+        scale = scale * (math.pi / 180.0)  # metrics are in deg: back to SI first
+    else:
+        scale, unit = [1.0] * n, ["deg"] * n
+    paper = result.settings.get("robot") == "puma3"
+    head = f"{'joint':>5} {'unit':>4} {'max |e|':>10} {'rms':>9}"
+    head += f" {'max |e| mm':>11} {'final mm':>9}" if paper else ""
     lines = [
         f"{result.settings.get('robot')} / {result.settings.get('controller')}  payload "
         f"{result.settings.get('payload', 0):g} kg  T = {result.period * 1e3:g} ms  {result.steps} steps",
-        f"{'joint':>5} {'max |e| deg':>12} {'max |e| mm':>11} {'final mm':>9} {'rms deg':>9} {'peak |tau| Nm':>14}",
+        head + f" {'peak |tau| Nm':>14}",
     ]
     for j in range(n):
-        lines.append(
-            f"{j + 1:>5} {metrics.max_error_deg[j]:>12.4f} {metrics.max_error_mm[j]:>11.2f} "
-            f"{metrics.final_error_mm[j]:>9.2f} {metrics.rms_error_deg[j]:>9.4f} {metrics.peak_torque_nm[j]:>14.2f}"
-        )
+        row = f"{j + 1:>5} {unit[j]:>4} {metrics.max_error_deg[j] * scale[j]:>10.4f} "
+        row += f"{metrics.rms_error_deg[j] * scale[j]:>9.4f}"
+        if paper:
+            row += f" {metrics.max_error_mm[j]:>11.2f} {metrics.final_error_mm[j]:>9.2f}"
+        lines.append(row + f" {metrics.peak_torque_nm[j]:>14.2f}")
+    if not paper and math.isfinite(metrics.ee_max_error_mm):
+        frame = robot.payload_frame if robot is not None else "end effector"
+        lines.append(f"end effector ({frame}): max |p - p_ref| {metrics.ee_max_error_mm:.4f} mm (forward kinematics)")
     lines.append(
         f"saturated steps {metrics.saturated_steps}   diverged {metrics.diverged}   loop {metrics.wall_time_s:.3f} s"
         f"   controller step {metrics.step_time_us:.1f} us (median)"
@@ -75,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     # The robot's kinematics give the end-effector (payload frame) error; the payload does not change them.
     robot = load_robot(settings.robot, package_dirs=settings.package_dirs, payload_frame=settings.payload_frame)
     metrics = compute_metrics(result, robot=robot)
-    print(format_table(result, metrics))
+    print(format_table(result, metrics, robot))
     if args.json:
         atomic_write_json(args.json, metrics_payload(result, metrics))
     if args.save:

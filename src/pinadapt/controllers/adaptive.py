@@ -88,6 +88,14 @@ class PaperAdaptive(Controller):
         self.units = units
         self.rls = perturbation_rls(n, A0=self.A0, P0=self.P0, forgetting=forgetting, guard=guard, trace_max=trace_max)
 
+    def replan(self, reference) -> None:
+        """A new reference, keeping the identified [A B] and the RLS covariance."""
+        rls = self.rls
+        kept = (rls._Theta.copy(), rls._P.copy(), rls.updates, rls.guard_active, rls.guard_count)
+        self.reset(reference)
+        rls._Theta[...], rls._P[...] = kept[0], kept[1]
+        rls.updates, rls.guard_active, rls.guard_count = kept[2:]
+
     def reset(self, reference) -> None:
         super().reset(reference)
         self.rls.reset()

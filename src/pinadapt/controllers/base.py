@@ -60,6 +60,14 @@ class Controller(ABC):
             [self.model.rnea(reference.q[k], reference.v[k], reference.a[k]) for k in range(len(reference.t))]
         )
 
+    def replan(self, reference: Reference) -> None:
+        """Switch to a new reference mid-run, keeping what has been learned (default: a :meth:`reset`).
+
+        Identifying controllers override it to keep their estimate and its covariance; the first step on the new
+        reference then makes no identification update (its previous sample belongs to the old reference).
+        """
+        self.reset(reference)
+
     @abstractmethod
     def compute(self, k: int, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Torque at step k from the measured state.

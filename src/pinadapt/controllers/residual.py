@@ -83,6 +83,12 @@ CORRECTIONS = ("none", "B")
 #: known frame, one physical parameter identified first, see :class:`AdaptiveResidual`).
 PRIORS = ("none", "payload-mass")
 
+#: Largest |tau_j / tau_s_j| a sample enters the residual RLS with: a sample beyond it (a torque of more than ten
+#: times the reference's largest, e.g. a loop whose arm is held while it reports the command as applied) has its
+#: regressor and residual both divided by |phi_u|_inf / PHI_MAX, which keeps phi' P phi bounded and P positive
+#: definite (the same equation, weighted less). Runs within it are unchanged.
+PHI_MAX = 10.0
+
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
 
@@ -401,6 +407,8 @@ class AdaptiveResidual(Controller):
             floor = 1e-3 * peak.max() if peak.max() > 0 else 1.0
             self.tau_s = np.maximum(peak, floor)  # (n,) [N m]
         self.rls.reset()
+        self._nu = 1.0  # the divisor of the last regressor (PHI_MAX)
+        self.singular_steps = 0  # steps whose cancellation fell back to the nominal B (singular B_e' P B_e)
         # For the step, what it needs at sample k, as lists of per-k arrays (indexing a list is 6 times cheaper
         # than indexing an array); negation is exact.
         eye = np.broadcast_to(np.eye(p), self.A.shape)
@@ -456,6 +464,25 @@ class AdaptiveResidual(Controller):
             self._v_prev = np.zeros(n)
             self._m_log = np.full(N, np.nan)
 
+    def replan(self, reference) -> None:
+        """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
+
+        The torque scales tau_s are kept too (dB is identified per unit of tau / tau_s): the new reference's own
+        largest torques would change what the kept dB means.
+        """
+        rls = self.rls
+        kept = (rls._TP.copy(), rls.updates, rls.guard_count)
+        mass = (self.m_hat, self.P_mass) if getattr(self, "_mass", False) else None
+        own, self._tau_scale = self._tau_scale, getattr(self, "tau_s", self._tau_scale)
+        try:
+            self.reset(reference)
+        finally:
+            self._tau_scale = own
+        rls._TP[...] = kept[0]
+        rls.updates, rls.guard_count = kept[1], kept[2]
+        if mass is not None and self._mass:
+            self.m_hat, self.P_mass = mass
+
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
         x, u_n = self._x, self._u_n[k]  # x(k) = S [q (-) q_d(k); v - v_d(k)], (2n,) controller units
@@ -474,6 +501,8 @@ class AdaptiveResidual(Controller):
             y = self._IAB[k - 1].dot(self._xz)
             if self._mass:
                 y = self._update_mass(k - 1, y, v)
+            if self._nu != 1.0:
+                y = y / self._nu  # the regressor was divided by nu in observe()
             rls._update(y)
             self._w_log[k] = rls._w
         if self._mass:
@@ -498,9 +527,15 @@ class AdaptiveResidual(Controller):
         du = du_fb + du_c
         if self._mass:
             du += m_hat * self._W[k].dot(du)  # (I + m_hat M_p M_n^-1) du: the LQ's action at the loaded inertia
+        if not math.isfinite(sum(du.tolist())) and rls.m and self.cancel and math.isfinite(sum(du_fb.tolist())):
+            # B_e' P B_e is singular (an identified input gain of ~0: the arm does not respond to its torque, as
+            # when it is held): cancel c_e through the nominal B instead, -G(k) c_e, and count it.
+            self.singular_steps += 1
+            du_c = self._minus_G[k].dot(-E[:, n])
+            du = du_fb + du_c
+            if self._mass:
+                du += m_hat * self._W[k].dot(du)
         if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
-            if rls.m and self.cancel:
-                np.linalg.solve(M[:n, :n], M[:n, n])  # a singular B_e' P B_e raises LinAlgError, as it always did
             raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {rls.trace:.3g})")
         self._TP_log[k] = rls._TP
         self._comp[k] = du_c
@@ -532,7 +567,13 @@ class AdaptiveResidual(Controller):
         if self._mass:
             self._du_prev -= self.m_hat * self._Y_p[k]  # ... minus the payload's feed-forward
         if self.rls.m:
-            np.divide(tau, self.tau_s, out=self.rls._phi_u)  # the next update's phi = [1; tau(k) / tau_s]
+            phi_u = self.rls._phi_u
+            np.divide(tau, self.tau_s, out=phi_u)  # the next update's phi = [1; tau(k) / tau_s]
+            big = max(map(abs, phi_u.tolist()))
+            if big > PHI_MAX or self._nu != 1.0:
+                self._nu = nu = max(big / PHI_MAX, 1.0)  # (not finite: left to the RLS's own check)
+                self.rls._phi[0] = 1.0 / nu
+                phi_u /= nu
 
     def diagnostics(self):
         p, S = 2 * self.n, self.S

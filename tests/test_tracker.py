@@ -1,0 +1,144 @@
+"""Tests of tracker.py: pinadapt's controllers in one's own loop (time lookup, end, applied torque, replan, holds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pinadapt
+from pinadapt import InvalidParameterError, Tracker
+from pinadapt.tracker import hold_reference
+
+
+def drive(tracker, plant, steps, *, t0=0.0, report=True):
+    """Our own loop on ``plant``: measure, ask the tracker, apply, report what was applied."""
+    T = plant.period
+    taus = []
+    for k in range(steps):
+        tau = tracker.torque(t0 + k * T, plant.q, plant.v)
+        applied, _ = plant.step(tau)
+        if report:
+            tracker.applied(applied)
+        taus.append(applied)
+    return np.array(taus)
+
+
+@pytest.fixture(scope="module")
+def paper_case():
+    s = pinadapt.SimulationSettings(controller="adaptive-residual", payload=2.3)
+    return s, pinadapt.run(s)
+
+
+def test_tracker_on_pinadapts_plant_is_bit_for_bit_run(paper_case):
+    s, res = paper_case
+    setup = pinadapt.build(s)
+    tr = Tracker(setup.controller, setup.reference)
+    setup.plant.reset(setup.reference.q[0], setup.reference.v[0])
+    taus = drive(tr, setup.plant, setup.reference.steps)
+    np.testing.assert_array_equal(taus, res.tau)
+    np.testing.assert_array_equal(setup.plant.q, res.q_true[-1])
+    assert tr.unreported == 0
+
+
+def test_replan_mid_motion_keeps_the_error_of_an_uninterrupted_run(paper_case):
+    """Re-planned at 0.5 s to the rest of the same motion (starting where the robot is), the run's error stays at
+    the level of the uninterrupted run (within 2x of its max error), because the residual estimate is kept; a
+    tracker that forgets it (a new Tracker) is worse right after the switch."""
+    s, res = paper_case
+    full = np.abs(res.error).max()
+    setup = pinadapt.build(s)
+    ref = setup.reference
+    half = ref.steps // 2
+    tail = pinadapt.Reference(ref.t[half:] - ref.t[half], ref.q[half:], ref.v[half:], ref.a[half:])
+    tr = Tracker(setup.controller, ref)
+    plant = setup.plant
+    plant.reset(ref.q[0], ref.v[0])
+    drive(tr, plant, half)
+    kept = setup.controller.rls.Theta.copy()
+    tr.replan(tail)
+    np.testing.assert_array_equal(setup.controller.rls.Theta, kept)  # the residual estimate survives the replan
+    errs = []
+    T = ref.period
+    for k in range(tail.steps):
+        tau = tr.torque(half * T + k * T, plant.q, plant.v)
+        tr.applied(plant.step(tau)[0])
+        errs.append(np.abs(plant.q - tail.q[k + 1]).max())
+    assert max(errs) < 2.0 * full, (max(errs), full)
+    assert tr.replans == 1 and not tr.holding
+
+
+def test_after_the_end_the_tracker_holds_the_last_sample():
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="pd", duration=0.02))
+    ref = setup.reference
+    tr = Tracker(setup.controller, ref, hold=0.01)
+    setup.plant.reset(ref.q[0], ref.v[0])
+    drive(tr, setup.plant, ref.steps + 25)  # 2.5 hold segments past the end
+    assert tr.holding and tr.replans == 3
+    np.testing.assert_array_equal(tr.reference.q[0], ref.q[-1])
+    assert not tr.reference.v.any() and not tr.reference.a.any()
+
+
+def test_unreported_torques_count_and_default_to_the_command():
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="adaptive-residual", duration=0.01))
+    tr = Tracker(setup.controller, setup.reference)
+    setup.plant.reset(setup.reference.q[0], setup.reference.v[0])
+    drive(tr, setup.plant, 10, report=False)
+    assert tr.unreported == 9  # the 10th is still pending
+
+
+@pytest.mark.parametrize(
+    "call, fragment",
+    [
+        (lambda tr: tr.torque(0.0, [0.0, 0.0], np.zeros(3)), "q: expected 3 values, got 2"),
+        (lambda tr: tr.torque(0.0, [0.0, np.nan, 0.0], np.zeros(3)), "q: must be finite"),
+        (lambda tr: tr.torque(0.0, np.zeros(3), np.zeros(4)), "v: expected 3 values"),
+        (lambda tr: tr.torque(0.0004, np.zeros(3), np.zeros(3)), "0.400 periods from the nearest sample"),
+        (lambda tr: tr.torque(0.002, np.zeros(3), np.zeros(3)), "skips samples 0..1"),
+        (lambda tr: tr.torque(-0.001, np.zeros(3), np.zeros(3)), "before the reference starts"),
+        (lambda tr: tr.applied(np.zeros(3)), "once after each torque"),
+        (lambda tr: (tr.torque(0.0, np.zeros(3), np.zeros(3)), tr.applied([np.inf, 0, 0])), "tau: must be finite"),
+        (lambda tr: (tr.torque(0.0, np.zeros(3), np.zeros(3)), tr.torque(0.0, np.zeros(3), np.zeros(3))), "again"),
+        (lambda tr: tr.replan("paper"), "expected a pinadapt Reference"),
+    ],
+)
+def test_bad_input_is_named(call, fragment):
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="pd", duration=0.01))
+    tr = Tracker(setup.controller, setup.reference)
+    with pytest.raises(InvalidParameterError, match=fragment.replace("(", r"\(").replace("|", r"\|")):
+        call(tr)
+
+
+def test_a_replan_at_another_period_is_refused_with_both():
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="pd", duration=0.01))
+    tr = Tracker(setup.controller, setup.reference)
+    other = pinadapt.sample_reference(pinadapt.paper_trajectory(), 5e-3)
+    with pytest.raises(InvalidParameterError, match="every 1 ms, the new reference every 5 ms"):
+        tr.replan(other)
+
+
+@pytest.mark.parametrize("report", ["zero", "unreported"])
+def test_a_held_arm_for_10s_keeps_the_identification_finite_and_positive_definite(report):
+    """The arm does not move for 10 s while the reference runs the paper's motion and then holds: the drives are
+    off (applied torque 0) or the loop never reports (the command, which grows with the error, taken as
+    applied). The residual RLS's estimate stays finite and its covariance positive definite throughout."""
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="adaptive-residual", payload=1.0, duration=10.0))
+    ref = setup.reference
+    tr = Tracker(setup.controller, ref)
+    rls = setup.controller.rls
+    q, v = ref.q[0].copy(), np.zeros(3)
+    worst = np.inf
+    for k in range(ref.steps):
+        tau = tr.torque(k * ref.period, q, v)
+        if report == "zero":
+            tr.applied(np.zeros(3))
+        if k % 500 == 499:
+            assert np.all(np.isfinite(rls.Theta)) and np.all(np.isfinite(tau))
+            worst = min(worst, np.linalg.eigvalsh(rls.P).min())
+    assert worst > 0.0 and np.all(np.isfinite(rls.P))
+
+
+def test_hold_reference_rests_at_the_last_sample(puma):
+    ref = pinadapt.sample_reference(pinadapt.paper_trajectory(), 1e-3, robot=puma)
+    h = hold_reference(ref, 5)
+    assert h.steps == 5 and h.period == ref.period
+    np.testing.assert_array_equal(h.q, np.repeat(ref.q[-1:], 6, axis=0))
