@@ -55,6 +55,8 @@ nav:
       - Reliability: reliability.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
+  - Your own trajectory: trajectories.md
+  - Your own loop: own_loop.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md

@@ -342,7 +342,7 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     nominal = robot.with_inertia_scale(scale) if scale is not None else robot.copy()
     reference, source = _reference(s, robot)
     if s.check_feasible:
-        check_feasible(nominal, reference)
+        check_feasible(nominal, reference, velocity=source is not None)  # velocity limits: one's own motions
     plant_options = dict(
         period=s.period,
         substeps=s.substeps,

@@ -291,9 +291,11 @@ def sample_reference(trajectory: Trajectory, period: float, duration: float | No
     return Reference(t=t, q=q, v=v, a=a, theta=theta, period=T)
 
 
-def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -> None:
+def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0, velocity: bool = True) -> None:
     """Refuse a reference outside the joint limits, beyond the velocity limits (where the URDF gives them, > 0), or
-    whose nominal torques exceed the effort limits.
+    whose nominal torques exceed the effort limits. ``velocity=False`` skips the velocity limits (the built-in
+    motions: their default 1 s swing of 0.6 rad peaks at 1.2 rad/s, beyond e.g. the Kinova URDF's 0.628 rad/s,
+    and the published numbers are on them).
 
     Raises
     ------
@@ -324,7 +326,7 @@ def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0) -
                     joint=model.names[j],
                     value=float(qmax),
                 )
-    vmax = np.array(model.velocityLimit, dtype=float)
+    vmax = np.array(model.velocityLimit, dtype=float) if velocity else np.zeros(robot.nv)
     for i in range(robot.nv):
         peak = float(np.abs(reference.v[:, i]).max())
         if vmax[i] > 0 and np.isfinite(vmax[i]) and peak > vmax[i] * (1 + 1e-9):
