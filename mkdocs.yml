@@ -55,6 +55,7 @@ nav:
       - Reliability: reliability.md
       - Faults (generated): faults/faults.md
       - Benchmarks: bench.md
+      - Robustness campaigns: campaigns.md
   - Your own trajectory: trajectories.md
   - Your own loop: own_loop.md
   - Viewer: viewer.md
@@ -67,3 +68,4 @@ nav:
       - api/controllers.md
       - api/trajectories.md
       - api/errors.md
+      - api/campaigns.md

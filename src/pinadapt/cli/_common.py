@@ -72,6 +72,19 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
     c.add_argument("--Kp", type=float, default=None, help="PD position gain")
     c.add_argument("--Kv", type=float, default=None, help="PD velocity gain")
     c.add_argument("--discretization", default=None, help="euler or zoh (analytic controllers)")
+    c.add_argument("--Lambda", type=float, default=None, help="slotine-li: sliding-surface slope [1/s]")
+    c.add_argument("--Kd", type=float, default=None, help="slotine-li: damping of s, x diag(D_n(q_d(0))) [1/s]")
+    c.add_argument("--gamma", type=float, default=None, help="slotine-li: adaptation gain (x I)")
+    c.add_argument("--bodies", default=None, help="slotine-li: parameters adapted, payload or all")
+    c.add_argument("--cutoff", type=float, default=None, help="dob: observer bandwidth [rad/s]")
+    c.add_argument("--aligned", action="store_true", default=None, help="slotine-li, dob: time-aligned form")
+    c.add_argument(
+        "--assumed-delay",
+        dest="assumed_delay",
+        type=int,
+        default=None,
+        help="the loop delay [periods] a delay-aware controller assumes (default: the plant's)",
+    )
 
 
 #: parsed name -> controller keyword (the CLI option is ``--`` + the parsed name with ``-`` for ``_``).
@@ -81,6 +94,8 @@ _OPTIONS = {
     "prior_frame": "payload_frame",
     "prior_offset": "payload_offset",
     "no_cancel": "cancel",
+    **{k: k for k in ("Lambda", "Kd", "gamma", "bodies", "cutoff", "aligned")},
+    "assumed_delay": "delay",
 }
 
 
