@@ -41,9 +41,9 @@ def test_tracker_on_pinadapts_plant_is_bit_for_bit_run(paper_case):
 
 
 def test_replan_mid_motion_keeps_the_error_of_an_uninterrupted_run(paper_case):
-    """Re-planned at 0.5 s to the rest of the same motion (starting where the robot is), the run's error stays at
-    the level of the uninterrupted run (within 2x of its max error), because the residual estimate is kept; a
-    tracker that forgets it (a new Tracker) is worse right after the switch."""
+    """Re-planned at 0.5 s to the rest of the same motion (starting where the robot is), the error stays at the
+    level of the uninterrupted run: measured 0.001677 deg against 0.001675 deg (both peak just after 0.5 s, where
+    the paper's acceleration changes sign); asserted within 10%. The residual estimate is kept bit for bit."""
     s, res = paper_case
     full = np.abs(res.error).max()
     setup = pinadapt.build(s)
@@ -63,7 +63,7 @@ def test_replan_mid_motion_keeps_the_error_of_an_uninterrupted_run(paper_case):
         tau = tr.torque(half * T + k * T, plant.q, plant.v)
         tr.applied(plant.step(tau)[0])
         errs.append(np.abs(plant.q - tail.q[k + 1]).max())
-    assert max(errs) < 2.0 * full, (max(errs), full)
+    assert max(errs) < 1.1 * full, (max(errs), full)
     assert tr.replans == 1 and not tr.holding
 
 
