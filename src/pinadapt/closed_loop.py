@@ -311,7 +311,18 @@ def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
 def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setup:
     """Build the true robot, the nominal model, the plant, the reference and the controller.
 
-    ``robot``: an already loaded model to use instead of loading ``settings.robot`` (which is then a label).
+    Parameters
+    ----------
+    settings : SimulationSettings
+        Every parameter of the run (SI units: kg, m, s; angles of ``q0_deg``/``qf_deg`` in deg).
+    robot : RobotModel, optional
+        An already loaded model to use instead of loading ``settings.robot`` (which is then a label).
+
+    Returns
+    -------
+    Setup
+        ``true_robot`` (with the payload), ``nominal`` (the controller's model, with the inertia error),
+        ``plant``, ``reference`` (sampled at ``settings.period``), ``controller`` and ``settings``.
     """
     s = settings
     if s.controller not in CONTROLLERS:
@@ -437,9 +448,22 @@ def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dic
 def run(settings: SimulationSettings | None = None, *, compare: bool = True, **overrides) -> SimulationResult:
     """Build and simulate one run, recording its settings: the one way to run from settings.
 
-    ``overrides`` replace fields of ``settings`` (e.g. ``controller="adaptive"``, ``trajectory=Waypoints(...)``).
-    ``compare``: add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
-    (default True; it costs about 0.1 s per simulated second).
+    Parameters
+    ----------
+    settings : SimulationSettings, optional
+        The run's parameters (default: the paper's set-up, :class:`SimulationSettings()`).
+    compare : bool
+        Add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics (default True;
+        it costs about 0.1 s per simulated second).
+    **overrides
+        Fields of :class:`SimulationSettings` replacing those of ``settings`` (e.g. ``controller="adaptive"``,
+        ``payload=2.3`` [kg], ``period=1e-3`` [s], ``trajectory=Waypoints(...)``); an unknown name raises
+        ``InvalidParameterError``.
+
+    Returns
+    -------
+    SimulationResult
+        Times [s], states [rad, rad/s], torques [N m], errors [rad] and the controller's diagnostics.
 
     Examples
     --------
@@ -477,7 +501,7 @@ def run_setup(
     compare : add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
         (default True; it costs about 0.1 s per simulated second).
     """
-    from . import analysis  # identified A, B beside the analytic ones
+    from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
 
     s = setup.settings if settings is None else settings
     ctrl = setup.controller if controller is None else controller
