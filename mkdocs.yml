@@ -56,6 +56,7 @@ nav:
       - Reliability: reliability.md
       - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
+      - The real loop: real_loop.md
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md
       - PUMA campaign (generated): campaign_puma/summary.md

@@ -13,6 +13,8 @@ import argparse
 import shlex
 from pathlib import Path
 
+from ._common import add_plant_options, plant_arguments, plant_settings_from_args
+
 #: The files ``pinadapt faults`` writes into ``--out`` (a new run replaces all of them, including the ones it skips).
 OUTPUTS = (
     "faults.json", "long_runs.json", "faults.md", "faults_pickup.png", "long_run_trace.png", "long_run_cycles.png",
@@ -38,6 +40,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-long", action="store_true", help="skip the long runs")
     p.add_argument("--no-faults", action="store_true", help="skip the fault scenarios")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_plant_options(p)
     p.set_defaults(func=run)
 
 
@@ -58,6 +61,7 @@ def _command(args: argparse.Namespace) -> str:
         if getattr(args, opt):
             parts += ["--" + opt.replace("_", "-"), *getattr(args, opt)]
     parts += [f"--{f.replace('_', '-')}" for f in ("no_long", "no_faults") if getattr(args, f)]
+    parts += plant_arguments(args)
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -118,6 +122,10 @@ def run(args: argparse.Namespace) -> int:
     variants = select(FAULT_VARIANTS, args.variants, "fault variant")
     scenarios = select(FAULT_SCENARIOS, args.scenarios, "fault scenario")
     long_variants = select(LONG_RUN_VARIANTS, args.long_variants, "long-run variant")
+    plant = plant_settings_from_args(args)
+    pickups = [s.key for s in scenarios if "payload_pickup_time" in s.overrides]
+    if plant["plant"] == "mujoco" and not args.no_faults and pickups:
+        raise InvalidParameterError("--plant", "mujoco", "the pick-up scenarios run on the pinocchio plant only")
     check_budgets(
         None if args.no_long else args.duration,
         period=args.period,
@@ -137,11 +145,21 @@ def run(args: argparse.Namespace) -> int:
     lres: dict = {}
     if not args.no_faults:
         rows, pickup = fault_study(
-            period=args.period, seed=args.seed, variants=variants, scenarios=scenarios, progress=progress
+            period=args.period,
+            seed=args.seed,
+            variants=variants,
+            scenarios=scenarios,
+            progress=progress,
+            plant_settings=plant,
         )
     if not args.no_long:
         lrows, lres = long_run_study(
-            args.duration, period=args.period, dwell=args.dwell, variants=long_variants, progress=progress
+            args.duration,
+            period=args.period,
+            dwell=args.dwell,
+            variants=long_variants,
+            progress=progress,
+            plant_settings=plant,
         )
 
     # All runs done: write the files into a staging folder, then swap them in (all at once).
