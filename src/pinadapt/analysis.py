@@ -230,7 +230,9 @@ def identified_vs_analytic(result: SimulationResult, setup=None) -> dict[str, np
             "records no robot (made by simulate()): pass setup=..., or simulate(..., compare=True)",
         )
     cmp = identified.comparison(result, setup)
-    cmp.setdefault("k", cmp.get("compare_k"))
+    assert cmp is not None  # A_hat and B_hat are there
+    if "k" not in cmp and "compare_k" in cmp:
+        cmp["k"] = cmp["compare_k"]
     return cmp
 
 

@@ -200,8 +200,8 @@ class Reference:
     q: np.ndarray
     v: np.ndarray
     a: np.ndarray
-    theta: np.ndarray | None = None
-    period: float | None = None
+    theta: np.ndarray = None  # type: ignore[assignment]  # None: q (nq == nv), set in __post_init__
+    period: float = None  # type: ignore[assignment]  # None: t[1] - t[0], set in __post_init__
 
     def __post_init__(self):
         t = _array("reference t", self.t, 1)

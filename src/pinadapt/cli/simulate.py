@@ -50,6 +50,8 @@ def format_table(result, metrics, robot=None) -> str:
     (joint errors times link radii) only for the paper's PUMA, whose radii the paper gives; for any other arm the
     end-effector error by forward kinematics instead (when ``metrics`` has it).
     """
+    import numpy as np
+
     from .. import units
 
     n = len(metrics.max_error_deg)
@@ -57,7 +59,7 @@ def format_table(result, metrics, robot=None) -> str:
         scale, unit = units.error_columns(robot)
         scale = scale * (math.pi / 180.0)  # metrics are in deg: back to SI first
     else:
-        scale, unit = [1.0] * n, ["deg"] * n
+        scale, unit = np.ones(n), ["deg"] * n
     paper = result.settings.get("robot") == "puma3"
     head = f"{'joint':>5} {'unit':>4} {'max |e|':>10} {'rms':>9}"
     head += f" {'max |e| mm':>11} {'final mm':>9}" if paper else ""

@@ -285,7 +285,7 @@ class AdaptiveResidual(Controller):
             self._tau_scale = own
         rls.Theta[...], rls.P[...] = kept[0], kept[1]
         rls.updates, rls.guard_count = kept[2], kept[3]
-        if mass is not None:
+        if mass is not None and self.payload is not None:
             self.payload.m_hat, self.payload.P = mass
 
     # ------------------------------------------------------------------ one step
