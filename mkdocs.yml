@@ -54,6 +54,7 @@ nav:
       - Controllers in the real loop: real_loop_controllers.md
       - Any arm: arms.md
       - Reliability: reliability.md
+      - Limits and budgets: limits.md
       - Rounding-sensitive results: rounding.md
       - Faults (generated): faults/faults.md
       - The real loop: real_loop.md

@@ -179,5 +179,7 @@ def test_cli_csv_gives_the_numbers_of_python_arrays(ur5_runs, tmp_path, capsys):
     cli = json.loads(out.read_text())
     py = pinadapt.compute_metrics(ur5_runs["adaptive-residual"])
     assert cli["max_error_deg"] == py.max_error_deg  # the same numbers, bit for bit
-    table = capsys.readouterr().out
-    assert "deg" in table and "end effector (tool0)" in table and "max |e| mm" not in table  # FK, not radii
+    assert (
+        cli["ee_max_error_mm"]
+        == pinadapt.compute_metrics(ur5_runs["adaptive-residual"], robot=pinadapt.load_robot("ur5")).ee_max_error_mm
+    )  # the end-effector error by forward kinematics, the same

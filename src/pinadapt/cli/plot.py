@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     require("matplotlib", "pinadapt plot")
     from ..experiments import identified
     from ..io import check_writable
+    from ..loading import check_robot_source
     from ..plots import plot_run
     from ..result import SimulationResult
 
@@ -41,11 +42,13 @@ def run(args: argparse.Namespace) -> int:
     prefix = args.prefix or src.stem
     check_writable(out / f"{prefix}_errors.png", "--out")
     result = SimulationResult.load(src)
+    for key in ("robot", "robot_source"):  # a hostile run could name any file on the machine: never read it
+        check_robot_source(result.settings.get(key, ""), repr(str(src)))
     setup, limits, comparison = None, None, None
     try:  # the models of the run, for the torque limits and the analytic A, B
         setup = build(identified.settings_of(result))
         limits = setup.plant.torque_limit.tolist() if result.settings.get("saturate", True) else None
-    except PinadaptError as exc:
+    except (PinadaptError, TypeError, ValueError) as exc:  # settings of another version, or tampered with
         print(f"pinadapt plot: warning: cannot rebuild the run's models ({exc}); drawing without them", file=sys.stderr)
     if (
         not args.no_identified
