@@ -13,22 +13,28 @@ from typing import TYPE_CHECKING
 # The names below are imported on first use (PEP 562), so that ``import pinadapt`` and ``pinadapt --help`` do not
 # load Pinocchio, scipy or matplotlib before they are needed; static tools read the imports in the block below.
 if TYPE_CHECKING:
+    from .analysis import identified_vs_analytic
     from .blas import limit_blas_threads
     from .closed_loop import SimulationSettings, build, run, run_setup, simulate
     from .controllers import CONTROLLERS, Controller, make_controller
     from .exceptions import (
+        BudgetError,
         DivergenceError,
         InvalidParameterError,
         ModelError,
+        OutputError,
         PinadaptError,
         TrajectoryError,
         UnknownNameError,
     )
+    from .loading import available_robots, load_robot
     from .metrics import Metrics, compute_metrics
-    from .model import RobotModel, available_robots, discretize, load_robot
+    from .model import RobotModel, discretize
     from .plant import Plant
     from .result import SimulationResult
+    from .tracker import Tracker
     from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
+    from .waypoints import Samples, Waypoints, read_samples, read_waypoints
 
 #: Where each public name lives.
 _LAZY = {
@@ -41,18 +47,20 @@ _LAZY = {
     "CONTROLLERS": "controllers",
     "Controller": "controllers",
     "make_controller": "controllers",
+    "BudgetError": "exceptions",
     "DivergenceError": "exceptions",
     "InvalidParameterError": "exceptions",
     "ModelError": "exceptions",
+    "OutputError": "exceptions",
     "PinadaptError": "exceptions",
     "TrajectoryError": "exceptions",
     "UnknownNameError": "exceptions",
     "Metrics": "metrics",
     "compute_metrics": "metrics",
     "RobotModel": "model",
-    "available_robots": "model",
+    "available_robots": "loading",
     "discretize": "model",
-    "load_robot": "model",
+    "load_robot": "loading",
     "Plant": "plant",
     "SimulationResult": "result",
     "TRAJECTORIES": "trajectory",
@@ -60,6 +68,12 @@ _LAZY = {
     "make_trajectory": "trajectory",
     "paper_trajectory": "trajectory",
     "sample_reference": "trajectory",
+    "identified_vs_analytic": "analysis",
+    "Tracker": "tracker",
+    "Samples": "waypoints",
+    "Waypoints": "waypoints",
+    "read_samples": "waypoints",
+    "read_waypoints": "waypoints",
 }
 
 
@@ -80,30 +94,38 @@ def __dir__() -> list[str]:
 __version__ = "0.1.0"
 
 __all__ = [
+    "BudgetError",
     "CONTROLLERS",
     "Controller",
     "DivergenceError",
     "InvalidParameterError",
     "Metrics",
     "ModelError",
+    "OutputError",
     "PinadaptError",
     "Plant",
     "Reference",
     "RobotModel",
     "SimulationResult",
     "SimulationSettings",
+    "Samples",
     "TRAJECTORIES",
+    "Tracker",
     "TrajectoryError",
     "UnknownNameError",
+    "Waypoints",
     "available_robots",
     "build",
     "compute_metrics",
     "discretize",
+    "identified_vs_analytic",
     "limit_blas_threads",
     "load_robot",
     "make_controller",
     "make_trajectory",
     "paper_trajectory",
+    "read_samples",
+    "read_waypoints",
     "run",
     "run_setup",
     "sample_reference",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -23,7 +23,17 @@ from .faults import PayloadPickupPlant
 from .model import RobotModel, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .trajectory import TRAJECTORIES, BackAndForth, Reference, check_feasible, make_trajectory, sample_reference
+from .trajectory import (
+    TRAJECTORIES,
+    BackAndForth,
+    Reference,
+    Trajectory,
+    check_feasible,
+    check_reference,
+    make_trajectory,
+    sample_reference,
+)
+from .waypoints import Samples, array_hash, read_samples, read_waypoints, samples_reference
 
 #: Plants of :class:`SimulationSettings` (``mujoco`` needs the ``mujoco`` extra).
 PLANTS = ("pinocchio", "mujoco")
@@ -39,24 +49,40 @@ def simulate(
     *,
     settings: dict | None = None,
     error_bound: float = ERROR_BOUND,
+    compare: bool = False,
     delay: int = 0,
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` along ``reference`` from the reference's initial state.
 
-    The plant starts at the reference's first sample; each period k the controller gets the measured state,
-    the plant applies the (possibly clipped) torque over one period, and the controller is told what was applied.
-    A non-finite torque or state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set
-    and a ``reason``; the arrays then hold NaN after the last good step, never silently.
+    The low-level loop (:func:`run` builds everything from settings and records them). The plant starts at the
+    reference's first sample; each period k the controller gets the measured state, the plant applies the
+    (possibly clipped) torque over one period, and the controller is told what was applied. A non-finite torque or
+    state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set and a ``reason``; the
+    arrays then hold NaN after the last good step, never silently.
 
     With ``delay`` = D >= 0 whole periods, ``compute(k, q, v)`` receives the state measured at step k - D (the
     measurement of step 0, the initial state, for k < D); the torque it returns is held over [kT, (k+1)T) and
     ``observe(k, tau)`` gets the torque applied at step k. The result's ``error`` is that of the true state at
     each sample (what the metrics and the divergence bound read); ``error_measured`` that of the measurement.
+
+    The three are checked together first: the reference's sample period must be the plant's (to 1e-6 of it), its
+    columns the plant robot's nq and nv, and the controller's model must have the plant's nq and nv.
+    ``compare``: add the identified-vs-analytic A, B comparison (:func:`pinadapt.analysis.add_comparison`: the
+    plant's robot as the true model, the controller's as the nominal) to an identifying controller's diagnostics.
     """
     if not error_bound > 0:  # NaN would switch the divergence check off
         raise InvalidParameterError("error_bound", error_bound, "must be > 0 [rad] (inf for no bound)")
     delay = val.integer("delay", delay)
     robot = plant.robot
+    check_reference(reference, robot, getattr(plant, "period", None))
+    cm = getattr(controller, "model", None)
+    if cm is not None and (cm.nq, cm.nv) != (robot.nq, robot.nv):
+        raise InvalidParameterError(
+            "controller",
+            controller.name,
+            f"its model has nq = {cm.nq}, nv = {cm.nv}, the plant's robot {robot.name!r} nq = {robot.nq}, "
+            f"nv = {robot.nv}",
+        )
     N = reference.steps
     nq, nv = robot.nq, robot.nv
     X_true = np.full((N + 1, nq + nv), np.nan)  # [q_true | v_true], filled from the plant's stacked state
@@ -157,7 +183,7 @@ def simulate(
         q, v, err_m = q_true.copy(), v_true.copy(), err.copy()
     diag = controller.diagnostics()
     s = {"controller": controller.name, **controller.settings(), **(settings or {})}
-    return SimulationResult(
+    res = SimulationResult(
         t=reference.t.copy(),
         q=q,
         v=v,
@@ -181,6 +207,11 @@ def simulate(
         wall_time_s=wall,
         step_time_s=step_time,
     )
+    if compare and "A_hat" in diag and "B_hat" in diag:
+        from . import analysis
+
+        analysis.add_comparison(res, robot, controller.model, reference)
+    return res
 
 
 @dataclass
@@ -196,7 +227,12 @@ class SimulationSettings:
     payload_offset : its position in that frame [m].
     period : sampling period T [s] (the paper does not give it; default 1 ms).
     substeps : RK4 steps per period in the plant.
-    trajectory : ``paper``, ``quintic`` or ``trapezoidal``.
+    trajectory : ``paper``, ``quintic`` or ``trapezoidal`` (from q0_deg to qf_deg), or one's own:
+        :class:`pinadapt.Waypoints`, :class:`pinadapt.Samples`, any :class:`pinadapt.trajectory.Trajectory`, or a
+        :class:`pinadapt.Reference` already sampled at ``period`` (a reference at another period is refused).
+    waypoints : a CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
+    trajectory_file : a CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
+    resample : interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
     q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
     motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
     inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
@@ -227,7 +263,10 @@ class SimulationSettings:
     payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     period: float = 1e-3
     substeps: int = 1
-    trajectory: str = "paper"
+    trajectory: str | Trajectory | Samples | Reference = "paper"
+    waypoints: str | None = None
+    trajectory_file: str | None = None
+    resample: bool = False
     q0_deg: tuple[float, ...] | None = None
     qf_deg: tuple[float, ...] | None = None
     motion_duration: float | None = None
@@ -253,7 +292,10 @@ class SimulationSettings:
     effects: str | None = None
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        """The settings as JSON-able values; a trajectory object is recorded by its kind (``waypoints``, ...)."""
+        traj = self.trajectory
+        d = asdict(replace(self, trajectory="paper"))
+        d["trajectory"] = traj if isinstance(traj, str) else _kind(traj)
         for k in ("viscous", "coulomb", "armature"):
             if d[k] is not None:
                 d[k] = np.asarray(d[k], dtype=float).tolist()
@@ -271,6 +313,8 @@ class Setup:
     reference: Reference
     controller: Controller
     settings: SimulationSettings
+    #: How the reference was given: None for a built-in motion, else kind, source (a file or "array") and sha256.
+    trajectory_source: dict | None = None
 
 
 def alternating_scale(links: int, error: float = 0.1) -> tuple[float, ...]:
@@ -330,10 +374,22 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
         from .exceptions import UnknownNameError
 
         raise UnknownNameError("controller", s.controller, CONTROLLERS)
-    val.choice("trajectory", s.trajectory, TRAJECTORIES)
+    if isinstance(s.trajectory, str) and not (s.waypoints or s.trajectory_file):
+        if s.trajectory in _OWN:
+            raise InvalidParameterError(
+                "trajectory",
+                s.trajectory,
+                "this run's trajectory was given as arrays and cannot be rebuilt from its settings; pass it again",
+            )
+        val.choice("trajectory", s.trajectory, TRAJECTORIES)
+    elif not isinstance(s.trajectory, (str, Trajectory, Samples, Reference)):
+        raise InvalidParameterError(
+            "trajectory",
+            type(s.trajectory).__name__,
+            "expected a name (paper, quintic, trapezoidal), Waypoints, Samples, a Trajectory or a Reference",
+        )
     if robot is None:
         robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
-    n = robot.nv
     true_robot = robot.with_payload(s.payload, s.payload_frame, s.payload_offset) if s.payload else robot
     scale = s.inertia_scale
     if isinstance(scale, str):
@@ -341,34 +397,12 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
             raise InvalidParameterError("inertia_scale", scale, "expected 'default', None or one factor per link")
         scale = puma_params.INERTIA_SCALE if robot.name == "puma3" else alternating_scale(robot.model.njoints - 1)
     nominal = robot.with_inertia_scale(scale) if scale is not None else robot.copy()
-    q0, qf = default_motion(robot)
-    if s.q0_deg is not None:
-        q0 = np.radians(val.vector("q0", s.q0_deg, n))
-    if s.qf_deg is not None:
-        qf = np.radians(val.vector("qf", s.qf_deg, n))
-    mdur = (
-        puma_params.MOTION_DURATION if s.motion_duration is None else val.positive("motion duration", s.motion_duration)
-    )
-    traj = make_trajectory(s.trajectory, q0, qf, mdur)
-    if s.cycles:
-        traj = BackAndForth(traj, s.cycles, s.dwell)
-    run_time = s.duration if s.duration is not None else traj.duration
-    period = val.positive("period", s.period)
-    budget.check_run(
-        math.ceil(val.positive("duration", run_time) / period - 1e-9),
-        robot.nq,
-        robot.nv,
-        substeps=val.integer("substeps", s.substeps, low=1),
-        controller=s.controller,
-        period=period,
-        hint="shorten the run (duration, cycles, dwell), lengthen the period or use fewer substeps",
-    )
-    reference = sample_reference(traj, s.period, run_time, robot)
+    reference, source = _reference(s, robot)
     if s.check_feasible:
-        check_feasible(nominal, reference)
+        check_feasible(nominal, reference, velocity=source is not None)  # velocity limits: own motions
     val.choice("plant", s.plant, PLANTS)
     val.integer("delay", s.delay)
-    eff = resolve(s, n)
+    eff = resolve(s, robot.nv)
     plant_options = dict(
         period=s.period,
         substeps=s.substeps,
@@ -395,19 +429,95 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
     controller = make_controller(s.controller, nominal, **s.options)
     if isinstance(getattr(controller, "delay", None), int):  # a delay-aware controller: refuse it before the run
         check_delay_fits(controller.delay, reference.steps)
-    return Setup(true_robot, nominal, plant, reference, controller, s)
+    return Setup(true_robot, nominal, plant, reference, controller, s, source)
 
 
-def run(settings: SimulationSettings | None = None, **overrides) -> SimulationResult:
-    """Build and simulate one run.
+#: Recorded kinds of one's own trajectories (``SimulationSettings.to_dict``).
+_OWN = ("waypoints", "samples", "reference", "trajectory")
+
+
+def _kind(traj) -> str:
+    if isinstance(traj, Reference):
+        return "reference"
+    return getattr(traj, "name", "") if getattr(traj, "name", "") in _OWN else "trajectory"
+
+
+def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dict | None]:
+    """The run's reference at ``s.period`` and how it was given (None for a built-in motion)."""
+    n = robot.nv
+    traj = s.trajectory
+    if s.waypoints and s.trajectory_file:
+        raise InvalidParameterError("waypoints", s.waypoints, "give waypoints or a trajectory file, not both")
+    if s.waypoints or s.trajectory_file:
+        if not (isinstance(traj, str) and traj in ("paper", *_OWN)):
+            raise InvalidParameterError("trajectory", _kind(traj), "give a trajectory or a file, not both")
+        if s.waypoints:
+            traj = read_waypoints(s.waypoints, robot)
+        else:
+            traj = read_samples(s.trajectory_file, robot, resample=s.resample)
+    if not isinstance(traj, str):
+        for name in ("q0_deg", "qf_deg", "motion_duration"):
+            if getattr(s, name) is not None:
+                raise InvalidParameterError(name, getattr(s, name), "applies to the built-in trajectories only")
+    if isinstance(traj, Reference):
+        if s.cycles or s.duration is not None:
+            raise InvalidParameterError("trajectory", "a Reference", "is used as sampled: no cycles or duration")
+        check_reference(traj, robot, s.period)
+        return traj, {"kind": "reference", "source": "array", "sha256": array_hash(traj.t, traj.q, traj.v, traj.a)}
+    if isinstance(traj, Samples):
+        if s.cycles:
+            raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
+        if s.resample:
+            traj.resample = True
+        return samples_reference(traj, s.period, robot, s.duration), traj.record()
+    if isinstance(traj, str):
+        q0, qf = default_motion(robot)
+        if s.q0_deg is not None:
+            q0 = np.radians(val.vector("q0", s.q0_deg, n))
+        if s.qf_deg is not None:
+            qf = np.radians(val.vector("qf", s.qf_deg, n))
+        mdur = (
+            puma_params.MOTION_DURATION
+            if s.motion_duration is None
+            else val.positive("motion duration", s.motion_duration)
+        )
+        traj, source = make_trajectory(traj, q0, qf, mdur), None
+    else:
+        if traj.q0.shape != (n,):
+            raise InvalidParameterError(
+                "trajectory", f"{traj.q0.shape[0]} joints", f"robot {robot.name!r} has nv = {n}"
+            )
+        source = traj.record() if hasattr(traj, "record") else {"kind": _kind(traj), "source": "array"}
+    if s.cycles:
+        traj = BackAndForth(traj, s.cycles, s.dwell)
+    run_time = s.duration if s.duration is not None else traj.duration
+    period = val.positive("period", s.period)
+    budget.check_run(
+        math.ceil(val.positive("duration", run_time) / period - 1e-9),
+        robot.nq,
+        robot.nv,
+        substeps=val.integer("substeps", s.substeps, low=1),
+        controller=s.controller,
+        period=period,
+        hint="shorten the run (duration, cycles, dwell), lengthen the period or use fewer substeps",
+    )
+    return sample_reference(traj, s.period, run_time, robot), source
+
+
+def run(settings: SimulationSettings | None = None, *, compare: bool = True, **overrides) -> SimulationResult:
+    """Build and simulate one run, recording its settings: the one way to run from settings.
 
     Parameters
     ----------
     settings : SimulationSettings, optional
         The run's parameters (default: the paper's set-up, :class:`SimulationSettings()`).
+    compare : bool
+        Add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics (default True;
+        it costs about 0.1 s per simulated second).
     **overrides
         Fields of :class:`SimulationSettings` replacing those of ``settings`` (e.g. ``controller="adaptive"``,
-        ``payload=2.3`` [kg], ``period=1e-3`` [s]); an unknown name raises ``InvalidParameterError``.
+        ``payload=2.3`` [kg], ``period=1e-3`` [s], ``trajectory=Waypoints(...)``); an unknown name raises
+        ``InvalidParameterError``.
 
     Returns
     -------
@@ -430,7 +540,7 @@ def run(settings: SimulationSettings | None = None, **overrides) -> SimulationRe
                 f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}",
             )
         s = SimulationSettings(**{**s.__dict__, **overrides})
-    return run_setup(build(s))
+    return run_setup(build(s), compare=compare)
 
 
 def run_setup(
@@ -438,7 +548,7 @@ def run_setup(
     controller: Controller | None = None,
     *,
     settings: SimulationSettings | None = None,
-    compare: bool | None = None,
+    compare: bool = True,
 ) -> SimulationResult:
     """Simulate a built :class:`Setup` and record in the result's settings the values actually used.
 
@@ -447,18 +557,18 @@ def run_setup(
     setup : from :func:`build` (its plant, reference and nominal model can be reused across runs).
     controller : a controller on ``setup.nominal`` to run instead of ``setup.controller``.
     settings : the settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
-    compare : add the identified-vs-analytic A, B comparison to an adaptive run's diagnostics
-        (default :data:`pinadapt.analysis.AUTO_COMPARE`; it costs about 0.1 s per simulated second).
+    compare : add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
+        (default True; it costs about 0.1 s per simulated second).
     """
     from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
 
     s = setup.settings if settings is None else settings
     ctrl = setup.controller if controller is None else controller
     res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict(), delay=s.delay)
-    if compare is None:
-        compare = analysis.AUTO_COMPARE
     if compare and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
         analysis.add_comparison(res, setup.true_robot, setup.nominal, setup.reference)
+    if setup.trajectory_source is not None:
+        res.settings["trajectory_source"] = setup.trajectory_source
     res.settings["controller"] = ctrl.name
     res.settings["robot"] = setup.true_robot.name
     res.settings["robot_source"] = str(s.robot)
