@@ -61,6 +61,8 @@ nav:
       - Benchmarks: bench.md
       - Robustness campaigns: campaigns.md
       - PUMA campaign (generated): campaign_puma/summary.md
+  - Your own trajectory: trajectories.md
+  - Your own loop: own_loop.md
   - Viewer: viewer.md
   - Design: design.md
   - Development: development.md

@@ -12,7 +12,6 @@ import pytest
 import scipy.optimize
 
 import pinadapt
-from pinadapt import analysis
 from pinadapt.controllers.base import one_step_cost, one_step_gain
 from pinadapt.exceptions import InvalidParameterError, UnknownNameError
 from pinadapt.identification import perturbation_rls, split_AB
@@ -21,17 +20,9 @@ from replicas import replicas
 PAYLOADS = (0.0, 1.15, 2.3)  # the paper's three loads [kg]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _no_auto_compare():
-    """The analytic comparison (tested in test_analysis.py) is not needed here: skip its 0.1 s per run."""
-    analysis.AUTO_COMPARE = False
-    yield
-    analysis.AUTO_COMPARE = True
-
-
 @pytest.fixture(scope="module")
 def pd_runs():
-    return {m: pinadapt.run(controller="pd", payload=m) for m in PAYLOADS}
+    return {m: pinadapt.run(compare=False, controller="pd", payload=m) for m in PAYLOADS}
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +33,7 @@ def deg_replicas():
     near 0.1 deg; a property of these runs is asserted over the replicas (median), never of one of them.
     """
     return {
-        m: replicas(lambda m=m: pinadapt.run(controller="adaptive", payload=m, options={"units": "deg"}))
+        m: replicas(lambda m=m: pinadapt.run(compare=False, controller="adaptive", payload=m, options={"units": "deg"}))
         for m in PAYLOADS
     }
 
@@ -228,12 +219,12 @@ def test_trace_guard_bounds_trace_P_in_the_closed_loop():
     would grow to ~1e9 without it), and the controller still beats PD at 2.3 kg on every joint."""
     from pinadapt.identification import DEFAULT_TRACE_MAX
 
-    res = pinadapt.run(controller="adaptive", payload=2.3, options={"units": "deg", "guard": "trace"})
+    res = pinadapt.run(compare=False, controller="adaptive", payload=2.3, options={"units": "deg", "guard": "trace"})
     d = res.diagnostics
     assert np.all(d["trace_P"] <= DEFAULT_TRACE_MAX * (1 + 1e-12))
     assert d["guard_active"].any()
     assert res.settings["trace_max"] == DEFAULT_TRACE_MAX
-    pd = pinadapt.compute_metrics(pinadapt.run(controller="pd", payload=2.3)).max_error_deg
+    pd = pinadapt.compute_metrics(pinadapt.run(compare=False, controller="pd", payload=2.3)).max_error_deg
     ad = pinadapt.compute_metrics(res).max_error_deg
     assert all(a < b for a, b in zip(ad, pd, strict=True))
 
@@ -273,7 +264,10 @@ def test_diverging_run_stops_with_reason_and_step():
 @pytest.mark.rounding
 def test_the_guard_keeps_the_same_run_alive():
     res = pinadapt.run(
-        controller="adaptive", duration=2.0, options={"units": "deg", "forgetting": 0.5, "guard": "trace"}
+        compare=False,
+        controller="adaptive",
+        duration=2.0,
+        options={"units": "deg", "forgetting": 0.5, "guard": "trace"},
     )
     assert not res.diverged, res.reason
 
@@ -310,4 +304,4 @@ def test_unknown_names_are_refused_with_the_choices(nominal, options, kind):
         pinadapt.make_controller("adaptive", nominal, **options)
     assert exc.value.kind == kind
     with pytest.raises(UnknownNameError):
-        pinadapt.run(controller="adaptive", options=options)
+        pinadapt.run(compare=False, controller="adaptive", options=options)

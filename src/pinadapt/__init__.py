@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 # The names below are imported on first use (PEP 562), so that ``import pinadapt`` and ``pinadapt --help`` do not
 # load Pinocchio, scipy or matplotlib before they are needed; static tools read the imports in the block below.
 if TYPE_CHECKING:
+    from .analysis import identified_vs_analytic
     from .blas import limit_blas_threads
     from .closed_loop import SimulationSettings, build, run, run_setup, simulate
     from .controllers import CONTROLLERS, Controller, make_controller
@@ -31,7 +32,9 @@ if TYPE_CHECKING:
     from .model import RobotModel, discretize
     from .plant import Plant
     from .result import SimulationResult
+    from .tracker import Tracker
     from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
+    from .waypoints import Samples, Waypoints, read_samples, read_waypoints
 
 #: Where each public name lives.
 _LAZY = {
@@ -65,6 +68,12 @@ _LAZY = {
     "make_trajectory": "trajectory",
     "paper_trajectory": "trajectory",
     "sample_reference": "trajectory",
+    "identified_vs_analytic": "analysis",
+    "Tracker": "tracker",
+    "Samples": "waypoints",
+    "Waypoints": "waypoints",
+    "read_samples": "waypoints",
+    "read_waypoints": "waypoints",
 }
 
 
@@ -99,18 +108,24 @@ __all__ = [
     "RobotModel",
     "SimulationResult",
     "SimulationSettings",
+    "Samples",
     "TRAJECTORIES",
+    "Tracker",
     "TrajectoryError",
     "UnknownNameError",
+    "Waypoints",
     "available_robots",
     "build",
     "compute_metrics",
     "discretize",
+    "identified_vs_analytic",
     "limit_blas_threads",
     "load_robot",
     "make_controller",
     "make_trajectory",
     "paper_trajectory",
+    "read_samples",
+    "read_waypoints",
     "run",
     "run_setup",
     "sample_reference",

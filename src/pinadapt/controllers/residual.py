@@ -70,6 +70,12 @@ CORRECTIONS = ("none", "B")
 #: known frame, one physical parameter identified first, see :class:`AdaptiveResidual`).
 PRIORS = ("none", "payload-mass")
 
+#: Largest |tau_j / tau_s_j| a sample enters the residual RLS with: a sample beyond it (a torque of more than ten
+#: times the reference's largest, e.g. a loop whose arm is held while it reports the command as applied) has its
+#: regressor and residual both divided by |phi_u|_inf / PHI_MAX, which keeps phi' P phi bounded and P positive
+#: definite (the same equation, weighted less). Runs within it are unchanged.
+PHI_MAX = 10.0
+
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
 
@@ -218,6 +224,8 @@ class AdaptiveResidual(Controller):
             floor = 1e-3 * peak.max() if peak.max() > 0 else 1.0
             self.tau_s = np.maximum(peak, floor)  # (n,) [N m]
         self.rls.reset()
+        self._nu = 1.0  # the divisor of the last regressor (PHI_MAX)
+        self.singular_steps = 0  # steps whose cancellation fell back to the nominal B (singular B_e' P B_e)
         # What a step needs at sample k, one record per sample (indexing a list is cheaper than an array).
         x_ref = list(np.concatenate((reference.q, reference.v), axis=1)) if self._same_space else [None] * N1
         eye = np.broadcast_to(np.eye(p), self.A.shape)
@@ -261,6 +269,25 @@ class AdaptiveResidual(Controller):
             self._v_prev = np.zeros(n)
             self._m_log = np.full(N, np.nan)
 
+    def replan(self, reference) -> None:
+        """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
+
+        The torque scales tau_s are kept too (dB is identified per unit of tau / tau_s): the new reference's own
+        largest torques would change what the kept dB means.
+        """
+        rls = self.rls
+        kept = (rls.Theta.copy(), rls.P.copy(), rls.updates, rls.guard_count)
+        mass = (self.payload.m_hat, self.payload.P) if self.payload is not None else None
+        own, self._tau_scale = self._tau_scale, getattr(self, "tau_s", self._tau_scale)
+        try:
+            self.reset(reference)
+        finally:
+            self._tau_scale = own
+        rls.Theta[...], rls.P[...] = kept[0], kept[1]
+        rls.updates, rls.guard_count = kept[2], kept[3]
+        if mass is not None and self.payload is not None:
+            self.payload.m_hat, self.payload.P = mass
+
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
         s = self.samples[k]
@@ -280,6 +307,8 @@ class AdaptiveResidual(Controller):
             y = self.samples[k - 1].IAB.dot(self._xz)
             if payload is not None:
                 y = payload.update(k - 1, y, v - self._v_prev)  # what the payload's mass does not explain
+            if self._nu != 1.0:
+                y = y / self._nu  # the regressor was divided by nu in observe()
             self._err_log[k] = rls.update_inplace(self._phi, y)
         if payload is not None:
             self._v_prev[:] = v
@@ -294,7 +323,10 @@ class AdaptiveResidual(Controller):
             E += s.B0
             if self.cancel:
                 M = E.T.dot(s.P_next.dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
-                du_c = np.linalg.solve(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
+                try:
+                    du_c = np.linalg.solve(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
+                except np.linalg.LinAlgError:  # singular B_e' P B_e: see the fallback below
+                    du_c = np.full(n, np.nan)
             else:
                 du_c = self._zero
             self._E_log[k] = E
@@ -303,6 +335,14 @@ class AdaptiveResidual(Controller):
         du = du_fb + du_c
         if payload is not None:
             du += m_hat * payload.samples[k].W.dot(du)  # (I + m_hat M_p M_n^-1) du: the LQ's action loaded
+        if not math.isfinite(sum(du.tolist())) and rls.m and self.cancel and math.isfinite(sum(du_fb.tolist())):
+            # B_e' P B_e is singular (an identified input gain of ~0: the arm does not respond to its torque, as
+            # when it is held): cancel c_e through the nominal B instead, -G(k) c_e, and count it.
+            self.singular_steps += 1
+            du_c = s.minus_G.dot(-E[:, n])
+            du = du_fb + du_c
+            if payload is not None:
+                du += m_hat * payload.samples[k].W.dot(du)
         if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
             raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {rls.trace:.3g})")
         self._state_log[k] = rls.state
@@ -316,7 +356,13 @@ class AdaptiveResidual(Controller):
         if self.payload is not None:
             self._du_prev -= self.payload.m_hat * self.payload.samples[k].Y_p  # ... minus the payload's feed-forward
         if self.rls.m:
-            np.divide(tau, self.tau_s, out=self._phi[1:])  # the next update's phi = [1; tau(k) / tau_s]
+            phi_u = self._phi[1:]
+            np.divide(tau, self.tau_s, out=phi_u)  # the next update's phi = [1; tau(k) / tau_s]
+            big = max(map(abs, phi_u.tolist()))
+            if big > PHI_MAX or self._nu != 1.0:
+                self._nu = nu = max(big / PHI_MAX, 1.0)  # (not finite: left to the RLS's own check)
+                self._phi[0] = 1.0 / nu
+                phi_u /= nu
 
     def diagnostics(self):
         p, scale = 2 * self.n, self.scale
