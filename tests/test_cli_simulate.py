@@ -72,8 +72,19 @@ def test_save_loads_back(loaded):
 def test_prints_a_table(tmp_path, capsys):
     assert main(["simulate", "--period", "0.005"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("puma3 / pd") and "max |e| deg" in lines[1]
+    assert lines[0].startswith("puma3 / pd") and "max |e| mm" in lines[1]  # the paper's radii: its mm columns
     assert [ln.split()[0] for ln in lines[2:5]] == ["1", "2", "3"]
+    assert all(ln.split()[2] == "deg" for ln in lines[2:5])
+
+
+def test_another_arm_gets_the_end_effector_error_not_link_radii(capsys):
+    assert main(["simulate", "--robot", "ur5", "--duration", "0.1", "--payload", "0.5"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "max |e| mm" not in lines[1] and "final |e|" in lines[1]
+    assert any(
+        ln.startswith("end effector: max error") and ln.endswith("(forward kinematics of the payload frame)")
+        for ln in lines
+    )
 
 
 def test_options_change_the_run(tmp_path, loaded):
@@ -163,5 +174,7 @@ def test_a_prismatic_joint_is_printed_in_mm_and_newtons(tmp_path, capsys):
     out = tmp_path / "m.json"
     assert main(["simulate", "--urdf", str(urdf), "--duration", "0.2", "--payload", "0.2", "--json", str(out)]) == 0
     rows = capsys.readouterr().out.splitlines()[2:4]
-    assert "mm" not in rows[0].split()[1] and rows[1].split()[2] == "mm" and "(prismatic: mm and N)" in rows[1]
+    assert rows[0].split()[2] == "deg" and rows[0].endswith("N m")
+    assert rows[1].split()[2] == "mm" and rows[1].endswith(" N")
+    assert "max |e| mm" not in capsys.readouterr().out  # link-radius columns are the paper's PUMA's only
     assert json.loads(out.read_text())["joint_units"] == ["rad", "m"]

@@ -59,7 +59,7 @@ def test_simulate_json_to_stdout_puts_the_table_on_stderr(capfd):
     assert main(["simulate", "--duration", "0.01", "--json", "-"]) == 0
     out, err = capfd.readouterr()
     assert json.loads(out)["settings"]["controller"] == "pd"  # stdout is the JSON alone
-    assert "max |e| deg" in err
+    assert "max |e| mm" in err and "puma3 / pd" in err
 
 
 @pytest.mark.parametrize("cmd", ["simulate-json", "simulate-save"])

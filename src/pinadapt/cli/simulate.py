@@ -50,31 +50,41 @@ def _strict_json(obj):
 
 
 def format_table(result, metrics, units: list[str] | None = None) -> str:
-    """A short human-readable table of the run.
+    """A short human-readable table of the run, each joint in its own units.
 
-    ``units``: the unit of each joint's coordinate (``rad`` or ``m``); a prismatic joint's row gives its errors in
-    mm and its force in N, and says so.
+    ``units``: the unit of each joint's coordinate (``rad`` or ``m``). A revolute joint's errors are in deg and its
+    torque in N m; a prismatic joint's errors in mm and its force in N. The columns in mm along the paper's link radii
+    (its Table 1) are printed for the paper's PUMA only; for any other arm the last line gives the end-effector
+    (payload frame) error from forward kinematics instead.
     """
     n = len(metrics.max_error_deg)
     units = list(units) if units is not None else ["rad"] * n
+    paper = result.settings.get("robot") == "puma3"
+    head = f"{'joint':>5} {'max |e|':>12} {'rms |e|':>12}"
+    head += f" {'max |e| mm':>11} {'final mm':>9}" if paper else f" {'final |e|':>12}"
     lines = [
         f"{result.settings.get('robot')} / {result.settings.get('controller')}  payload "
         f"{result.settings.get('payload', 0):g} kg  T = {result.period * 1e3:g} ms  {result.steps} steps",
-        f"{'joint':>5} {'max |e| deg':>12} {'max |e| mm':>11} {'final mm':>9} {'rms deg':>9} {'peak |tau| Nm':>14}",
+        head + f" {'peak |tau|':>14}",
     ]
     for j in range(n):
         if units[j] == "m":  # the "deg" metrics of a prismatic joint are degrees of metres: back to mm
-            mm = 1e3 * math.radians(metrics.max_error_deg[j])
-            final = metrics.final_error_mm[j] / result_radius(result, j)
-            rms = 1e3 * math.radians(metrics.rms_error_deg[j])
-            lines.append(
-                f"{j + 1:>5} {mm:>9.4f} mm {mm:>11.2f} {final:>9.2f} {rms:>6.4f} mm "
-                f"{metrics.peak_torque_nm[j]:>12.2f} N   (prismatic: mm and N)"
-            )
-            continue
+            to = 1e3 * math.pi / 180.0
+            unit, effort = "mm", "N"
+            final = metrics.final_error_mm[j] / result_radius(result, j)  # [mm]
+        else:
+            to, unit, effort = 1.0, "deg", "N m"
+            final = math.degrees(metrics.final_error_mm[j] / result_radius(result, j) / 1e3)  # [deg]
+        peak, rms = metrics.max_error_deg[j] * to, metrics.rms_error_deg[j] * to
+        row = f"{j + 1:>5} {peak:>8.4f} {unit:<3} {rms:>8.4f} {unit:<3}"
+        if paper:
+            row += f" {metrics.max_error_mm[j]:>11.2f} {metrics.final_error_mm[j]:>9.2f}"
+        else:
+            row += f" {final:>8.4f} {unit:<3}"
+        lines.append(row + f" {metrics.peak_torque_nm[j]:>10.2f} {effort}")
+    if not paper and math.isfinite(metrics.ee_max_error_mm):
         lines.append(
-            f"{j + 1:>5} {metrics.max_error_deg[j]:>12.4f} {metrics.max_error_mm[j]:>11.2f} "
-            f"{metrics.final_error_mm[j]:>9.2f} {metrics.rms_error_deg[j]:>9.4f} {metrics.peak_torque_nm[j]:>14.2f}"
+            f"end effector: max error {metrics.ee_max_error_mm:.3f} mm (forward kinematics of the payload frame)"
         )
     lines.append(
         f"saturated steps {metrics.saturated_steps}   diverged {metrics.diverged}   loop {metrics.wall_time_s:.3f} s"
