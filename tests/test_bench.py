@@ -28,6 +28,7 @@ TINY = dict(
     paper=False,
     duration=0.01,  # 10 steps of 1 ms
     skip=("processes",),  # timed below with stand-in commands
+    peers=False,  # tests/test_bench_peers.py
 )
 
 

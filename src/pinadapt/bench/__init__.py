@@ -19,6 +19,10 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     the wall time per case of a small campaign (:mod:`pinadapt.campaign.scaling`) with 1 worker, 2 local workers
     and a 2-worker Dask cluster on 127.0.0.1; ``floor_us`` is the seconds inside the runs per case and worker, the
     notes give the speed-ups over 1 worker and the machinery's overhead (drawing, scheduling, recording).
+``peer/<peer>/pd/<robot>``
+    the paper's PD closed loop built in Drake (``drake``) and in the Robotics Toolbox for Python (``rtb``) as their
+    users would, when installed (``pinadapt[peers]``); max errors checked equal to pinadapt's; ratio = the time of
+    :func:`pinadapt.simulate` / the peer's (:mod:`~pinadapt.bench.peers`).
 ``floor/<what>/<robot>``
     the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
     the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
@@ -64,6 +68,7 @@ from .harness import (
     time_calls,
 )
 from .machine import THREAD_ENV, blas_threads, limit_blas_threads, machine_info
+from .peers import PEERS, bench_peers, drake_pd_loop, peer_missing, rtb_pd_loop
 from .plants import bench_plants
 from .processes import PROCESSES, time_processes
 from .report import format_table, growth_exponent, plot_scaling, result_map, scaling_points
@@ -93,7 +98,12 @@ __all__ = [
     "limit_blas_threads",
     "machine_info",
     "missing",
+    "PEERS",
     "PROCESSES",
+    "bench_peers",
+    "drake_pd_loop",
+    "peer_missing",
+    "rtb_pd_loop",
     "time_processes",
     "paper_command",
     "plot_scaling",

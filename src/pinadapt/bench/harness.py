@@ -101,6 +101,7 @@ class BenchConfig:
     paper : time ``pinadapt paper``; ``paper_timeout`` [s].
     duration : length of a run [s] (None: the motion's 1 s; shorter only for smoke tests).
     campaign, campaign_dask : time the campaign benchmark (with its Dask cluster).
+    peers : time the PD loop in the installed peers (Drake, Robotics Toolbox; :mod:`~pinadapt.bench.peers`).
     skip : names of entries of :data:`~pinadapt.bench.entries.ENTRIES` not to run.
     """
 
@@ -120,6 +121,7 @@ class BenchConfig:
     skip: tuple[str, ...] = ()
     campaign: bool = True
     campaign_dask: bool = True
+    peers: bool = True
 
     def __post_init__(self) -> None:
         # Refuse a bad value before any timing (unregistered controllers stay: they are reported as missing).
@@ -135,6 +137,7 @@ class BenchConfig:
 
     @classmethod
     def quick(cls, **overrides) -> BenchConfig:
-        """Few repetitions (a rough look in well under a minute, without ``pinadapt paper``)."""
-        base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False, "campaign": False}
+        """Few repetitions (a rough look in well under a minute, without ``pinadapt paper``, campaigns or peers)."""
+        base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False, "campaign": False,
+                "peers": False}  # fmt: skip
         return cls(**{**base, **overrides})
