@@ -26,9 +26,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-import scipy.interpolate
 
 from . import units
+from .blas import scipy_linalg
 from .exceptions import InvalidParameterError
 from .trajectory import GRID_TOLERANCE, Reference, Trajectory, _array
 
@@ -188,12 +188,12 @@ class Samples:
         """v, a at the samples: as given, else the derivatives of the cubic spline of the highest given one."""
         t = self.t
         if self.v is None:
-            sp = scipy.interpolate.CubicSpline(t, self.q, axis=0)
+            sp = _cubic_spline(t, self.q)
             v = sp(t, 1)
             a = sp(t, 2) if self.a is None else self.a
         else:
             v = self.v
-            a = scipy.interpolate.CubicSpline(t, v, axis=0)(t, 1) if self.a is None else self.a
+            a = _cubic_spline(t, v)(t, 1) if self.a is None else self.a
         return v, a
 
     def on_grid(self, period: float) -> bool:
@@ -235,14 +235,14 @@ class Samples:
             )
         tc = np.clip(tk, 0.0, self.duration)
         inside = (tk <= self.duration)[:, None]
-        theta = scipy.interpolate.CubicSpline(self.t, self.q, axis=0)(tc)
+        theta = _cubic_spline(self.t, self.q)(tc)
         if self.v is None:
-            sp = scipy.interpolate.CubicSpline(self.t, self.q, axis=0)
+            sp = _cubic_spline(self.t, self.q)
             vv, aa = sp(tc, 1), (sp(tc, 2) if self.a is None else _spline(self.t, self.a, tc))
         else:
             vv = _spline(self.t, self.v, tc)
             aa = (
-                scipy.interpolate.CubicSpline(self.t, self.v, axis=0)(tc, 1)
+                _cubic_spline(self.t, self.v)(tc, 1)
                 if self.a is None
                 else _spline(self.t, self.a, tc)
             )
@@ -262,8 +262,16 @@ class Samples:
         return f"Samples({len(self.t)} samples over {self.duration:g} s, source={self.source!r})"
 
 
+def _cubic_spline(t, y):
+    """scipy's ``CubicSpline`` of ``y`` along axis 0 (scipy imported on first use, its BLAS threads capped)."""
+    scipy_linalg()
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(t, y, axis=0)
+
+
 def _spline(t, y, tq):
-    return scipy.interpolate.CubicSpline(t, y, axis=0)(tq)
+    return _cubic_spline(t, y)(tq)
 
 
 def samples_reference(samples: Samples, period: float, robot=None, duration: float | None = None) -> Reference:

@@ -1,7 +1,9 @@
 """The ``pinadapt`` command: argparse subcommands, each a thin layer over the public API.
 
 Every subcommand lives in its own module of this package with two functions, ``add_parser(subparsers)`` and
-``run(args) -> int``; heavy imports happen inside ``run``. Errors of the package's own types end the command
+``run(args) -> int``; heavy imports happen inside ``run``, and inside ``add_parser`` only after its first statement,
+``sub.add_parser(name, help=...)``: a command line builds the options of its own subcommand only, the others get
+their name and help (what ``pinadapt --help`` lists), so that it imports no other subcommand's modules. Errors of the package's own types end the command
 with exit status 2 and one line on stderr, never a traceback; Ctrl-C ends it with status 130.
 """
 
@@ -23,7 +25,30 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _NameOnly(Exception):
+    """Raised by :class:`_Names` once a subcommand's name and help are recorded: its options are not built."""
+
+
+class _Names:
+    """Stands in for the subparsers action in a subcommand's ``add_parser``: keeps its name and help, nothing else."""
+
+    def __init__(self, sub):
+        self._sub = sub
+
+    def add_parser(self, name: str, **kw):
+        self._sub.add_parser(name, help=kw.get("help"))
+        raise _NameOnly
+
+
+def chosen_command(argv: list[str] | None) -> str | None:
+    """The subcommand a command line names: its first argument that is not an option (None: none)."""
+    args = sys.argv[1:] if argv is None else argv
+    return next((a for a in args if not a.startswith("-")), None)
+
+
+def build_parser(only: str | None = "all") -> argparse.ArgumentParser:
+    """The ``pinadapt`` parser: every subcommand's options (``only="all"``), or those of subcommand ``only`` alone
+    (the other subcommands by name and help; ``None``: all by name and help, enough for ``pinadapt --help``)."""
     parser = _Parser(
         prog="pinadapt",
         description="Model-based and adaptive control of robot manipulators on Pinocchio (Lee & Chung 1982).",
@@ -37,7 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
             if exc.name != f"{__name__}.{name.replace('-', '_')}":
                 raise
             continue
-        mod.add_parser(sub)
+        try:
+            mod.add_parser(sub if only in ("all", name) else _Names(sub))
+        except _NameOnly:
+            pass
     return parser
 
 
@@ -82,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pinadapt: error: PINADAPT_BLAS_THREADS={raw!r}: expected an integer >= 1", file=sys.stderr)
         return 2
     limit_blas_threads(threads)
-    parser = build_parser()
+    parser = build_parser(chosen_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()

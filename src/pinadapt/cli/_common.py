@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from .. import validation as val
 from ..exceptions import InvalidParameterError
 
 
@@ -107,6 +106,7 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
 
 def plant_settings_from_args(args: argparse.Namespace) -> dict:
     """The plant fields of :class:`pinadapt.SimulationSettings` from parsed options, checked (counts: by the run)."""
+    from .. import validation as val
     from ..closed_loop import PLANTS
     from ..effects import presets
 
@@ -168,6 +168,7 @@ _OPTIONS = {
 
 def settings_from_args(args: argparse.Namespace):
     """A :class:`pinadapt.SimulationSettings` from parsed options (validated by the API)."""
+    from .. import validation as val
     from ..closed_loop import SimulationSettings
     from ..controllers import CONTROLLERS
 

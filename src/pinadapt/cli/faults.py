@@ -22,9 +22,9 @@ OUTPUTS = (
 
 
 def add_parser(sub) -> None:
+    p = sub.add_parser("faults", help="reliability study: long runs, payload pick-up, encoders, noise")
     from ..reliability import FAULT_SCENARIOS, FAULT_VARIANTS, LONG_RUN_VARIANTS
 
-    p = sub.add_parser("faults", help="reliability study: long runs, payload pick-up, encoders, noise")
     p.add_argument("--out", default="results/faults", help="output folder (default results/faults)")
     p.add_argument("--duration", type=float, default=60.0, help="length of the long runs [s] (default 60)")
     p.add_argument("--dwell", type=float, default=0.5, help="rest at each end of the long runs' legs [s] (default 0.5)")

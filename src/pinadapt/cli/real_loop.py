@@ -13,9 +13,9 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    p = sub.add_parser("real-loop", help="real-loop study: delay, friction, rotor inertia, lag; pinocchio and mujoco")
     from ..real_loop import PLANTS, REAL_LOOP_VARIANTS, real_loop_cases
 
-    p = sub.add_parser("real-loop", help="real-loop study: delay, friction, rotor inertia, lag; pinocchio and mujoco")
     p.add_argument("--out", default="results/real_loop", help="output folder (default results/real_loop)")
     p.add_argument("--payload", type=float, default=2.3, help="payload [kg] (default 2.3)")
     p.add_argument("--periods", type=float, nargs="+", default=[1e-3, 5e-3], help="sampling periods [s]")
