@@ -81,8 +81,8 @@ def hardest(outcomes: list[rl.CaseOutcome]) -> rl.LoopCase:
 
 
 def figures(case: rl.LoopCase, folder: Path) -> list[Path]:
-    from pinadapt.closed_loop import SimulationSettings, run
     from pinadapt.plots import plot_errors, plot_torques, save_figure
+    from pinadapt.runs import SimulationSettings, run
 
     keys = ("pd", "slotine-li-aligned", "dob-aligned", "adaptive-residual")
     results = []

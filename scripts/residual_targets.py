@@ -29,9 +29,9 @@ import time
 
 import numpy as np
 
-from pinadapt.closed_loop import run
 from pinadapt.io import atomic_write_text
 from pinadapt.metrics import compute_metrics
+from pinadapt.runs import run
 
 PAYLOADS = (0.0, 1.15, 2.3)
 
@@ -117,8 +117,9 @@ def oracle_error(period: float, payload: float, scale) -> np.ndarray:
     k = 1 on it knows the plant exactly (u_n and A, B of the true robot with its payload). No identification can
     beat this; the gap to it is what the first samples of identification cost.
     """
-    from pinadapt.closed_loop import SimulationSettings, build, simulate
+    from pinadapt.closed_loop import simulate
     from pinadapt.controllers.residual import AdaptiveResidual
+    from pinadapt.runs import SimulationSettings, build
 
     setup = build(SimulationSettings(payload=payload, period=period, inertia_scale=tuple(scale)))
     u0 = setup.nominal.rnea(setup.reference.q[0], setup.reference.v[0], setup.reference.a[0])

@@ -30,11 +30,12 @@ from pinadapt.arms import (
     scaled_payload,
 )
 from pinadapt.cli import main
-from pinadapt.closed_loop import SimulationSettings, alternating_scale, build, default_motion, simulate
+from pinadapt.closed_loop import simulate
 from pinadapt.controllers import CONTROLLERS
 from pinadapt.exceptions import InvalidParameterError, ModelError, TrajectoryError, UnknownNameError
 from pinadapt.model import ERD_ARMS, RobotModel, load_robot
 from pinadapt.plant import Plant
+from pinadapt.runs import SimulationSettings, alternating_scale, build, default_motion
 
 ARMS = ("ur5", "panda", "kinova")
 

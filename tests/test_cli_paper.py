@@ -202,9 +202,9 @@ def test_plot_refuses_what_is_not_a_run(tmp_path, capsys):
 
 def test_limits_are_drawn_from_the_rebuilt_run(tmp_path, capsys):
     """The torque figure's dashed lines are the plant's limits, rebuilt from the saved settings."""
-    from pinadapt.closed_loop import build
     from pinadapt.experiments import identified
     from pinadapt.result import SimulationResult
+    from pinadapt.runs import build
 
     npz = tmp_path / "r.npz"
     assert main(["simulate", "--motion-duration", "0.2", "--qf", "10", "35", "55", "--save", str(npz)]) == 0

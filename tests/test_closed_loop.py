@@ -7,8 +7,6 @@ model or the sign pattern of its inertia error. The numbers we get are in the RE
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -28,8 +26,7 @@ from pinadapt.controllers import make_controller
 
 #: The paper's Table 1, PD controller, case (a) no load and 10% inertia error: max tracking error [deg].
 PAPER_PD_NO_LOAD_DEG = np.array([0.1858, 0.3234, 0.5214])
-KP = 100.0  # the paper's PD gains
-KV = 20.0
+KP = 100.0  # the paper's position gain Kp
 
 
 def sampling_error_bound(robot, period: float) -> np.ndarray:
@@ -88,36 +85,6 @@ def test_substeps_do_not_change_the_loop():
     a = compute_metrics(run(controller="pd", payload=1.15)).max_error_deg
     b = compute_metrics(run(controller="pd", payload=1.15, substeps=2)).max_error_deg
     np.testing.assert_allclose(a, b, atol=1e-6)
-
-
-def test_build_keeps_the_payload_and_the_true_inertias_away_from_the_controller(puma):
-    setup = build(SimulationSettings(payload=2.3))
-    total = sum(setup.plant.robot.model.inertias[j].mass for j in range(1, 4))
-    nominal = sum(setup.controller.model.model.inertias[j].mass for j in range(1, 4))
-    assert total - nominal == pytest.approx(2.3)
-    assert setup.controller.model.payloads == ()
-    np.testing.assert_allclose(setup.controller.model.inertia_scale, [1.1, 0.9, 1.1])
-    I_nom = setup.controller.model.model.inertias[2].inertia
-    np.testing.assert_allclose(I_nom, 0.9 * puma.model.inertias[2].inertia, rtol=1e-12)
-    perfect = build(SimulationSettings(inertia_scale=None))
-    for j in range(1, 4):
-        np.testing.assert_array_equal(
-            perfect.controller.model.model.inertias[j].inertia, puma.model.inertias[j].inertia
-        )
-
-
-def test_run_settings_echo_every_parameter():
-    res = run(controller="pd", payload=1.15, period=2e-3)
-    for name in SimulationSettings.__dataclass_fields__:
-        assert name in res.settings, name
-    assert res.settings["payload"] == 1.15 and res.settings["period"] == 2e-3
-    assert res.settings["payload_frame"] == "tool"  # resolved from None
-    assert res.settings["Kp"] == [KP] * 3 and res.settings["Kv"] == [KV] * 3
-    assert res.steps == 500 and not res.diverged and res.reason == ""
-    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.tau))
-    assert res.wall_time_s > 0.0
-    with pytest.raises(InvalidParameterError, match="unknown fields"):
-        run(controller="pd", gain=3.0)
 
 
 class Recorder(Controller):
@@ -228,13 +195,6 @@ def test_pd_with_absurd_gains_and_no_saturation_diverges(puma, ref_1s):
     assert res2.reason.startswith(f"step {res2.steps} ")
 
 
-def test_settings_dataclass_round_trip():
-    s = SimulationSettings(payload=1.0, inertia_scale=(1.0, 1.0, 1.0), options={"Kp": np.array([1.0, 2.0, 3.0])})
-    d = s.to_dict()
-    assert d["options"]["Kp"] == [1.0, 2.0, 3.0]
-    assert {f.name for f in dataclasses.fields(SimulationSettings)} == set(d)
-
-
 def test_error_bound_decides_at_the_first_step_beyond_it(puma, ref_1s):
     """The loop's quick test (e . e against bound^2) never lets an error beyond the bound through: with the bound
     just below (1e-12 relative) the run's largest error max_j |e_j(k)|, the run stops exactly at the first step k
@@ -265,7 +225,7 @@ def test_controller_sees_read_only_measurements_without_noise(puma, ref_1s):
 @pytest.mark.parametrize("bound", [0.0, -1.0, float("nan")])
 def test_a_non_positive_or_nan_error_bound_is_refused(bound):
     # NaN would silently switch the divergence check off; <= 0 would stop every run at once.
-    from pinadapt import InvalidParameterError, SimulationSettings, build, simulate
+    from pinadapt import simulate
 
     setup = build(SimulationSettings(controller="pd"))
     with pytest.raises(InvalidParameterError, match="error_bound"):

@@ -131,7 +131,7 @@ class _Recorder(Controller):
 @pytest.mark.parametrize("delay", [0, 1, 3])
 def test_delay_indexing(puma, delay):
     """compute(k) gets the state measured at k - D (the initial state for k < D); observe(k) the applied torque."""
-    setup = pinadapt.closed_loop.build(pinadapt.SimulationSettings(payload=2.3, duration=0.02, check_feasible=False))
+    setup = pinadapt.runs.build(pinadapt.SimulationSettings(payload=2.3, duration=0.02, check_feasible=False))
     ctrl = _Recorder(setup.nominal)
     res = pinadapt.simulate(ctrl, setup.plant, setup.reference, delay=delay)
     assert len(ctrl.seen) == res.steps == 20

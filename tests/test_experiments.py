@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from pinadapt import run as run_sim
-from pinadapt.closed_loop import SimulationSettings, build
 from pinadapt.controllers.base import one_step_gain
 from pinadapt.exceptions import UnknownNameError
 from pinadapt.experiments import claims, explain, paper_values, sensitivity, table1
@@ -30,6 +29,7 @@ from pinadapt.experiments.runner import (
     spec,
 )
 from pinadapt.metrics import compute_metrics
+from pinadapt.runs import SimulationSettings, build
 
 limit_blas_threads(1)  # threaded BLAS on 9x9 matrices only contends (see runner.limit_blas_threads)
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from pinadapt.closed_loop import SimulationSettings, build, run, simulate
+from pinadapt.closed_loop import simulate
 from pinadapt.controllers import CONTROLLERS, make_controller
 from pinadapt.controllers.analytic import stationary_gain
 from pinadapt.controllers.residual import (
@@ -20,6 +20,7 @@ from pinadapt.controllers.residual import (
 from pinadapt.exceptions import DivergenceError, InvalidParameterError, UnknownNameError
 from pinadapt.identification import RecursiveLeastSquares
 from pinadapt.metrics import compute_metrics
+from pinadapt.runs import SimulationSettings, build, run
 
 
 def _linear_system(rng, p=6, m=3):

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from .analysis import identified_vs_analytic
     from .blas import limit_blas_threads
-    from .closed_loop import SimulationSettings, build, run, run_setup, simulate
+    from .closed_loop import simulate
     from .controllers import CONTROLLERS, Controller, make_controller
     from .exceptions import (
         BudgetError,
@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from .model import RobotModel, discretize
     from .plant import Plant
     from .result import SimulationResult
+    from .runs import SimulationSettings, build, run, run_setup
     from .tracker import Tracker
     from .trajectory import TRAJECTORIES, Reference, make_trajectory, paper_trajectory, sample_reference
     from .waypoints import Samples, Waypoints, read_samples, read_waypoints
@@ -39,10 +40,10 @@ if TYPE_CHECKING:
 #: Where each public name lives.
 _LAZY = {
     "limit_blas_threads": "blas",
-    "SimulationSettings": "closed_loop",
-    "build": "closed_loop",
-    "run": "closed_loop",
-    "run_setup": "closed_loop",
+    "SimulationSettings": "runs",
+    "build": "runs",
+    "run": "runs",
+    "run_setup": "runs",
     "simulate": "closed_loop",
     "CONTROLLERS": "controllers",
     "Controller": "controllers",

@@ -1,43 +1,22 @@
-"""The closed loop of the paper's Figure 2, and one-call runs from a settings object.
+"""The closed loop of the paper's Figure 2: one controller against one plant along one reference.
 
-Data flows one way: reference -> controller -> plant -> result. :func:`simulate` runs a given controller against a
-given plant; :func:`run` builds everything (true plant with its payload, nominal model with its inertia error,
-trajectory, controller) from :class:`SimulationSettings`.
+Data flows one way: reference -> controller -> plant -> result. :func:`simulate` steps a given controller on a given
+plant; :mod:`pinadapt.runs` builds both (and the reference) from :class:`pinadapt.SimulationSettings`.
 """
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from . import budget, puma_params
 from . import validation as val
-from .controllers import CONTROLLERS, Controller, make_controller
-from .controllers.timing import check_delay_fits
-from .effects import COULOMB_VELOCITY, resolve
+from .controllers import Controller
 from .exceptions import DivergenceError, InvalidParameterError
-from .faults import PayloadPickupPlant
-from .model import RobotModel, load_robot
 from .plant import Plant
 from .result import SimulationResult
-from .trajectory import (
-    TRAJECTORIES,
-    BackAndForth,
-    Reference,
-    Trajectory,
-    check_feasible,
-    check_reference,
-    make_trajectory,
-    sample_reference,
-)
-from .waypoints import Samples, array_hash, read_samples, read_waypoints, samples_reference
-
-#: Plants of :class:`SimulationSettings` (``mujoco`` needs the ``mujoco`` extra).
-PLANTS = ("pinocchio", "mujoco")
+from .trajectory import Reference, check_reference
 
 #: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
 ERROR_BOUND = math.pi / 2
@@ -55,7 +34,7 @@ def simulate(
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` along ``reference`` from the reference's initial state.
 
-    The low-level loop (:func:`run` builds everything from settings and records them). The plant starts at the
+    The low-level loop (:func:`pinadapt.run` builds everything from settings and records them). The plant starts at the
     reference's first sample; each period k the controller gets the measured state, the plant applies the
     (possibly clipped) torque over one period, and the controller is told what was applied. A non-finite torque or
     state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set and a ``reason``; the
@@ -97,9 +76,10 @@ def simulate(
     # Without noise or quantization the measurement is the true state: the controller is handed read-only views of
     # the rows of q_true, v_true (instead of plant.measure()'s copies), and q, v are their copies at the end.
     exact = type(plant).measure is Plant.measure and plant.quantization is None and plant.noise_std is None
-    q = None if exact else np.full((N + 1, nq), np.nan)
-    v = None if exact else np.full((N + 1, nv), np.nan)
-    err_m = None if exact else np.full((N + 1, nv), np.nan)  # of the measurement (the true state's when exact)
+    rows = 0 if exact else N + 1  # the measured arrays are filled in the loop only when they differ from the truth
+    q = np.full((rows, nq), np.nan)
+    v = np.full((rows, nv), np.nan)
+    err_m = np.full((rows, nv), np.nan)  # of the measurement (the true state's when exact)
     X_seen = X_true.view()
     X_seen.flags.writeable = False
     q_seen, v_seen = X_seen[:, :nq], X_seen[:, nq:]
@@ -183,7 +163,7 @@ def simulate(
     if exact:
         q, v, err_m = q_true.copy(), v_true.copy(), err.copy()
     diag = controller.diagnostics()
-    s = {"controller": controller.name, **controller.settings(), **(settings or {})}
+    recorded = {"controller": controller.name, **controller.settings(), **(settings or {})}
     res = SimulationResult(
         t=reference.t.copy(),
         q=q,
@@ -201,7 +181,7 @@ def simulate(
         error=err,
         error_measured=err_m,
         diagnostics=diag,
-        settings=s,
+        settings=recorded,
         diverged=diverged,
         reason=reason,
         steps=steps,
@@ -212,375 +192,4 @@ def simulate(
         from . import analysis
 
         analysis.add_comparison(res, robot, controller.model, reference)
-    return res
-
-
-@dataclass
-class SimulationSettings:
-    """Every parameter of one run; defaults are the paper's set-up (and ours where it is silent).
-
-    Attributes
-    ----------
-    robot : ``puma3``, an example-robot-data arm, or a URDF path.
-    controller : a name of :data:`pinadapt.controllers.CONTROLLERS`.
-    payload : unknown payload mass [kg] carried by the plant (a point mass).
-    payload_frame : frame it sits at (default: the robot's ``payload_frame``, ``tool`` for the PUMA).
-    payload_offset : its position in that frame [m].
-    period : sampling period T [s] (the paper does not give it; default 1 ms).
-    substeps : RK4 steps per period in the plant.
-    trajectory : ``paper``, ``quintic`` or ``trapezoidal`` (from q0_deg to qf_deg), or one's own:
-        :class:`pinadapt.Waypoints`, :class:`pinadapt.Samples`, any :class:`pinadapt.trajectory.Trajectory`, or a
-        :class:`pinadapt.Reference` already sampled at ``period`` (a reference at another period is refused).
-    waypoints : a CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
-    trajectory_file : a CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
-    resample : interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
-    q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
-    motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
-    inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
-        for the PUMA, the same alternating pattern (1.1, 0.9, 1.1, 0.9, ...) otherwise); None for a perfect model.
-    saturate : clip torques at the URDF's effort limits.
-    quantization : encoder resolution [rad]; noise_std : (position [rad], velocity [rad/s]) noise.
-    seed : seed of the measurement noise.
-    cycles : 0 for one motion; k > 0 for k forth-and-back cycles of it, resting ``dwell`` [s] at each end.
-    payload_pickup_time : None (the payload is carried from the start, as in the paper) or the time [s] at which
-        the plant picks it up.
-    options : keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
-    plant : ``pinocchio`` (Pinocchio's ABA) or ``mujoco`` (MuJoCo's forward dynamics, the ``mujoco`` extra).
-    delay : whole periods D between a measurement and the torque computed from it (the controller at step k gets
-        the state measured at step k - D; :func:`simulate`).
-    viscous : per-joint viscous friction B [N m s/rad] of the plant (torque -B v), or None.
-    coulomb : per-joint Coulomb friction F [N m] (torque -F tanh(v / coulomb_velocity)), or None.
-    coulomb_velocity : the smooth Coulomb model's velocity scale v_s [rad/s].
-    armature : per-joint rotor inertia reflected to the joint [kg m^2], added to the plant's mass matrix, or None.
-    actuator_lag : time constant of a first-order lag between command and joint torque [s] (0: none).
-    effects : a preset of :func:`pinadapt.effects.presets` (``puma560``); the explicit values above override it.
-        Every effect is the plant's alone: the controllers' nominal models stay as they are.
-    """
-
-    robot: str = "puma3"
-    controller: str = "pd"
-    payload: float = 0.0
-    payload_frame: str | None = None
-    payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    period: float = 1e-3
-    substeps: int = 1
-    trajectory: str | Trajectory | Samples | Reference = "paper"
-    waypoints: str | None = None
-    trajectory_file: str | None = None
-    resample: bool = False
-    q0_deg: tuple[float, ...] | None = None
-    qf_deg: tuple[float, ...] | None = None
-    motion_duration: float | None = None
-    duration: float | None = None
-    inertia_scale: tuple[float, ...] | None | str = "default"
-    saturate: bool = True
-    quantization: float | None = None
-    noise_std: tuple[float, float] | None = None
-    seed: int = 0
-    cycles: int = 0
-    dwell: float = 0.5
-    payload_pickup_time: float | None = None
-    package_dirs: tuple[str, ...] | None = None
-    check_feasible: bool = True
-    options: dict = field(default_factory=dict)
-    plant: str = "pinocchio"
-    delay: int = 0
-    viscous: tuple[float, ...] | None = None
-    coulomb: tuple[float, ...] | None = None
-    coulomb_velocity: float = COULOMB_VELOCITY
-    armature: tuple[float, ...] | None = None
-    actuator_lag: float = 0.0
-    effects: str | None = None
-
-    def to_dict(self) -> dict:
-        """The settings as JSON-able values; a trajectory object is recorded by its kind (``waypoints``, ...)."""
-        traj = self.trajectory
-        d = asdict(replace(self, trajectory="paper"))
-        d["trajectory"] = traj if isinstance(traj, str) else _kind(traj)
-        for k in ("viscous", "coulomb", "armature"):
-            if d[k] is not None:
-                d[k] = np.asarray(d[k], dtype=float).tolist()
-        d["options"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.options.items()}
-        return d
-
-
-@dataclass
-class Setup:
-    """What :func:`build` makes of settings: the models, the plant, the reference and the controller."""
-
-    true_robot: RobotModel
-    nominal: RobotModel
-    plant: Plant
-    reference: Reference
-    controller: Controller
-    settings: SimulationSettings
-    #: How the reference was given: None for a built-in motion, else kind, source (a file or "array") and sha256.
-    trajectory_source: dict | None = None
-
-
-def alternating_scale(links: int, error: float = 0.1) -> tuple[float, ...]:
-    """The paper's +-10% inertia error on ``links`` links: (1 + e, 1 - e, 1 + e, ...), the PUMA's (1.1, 0.9, 1.1)."""
-    return tuple(1.0 + error if i % 2 == 0 else 1.0 - error for i in range(links))
-
-
-def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    """Start and goal angles (nv,) [rad] of the default motion: the paper's for the PUMA; else a swing in the limits.
-
-    For another arm every degree of freedom moves by 2 h_j in alternating directions (+, -, +, ...) about a centre
-    c_j: theta_0 = c - sign h, theta_f = c + sign h, so that every joint is exercised. The swing is
-    h_j = min(0.3 rad, 0.4 (upper_j - lower_j)) and the centre is the URDF's zero posture moved inside the limits
-    with a margin of h_j / 4, c_j = clip(0, lower_j + 1.25 h_j, upper_j - 1.25 h_j) (0 for continuous joints).
-    The zero posture rather than the middle of the range: it keeps the gravity torques low (TALOS's arm, lifted
-    sideways at mid-range, would exceed its effort limits). Angles are tangent-space coordinates from the neutral
-    configuration (``RobotModel.from_angles``): q = theta for revolute and prismatic joints.
-    """
-    if robot.name == "puma3":
-        return np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG)
-    model = robot.model
-    centre = np.zeros(robot.nv)  # [rad]
-    half = np.full(robot.nv, 0.3)  # [rad]
-    lo, hi = robot.lower_limit, robot.upper_limit  # (nq,)
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq != jm.nv:  # continuous joint, q = (cos, sin): unlimited
-            continue
-        for c in range(jm.nv):
-            iq, iv = jm.idx_q + c, jm.idx_v + c
-            span = hi[iq] - lo[iq]
-            if np.isfinite(span):
-                half[iv] = min(0.3, 0.4 * span)
-                centre[iv] = min(max(0.0, lo[iq] + 1.25 * half[iv]), hi[iq] - 1.25 * half[iv])
-    sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
-    return centre - sign * half, centre + sign * half
-
-
-def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setup:
-    """Build the true robot, the nominal model, the plant, the reference and the controller.
-
-    Parameters
-    ----------
-    settings : SimulationSettings
-        Every parameter of the run (SI units: kg, m, s; angles of ``q0_deg``/``qf_deg`` in deg).
-    robot : RobotModel, optional
-        An already loaded model to use instead of loading ``settings.robot`` (which is then a label).
-
-    Returns
-    -------
-    Setup
-        ``true_robot`` (with the payload), ``nominal`` (the controller's model, with the inertia error),
-        ``plant``, ``reference`` (sampled at ``settings.period``), ``controller`` and ``settings``.
-    """
-    s = settings
-    if s.controller not in CONTROLLERS:
-        from .exceptions import UnknownNameError
-
-        raise UnknownNameError("controller", s.controller, CONTROLLERS)
-    if isinstance(s.trajectory, str) and not (s.waypoints or s.trajectory_file):
-        if s.trajectory in _OWN:
-            raise InvalidParameterError(
-                "trajectory",
-                s.trajectory,
-                "this run's trajectory was given as arrays and cannot be rebuilt from its settings; pass it again",
-            )
-        val.choice("trajectory", s.trajectory, TRAJECTORIES)
-    elif not isinstance(s.trajectory, (str, Trajectory, Samples, Reference)):
-        raise InvalidParameterError(
-            "trajectory",
-            type(s.trajectory).__name__,
-            "expected a name (paper, quintic, trapezoidal), Waypoints, Samples, a Trajectory or a Reference",
-        )
-    if robot is None:
-        robot = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
-    true_robot = robot.with_payload(s.payload, s.payload_frame, s.payload_offset) if s.payload else robot
-    scale = s.inertia_scale
-    if isinstance(scale, str):
-        if scale != "default":
-            raise InvalidParameterError("inertia_scale", scale, "expected 'default', None or one factor per link")
-        scale = puma_params.INERTIA_SCALE if robot.name == "puma3" else alternating_scale(robot.model.njoints - 1)
-    nominal = robot.with_inertia_scale(scale) if scale is not None else robot.copy()
-    reference, source = _reference(s, robot)
-    if s.check_feasible:
-        check_feasible(nominal, reference, velocity=source is not None)  # velocity limits: own motions
-    val.choice("plant", s.plant, PLANTS)
-    val.integer("delay", s.delay)
-    eff = resolve(s, robot.nv)
-    plant_options = dict(
-        period=s.period,
-        substeps=s.substeps,
-        torque_limit="urdf" if s.saturate else None,
-        quantization=s.quantization,
-        noise_std=s.noise_std,
-        seed=s.seed,
-        viscous=eff.viscous,
-        coulomb=eff.coulomb,
-        coulomb_velocity=eff.coulomb_velocity,
-        armature=eff.armature,
-        actuator_lag=eff.actuator_lag,
-    )
-    if s.plant == "mujoco":
-        from .mujoco_plant import MujocoPlant
-
-        if s.payload_pickup_time is not None:
-            raise InvalidParameterError("plant", s.plant, "the payload pick-up runs on the pinocchio plant only")
-        plant = MujocoPlant(true_robot, **plant_options)
-    elif s.payload_pickup_time is not None:
-        plant = PayloadPickupPlant(robot, true_robot, s.payload_pickup_time, **plant_options)
-    else:
-        plant = Plant(true_robot, **plant_options)
-    options = dict(s.options)
-    if "delay" not in options and "delay" in inspect.signature(CONTROLLERS[s.controller].__init__).parameters:
-        options["delay"] = getattr(s, "delay", 0)  # a delay-aware controller assumes the plant's delay by default
-    controller = make_controller(s.controller, nominal, **options)
-    if isinstance(getattr(controller, "delay", None), int):  # a delay-aware controller: refuse it before the run
-        check_delay_fits(controller.delay, reference.steps)
-    return Setup(true_robot, nominal, plant, reference, controller, s, source)
-
-
-#: Recorded kinds of one's own trajectories (``SimulationSettings.to_dict``).
-_OWN = ("waypoints", "samples", "reference", "trajectory")
-
-
-def _kind(traj) -> str:
-    if isinstance(traj, Reference):
-        return "reference"
-    return getattr(traj, "name", "") if getattr(traj, "name", "") in _OWN else "trajectory"
-
-
-def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dict | None]:
-    """The run's reference at ``s.period`` and how it was given (None for a built-in motion)."""
-    n = robot.nv
-    traj = s.trajectory
-    if s.waypoints and s.trajectory_file:
-        raise InvalidParameterError("waypoints", s.waypoints, "give waypoints or a trajectory file, not both")
-    if s.waypoints or s.trajectory_file:
-        if not (isinstance(traj, str) and traj in ("paper", *_OWN)):
-            raise InvalidParameterError("trajectory", _kind(traj), "give a trajectory or a file, not both")
-        if s.waypoints:
-            traj = read_waypoints(s.waypoints, robot)
-        else:
-            traj = read_samples(s.trajectory_file, robot, resample=s.resample)
-    if not isinstance(traj, str):
-        for name in ("q0_deg", "qf_deg", "motion_duration"):
-            if getattr(s, name) is not None:
-                raise InvalidParameterError(name, getattr(s, name), "applies to the built-in trajectories only")
-    if isinstance(traj, Reference):
-        if s.cycles or s.duration is not None:
-            raise InvalidParameterError("trajectory", "a Reference", "is used as sampled: no cycles or duration")
-        check_reference(traj, robot, s.period)
-        return traj, {"kind": "reference", "source": "array", "sha256": array_hash(traj.t, traj.q, traj.v, traj.a)}
-    if isinstance(traj, Samples):
-        if s.cycles:
-            raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
-        if s.resample:
-            traj.resample = True
-        return samples_reference(traj, s.period, robot, s.duration), traj.record()
-    if isinstance(traj, str):
-        q0, qf = default_motion(robot)
-        if s.q0_deg is not None:
-            q0 = np.radians(val.vector("q0", s.q0_deg, n))
-        if s.qf_deg is not None:
-            qf = np.radians(val.vector("qf", s.qf_deg, n))
-        mdur = (
-            puma_params.MOTION_DURATION
-            if s.motion_duration is None
-            else val.positive("motion duration", s.motion_duration)
-        )
-        traj, source = make_trajectory(traj, q0, qf, mdur), None
-    else:
-        if traj.q0.shape != (n,):
-            raise InvalidParameterError(
-                "trajectory", f"{traj.q0.shape[0]} joints", f"robot {robot.name!r} has nv = {n}"
-            )
-        source = traj.record() if hasattr(traj, "record") else {"kind": _kind(traj), "source": "array"}
-    if s.cycles:
-        traj = BackAndForth(traj, s.cycles, s.dwell)
-    run_time = s.duration if s.duration is not None else traj.duration
-    period = val.positive("period", s.period)
-    budget.check_run(
-        math.ceil(val.positive("duration", run_time) / period - 1e-9),
-        robot.nq,
-        robot.nv,
-        substeps=val.integer("substeps", s.substeps, low=1),
-        controller=s.controller,
-        period=period,
-        hint="shorten the run (duration, cycles, dwell), lengthen the period or use fewer substeps",
-    )
-    return sample_reference(traj, s.period, run_time, robot), source
-
-
-def run(settings: SimulationSettings | None = None, *, compare: bool = True, **overrides) -> SimulationResult:
-    """Build and simulate one run, recording its settings: the one way to run from settings.
-
-    Parameters
-    ----------
-    settings : SimulationSettings, optional
-        The run's parameters (default: the paper's set-up, :class:`SimulationSettings()`).
-    compare : bool
-        Add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics (default True;
-        it costs about 0.1 s per simulated second).
-    **overrides
-        Fields of :class:`SimulationSettings` replacing those of ``settings`` (e.g. ``controller="adaptive"``,
-        ``payload=2.3`` [kg], ``period=1e-3`` [s], ``trajectory=Waypoints(...)``); an unknown name raises
-        ``InvalidParameterError``.
-
-    Returns
-    -------
-    SimulationResult
-        Times [s], states [rad, rad/s], torques [N m], errors [rad] and the controller's diagnostics.
-
-    Examples
-    --------
-    >>> import pinadapt
-    >>> res = pinadapt.run(controller="pd", payload=2.3)            # doctest: +SKIP
-    >>> pinadapt.compute_metrics(res).max_error_deg                 # doctest: +SKIP
-    """
-    s = settings or SimulationSettings()
-    if overrides:
-        unknown = set(overrides) - set(SimulationSettings.__dataclass_fields__)
-        if unknown:
-            raise InvalidParameterError(
-                "settings",
-                sorted(unknown),
-                f"unknown fields; valid: {', '.join(SimulationSettings.__dataclass_fields__)}",
-            )
-        s = SimulationSettings(**{**s.__dict__, **overrides})
-    return run_setup(build(s), compare=compare)
-
-
-def run_setup(
-    setup: Setup,
-    controller: Controller | None = None,
-    *,
-    settings: SimulationSettings | None = None,
-    compare: bool = True,
-) -> SimulationResult:
-    """Simulate a built :class:`Setup` and record in the result's settings the values actually used.
-
-    Parameters
-    ----------
-    setup : from :func:`build` (its plant, reference and nominal model can be reused across runs).
-    controller : a controller on ``setup.nominal`` to run instead of ``setup.controller``.
-    settings : the settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
-    compare : add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
-        (default True; it costs about 0.1 s per simulated second).
-    """
-    from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
-
-    s = setup.settings if settings is None else settings
-    ctrl = setup.controller if controller is None else controller
-    res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict(), delay=s.delay)
-    if compare and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
-        analysis.add_comparison(res, setup.true_robot, setup.nominal, setup.reference)
-    if setup.trajectory_source is not None:
-        res.settings["trajectory_source"] = setup.trajectory_source
-    res.settings["controller"] = ctrl.name
-    res.settings["robot"] = setup.true_robot.name
-    res.settings["robot_source"] = str(s.robot)
-    res.settings["table_radii"] = setup.true_robot.table_radii.tolist()
-    # Echo the values used, not their placeholders ("default" scales, None for the robot's payload frame).
-    res.settings["payload_frame"] = setup.true_robot.payload_frame
-    res.settings["inertia_scale"] = setup.nominal.inertia_scale.tolist()
-    effects = getattr(setup.plant, "effects", None)
-    if effects is not None:
-        res.settings["plant_effects"] = effects.describe()  # the values used (a preset resolved)
     return res

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .closed_loop import SimulationSettings, run
 from .effects import load_preset
 from .exceptions import PinadaptError
 from .metrics import compute_metrics
 from .reliability import Variant
+from .runs import SimulationSettings, run
 
 #: Time constant of the actuator-lag case [s]: our choice (a current loop of a few hundred Hz), not a datum of
 #: the PUMA 560; a parameter of :func:`real_loop_study`.

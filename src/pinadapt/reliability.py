@@ -290,7 +290,7 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
-    from .closed_loop import SimulationSettings, build, run_setup
+    from .runs import SimulationSettings, build, run_setup
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
@@ -334,8 +334,8 @@ def fault_study(
     Returns rows (one per controller and scenario: max error per joint [deg], error at the end of the run, peak
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     """
-    from .closed_loop import SimulationSettings, run
     from .metrics import compute_metrics
+    from .runs import SimulationSettings, run
 
     if scenarios is None:
         scenarios = FAULT_SCENARIOS

@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as val
-from ..closed_loop import Setup, SimulationSettings, build, simulate
+from ..closed_loop import simulate
 from ..controllers import CONTROLLERS
 from ..exceptions import PinadaptError
+from ..runs import Setup, SimulationSettings, build
 from .floors import RESET_FLOOR, STEP_FLOOR, floor_functions
 from .harness import BenchConfig, Timing, missing, summarize, time_calls
 from .machine import limit_blas_threads, machine_info

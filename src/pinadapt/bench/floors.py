@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from ..closed_loop import Setup
+from ..runs import Setup
 
 
 def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], object]]:

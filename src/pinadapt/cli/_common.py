@@ -107,8 +107,8 @@ def add_plant_options(p: argparse.ArgumentParser) -> None:
 
 def plant_settings_from_args(args: argparse.Namespace) -> dict:
     """The plant fields of :class:`pinadapt.SimulationSettings` from parsed options, checked (counts: by the run)."""
-    from ..closed_loop import PLANTS
     from ..effects import presets
+    from ..runs import PLANTS
 
     val.choice("plant", args.plant, PLANTS)
     if args.plant == "mujoco":
@@ -168,8 +168,8 @@ _OPTIONS = {
 
 def settings_from_args(args: argparse.Namespace):
     """A :class:`pinadapt.SimulationSettings` from parsed options (validated by the API)."""
-    from ..closed_loop import SimulationSettings
     from ..controllers import CONTROLLERS
+    from ..runs import SimulationSettings
 
     if args.controller not in CONTROLLERS:
         val.choice("controller", args.controller, CONTROLLERS)

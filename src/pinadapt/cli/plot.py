@@ -24,9 +24,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..closed_loop import build
     from ..exceptions import PinadaptError
     from ..extras import require
+    from ..runs import build
 
     require("matplotlib", "pinadapt plot")
     from ..experiments import identified

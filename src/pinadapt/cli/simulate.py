@@ -104,11 +104,11 @@ def result_radius(result, j: int) -> float:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from ..closed_loop import run as run_sim
     from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, check_writable, is_stdout
     from ..metrics import compute_metrics
     from ..model import load_robot
+    from ..runs import run as run_sim
 
     for path, name in ((args.json, "--json"), (args.save, "--save")):
         if path:

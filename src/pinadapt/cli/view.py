@@ -38,10 +38,10 @@ def _robot_for(args: argparse.Namespace, result):
 
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
-    from ..closed_loop import run as run_sim
     from ..extras import require
     from ..io import check_writable
     from ..result import SimulationResult
+    from ..runs import run as run_sim
     from ..viewer import html_from_result, view_result
 
     with warnings.catch_warnings():  # meshcat's server module imports a deprecated pyzmq module

@@ -67,7 +67,7 @@ def pd_explanation(
 
     Parameters
     ----------
-    setups : payload [kg] -> :class:`pinadapt.closed_loop.Setup` (true robot, nominal, reference) of the PD run.
+    setups : payload [kg] -> :class:`pinadapt.runs.Setup` (true robot, nominal, reference) of the PD run.
     measured_deg : payload -> our closed-loop PD max error per joint [deg].
     paper_deg : payload -> the paper's PD max error per joint [deg] (None where not printed).
 

@@ -1,6 +1,6 @@
 """Identified vs analytic perturbation model of an adaptive run, from the run alone (for figures and the report).
 
-A run made by :func:`pinadapt.closed_loop.run` may already hold the comparison in its diagnostics (``A_true``,
+A run made by :func:`pinadapt.runs.run` may already hold the comparison in its diagnostics (``A_true``,
 ``compare_k``, ...; :func:`pinadapt.analysis.add_comparison`); otherwise the true and nominal models are rebuilt
 from the run's settings and :func:`pinadapt.analysis.compare_identified` computes it.
 """
@@ -11,8 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from ..closed_loop import SimulationSettings, build
 from ..result import SimulationResult
+from ..runs import SimulationSettings, build
 
 
 def settings_of(result: SimulationResult) -> SimulationSettings:
@@ -35,7 +35,7 @@ def comparison(result: SimulationResult, setup=None) -> dict[str, np.ndarray] | 
 
     Parameters
     ----------
-    setup : the :class:`pinadapt.closed_loop.Setup` of the run (default: rebuilt from its settings).
+    setup : the :class:`pinadapt.runs.Setup` of the run (default: rebuilt from its settings).
     """
     from .. import analysis
 

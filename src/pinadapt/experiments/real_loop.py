@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..closed_loop import SimulationSettings, build, run_setup
 from ..metrics import compute_metrics
+from ..runs import SimulationSettings, build, run_setup
 
 #: The periods [s], delays [periods], effects and plants of the study.
 PERIODS = (1e-3, 5e-3)

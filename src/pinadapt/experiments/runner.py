@@ -1,7 +1,7 @@
 """Running many closed-loop cases fast: the controllers compared, one case, a cache of set-ups, a progress line.
 
 A :class:`Case` is one closed-loop run of :func:`pinadapt.closed_loop.simulate`. Cases that share a plant (robot,
-payload, inertia error, period, trajectory) share one :func:`pinadapt.closed_loop.build`: the true robot, the nominal
+payload, inertia error, period, trajectory) share one :func:`pinadapt.runs.build`: the true robot, the nominal
 model, the plant and the sampled reference are made once, and only the controller is made per case, on that
 nominal model. With ``jobs > 1`` the cases run in worker processes (each with its own cache).
 """
@@ -16,11 +16,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..blas import limit_blas_threads
-from ..closed_loop import Setup, SimulationSettings, build, run_setup
 from ..controllers import CONTROLLERS, make_controller
 from ..metrics import compute_metrics
 from ..progress import Progress
 from ..result import SimulationResult
+from ..runs import Setup, SimulationSettings, build, run_setup
 
 
 # ---------------------------------------------------------------------------------------------------- controllers
