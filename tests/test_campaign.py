@@ -303,3 +303,23 @@ def test_friction_and_armature_scale_the_preset_and_delay_reaches_the_controller
         assert s.delay == p["delay"] and s.options == {"delay": p["delay"]}
     rows, _ = campaign.run_case(spec, 0)
     assert [r["error"] for r in rows] == [None, None]
+
+
+def test_a_delay_aware_controller_assumes_the_case_delay_when_not_told():
+    """Not the first controller of a case (whose plant is built once): adaptive-residual without a ``delay`` option
+    gives the same row as told ``delay = "$delay"``, and not the row of delay 0."""
+    base = {"cases": 1, "duration": 0.1, "parameters": {"period": 0.01, "delay": 1, "payload": 2.3}}
+    spec = campaign.parse(
+        {
+            **base,
+            "controllers": [
+                "pd",
+                {"name": "adaptive-residual", "label": "default"},
+                {"name": "adaptive-residual", "label": "told", "options": {"delay": "$delay"}},
+                {"name": "adaptive-residual", "label": "zero", "options": {"delay": 0}},
+            ],
+        }
+    )
+    rows = {r["controller"]: r for r in campaign.run_case(spec, 0)[0]}
+    assert rows["default"]["max_error_deg"] == rows["told"]["max_error_deg"]
+    assert rows["default"]["max_error_deg"] != rows["zero"]["max_error_deg"]

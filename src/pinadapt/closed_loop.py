@@ -7,7 +7,6 @@ trajectory, controller) from :class:`SimulationSettings`.
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -16,7 +15,7 @@ import numpy as np
 
 from . import budget, puma_params
 from . import validation as val
-from .controllers import CONTROLLERS, Controller, make_controller
+from .controllers import CONTROLLERS, Controller, make_controller, with_plant_delay
 from .controllers.timing import check_delay_fits
 from .effects import COULOMB_VELOCITY, resolve
 from .exceptions import DivergenceError, InvalidParameterError
@@ -427,10 +426,8 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
         plant = PayloadPickupPlant(robot, true_robot, s.payload_pickup_time, **plant_options)
     else:
         plant = Plant(true_robot, **plant_options)
-    options = dict(s.options)
-    if "delay" not in options and "delay" in inspect.signature(CONTROLLERS[s.controller].__init__).parameters:
-        options["delay"] = getattr(s, "delay", 0)  # a delay-aware controller assumes the plant's delay by default
-    controller = make_controller(s.controller, nominal, **options)
+    # a delay-aware controller assumes the plant's delay by default
+    controller = make_controller(s.controller, nominal, **with_plant_delay(s.controller, s.options, s.delay))
     if isinstance(getattr(controller, "delay", None), int):  # a delay-aware controller: refuse it before the run
         check_delay_fits(controller.delay, reference.steps)
     return Setup(true_robot, nominal, plant, reference, controller, s, source)

@@ -97,6 +97,7 @@ def run_case(spec: Spec, case: int, labels: list[str] | None = None) -> tuple[li
     (the plant is reset, and its noise restarted, at the start of every run).
     """
     from .. import build, make_controller, run_setup
+    from ..controllers import with_plant_delay
 
     params = draw_case(spec, case)
     rows, secs = [], []
@@ -111,7 +112,7 @@ def run_case(spec: Spec, case: int, labels: list[str] | None = None) -> tuple[li
                 setup = build(s)
                 ctrl = setup.controller
             else:
-                ctrl = make_controller(entry.name, setup.nominal, **s.options)
+                ctrl = make_controller(entry.name, setup.nominal, **with_plant_delay(entry.name, s.options, s.delay))
             res = run_setup(setup, ctrl, settings=s, compare=False)
             rows.append(row_from_result(case, entry.label, params, res))
         except PinadaptError as exc:

@@ -67,6 +67,7 @@ def check(spec: Spec) -> float:
     """
     from .. import build, load_robot, make_controller
     from ..budget import run_estimate
+    from ..controllers import with_plant_delay
 
     for r in robots(spec):
         load_robot(r)
@@ -77,7 +78,7 @@ def check(spec: Spec) -> float:
         if setup is None:
             setup = build(s)
         else:
-            make_controller(entry.name, setup.nominal, **s.options)
+            make_controller(entry.name, setup.nominal, **with_plant_delay(entry.name, s.options, s.delay))
         robot = setup.true_robot
         est = run_estimate(setup.reference.steps, robot.nq, robot.nv, substeps=s.substeps, controller=entry.name)
         seconds += est.seconds

@@ -67,6 +67,18 @@ def make_controller(name: str, model: RobotModel, **options) -> Controller:
     return cls(model, **options)
 
 
+def with_plant_delay(name: str, options: dict, delay: int) -> dict:
+    """``options`` of controller ``name`` with ``delay`` set to the plant's ``delay`` [periods] when the
+    controller takes a ``delay`` option and ``options`` do not name one (a delay-aware controller assumes the
+    loop's delay by default); otherwise ``options`` unchanged. A new dict.
+    """
+    options = dict(options)
+    cls = CONTROLLERS.get(name)
+    if cls is not None and "delay" not in options and "delay" in inspect.signature(cls.__init__).parameters:
+        options["delay"] = delay
+    return options
+
+
 __all__ = [
     "AdaptiveResidual",
     "CONTROLLERS",
@@ -81,4 +93,5 @@ __all__ = [
     "one_step_gain",
     "register",
     "riccati_step",
+    "with_plant_delay",
 ]
