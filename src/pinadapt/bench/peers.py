@@ -31,7 +31,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..closed_loop import Setup, SimulationSettings, build, simulate
+from ..closed_loop import simulate
+from ..runs import Setup, SimulationSettings, build
 from .entries import Log, entry
 from .harness import BenchConfig, Timing, missing, summarize, time_calls
 
