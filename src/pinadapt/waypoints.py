@@ -241,11 +241,7 @@ class Samples:
             vv, aa = sp(tc, 1), (sp(tc, 2) if self.a is None else _spline(self.t, self.a, tc))
         else:
             vv = _spline(self.t, self.v, tc)
-            aa = (
-                _cubic_spline(self.t, self.v)(tc, 1)
-                if self.a is None
-                else _spline(self.t, self.a, tc)
-            )
+            aa = _cubic_spline(self.t, self.v)(tc, 1) if self.a is None else _spline(self.t, self.a, tc)
         return tk, theta, np.where(inside, vv, 0.0), np.where(inside, aa, 0.0)
 
     def record(self) -> dict:

@@ -3,8 +3,9 @@
 Every subcommand lives in its own module of this package with two functions, ``add_parser(subparsers)`` and
 ``run(args) -> int``; heavy imports happen inside ``run``, and inside ``add_parser`` only after its first statement,
 ``sub.add_parser(name, help=...)``: a command line builds the options of its own subcommand only, the others get
-their name and help (what ``pinadapt --help`` lists), so that it imports no other subcommand's modules. Errors of the package's own types end the command
-with exit status 2 and one line on stderr, never a traceback; Ctrl-C ends it with status 130.
+their name and help (what ``pinadapt --help`` lists), so that it imports no other subcommand's modules. Errors of
+the package's own types end the command with exit status 2 and one line on stderr, never a traceback; Ctrl-C ends
+it with status 130.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-class _NameOnly(Exception):
+class _NameOnlyError(Exception):
     """Raised by :class:`_Names` once a subcommand's name and help are recorded: its options are not built."""
 
 
@@ -37,7 +38,7 @@ class _Names:
 
     def add_parser(self, name: str, **kw):
         self._sub.add_parser(name, help=kw.get("help"))
-        raise _NameOnly
+        raise _NameOnlyError
 
 
 def chosen_command(argv: list[str] | None) -> str | None:
@@ -64,7 +65,7 @@ def build_parser(only: str | None = "all") -> argparse.ArgumentParser:
             continue
         try:
             mod.add_parser(sub if only in ("all", name) else _Names(sub))
-        except _NameOnly:
+        except _NameOnlyError:
             pass
     return parser
 
