@@ -110,8 +110,8 @@ class RecursiveLeastSquares:
         self._gcol = self._g[:, None]  # (m, 1) view
         self._D = np.empty((m, p + m))  # g [e' | (P phi)'], the rank-one correction
         self._T = np.empty((m, m))  # (P - g phi' P) / r before its symmetrization
-        self._bufs = (self._M, self._Theta, self._P, self._v[None, :], self._err, self._Pphi, self._g, self._gcol)
-        self._bufs += (self._D, self._T, self._T.T, self._flat)
+        views = (self._M, self._Theta, self._P, self._v[None, :], self._err, self._Pphi, self._g, self._gcol)
+        self._bufs = views + (self._D, self._T, self._T.T, self._flat)
 
     _VIEWS = ("_Theta", "_P", "_flat", "_v", "_err", "_Pphi", "_g", "_gcol", "_D", "_T", "_bufs")
 

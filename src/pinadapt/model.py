@@ -35,8 +35,8 @@ class Payload:
     ----------
     mass : float
         [kg], >= 0.
-    frame : str or None
-        Frame it is attached to (None: the model's default payload frame).
+    frame : str
+        Name of the frame it is attached to.
     offset : (3,) array
         Position of its centre of mass in that frame [m].
     inertia : (3, 3) array or None
@@ -44,7 +44,7 @@ class Payload:
     """
 
     mass: float
-    frame: str | None = None
+    frame: str
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     inertia: np.ndarray | None = field(default=None, compare=False)
 
@@ -185,13 +185,13 @@ class RobotModel:
             raise InvalidParameterError(
                 "payload frame", frame, "is fixed to the base (no moving joint carries it): name a moving link's frame"
             )
-        offset = val.vector("payload offset", offset, 3)
+        x, y, z = val.vector("payload offset", offset, 3)
         I_c = np.zeros((3, 3)) if inertia is None else val.matrix("payload inertia", inertia, (3, 3))
         problem = val.inertia_problem(I_c)
         if problem:
             raise InvalidParameterError("payload inertia", inertia, problem)
         new = self.copy()
-        new.payloads = self.payloads + (Payload(mass, frame, tuple(offset), I_c),)
+        new.payloads = self.payloads + (Payload(mass, frame, (x, y, z), I_c),)
         if mass == 0.0:
             return new
         joint, body = _payload_inertia(new.model, new.payloads[-1])
@@ -210,7 +210,7 @@ class RobotModel:
         scales : one factor per moving joint's body (``njoints - 1`` values), each > 0, or one for all.
         """
         nb = self.model.njoints - 1
-        s = val.vector("inertia scale", np.full(nb, float(scales)) if np.ndim(scales) == 0 else scales)
+        s = val.vector("inertia scale", np.full(nb, scales, dtype=float) if np.ndim(scales) == 0 else scales)
         if s.shape[0] != nb:
             raise InvalidParameterError(
                 "inertia scale", scales, f"expected {nb} values (one per link of {self.name}), got {s.shape[0]}"

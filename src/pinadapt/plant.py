@@ -13,6 +13,7 @@ the friction at every stage and takes the lagged torque from its exact solution 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -229,8 +230,12 @@ class Plant:
         self._z, self.q, self.v = z, z[:n], z[n:]
         self._zq, self._zv = self.q, self.v
 
-    _views = None  # the (4, 3n) RK4 stage buffer, views of its rows and of (2, 2n) of it, constants, h
-    _z = _zq = _zv = None  # the stacked state [q; v] and the views of it that q and v are
+    #: The (4, 3n) RK4 stage buffer, views of its rows and of (2, 2n) of it, the step constants and h.
+    _views: tuple[Any, ...] | None = None
+    #: The stacked state [q; v], and the views of it that q and v are.
+    _z: np.ndarray | None = None
+    _zq: np.ndarray | None = None
+    _zv: np.ndarray | None = None
 
     def _step_manifold(self, model, data, tau, h, h2, h6) -> None:
         """RK4 on (q, v) with q on its manifold: q-increments are tangent vectors, added by ``pin.integrate``."""

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 
 import numpy as np
 
@@ -75,8 +76,8 @@ def bench_metrics(cfg: BenchConfig, log: Log) -> list[Timing]:
         setup, result = closed_loop(robot, "pd", payload=cfg.payload.get(robot, 0.0), duration=cfg.duration)
         sims, mets = [], []
         for _ in range(cfg.sims):
-            sims.append(time_calls(lambda s=setup: simulate(s.controller, s.plant, s.reference), 1, warmup=0))
-            mets.append(time_calls(lambda r=result, s=setup: compute_metrics(r, robot=s.true_robot), 1, warmup=0))
+            sims.append(time_calls(partial(simulate, setup.controller, setup.plant, setup.reference), 1, warmup=0))
+            mets.append(time_calls(partial(compute_metrics, result, robot=setup.true_robot), 1, warmup=0))
         sim = summarize(f"sim/pd/{robot}", np.concatenate(sims))
         out.append(
             summarize(f"metrics/{robot}", np.concatenate(mets), note="ratio to sim/pd").with_floor(sim.median_us)

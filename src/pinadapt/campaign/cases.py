@@ -125,7 +125,7 @@ def run_batch(raw: dict, batch: list[tuple[int, list[str]]]) -> list[tuple[dict,
     """Run a batch of (case, controller labels) of the spec ``raw``: [(row, seconds)], in batch order."""
     limit_threads_once()
     spec = _spec(raw)
-    out = []
+    out: list[tuple[dict, float]] = []
     for case, labels in batch:
         rows, secs = run_case(spec, case, labels)
         out.extend(zip(rows, secs, strict=True))

@@ -235,8 +235,11 @@ def run(
             f"at least {per_case * len(todo):.3g} s of simulation (case 0's estimate), {pool.describe()}, "
             f"batches of {size}"
         )
-        res_fh = JournalFile(outp / "results.jsonl", keep=good) if outp is not None else None
-        tim_fh = JournalFile(outp / "timing.jsonl", sync=False) if outp is not None else None
+        journals = (
+            (JournalFile(outp / "results.jsonl", keep=good), JournalFile(outp / "timing.jsonl", sync=False))
+            if outp is not None
+            else None
+        )
         sim = 0.0
         try:
             for batch_rows in pool.map(spec.raw, _batches(todo, size)):
@@ -245,16 +248,16 @@ def run(
                     done.add((r["case"], r["controller"]))
                     rows.append(r)
                     sim += s
-                if res_fh is not None:
+                if journals is not None:
+                    res_fh, tim_fh = journals
                     res_fh.append([_dumps(r) for r, _ in new])
                     tim_fh.append([_dumps({"case": r["case"], "controller": r["controller"], "seconds": s})
                                    for r, s in new])  # fmt: skip
                 finished = sorted({r["case"] for r, _ in new if all((r["case"], c) in done for c in spec.labels())})
                 bar.step(f"case {finished[-1]}" if finished else "", n=len(finished))
         finally:
-            for fh in (res_fh, tim_fh):
-                if fh is not None:
-                    fh.close()
+            for fh in journals or ():
+                fh.close()
     finally:
         pool.close()
     order = {c: k for k, c in enumerate(spec.labels())}
@@ -340,7 +343,7 @@ class _Executor:
         if not batches:
             return iter(())
         if self.client is not None:
-            return self._dask(raw, batches)
+            return self._dask(self.client, raw, batches)
         if self.workers <= 1:
             return (run_batch(raw, b) for b in batches)
         return self._pool(raw, batches)
@@ -361,17 +364,17 @@ class _Executor:
         finally:
             ex.shutdown(wait=True, cancel_futures=True)
 
-    def _dask(self, raw: dict, batches: list):
+    def _dask(self, client, raw: dict, batches: list):
         from distributed import as_completed
 
         # retries: a batch whose task raised is run again; a batch on a worker that died is rescheduled by the
         # scheduler itself (up to distributed.scheduler.allowed-failures times). pure=False: no result caching.
-        futures = self.client.map(run_batch, [raw] * len(batches), batches, retries=2, pure=False)
+        futures = client.map(run_batch, [raw] * len(batches), batches, retries=2, pure=False)
         try:
             for f in as_completed(futures):
                 yield f.result()
         finally:
-            self.client.cancel(futures)
+            client.cancel(futures)
 
     def close(self) -> None:
         if self.client is not None:

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from ..metrics import compute_metrics
 from ..runs import SimulationSettings, build, run_setup
+from ..tables import markdown_table, nums
 
 #: The periods [s], delays [periods], effects and plants of the study.
 PERIODS = (1e-3, 5e-3)
@@ -161,7 +162,7 @@ def score(outcomes: Sequence[CaseOutcome]) -> float:
     return max(o.worst_deg for o in outcomes)
 
 
-def grid_points(grid: dict[str, Sequence[float]]) -> list[dict[str, float]]:
+def grid_points(grid: Mapping[str, Sequence[float]]) -> list[dict[str, float]]:
     """Every combination of a grid {name: values}."""
     names = list(grid)
     return [dict(zip(names, vals, strict=True)) for vals in itertools.product(*(grid[k] for k in names))]
@@ -170,7 +171,7 @@ def grid_points(grid: dict[str, Sequence[float]]) -> list[dict[str, float]]:
 def tune(
     controller: str,
     cases: Sequence[LoopCase],
-    grid: dict[str, Sequence[float]] | None = None,
+    grid: Mapping[str, Sequence[float]] | None = None,
     options: dict | None = None,
     progress=None,
 ) -> list[tuple[float, dict[str, float]]]:
@@ -179,10 +180,9 @@ def tune(
     A point stops being run at the first case where it already scores worse than the best complete point (its
     score can only grow), so the ranking of the best points is exact and the rest are lower bounds.
     """
-    grid = TUNING_GRIDS[controller] if grid is None else grid
     best = math.inf
     out: list[tuple[float, dict[str, float]]] = []
-    for gains in grid_points(grid):
+    for gains in grid_points(TUNING_GRIDS[controller] if grid is None else grid):
         worst = 0.0
         for case in cases:
             worst = max(worst, run_case(case, controller, {**(options or {}), **gains}).worst_deg)
@@ -198,15 +198,11 @@ def tune(
 
 def outcome_table(outcomes: Sequence[CaseOutcome]) -> str:
     """A markdown table: one row per (case, controller): max error per joint, peak torque, saturation, divergence."""
-    lines = [
-        "| case | controller | max error [deg] | peak torque [N m] | saturated steps | diverged |",
-        "|---|---|---|---|---|---|",
-    ]
+    head = ["case", "controller", "max error [deg]", "peak torque [N m]", "saturated steps", "diverged"]
+    rows = []
     for o in outcomes:
-        err = "diverged" if o.diverged else " ".join(f"{x:.3g}" for x in o.max_error_deg)
-        tq = " ".join(f"{x:.0f}" for x in o.peak_torque_nm if np.isfinite(x))
-        lines.append(
-            f"| {o.case.label} | {o.controller} | {err} | {tq} | {o.saturated_steps} | "
-            f"{o.reason.split(':')[0] if o.diverged else 'no'} |"
-        )
-    return "\n".join(lines)
+        err = "diverged" if o.diverged else nums(o.max_error_deg)
+        tq = nums((x for x in o.peak_torque_nm if np.isfinite(x)), ".0f")
+        div = o.reason.split(":")[0] if o.diverged else "no"
+        rows.append([o.case.label, o.controller, err, tq, o.saturated_steps, div])
+    return markdown_table(head, rows)
