@@ -19,6 +19,7 @@ from .exceptions import PinadaptError
 from .metrics import compute_metrics
 from .reliability import Variant
 from .runs import SimulationSettings, run
+from .tables import markdown_table, nums
 
 #: Time constant of the actuator-lag case [s]: our choice (a current loop of a few hundred Hz), not a datum of
 #: the PUMA 560; a parameter of :func:`real_loop_study`.
@@ -117,10 +118,6 @@ def real_loop_study(
     return rows
 
 
-def _fmt(xs, digits: int = 4) -> str:
-    return " ".join(f"{x:.{digits}g}" if math.isfinite(x) else "nan" for x in xs)
-
-
 def _short(reason: str) -> str:
     """'step 150 (t = 0.1500 s): ...' -> 'at 0.150 s'."""
     if "t = " in reason:
@@ -138,26 +135,22 @@ def real_loop_markdown(rows: Sequence[dict]) -> str:
     out = []
     for T in dict.fromkeys(r["period_s"] for r in rows):
         out.append(f"### T = {T * 1e3:g} ms\n")
-        head = "| case | controller |"
-        rule = "|---|---|"
+        head = ["case", "controller"]
         for p in plants:
-            head += f" {p}: max error deg (j1 j2 j3) | peak torque N m | sat. steps | diverged |"
-            rule += "---|---|---|---|"
-        out += [head, rule]
+            head += [f"{p}: max error deg (j1 j2 j3)", "peak torque N m", "sat. steps", "diverged"]
         by = {(r["case"], r["variant"], r["plant"]): r for r in rows if r["period_s"] == T}
+        lines = []
         for case, var in dict.fromkeys((r["case"], r["variant"]) for r in rows if r["period_s"] == T):
-            line = f"| {case} | {var} |"
+            line = [case, var]
             for p in plants:
                 r = by.get((case, var, p))
                 if r is None:
-                    line += " | | | |"
+                    line += ["", "", "", ""]
                     continue
                 div = _short(r["reason"]) if r["diverged"] else "no"
-                line += (
-                    f" {_fmt(r['max_error_deg'])} | {_fmt(r['peak_torque_nm'], 4)} | {r['saturated_steps']} | {div} |"
-                )
-            out.append(line)
-        out.append("")
+                line += [nums(r["max_error_deg"], ".4g"), nums(r["peak_torque_nm"], ".4g"), r["saturated_steps"], div]
+            lines.append(line)
+        out += [markdown_table(head, lines), ""]
     return "\n".join(out)
 
 

@@ -14,6 +14,8 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
+from functools import partial
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,7 @@ from .. import validation as val
 from ..closed_loop import simulate
 from ..controllers import CONTROLLERS
 from ..exceptions import PinadaptError
+from ..progress import Progress
 from ..runs import Setup, SimulationSettings, build
 from .floors import RESET_FLOOR, STEP_FLOOR, floor_functions
 from .harness import BenchConfig, Timing, missing, summarize, time_calls
@@ -193,28 +196,35 @@ def bench_robot(
             replay_steps(setup, result)
         samples = np.concatenate([replay_steps(setup, result) for _ in range(cfg.replays)])
         t = summarize(f"step/{name}/{label}", samples, n=n, note=note)
-        measured.append((t, lambda f, sf=sf: f.get(sf)))
+
+        def step_floor(f: dict[str, float], sf: str | None = sf) -> float | None:
+            return f.get(sf) if sf else None
+
+        measured.append((t, step_floor))
         # reset: everything that depends only on the reference
-        ref = setup.reference
         t = summarize(
-            f"reset/{name}/{label}", time_calls(lambda c=setup.controller, r=ref: c.reset(r), cfg.resets), n=n
+            f"reset/{name}/{label}", time_calls(partial(setup.controller.reset, setup.reference), cfg.resets), n=n
         )
-        measured.append((t, lambda f, rf=rf, N=N: (N + 1) * f[rf] if rf else None))
+
+        def reset_floor(f: dict[str, float], rf: str | None = rf, N: int = N) -> float | None:
+            return (N + 1) * f[rf] if rf else None
+
+        measured.append((t, reset_floor))
         if not plant_done:
             for _ in range(cfg.warmup):
                 replay_plant(setup, result)
             s = np.concatenate([replay_plant(setup, result) for _ in range(cfg.replays)])
-            measured.append((summarize(f"plant-step/{label}", s, n=n), lambda f: f["rk4"]))
+            measured.append((summarize(f"plant-step/{label}", s, n=n), itemgetter("rk4")))
             plant_done = True
         # the whole run, reset included: floor(reset) + N (floor(step) + floor(rk4))
         t = summarize(
             f"sim/{name}/{label}",
-            time_calls(lambda s=setup: simulate(s.controller, s.plant, s.reference), cfg.sims),
+            time_calls(partial(simulate, setup.controller, setup.plant, setup.reference), cfg.sims),
             n=n,
             note=note,
         )
 
-        def sim_floor(f, sf=sf, rf=rf, N=N):
+        def sim_floor(f: dict[str, float], sf: str | None = sf, rf: str | None = rf, N: int = N) -> float | None:
             if sf is None:
                 return None
             return ((N + 1) * f[rf] if rf else 0.0) + N * (f[sf] + f["rk4"])
@@ -225,6 +235,7 @@ def bench_robot(
     floors: dict[str, float] = {}
     for key, blocks in floor_samples.items():
         t = summarize(f"floor/{key}/{label}", np.concatenate(blocks), n=n)
+        assert t.median_us is not None  # every block holds at least one sample
         floors[key] = t.median_us
         out.append(t)
     out += [t.with_floor(floor_of(floors)) for t, floor_of in measured]
@@ -296,8 +307,16 @@ def bench_paper_entry(cfg: BenchConfig, log: Log) -> list[Timing]:
     return [bench_paper(cfg.paper_timeout)]
 
 
-def run_benchmarks(cfg: BenchConfig | None = None, *, threads: int = 1, log: Log = lambda s: None) -> dict:
+def entries_to_run(cfg: BenchConfig) -> list[str]:
+    """The names of the entries :func:`run_benchmarks` runs on ``cfg``, in order."""
+    return [name for name in ENTRIES if name not in cfg.skip]
+
+
+def run_benchmarks(cfg: BenchConfig | None = None, *, threads: int = 1, progress: Progress | None = None) -> dict:
     """Run every entry of :data:`ENTRIES` on ``cfg`` with ``threads`` BLAS threads.
+
+    ``progress`` counts one item per entry (its total: ``len(entries_to_run(cfg))``) and shows what each entry
+    is timing as its messages; None runs silently.
 
     Returns
     -------
@@ -309,9 +328,11 @@ def run_benchmarks(cfg: BenchConfig | None = None, *, threads: int = 1, log: Log
     machine = machine_info(blas)
     results: list[Timing] = []
     t_start = time.perf_counter()
-    for name, fn in ENTRIES.items():
-        if name not in cfg.skip:
-            results += fn(cfg, log)
+    log: Log = progress.message if progress is not None else (lambda s: None)
+    for name in entries_to_run(cfg):
+        results += ENTRIES[name](cfg, log)
+        if progress is not None:
+            progress.step(name)
     machine["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     machine["bench_wall_s"] = time.perf_counter() - t_start
     machine["config"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()}

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..tables import markdown_table, num
+
 
 def result_map(report: dict) -> dict[str, dict]:
     """Results of a report by name."""
@@ -14,26 +16,20 @@ def result_map(report: dict) -> dict[str, dict]:
 
 def format_table(report: dict, *, markdown: bool = False) -> str:
     """The results as a text (or markdown) table: name, median, p90, floor, ratio [us]."""
-
-    def num(x, fmt="{:.1f}"):
-        return "" if x is None else fmt.format(x)
-
     rows = [
         (
             r["name"],
-            num(r["median_us"]),
-            num(r["p90_us"]),
-            num(r.get("floor_us")),
-            num(r.get("ratio"), "{:.2f}"),
+            num(r["median_us"], ".1f", none=""),
+            num(r["p90_us"], ".1f", none=""),
+            num(r.get("floor_us"), ".1f", none=""),
+            num(r.get("ratio"), ".2f", none=""),
             r.get("note", ""),
         )
         for r in report["results"]
     ]
     head = ("name", "median [us]", "p90 [us]", "floor [us]", "ratio", "note")
     if markdown:
-        lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * 4 + ["---"]) + "|"]
-        lines += ["| " + " | ".join(row) + " |" for row in rows]
-        return "\n".join(lines)
+        return markdown_table(head, rows, align="l r r r r l")
     w = [max(len(row[i]) for row in [head, *rows]) for i in range(5)]
     fmt = f"{{:<{w[0]}}}  {{:>{w[1]}}}  {{:>{w[2]}}}  {{:>{w[3]}}}  {{:>{w[4]}}}  {{}}"
     return "\n".join(fmt.format(*row).rstrip() for row in [head, *rows])

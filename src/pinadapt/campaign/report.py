@@ -13,13 +13,13 @@ scalar parameter (each component of a vector one) and the worst-joint error, ave
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 
+from ..tables import csv_text, markdown_table, num
 from .spec import Spec
 
 #: Factor of the "below baseline / 5" column.
@@ -28,7 +28,7 @@ MARGIN = 5.0
 LISTED = 10
 
 
-def _ok(r: dict | None) -> bool:
+def _ok(r: dict | None) -> TypeGuard[dict]:
     return r is not None and not r["diverged"] and r["error"] is None
 
 
@@ -120,8 +120,8 @@ def summarize(spec: Spec, rows: list[dict], timing: dict | None = None) -> dict:
             },
         }
         if base is not None and label != base:
-            pairs = [(by.get((i, label)), by.get((i, base))) for i in cases]
-            pairs = [(r, b) for r, b in pairs if r is not None and b is not None]
+            found = [(by.get((i, label)), by.get((i, base))) for i in cases]
+            pairs = [(r, b) for r, b in found if r is not None and b is not None]
             n = max(len(pairs), 1)
             d["beats_baseline"] = sum(_beats(r, b) for r, b in pairs) / n
             d[f"below_baseline_over_{MARGIN:g}"] = sum(_beats(r, b, MARGIN) for r, b in pairs) / n
@@ -164,10 +164,6 @@ def _why(r: dict, b: dict | None) -> str:
     return f"joint {j + 1}: {r['max_error_deg'][j]:.3g} deg = {ratio[j]:.2g} x the baseline's"
 
 
-def _fmt(x, spec: str = ".3g") -> str:
-    return "-" if x is None else format(x, spec)
-
-
 def summary_markdown(summary: dict) -> str:
     """The summary as a markdown table, the parameters that matter, and the cases that miss baseline / 5."""
     key = f"below_baseline_over_{MARGIN:g}"
@@ -178,18 +174,21 @@ def summary_markdown(summary: dict) -> str:
         f"Worst-joint error = max over joints of the max |error| [deg], over the runs that neither diverged nor "
         f"failed; beats {base} = a smaller max error on every joint.",
         "",
-        f"| controller | beats {base} | below {base} / {MARGIN:g} | median [deg] | p95 [deg] | max [deg] "
-        "| diverged | failed | runs/s/worker |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
+    header = [
+        *("controller", f"beats {base}", f"below {base} / {MARGIN:g}"),
+        *("median [deg]", "p95 [deg]", "max [deg]", "diverged", "failed", "runs/s/worker"),
+    ]
+    rows = []
     for c in summary["controllers"]:
         w = c["worst_error_deg"]
-        beat = _fmt(c.get("beats_baseline"), ".1%") if "beats_baseline" in c else "(baseline)"
-        below = _fmt(c.get(key), ".1%") if key in c else "-"
-        lines.append(
-            f"| {c['controller']} | {beat} | {below} | {_fmt(w['median'])} | {_fmt(w['p95'])} | {_fmt(w['max'])} "
-            f"| {c['diverged']} | {c['failed']} | {_fmt(c['runs_per_second_per_worker'], '.2f')} |"
+        beat = num(c.get("beats_baseline"), ".1%") if "beats_baseline" in c else "(baseline)"
+        below = num(c.get(key), ".1%") if key in c else "-"
+        rows.append(
+            [c["controller"], beat, below, num(w["median"]), num(w["p95"]), num(w["max"])]
+            + [c["diverged"], c["failed"], num(c["runs_per_second_per_worker"], ".2f")]
         )
+    lines.append(markdown_table(header, rows))
     imp = summary["importance"][:5]
     if imp:
         lines += ["", "Parameters that matter (mean |Spearman rho| with the worst-joint error over the controllers):"]
@@ -216,7 +215,7 @@ def summary_markdown(summary: dict) -> str:
 
 def _short(v) -> str:
     if isinstance(v, float):
-        return f"{v:.3g}"
+        return num(v)
     if isinstance(v, list):
         return "(" + " ".join(_short(x) for x in v) + ")"
     return str(v)
@@ -235,9 +234,7 @@ def results_csv(spec: Spec, rows: list[dict]) -> str:
     head = ["case", "controller", *skeys, *pkeys, "worst_joint", "worst_error_deg"]
     head += [f"{k}[{j + 1}]" for k in per for j in range(n)]
     head += ["saturated_steps", "steps", "diverged", "reason", "error"]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(head)
+    lines = []
     for r in rows:
         fp = flat_params(r["params"])
         line = [r["case"], r["controller"], *(r["params"].get(k, "") for k in skeys)]
@@ -253,8 +250,8 @@ def results_csv(spec: Spec, rows: list[dict]) -> str:
             r["reason"],
             r["error"] or "",
         ]
-        w.writerow(line)
-    return buf.getvalue()
+        lines.append(line)
+    return csv_text(head, lines)
 
 
 def plot_cdf(spec: Spec, rows: list[dict], summary: dict):

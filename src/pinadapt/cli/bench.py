@@ -29,10 +29,10 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
 
     from .. import bench
     from ..io import atomic_write_json, check_writable
+    from ..progress import Progress
 
     if args.json:
         check_writable(args.json, "--json")
@@ -62,10 +62,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["campaign_dask"] = False
     cfg = bench.BenchConfig.quick(**overrides) if args.quick else bench.BenchConfig(**overrides)
 
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
-    report = bench.run_benchmarks(cfg, log=log, threads=args.threads)
+    bar = Progress(len(bench.entries_to_run(cfg)), unit="entries")
+    report = bench.run_benchmarks(cfg, threads=args.threads, progress=bar)
     print(f"# {report['machine']['description']}; BLAS threads {args.threads}")
     print(bench.format_table(report, markdown=args.markdown))
     for prefix in ("step/adaptive", "step/pd", "plant-step", "floor/rnea"):
