@@ -32,12 +32,18 @@ from dataclasses import replace
 import numpy as np
 
 from ..closed_loop import simulate
+from ..controllers.pd import PDComputedTorque
 from ..runs import Setup, SimulationSettings, build
 from .entries import Log, entry
-from .harness import BenchConfig, Timing, missing, summarize, time_calls
+from .harness import BenchConfig, Timing, missing, summarize
 
 #: The peers: short name -> (import name, PyPI distribution).
 PEERS = {"drake": ("pydrake", "drake"), "rtb": ("roboticstoolbox", "roboticstoolbox-python")}
+#: The pydrake modules the Drake loop uses.
+DRAKE_MODULES = (
+    "math", "multibody.parsing", "multibody.plant", "multibody.tree", "systems.analysis", "systems.controllers",
+    "systems.framework", "systems.primitives", "trajectories",
+)  # fmt: skip
 #: Largest difference [deg] between a peer's maximum joint errors and pinadapt's for the two to count as equal.
 ERROR_TOLERANCE_DEG = 1e-6
 
@@ -70,6 +76,12 @@ def _urdf(setup: Setup) -> str:
     return str(path)
 
 
+def _pd(setup: Setup) -> PDComputedTorque:
+    if not isinstance(setup.controller, PDComputedTorque):
+        raise ValueError(f"the peers rebuild the PD loop, not {setup.controller.name!r}")
+    return setup.controller
+
+
 def _joint_names(setup: Setup) -> list[str]:
     model = setup.nominal.model
     return [model.names[j] for j in range(1, model.njoints)]
@@ -77,23 +89,31 @@ def _joint_names(setup: Setup) -> list[str]:
 
 def drake_pd_loop(setup: Setup) -> Callable[[], np.ndarray]:
     """The PD loop of ``setup`` as a Drake diagram; returns ``run() -> q (N + 1, n)`` [rad], one simulation each."""
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import RotationalInertia, SpatialInertia
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.controllers import InverseDynamicsController
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import TrajectorySource, VectorLogSink, ZeroOrderHold
-    from pydrake.trajectories import PiecewisePolynomial
+    # pydrake's stubs vary between releases (and CI has none): its names are looked up untyped
+    drake = {m: importlib.import_module(f"pydrake.{m}") for m in DRAKE_MODULES}
+    RigidTransform = drake["math"].RigidTransform
+    Parser = drake["multibody.parsing"].Parser
+    MultibodyPlant = drake["multibody.plant"].MultibodyPlant
+    tree = drake["multibody.tree"]
+    RotationalInertia, SpatialInertia = tree.RotationalInertia, tree.SpatialInertia
+    Simulator = drake["systems.analysis"].Simulator
+    InverseDynamicsController = drake["systems.controllers"].InverseDynamicsController
+    DiagramBuilder = drake["systems.framework"].DiagramBuilder
+    primitives = drake["systems.primitives"]
+    TrajectorySource, VectorLogSink, ZeroOrderHold = (
+        primitives.TrajectorySource,
+        primitives.VectorLogSink,
+        primitives.ZeroOrderHold,
+    )
+    PiecewisePolynomial = drake["trajectories"].PiecewisePolynomial
 
     urdf, joints = _urdf(setup), _joint_names(setup)
-    ref, ctrl = setup.reference, setup.controller
+    ref, ctrl = setup.reference, _pd(setup)
     true, nominal = setup.true_robot, setup.nominal
     n, T = len(joints), ref.period
     base = true.model.frames[1].name  # the URDF's root link
 
-    def arm(payloads) -> MultibodyPlant:
+    def arm(payloads):
         plant = MultibodyPlant(0.0)  # continuous time
         (instance,) = Parser(plant).AddModels(urdf)
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base))
@@ -157,7 +177,7 @@ def rtb_pd_loop(setup: Setup) -> Callable[[], np.ndarray]:
     from roboticstoolbox.models.URDF.URDFRobot import URDF_file
 
     urdf = _urdf(setup)
-    ref, ctrl, true = setup.reference, setup.controller, setup.true_robot
+    ref, ctrl, true = setup.reference, _pd(setup), setup.true_robot
 
     def arm():
         with warnings.catch_warnings():
@@ -239,21 +259,25 @@ def bench_peers(
         reps = 1 if peer == "rtb" else max(1, cfg.sims)
         if reps > 1:
             run()  # warm-up
-        theirs, mine, diff = [], [], 0.0
+        theirs: list[float] = []
+        mine: list[float] = []
+        diff = 0.0
         for _ in range(reps):  # every timed run is also checked
             t0 = time.perf_counter()
             q = run()
             theirs.append(time.perf_counter() - t0)
             diff = max(diff, float(np.max(np.abs(max_errors_deg(q, ref.q) - ours))))
-            mine.extend(time_calls(lambda s=setup: simulate(s.controller, s.plant, s.reference), 1, warmup=0))
-        ours_t = summarize(f"sim/pd/{robot}", mine)
+            t0 = time.perf_counter()
+            simulate(setup.controller, setup.plant, setup.reference)
+            mine.append(time.perf_counter() - t0)
+        ours_us = float(np.median(mine)) * 1e6
         note = (
-            f"pinadapt.simulate {ours_t.median_us / 1e3:.1f} ms / peer; max errors "
+            f"pinadapt.simulate {ours_us / 1e3:.1f} ms / peer; max errors "
             + ("equal" if diff <= ERROR_TOLERANCE_DEG else "DIFFER")
             + f" (largest difference {diff:.1e} deg)"
         )
         t = summarize(name, theirs, n=setup.nominal.nv, note=note)
-        out.append(replace(t, ratio=ours_t.median_us / t.median_us))
+        out.append(replace(t, ratio=ours_us / t.median_us) if t.median_us else t)
     return out
 
 
