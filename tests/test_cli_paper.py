@@ -215,7 +215,8 @@ def test_limits_are_drawn_from_the_rebuilt_run(tmp_path, capsys):
 
 def test_a_subset_of_controllers_leaves_the_other_claims_not_evaluated(tmp_path, capsys):
     out = tmp_path / "pd"
-    assert main(["paper", "--out", str(out), "--quick", "--no-progress", "--controllers", "pd"]) == 0
+    # --jobs 1: the runs and figures in this process (the module's quick run uses one worker per core)
+    assert main(["paper", "--out", str(out), "--quick", "--no-progress", "--controllers", "pd", "--jobs", "1"]) == 0
     captured = capsys.readouterr()
     assert "not registered" not in captured.err
     t1 = _json(out / "table1.json")

@@ -140,7 +140,7 @@ class Plant:
 
     def __getstate__(self) -> dict:
         # copies and pickles keep q and v only: the stage buffer's views and the stacked state are remade from them
-        return {k: v for k, v in self.__dict__.items() if k not in ("_views", "_z", "_zq", "_zv")}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_views", "_z", "_zq", "_zv", "_shape_of")}
 
     @property
     def state(self) -> np.ndarray:
@@ -152,13 +152,18 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip ``tau`` at the torque limits; returns the applied torque and the (nv,) mask of clipped joints."""
+        tau, sat, _ = self._clip(tau)
+        return tau, sat
+
+    def _clip(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """:meth:`saturate`, and whether any joint was clipped."""
         lim = self.torque_limit
         sat = np.abs(tau) > lim
         if not np.count_nonzero(sat):  # |tau| <= lim (or NaN) everywhere: clipping would return tau's values
-            return tau.copy(), sat
+            return tau.copy(), sat, False
         if lim is not self._lim:  # -lim, kept while the limits stay the same array
             self._lim, self._neg_lim = lim, -lim
-        return tau.clip(self._neg_lim, lim), sat  # the method: a third of np.clip's call overhead, same values
+        return tau.clip(self._neg_lim, lim), sat, True  # the method: a third of np.clip's call overhead, same values
 
     _lim = None  # the torque_limit array whose negation is _neg_lim
 
@@ -173,19 +178,24 @@ class Plant:
         tau : (nv,) applied torque [N m]
         saturated : (nv,) bool
         """
-        tau, sat = self.saturate(tau_cmd)
-        if np.count_nonzero(sat):
+        tau, sat, clipped = self._clip(tau_cmd)
+        if clipped:
             self.saturated_steps += 1
         h = self.period / self.substeps  # [s]
         h2, h6 = 0.5 * h, h / 6.0
         model, data = self._model, self._data
+        if model is not self._shape_of:  # nq, nv: a Pinocchio attribute costs as much as a small numpy call
+            self._shape_of, self._nv, self._vector_space = model, model.nv, model.nq == model.nv
         if self._dynamic:
             self._step_effects(model, data, tau, h, h2, h6)
-        elif model.nq != model.nv:
+        elif not self._vector_space:
             self._step_manifold(model, data, tau, h, h2, h6)
         else:
             self._step_vector(model, data, tau, h, h2, h6)
         return tau, sat
+
+    _shape_of = None  # the model whose nv and (nq == nv) are _nv and _vector_space
+    _nv, _vector_space = 0, True
 
     def _step_vector(self, model, data, tau, h, h2, h6) -> None:
         """RK4 on the stacked state z = [q; v] (2n,) when q is a vector (nq == nv, as in Controller.deviation).
@@ -195,7 +205,7 @@ class Plant:
         and v separately (q_i = q + c v_(i-1) is what ``pin.integrate`` computes on a vector space), bit for bit:
         z_(i+1) = z + c_i [v_i; a_i], z' = z + h/6 (d_1 + 2 d_2 + 2 d_3 + d_4), summed left to right.
         """
-        n = model.nv
+        n = self._nv
         views = self._views
         if views is None or views[0].shape[1] != 3 * n or views[-1] != h:
             S = np.empty((4, 3 * n))

@@ -17,7 +17,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--quick", action="store_true", help="fewer sensitivity cases (a test-sized run)")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes for the runs (default 1)")
+    p.add_argument(
+        "--jobs", type=int, default=None, help="worker processes for the runs and figures (default: one per core)"
+    )
     p.add_argument(
         "--controllers",
         nargs="+",
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     check_writable(out / "report.md", "--out")
-    val.integer("--jobs", args.jobs, low=1)
+    if args.jobs is not None:
+        val.integer("--jobs", args.jobs, low=1)
     pr = run_paper(out, quick=args.quick, jobs=args.jobs, progress=not args.no_progress, controllers=args.controllers)
     counts: dict[str, int] = {}
     for c in pr.claims:

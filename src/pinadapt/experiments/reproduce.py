@@ -17,6 +17,8 @@ nothing, never a mix.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import platform
 import time
@@ -28,11 +30,11 @@ import numpy as np
 
 from .. import __version__
 from ..closed_loop import ERROR_BOUND
-from ..io import atomic_write_json, atomic_write_text, staged_folder
+from ..io import atomic_write_bytes, atomic_write_json, atomic_write_text, staged_folder
 from . import claims as claims_mod
 from . import explain, identified, report, sensitivity, table1
 from . import paper_values as pv
-from .runner import CaseResult, Progress, available_specs, limit_blas_threads, run_cases
+from .runner import CaseResult, Progress, available_specs, default_jobs, limit_blas_threads, run_cases
 
 #: What :func:`run_paper` writes into its folder (a new run replaces every one of them).
 OUTPUTS = (
@@ -109,7 +111,7 @@ def run_paper(
     out: str | Path,
     *,
     quick: bool = False,
-    jobs: int = 1,
+    jobs: int | None = None,
     progress: bool = True,
     controllers: list[str] | None = None,
     stream=None,
@@ -120,12 +122,14 @@ def run_paper(
     ----------
     out : output folder (created).
     quick : fewer sensitivity cases (for tests); Table 1 and the figures are complete.
-    jobs : worker processes for the closed-loop runs.
+    jobs : worker processes for the closed-loop runs and the figures (default :func:`.runner.default_jobs`, one
+        per core; 1 runs everything in this process). The results are the same for any number.
     progress : a progress line on ``stream`` (default stderr).
     controllers : keys of :data:`.runner.ALL_SPECS` to compare (default all registered; ``adaptive-residual``
         joins when its controller is registered).
     """
     final = Path(out)
+    jobs = default_jobs() if jobs is None else jobs
     with staged_folder(final, OUTPUTS) as stage:
         pr = _run_paper(stage, final, quick=quick, jobs=jobs, progress=progress, controllers=controllers, stream=stream)
     pr.files = [final / f.relative_to(stage) for f in pr.files]
@@ -215,7 +219,8 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
 
     # ---- figures
     t0 = time.perf_counter()
-    figs = _figures(out, t1_res, sens, validity, comparisons, settings, bar, plots)
+    with _renderer(jobs) as render:
+        figs = _figures(out, t1_res, sens, validity, comparisons, settings, bar, plots, render)
     timings["figures"] = time.perf_counter() - t0
 
     # ---- files
@@ -255,15 +260,33 @@ def _jsonable(validity: dict | None) -> dict | None:
     }
 
 
-def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plots) -> list[tuple[str, str]]:
-    """Draw and write every figure; returns (relative path, caption) pairs in report order."""
+@contextlib.contextmanager
+def _renderer(jobs: int):
+    """``render(fig) -> (() -> PNG bytes)``: in this process (``jobs`` 1) or in ``jobs`` worker processes, where the
+    figure is pickled, rendered by Agg and its bytes sent back (the same bytes: the same code draws them)."""
+    from .. import plots
+
+    if jobs <= 1:
+        yield lambda fig: functools.partial(plots.figure_png, fig)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=limit_blas_threads) as pool:
+        yield lambda fig: pool.submit(plots.figure_png, fig).result
+
+
+def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plots, render) -> list[tuple[str, str]]:
+    """Draw every figure, render them through ``render`` (see :func:`_renderer`) and write them (atomically, from
+    this process); returns (relative path, caption) pairs in report order."""
     figs: list[tuple[str, str]] = []
     fdir = out / "figures"
+    pending: list[tuple[str, Any]] = []
 
     def save(fig, name: str, caption: str) -> None:
-        plots.save_figure(fig, fdir / name)
+        pending.append((name, render(fig)))
         figs.append((f"figures/{name}", caption))
-        bar.step(f"figure {name}")
 
     # Figs. 3-5
     if validity is not None:
@@ -334,5 +357,8 @@ def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plot
     if any(s["parameter"] != "QR_x10" for s in sens["tuning_summary"]):
         save(plots.plot_tuning(sens["tuning_summary"], {"Q": pv.Q_DIAG, "R": pv.R_DIAG, "P0": pv.P0_DIAG}),
              "sensitivity_tuning.png", "The paper's controller: worst-case error vs Q, R, P(0) (2.3 kg)")  # fmt: skip
+    for name, png in pending:
+        atomic_write_bytes(fdir / name, png())
+        bar.step(f"figure {name}")
     bar.total = bar.done  # the figure count was an estimate
     return figs

@@ -173,6 +173,16 @@ def velocity_error_deg_s(result: SimulationResult) -> list[float]:
 
 
 # ---------------------------------------------------------------------------------------------------- running
+def default_jobs() -> int:
+    """Worker processes by default: one per core this process may run on."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 _SETUPS: dict[tuple, Setup] = {}
 
 
