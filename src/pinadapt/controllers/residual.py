@@ -62,6 +62,7 @@ from ..model import DISCRETIZATIONS, RobotModel
 from .analytic import reference_linearization, scale_model
 from .base import Controller, backward_riccati, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
+from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
 
@@ -142,6 +143,11 @@ class AdaptiveResidual(Controller):
     rank_guard : rho in [0, 1], the guard of the cancellation where the identified input matrix loses rank: when
         det(B_e' P(k+1) B_e) < rho det(B' P(k+1) B), du_c = -G(k) c_e through the nominal B instead. Default 1e-3
         with a delay, 0 (off) without.
+    anti_windup : the LQ feedback acts on the deviation from a realizable reference conditioned on the applied
+        (clipped) torque (:mod:`~pinadapt.controllers.anti_windup`); default on (off with the payload prior).
+        Without clipping the controller is the one without it, bit for bit.
+    return_time, brake_time : tau_q, tau_v [s], the time constants of the realizable reference's position and
+        velocity returning to the reference's (default 0.05 and 0.005).
 
     With ``prior="payload-mass"``, a payload m changes the torque by m Y_p(q, qd, qdd) and the inertia by m M_p(q)
     (:func:`payload_regressor`, exact). The nominal model's one-step error is then y(k) ~ -B(k) Y_p(k) m, where Y_p
@@ -188,6 +194,9 @@ class AdaptiveResidual(Controller):
         P0_mass: float = 1.0e3,
         delay: int = 0,
         rank_guard: float | None = None,
+        anti_windup: bool | None = None,
+        return_time: float = RETURN_TIME,
+        brake_time: float = BRAKE_TIME,
     ):
         super().__init__(model)
         n = self.n
@@ -201,6 +210,11 @@ class AdaptiveResidual(Controller):
             if rank_guard is None
             else val.scalar("rank_guard", rank_guard, low=0.0, high=1.0)
         )
+        self.anti_windup = (prior == "none") if anti_windup is None else bool(anti_windup)
+        if self.anti_windup and prior != "none":
+            raise InvalidParameterError("anti_windup", anti_windup, "is not combined with prior='payload-mass'")
+        self.return_time = val.positive("return_time", return_time)
+        self.brake_time = val.positive("brake_time", brake_time)
         if Q is None:
             Q = np.concatenate((np.full(n, DEFAULT_Q[0]), np.full(n, DEFAULT_Q[1])))
         self.Q = val.weight("Q", Q, 2 * n)
@@ -290,6 +304,7 @@ class AdaptiveResidual(Controller):
             check_delay_fits(self.delay, N)
             self._dc = DelayCompensation(self.delay, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
         self._guarded = np.zeros(N, dtype=bool)
+        self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time) if self.anti_windup else None
         if self.rank_guard and self.rls.m and self.cancel:
             self._det_n = list(np.linalg.det(np.swapaxes(self.B, 1, 2) @ self.PB))  # det(B' P(k+1) B)
         if self.payload is not None:
@@ -356,8 +371,9 @@ class AdaptiveResidual(Controller):
 
     def _act(self, k: int, s: Sample, x: np.ndarray, u_n: np.ndarray) -> np.ndarray:
         """du(k) = du_fb + du_c: the LQ feedback on the state x and the cancellation of the identified residual."""
-        rls = self.rls
-        du_fb = s.minus_K.dot(x)  # Eq. (17): -K(k) x(k) [N m]
+        rls, aw = self.rls, self._aw
+        e = x if aw is None else aw.deviation(x)  # x - s: the deviation from the realizable reference
+        du_fb = s.minus_K.dot(e)  # Eq. (17): -K(k) x(k) [N m]
         n = self.n
         if rls.m:
             # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
@@ -386,7 +402,10 @@ class AdaptiveResidual(Controller):
         else:
             du_c = s.minus_G.dot(rls.bias) if self.cancel else self._zero  # -G(k) c
         self._comp[k] = du_c
-        return du_fb + du_c
+        du = du_fb + du_c
+        if aw is not None:
+            aw.record(e, s.minus_K, du_fb, u_n, du)
+        return du
 
     def _check(self, k: int, du: np.ndarray) -> None:
         """Stop on a non-finite torque; record the RLS state of step k."""
@@ -420,6 +439,8 @@ class AdaptiveResidual(Controller):
         return s.u_n.copy(), du
 
     def observe(self, k, tau):
+        if self._aw is not None:
+            self._aw.update(tau)  # anti-windup: the realizable reference conditioned on the applied torque
         if self._dc is not None:
             self._dc.record(k, tau)
             return
@@ -471,6 +492,9 @@ class AdaptiveResidual(Controller):
             "trace_max": self.rls.trace_max,
             "tau_scale": None if self._tau_scale is None else self._tau_scale.tolist(),
             "cancel": self.cancel,
+            "anti_windup": self.anti_windup,
+            "return_time": self.return_time,
+            "brake_time": self.brake_time,
             # the prior's keys only when it is used: a default run's settings stay as they were
             **(
                 {
