@@ -60,9 +60,9 @@ from ..exceptions import DivergenceError, InvalidParameterError
 from ..identification import ResidualRLS
 from ..model import DISCRETIZATIONS, RobotModel
 from .analytic import reference_linearization, scale_model
+from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
 from .base import Controller, backward_riccati, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
-from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
 
@@ -304,7 +304,9 @@ class AdaptiveResidual(Controller):
             check_delay_fits(self.delay, N)
             self._dc = DelayCompensation(self.delay, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
         self._guarded = np.zeros(N, dtype=bool)
-        self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time) if self.anti_windup else None
+        self._aw = None  # anti-windup: the realizable reference (s = 0 until a torque is clipped)
+        if self.anti_windup:
+            self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
         if self.rank_guard and self.rls.m and self.cancel:
             self._det_n = list(np.linalg.det(np.swapaxes(self.B, 1, 2) @ self.PB))  # det(B' P(k+1) B)
         if self.payload is not None:
