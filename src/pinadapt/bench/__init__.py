@@ -19,6 +19,9 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     the wall time per case of a small campaign (:mod:`pinadapt.campaign.scaling`) with 1 worker, 2 local workers
     and a 2-worker Dask cluster on 127.0.0.1; ``floor_us`` is the seconds inside the runs per case and worker, the
     notes give the speed-ups over 1 worker and the machinery's overhead (drawing, scheduling, recording).
+``delay-step/adaptive-residual/D<d>/<robot>``
+    the ``adaptive-residual`` step on a loop of D = 0, 1, 2 periods of delay (told to the controller), replayed
+    alternately; the delayed ones carry the D = 0 step as their floor (:mod:`~pinadapt.bench.delay`).
 ``floor/<what>/<robot>``
     the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
     the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
@@ -38,6 +41,7 @@ The package: :mod:`~pinadapt.bench.harness` (figures, timing, the configuration)
 from __future__ import annotations
 
 from .campaign import bench_campaign
+from .delay import bench_delay
 from .entries import (
     ENTRIES,
     bench_paper,
@@ -71,6 +75,7 @@ from .report import format_table, growth_exponent, plot_scaling, result_map, sca
 __all__ = [
     "CONTROLLER_NAMES",
     "ENTRIES",
+    "bench_delay",
     "bench_plants",
     "RESET_FLOOR",
     "ROBOTS",
