@@ -22,6 +22,10 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
 ``delay-step/adaptive-residual/D<d>/<robot>``
     the ``adaptive-residual`` step on a loop of D = 0, 1, 2 periods of delay (told to the controller), replayed
     alternately; the delayed ones carry the D = 0 step as their floor (:mod:`~pinadapt.bench.delay`).
+``peer/<peer>/pd/<robot>``
+    the paper's PD closed loop built in Drake (``drake``) and in the Robotics Toolbox for Python (``rtb``) as their
+    users would, when installed (``pinadapt[peers]``); max errors checked equal to pinadapt's; ratio = the time of
+    :func:`pinadapt.simulate` / the peer's (:mod:`~pinadapt.bench.peers`).
 ``floor/<what>/<robot>``
     the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
     the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
@@ -48,6 +52,7 @@ from .entries import (
     bench_robot,
     chain_urdf,
     closed_loop,
+    entries_to_run,
     entry,
     paper_command,
     replay_plant,
@@ -68,6 +73,7 @@ from .harness import (
     time_calls,
 )
 from .machine import THREAD_ENV, blas_threads, limit_blas_threads, machine_info
+from .peers import PEERS, bench_peers, drake_pd_loop, peer_missing, rtb_pd_loop
 from .plants import bench_plants
 from .processes import PROCESSES, time_processes
 from .report import format_table, growth_exponent, plot_scaling, result_map, scaling_points
@@ -91,6 +97,7 @@ __all__ = [
     "blas_threads",
     "chain_urdf",
     "closed_loop",
+    "entries_to_run",
     "entry",
     "floor_functions",
     "format_table",
@@ -98,7 +105,12 @@ __all__ = [
     "limit_blas_threads",
     "machine_info",
     "missing",
+    "PEERS",
     "PROCESSES",
+    "bench_peers",
+    "drake_pd_loop",
+    "peer_missing",
+    "rtb_pd_loop",
     "time_processes",
     "paper_command",
     "plot_scaling",
