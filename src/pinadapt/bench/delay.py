@@ -14,8 +14,9 @@ import time
 
 import numpy as np
 
-from ..closed_loop import SimulationSettings, build, simulate
+from ..closed_loop import simulate
 from ..exceptions import PinadaptError
+from ..runs import SimulationSettings, build
 from .entries import Log, entry
 from .harness import BenchConfig, Timing, missing, summarize
 
