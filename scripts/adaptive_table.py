@@ -22,9 +22,13 @@ import numpy as np
 
 import pinadapt
 from pinadapt import analysis
+from pinadapt.experiments.replicas import format_spread, outcome_text, replica_start_deg, ulp_offsets
 from pinadapt.identification import DEFAULT_TRACE_MAX
 
 PAYLOADS = (0.0, 1.15, 2.3)
+
+#: Replicas per row of the guard study (set by ``--replicas``).
+REPLICAS = 3
 
 #: (label, controller, options) of the table's rows.
 ROWS = (
@@ -172,17 +176,34 @@ def holds(duration: float = 8.0, payload: float = 2.3) -> str:
 
 
 def _run_adaptive(units: str, guard: str, trace_max, forgetting: float, duration: float, payload: float = 2.3,
-                  dx0: np.ndarray | None = None):  # fmt: skip
+                  dx0: np.ndarray | None = None, ulp: int = 0):  # fmt: skip
+    """One run of the paper's controller; ``ulp`` moves the start of joints 2 and 3 by (ulp, -ulp) ulp (a
+    replica, docs/rounding.md), ``dx0`` [rad] moves the plant's start (the reference is unchanged)."""
     opts = {"units": units, "guard": guard, "forgetting": forgetting}
     if trace_max is not None:
         opts["trace_max"] = trace_max
-    s = pinadapt.SimulationSettings(controller="adaptive", payload=payload, duration=duration, options=opts)
+    q0 = replica_start_deg(ulp)
+    s = pinadapt.SimulationSettings(controller="adaptive", payload=payload, duration=duration, options=opts, q0_deg=q0)
     setup = pinadapt.build(s)
     plant = setup.plant
-    if dx0 is not None:  # a tiny change of the plant's start state (the reference is unchanged)
+    if dx0 is not None:
         reset = plant.reset
         plant.reset = lambda q0, v0: reset(q0 + dx0, v0)
     return pinadapt.simulate(setup.controller, plant, setup.reference)
+
+
+def _replicas(count: int, *args) -> list:
+    return [_run_adaptive(*args, ulp=k) for k in ulp_offsets(count)]
+
+
+def _joints(errs: list[np.ndarray]) -> str:
+    """Per-joint max errors over replicas: each joint one number, or its spread where it is rounding-sensitive."""
+    E = np.array(errs)
+    return ", ".join(format_spread(E[:, j], _fmt) for j in range(E.shape[1]))
+
+
+def _outcome(runs) -> str:
+    return outcome_text([(r.reason if r.diverged else "", r.steps * r.period) for r in runs])
 
 
 GUARD_CONFIGS = (
@@ -209,42 +230,43 @@ def _peak(x: np.ndarray, upto: int) -> float:
 def guard_study() -> str:
     """trace(P) and errors over the motion and a 30 s hold, for each guard; then stronger forgetting; then the
     sensitivity to tiny changes of the start state."""
+    n = REPLICAS
+    g3 = lambda x: f"{x:.3g}"  # noqa: E731
     out = [
         "### Windup: r = 0.95, payload 2.3 kg, 1 s motion then a 30 s hold at the goal\n",
         "max trace(P) up to t; max cond(P) = max_k eig_max/eig_min; max error [deg] in the motion (t <= 1 s), "
-        "and in the hold up to 11 s and 31 s.\n",
+        f"and in the hold up to 11 s and 31 s. Each row is {n} replicas (the start of joints 2 and 3 moved by "
+        f"{ulp_offsets(n)} ulp, docs/rounding.md): a number that moves by more than 1% over them is given as "
+        "median (min-max); the others are the same on every replica.\n",
         "| units | guard | tr P @1 s | tr P max 11 s | tr P max 31 s | cond P max 31 s | err motion j1, j2, j3 "
         "| err hold <= 11 s | err hold <= 31 s | diverged |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for units in ("si", "deg"):
         for label, guard, tmax in GUARD_CONFIGS:
-            res = _run_adaptive(units, guard, tmax, 0.95, 31.0)
-            d = res.diagnostics
-            tr = d["trace_P"]
-            condP = d["P_eig_max"] / d["P_eig_min"]
-            em, e11, e31 = _errs(res, 0, 1), _errs(res, 1, 11), _errs(res, 1, 31)
-            f3 = lambda e: ", ".join(_fmt(x) for x in e)  # noqa: E731
-            why = res.reason if res.diverged else "no"
+            runs = _replicas(n, units, guard, tmax, 0.95, 31.0)
+            tr = [r.diagnostics["trace_P"] for r in runs]
+            cond = [np.abs(r.diagnostics["P_eig_max"] / r.diagnostics["P_eig_min"]) for r in runs]
+            peaks = [format_spread([_peak(x, k) for x in tr], g3) for k in (1000, 11000, 31000)]
+            cells = [_joints([_errs(r, a, b) for r in runs]) for a, b in ((0, 1), (1, 11), (1, 31))]
             out.append(
-                f"| {units} | {label} | {_peak(tr, 1000):.3g} | {_peak(tr, 11000):.3g} | {_peak(tr, 31000):.3g} "
-                f"| {_peak(np.abs(condP), 31000):.3g} | {f3(em)} | {f3(e11)} | {f3(e31)} | {why} |"
+                f"| {units} | {label} | {' | '.join(peaks)} | {format_spread([_peak(c, 31000) for c in cond], g3)} "
+                f"| {' | '.join(cells)} | {_outcome(runs)} |"
             )
             print(out[-1], file=sys.stderr, flush=True)
     out += [
         "\n### Stronger forgetting, 1 s motion then a 10 s hold, payload 2.3 kg\n",
+        f"{n} replicas per row, as above.\n",
         "| units | r | guard | tr P max | max error j1, j2, j3 [deg] | diverged |",
         "|---|---|---|---|---|---|",
     ]
     for units in ("si", "deg"):
         for r in (0.9, 0.8, 0.5):
             for label, guard, tmax in (NONE, TRACE_DEFAULT, EIG_P0):
-                res = _run_adaptive(units, guard, tmax, r, 11.0)
-                e = _errs(res)
-                why = res.reason if res.diverged else "no"
+                runs = _replicas(n, units, guard, tmax, r, 11.0)
+                trp = format_spread([_peak(x.diagnostics["trace_P"], 11000) for x in runs], g3)
                 out.append(
-                    f"| {units} | {r:g} | {label} | {_peak(res.diagnostics['trace_P'], 11000):.3g} "
-                    f"| {', '.join(_fmt(x) for x in e)} | {why} |"
+                    f"| {units} | {r:g} | {label} | {trp} | {_joints([_errs(x) for x in runs])} | {_outcome(runs)} |"
                 )
                 print(out[-1], file=sys.stderr, flush=True)
     rng = np.random.default_rng(20240611)
@@ -280,11 +302,17 @@ def guard_study() -> str:
 
 
 def main(argv=None) -> int:
+    global REPLICAS
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--guards", action="store_true", help="the covariance-guard study only")
     p.add_argument("--all", action="store_true", help="the table and the guard study")
     p.add_argument("--out", default=None, help="write the markdown here (default: stdout)")
+    p.add_argument("--replicas", type=int, default=REPLICAS, help="replicas per row of the guard study (default 3)")
     a = p.parse_args(argv)
+    if a.replicas < 1:
+        print(f"adaptive_table.py: --replicas must be >= 1, got {a.replicas}", file=sys.stderr)
+        return 2
+    REPLICAS = a.replicas
     t0 = time.perf_counter()
     parts = [f"(default trace bound DEFAULT_TRACE_MAX = {DEFAULT_TRACE_MAX:g})\n"]
     if not a.guards or a.all:

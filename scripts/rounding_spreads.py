@@ -29,16 +29,8 @@ import numpy as np
 
 import pinadapt
 from pinadapt import analysis, puma_params
-from pinadapt.experiments.replicas import nudge_ulp, spread, ulp_offsets
+from pinadapt.experiments.replicas import is_sensitive, replica_start_deg, spread, ulp_offsets
 from pinadapt.reliability import LONG_RUN_VARIANTS, long_run_study, select
-
-#: Relative spread over replicas above which a number is called rounding-sensitive.
-SENSITIVE = 0.01
-
-
-def q0_replica(k: int) -> tuple[float, ...]:
-    """The paper's start angles [deg] with joints 2 and 3 moved by (k, -k) ulp."""
-    return tuple(float(x) for x in nudge_ulp(puma_params.Q_START_DEG, (0, k, -k)))
 
 
 def _g(x: float) -> str:
@@ -50,16 +42,8 @@ def _range(values) -> str:
     return f"{_g(s['median'])} ({_g(s['min'])}-{_g(s['max'])})"
 
 
-def _sensitive(values) -> bool:
-    v = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(v)):
-        return bool(np.any(np.isfinite(v)))
-    lo, hi = np.abs(v).min(), np.abs(v).max()
-    return bool(hi > lo * (1 + SENSITIVE)) if lo > 0 else bool(hi > 0)
-
-
 def _replicas(count: int, **kw) -> list:
-    return [pinadapt.run(q0_deg=q0_replica(k), **kw) for k in ulp_offsets(count)]
+    return [pinadapt.run(q0_deg=replica_start_deg(k), **kw) for k in ulp_offsets(count)]
 
 
 def table1(count: int) -> str:
@@ -88,7 +72,7 @@ def table1(count: int) -> str:
         e = np.array([np.full(3, np.nan) if r.diverged else pinadapt.compute_metrics(r).max_error_deg for r in runs])
         label = ctrl + (f" {opts['units']}" if "units" in opts else "")
         cells = [_range(e[:, j]) for j in range(3)]
-        sens = any(_sensitive(e[:, j]) for j in range(3)) or 0 < sum(r.diverged for r in runs) < len(runs)
+        sens = any(is_sensitive(e[:, j]) for j in range(3)) or 0 < sum(r.diverged for r in runs) < len(runs)
         lines.append(
             f"| {label} | {m:g} | {T * 1e3:g} | {' | '.join(cells)} | {sum(r.diverged for r in runs)} | "
             f"{'yes' if sens else 'no'} |"
@@ -155,7 +139,7 @@ def long(count: int) -> str:
         from unittest import mock
 
         # long_run_study builds its own settings: the replica's start is given through its q0 default
-        with mock.patch.object(puma_params, "Q_START_DEG", q0_replica(k)):
+        with mock.patch.object(puma_params, "Q_START_DEG", replica_start_deg(k)):
             rows, _ = long_run_study(60.0, variants=var)
         r = rows[0]
         rest_e = np.asarray(r["rest_error_deg"])

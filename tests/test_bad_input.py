@@ -419,6 +419,8 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     (f"faults --period {INF}", ("--period", "finite")),
     ("faults --seed -1", ("seed", ">= 0")),
     ("faults --dwell -1", ("--dwell", "[0, inf)")),
+    ("faults --replicas 0", ("--replicas", ">= 1")),
+    ("faults --replicas 22", ("--replicas", "at most 21")),
     (f"faults --dwell {NAN}", ("--dwell", "finite")),
     ("faults --dwell 1e7", ("periods", "memory", "PINADAPT_MAX_MEMORY=", "--dwell")),
     ("faults --period 1e-9", ("1e+09 periods", "PINADAPT_MAX_MEMORY=")),

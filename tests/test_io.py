@@ -130,9 +130,9 @@ def test_a_real_full_disk(tiny_tmpfs):
         timeout=300,
     )
     assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.strip().splitlines() == [
-        f"pinadapt simulate: error: cannot write {str(tiny_tmpfs / 'r.npz')!r}: No space left on device (ENOSPC)"
-    ]
+    # refused before the run: the result's estimated size (201 samples, > 64 KiB) is above the free space
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("pinadapt simulate: error: --save") and "no space left on the device" in line, line
     assert sorted(p.name for p in tiny_tmpfs.iterdir()) == ["filler"]
 
 
@@ -177,3 +177,19 @@ def test_sigterm_during_paper_keeps_the_previous_complete_run(tmp_path):
     assert err.strip().splitlines()[-1] == "pinadapt paper: interrupted"
     assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
     assert (out / "report.md").read_text() == "previous report.md\n"
+
+
+def test_a_killed_runs_staging_folder_is_removed_by_the_next_run(tmp_path):
+    """SIGKILL cannot be caught: the staging folder of a killed run stays behind. The next run into the same folder
+    removes it (its name carries the pid of a process that no longer runs), and leaves a live process's alone."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out = tmp_path / "out"
+    (out / f".pinadapt-staging-{dead.pid}-abc" / "figures").mkdir(parents=True)
+    (out / f".pinadapt-old-{dead.pid}-def").mkdir()
+    alive = out / f".pinadapt-staging-{os.getpid()}-ghi"
+    alive.mkdir()
+    (out / ".pinadapt-staging-notapid").mkdir()  # not a name pinadapt makes: left alone
+    with pio.staged_folder(out, ["a.txt"]) as stage:
+        (stage / "a.txt").write_text("new")
+    assert sorted(p.name for p in out.iterdir()) == sorted(["a.txt", alive.name, ".pinadapt-staging-notapid"])

@@ -38,11 +38,10 @@ from pinadapt.reliability import (
     cycle_errors,
     dwell_windup,
     long_run_study,
-    plot_cycles,
-    plot_errors,
     rest_errors,
     select,
 )
+from pinadapt.reliability_report import plot_cycles, plot_errors
 from replicas import replicas
 
 LONG = 60.0  # [s]
@@ -245,7 +244,7 @@ def test_a_long_rest_winds_the_unguarded_identifier_up_and_not_the_guarded_one()
 @pytest.fixture(scope="module")
 def long_cli(tmp_path_factory):
     out = tmp_path_factory.mktemp("long")
-    argv = ["faults", "--out", str(out), "--no-faults", "--duration", "6", "--quiet"]
+    argv = ["faults", "--out", str(out), "--no-faults", "--duration", "6", "--quiet", "--replicas", "2"]
     assert main([*argv, "--long-variants", "adaptive-si", "adaptive-deg"]) == 0
     return out
 
@@ -264,13 +263,16 @@ def test_faults_command_long_runs_table_and_figures(long_cli):
     assert [r["key"] for r in rows] == ["adaptive-si", "adaptive-deg"]
     md = (long_cli / "faults.md").read_text()
     assert "--long-variants adaptive-si adaptive-deg" in md
-    for r in rows:
-        assert f"| {r['variant']} | {r['duration_s']:.1f} |" in md
-        assert r["cycles"] == 2
-        if r["diverged"]:
-            assert "RLS covariance lost positive definiteness" in r["reason"], r["reason"]
-        else:
-            assert r["duration_s"] == pytest.approx(6.0)
+    assert "Rows of the paper's controller are 2 replicas" in md
+    for row in rows:
+        assert f"| {row['variant']} | " in md
+        assert row["replica_offsets"] == [0, 1] and len(row["replicas"]) == 2
+        for r in row["replicas"]:  # each replica's run, as its own row
+            assert r["cycles"] == 2 and r["variant"] == row["variant"]
+            if r["diverged"]:
+                assert "RLS covariance lost positive definiteness" in r["reason"], r["reason"]
+            else:
+                assert r["duration_s"] == pytest.approx(6.0)
     for png in ("long_run_cycles.png", "long_run_trace.png"):
         assert (long_cli / png).read_bytes()[:4] == b"\x89PNG"
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import pinadapt
-from pinadapt.experiments.replicas import nudge_ulp, spread, ulp_offsets
+from pinadapt.experiments.replicas import format_spread, is_sensitive, nudge_ulp, spread, ulp_offsets
 from replicas import base_nudge, nudged_start, offsets, replicas
 
 
@@ -28,6 +28,17 @@ def test_spread_and_scalar_offsets():
     assert s == {"median": 2.0, "min": 1.0, "max": 3.0, "count": 4}
     assert np.isnan(spread([np.nan])["median"])
     assert ulp_offsets(6) == [0, 1, -1, 2, -2, 3]
+
+
+def test_sensitivity_is_a_relative_spread_of_one_percent_or_a_change_of_outcome():
+    assert not is_sensitive([2.0, 2.0199, 2.01])  # 0.995% apart
+    assert is_sensitive([2.0, 2.021])
+    assert is_sensitive([1.0, np.nan])  # one replica diverged, another did not
+    assert not is_sensitive([np.nan, np.nan])  # every replica diverged: the same outcome
+    assert not is_sensitive([0.0, 0.0]) and is_sensitive([0.0, 1e-300])
+    assert format_spread([2.0, 2.01]) == "2"
+    assert format_spread([2.0, 3.0, 1.0]) == "2 (1-3)"
+    assert format_spread([2.0, np.nan, 1.0], fmt=lambda x: f"{x:.1f}") == "1.5 (1.0-2.0), 1 of 3 NaN"
 
 
 def test_the_family_is_distinct_and_starts_with_the_run_itself():

@@ -132,6 +132,13 @@ def run_estimate(
     return Estimate(mem, seconds, what)
 
 
+def result_bytes(steps: float, nq: int, nv: int, controller: str = "pd") -> int:
+    """Size of a run's saved result (``SimulationResult.save``, uncompressed) [bytes]: its per-step arrays."""
+    loop = 7 * nq + 10 * nv + 2
+    ctrl = CONTROLLER_FLOATS_PER_NV2.get(controller, CONTROLLER_FLOATS_DEFAULT) * nv * nv
+    return int(8.0 * (float(steps) + 1) * (loop + ctrl)) + 16384
+
+
 def check(estimate: Estimate, hint: str = "") -> Estimate:
     """Raise :class:`~pinadapt.exceptions.BudgetError` if ``estimate`` is above the memory or the time budget.
 

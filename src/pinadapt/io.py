@@ -17,6 +17,7 @@ import contextlib
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import stat
@@ -259,6 +260,28 @@ def _signals_held() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+_STAGE_NAME = re.compile(r"^\.pinadapt-(?:staging|old)-(\d+)-")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True  # another user's process, or a pid that cannot be probed: leave its folder alone
+    return True
+
+
+def _remove_stale_stages(out: Path) -> None:
+    """Remove the staging folders that a killed process (SIGKILL, a power cut) left in ``out``: those named
+    with the pid of a process that no longer runs."""
+    for entry in os.listdir(out):
+        m = _STAGE_NAME.match(entry)
+        if m and not _alive(int(m.group(1))) and (out / entry).is_dir() and not (out / entry).is_symlink():
+            shutil.rmtree(out / entry, ignore_errors=True)
+
+
 @contextlib.contextmanager
 def staged_folder(out: str | Path, owned: Iterable[str] = (), name: str = "--out") -> Iterator[Path]:
     """Build a folder of results in a hidden staging folder inside ``out``, then swap them in, all at once.
@@ -281,14 +304,15 @@ def staged_folder(out: str | Path, owned: Iterable[str] = (), name: str = "--out
     created = _missing_dirs(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=".pinadapt-staging-", dir=out))
+        _remove_stale_stages(out)
+        stage = Path(tempfile.mkdtemp(prefix=f".pinadapt-staging-{os.getpid()}-", dir=out))
     except OSError as exc:
         _remove_dirs(created)
         raise OutputError(str(out), describe_os_error(exc)) from exc
     try:
         yield stage
         with _signals_held():
-            trash = Path(tempfile.mkdtemp(prefix=".pinadapt-old-", dir=out))
+            trash = Path(tempfile.mkdtemp(prefix=f".pinadapt-old-{os.getpid()}-", dir=out))
             made = sorted(os.listdir(stage))
             for entry in sorted(set(owned) | set(made)):
                 if os.path.lexists(out / entry):

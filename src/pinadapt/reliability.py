@@ -22,7 +22,6 @@ import numpy as np
 
 from . import puma_params
 from .progress import Progress
-from .tables import num, nums, separator
 
 # The closed loop, the controllers and the metrics are imported where used, so that the CLI can list this module's
 # variants and scenarios (``pinadapt faults --help``) without loading Pinocchio.
@@ -113,6 +112,25 @@ SCENARIOS: dict[str, dict] = {s.label: dict(s.overrides) for s in FAULT_SCENARIO
 #: Length of each fault run [s]: the 1 s motion and a 0.5 s hold at the goal.
 FAULT_RUN_DURATION = 1.5
 
+#: The controllers whose results move with rounding (the paper's unguarded RLS amplifies it; measured in
+#: docs/rounding.md): with ``replicas > 1`` the studies run each of their variants on that many replicas.
+ROUNDING_SENSITIVE = frozenset({"adaptive"})
+
+
+def replica_offsets(var: Variant, replicas: int) -> list[int]:
+    """The ulp offsets of the start at which ``var`` runs: ``replicas`` of them for a rounding-sensitive
+    controller (:data:`ROUNDING_SENSITIVE`), else only the run itself (0)."""
+    from .experiments.replicas import ulp_offsets
+
+    return ulp_offsets(replicas) if var.controller in ROUNDING_SENSITIVE else [0]
+
+
+def _merged(rows: list[dict], offsets: list[int]) -> dict:
+    """Replica 0's row, with every replica's row under ``"replicas"`` when there are several."""
+    if len(rows) == 1:
+        return rows[0]
+    return {**rows[0], "replicas": rows, "replica_offsets": offsets}
+
 
 def select(items: Sequence, keys: Sequence[str] | None, kind: str) -> list:
     """The items (Variant or Scenario) whose ``key`` is in ``keys`` (all if None), in the order given by ``keys``."""
@@ -168,7 +186,7 @@ def dwell_windup(trace: np.ndarray, period: float, leg_time: float, motion_time:
     return np.asarray(out, dtype=float)
 
 
-def _trace_of(res) -> np.ndarray | None:
+def trace_of(res) -> np.ndarray | None:
     for key in ("trace_P", "residual_trace_P"):
         tr = res.diagnostics.get(key)
         if tr is not None:
@@ -206,7 +224,7 @@ def long_run_row(var: Variant, res, cycles: int, leg: float, motion: float) -> d
     second = good[1] if len(good) > 1 else (good[0] if len(good) else nan_j)
     last = good[-1] if len(good) else nan_j
     rest = rest_errors(res, leg, motion)
-    traced = _trace_of(res)
+    traced = trace_of(res)
     tr = traced if traced is not None else np.full(0, np.nan)  # empty: no finite trace
     finite_tr = bool(np.isfinite(tr).any())
     wind = dwell_windup(tr, res.period, leg, motion) if finite_tr else np.full(0, np.nan)
@@ -274,12 +292,14 @@ def long_run_study(
     variants: Sequence[Variant] = LONG_RUN_VARIANTS,
     progress: Progress | None = None,
     plant_settings: dict | None = None,
+    replicas: int = 1,
 ) -> tuple[list[dict], dict]:
     """The paper's motion forth and back for ``duration`` seconds with each variant (``plant_settings``: the
     plant fields of :class:`SimulationSettings`, plant, delay, viscous, ..., effects).
 
     The number of cycles is ``round(duration / (2 (t_f + dwell)))``, at least one: 60 s with the paper's 1 s
-    motion and a 0.5 s rest is 20 cycles.
+    motion and a 0.5 s rest is 20 cycles. ``replicas``: the rounding-sensitive variants run that many times, the
+    start of joints 2 and 3 moved by 0, +1, -1, ... ulp (:func:`pinadapt.experiments.replicas.replica_start_deg`).
 
     Returns
     -------
@@ -291,6 +311,7 @@ def long_run_study(
     """
     from . import validation as val
     from .closed_loop import SimulationSettings, build, run_setup
+    from .experiments.replicas import replica_start_deg
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
@@ -300,24 +321,53 @@ def long_run_study(
     for var in variants:
         if not var.available():
             continue
-        s = SimulationSettings(
-            controller=var.controller,
-            payload=payload,
-            period=period,
-            cycles=cycles,
-            dwell=dwell,
-            options=dict(var.options),
-            **(plant_settings or {}),
-        )
-        res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
-        rows.append(long_run_row(var, res, cycles, leg, motion))
-        results[var.label] = res
-        if progress is not None:
-            progress.step(f"long run ({cycles} cycles): {var.label}")
+        offsets = replica_offsets(var, replicas)
+        runs = []
+        for k in offsets:
+            s = SimulationSettings(
+                controller=var.controller,
+                payload=payload,
+                period=period,
+                cycles=cycles,
+                dwell=dwell,
+                options=dict(var.options),
+                q0_deg=replica_start_deg(k) if k else None,
+                **(plant_settings or {}),
+            )
+            res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
+            runs.append(long_run_row(var, res, cycles, leg, motion))
+            if k == 0:
+                results[var.label] = res
+            if progress is not None:
+                progress.step(f"long run ({cycles} cycles): {var.label}" + (f", replica {k:+d}" if k else ""))
+        rows.append(_merged(runs, offsets))
     return rows, results
 
 
 # ------------------------------------------------------------------------------------------------- faults
+def _fault_row(sc: Scenario, var: Variant, res) -> dict:
+    """The row of :func:`fault_study` for one finished run."""
+    from .metrics import compute_metrics
+
+    m = compute_metrics(res)
+    e = np.abs(np.degrees(res.error[: res.steps + 1]))
+    e_end = e[-1] if len(e) and np.all(np.isfinite(e[-1])) else np.full(len(m.max_error_deg), np.nan)
+    return {
+        "scenario": sc.label,
+        "scenario_key": sc.key,
+        "variant": var.label,
+        "key": var.key,
+        "controller": var.controller,
+        "max_error_deg": m.max_error_deg,
+        "settle_error_deg": np.asarray(e_end).tolist(),
+        "peak_torque_nm": m.peak_torque_nm,
+        "saturated_steps": m.saturated_steps,
+        "diverged": m.diverged,
+        "reason": m.reason,
+        "stop_s": float(res.t[res.steps]),
+    }
+
+
 def fault_study(
     *,
     payload: float = 2.3,
@@ -327,15 +377,17 @@ def fault_study(
     scenarios: Sequence[Scenario] | dict[str, dict] | None = None,
     progress: Progress | None = None,
     plant_settings: dict | None = None,
+    replicas: int = 1,
 ) -> tuple[list[dict], dict]:
     """Each controller under each fault scenario (default :data:`FAULT_SCENARIOS`), saturation on, on the plant
     of ``plant_settings`` (the plant fields of :class:`SimulationSettings`; default the Pinocchio plant as is).
 
     Returns rows (one per controller and scenario: max error per joint [deg], error at the end of the run, peak
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
+    ``replicas``: as in :func:`long_run_study` (the noise is the same on every replica).
     """
     from .closed_loop import SimulationSettings, run
-    from .metrics import compute_metrics
+    from .experiments.replicas import replica_start_deg
 
     if scenarios is None:
         scenarios = FAULT_SCENARIOS
@@ -347,152 +399,25 @@ def fault_study(
         for var in variants:
             if not var.available():
                 continue
-            res = run(
-                SimulationSettings(
-                    controller=var.controller,
-                    payload=payload,
-                    period=period,
-                    seed=seed,
-                    duration=FAULT_RUN_DURATION,
-                    options=dict(var.options),
-                    **{**(plant_settings or {}), **over},
+            offsets = replica_offsets(var, replicas)
+            runs = []
+            for k in offsets:
+                res = run(
+                    SimulationSettings(
+                        controller=var.controller,
+                        payload=payload,
+                        period=period,
+                        seed=seed,
+                        duration=FAULT_RUN_DURATION,
+                        options=dict(var.options),
+                        q0_deg=replica_start_deg(k) if k else None,
+                        **{**(plant_settings or {}), **over},
+                    )
                 )
-            )
-            m = compute_metrics(res)
-            e = np.abs(np.degrees(res.error[: res.steps + 1]))
-            e_end = e[-1] if len(e) and np.all(np.isfinite(e[-1])) else np.full(len(m.max_error_deg), np.nan)
-            rows.append(
-                {
-                    "scenario": sc.label,
-                    "scenario_key": sc.key,
-                    "variant": var.label,
-                    "key": var.key,
-                    "controller": var.controller,
-                    "max_error_deg": m.max_error_deg,
-                    "settle_error_deg": np.asarray(e_end).tolist(),
-                    "peak_torque_nm": m.peak_torque_nm,
-                    "saturated_steps": m.saturated_steps,
-                    "diverged": m.diverged,
-                    "reason": m.reason,
-                }
-            )
-            if "payload_pickup_time" in over and len(over) == 1:
-                pickup[var.label] = res
-            if progress is not None:
-                progress.step(f"faults: {sc.label} / {var.label}")
+                runs.append(_fault_row(sc, var, res))
+                if k == 0 and "payload_pickup_time" in over and len(over) == 1:
+                    pickup[var.label] = res
+                if progress is not None:
+                    progress.step(f"faults: {sc.label} / {var.label}" + (f", replica {k:+d}" if k else ""))
+            rows.append(_merged(runs, offsets))
     return rows, pickup
-
-
-# ------------------------------------------------------------------------------------------------- tables
-def _fmt(xs, digits: int = 4) -> str:
-    return nums(xs, f".{digits}f", inf="nan")
-
-
-def _g(x: float) -> str:
-    return num(x, ".3g", nan="-", inf="-")
-
-
-def long_run_markdown(rows: list[dict]) -> str:
-    """A markdown table of :func:`long_run_study`'s rows."""
-    out = [
-        "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | last/2nd | "
-        "creep deg/cycle | error at last rest deg | max trace(P) | final trace(P) | trace(P) growth per rest "
-        "(median, max) | NaN | diverged |",
-        separator("l", 13),
-    ]
-    for r in rows:
-        rest = r["rest_error_deg"][-1] if r["rest_error_deg"] else math.nan
-        out.append(
-            f"| {r['variant']} | {r['duration_s']:.1f} | {_fmt(r['max_error_deg'])} | "
-            f"{_fmt(r['second_cycle_max_error_deg'])} | {_fmt(r['last_cycle_max_error_deg'])} | "
-            f"{r['growth_last_over_second']:.2f} | {r['creep_deg_per_cycle']:+.4f} | {_fmt([rest])} | "
-            f"{_g(r['trace_P_max'])} | {_g(r['trace_P_final'])} | "
-            f"{_g(r['trace_P_dwell_growth_median'])}, {_g(r['trace_P_dwell_growth_max'])} | "
-            f"{'yes' if r['nan_in_state'] else 'no'} | {r['reason'] or 'no'} |"
-        )
-    return "\n".join(out) + "\n"
-
-
-def fault_markdown(rows: list[dict]) -> str:
-    """A markdown table of :func:`fault_study`'s rows."""
-    out = [
-        f"| scenario | controller | max error deg (j1 j2 j3) | error at {FAULT_RUN_DURATION:g} s deg | "
-        "peak torque N m | saturated steps | diverged |",
-        separator("l", 7),
-    ]
-    for r in rows:
-        out.append(
-            f"| {r['scenario']} | {r['variant']} | {_fmt(r['max_error_deg'])} | {_fmt(r['settle_error_deg'])} | "
-            f"{' '.join(f'{x:.1f}' for x in r['peak_torque_nm'])} | {r['saturated_steps']} | "
-            f"{r['reason'] or 'no'} |"
-        )
-    return "\n".join(out) + "\n"
-
-
-# ------------------------------------------------------------------------------------------------- figures
-def _figure(nrows: int, height: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8, height))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
-    return fig, axes
-
-
-def _save_png(fig, path) -> None:
-    from .plots import save_figure
-
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-
-
-#: Floor of the log-scale error plots [deg].
-ERROR_FLOOR_DEG = 1e-4
-
-
-def plot_errors(results: dict, path, title: str) -> None:
-    """|tracking error| [deg] per joint over time (log scale), one line per controller, one panel per joint."""
-    n = next(iter(results.values())).error.shape[1]
-    fig, axes = _figure(n, 2.2 * n)
-    for label, res in results.items():
-        e = np.maximum(np.abs(np.degrees(res.error)), ERROR_FLOOR_DEG)
-        for j in range(n):
-            axes[j].semilogy(res.t, e[:, j], lw=1, label=label)
-    for j in range(n):
-        axes[j].set_ylabel(f"|e{j + 1}| [deg]")
-        axes[j].grid(alpha=0.3, which="both")
-    axes[0].set_title(title)
-    axes[-1].set_xlabel("t [s]")
-    axes[0].legend(fontsize=7, ncol=2)
-    _save_png(fig, path)
-
-
-def plot_trace(results: dict, path) -> None:
-    """trace(P) of the identifiers over a long run, log scale (PNG)."""
-    fig, (ax,) = _figure(1, 3.2)
-    for label, res in results.items():
-        tr = _trace_of(res)
-        if tr is None:
-            continue
-        ax.semilogy(res.t[: len(tr)], tr, lw=1, label=label)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("trace(P)")
-    ax.set_title("RLS covariance over a long back-and-forth run")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    _save_png(fig, path)
-
-
-def plot_cycles(rows: list[dict], path) -> None:
-    """Max |error| [deg] (over the joints) per forth-and-back cycle, one line per variant, log scale (PNG)."""
-    fig, (ax,) = _figure(1, 3.4)
-    for r in rows:
-        y = np.maximum(np.asarray(r["cycle_max_error_deg"], dtype=float), ERROR_FLOOR_DEG)
-        ax.semilogy(np.arange(1, len(y) + 1), y, marker="o", ms=3, lw=1, label=r["variant"])
-    ax.set_xlabel("cycle (forth, rest, back, rest)")
-    ax.set_ylabel("max |e| in the cycle [deg]")
-    ax.set_title("Tracking error from cycle to cycle")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    _save_png(fig, path)

@@ -101,9 +101,20 @@ def result_radius(result, j: int) -> float:
     return float(radii[j]) if j < len(radii) and radii[j] else 1.0
 
 
+def _run_time(settings) -> float:
+    """The run's length [s] as its settings give it (for a trajectory file: at least the default motion's)."""
+    from .. import puma_params
+
+    if settings.duration is not None:
+        return float(settings.duration)
+    motion = settings.motion_duration or puma_params.MOTION_DURATION
+    return (motion + settings.dwell) * 2 * settings.cycles if settings.cycles else motion
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    from ..budget import result_bytes
     from ..closed_loop import run as run_sim
     from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, check_writable, is_stdout
@@ -116,9 +127,13 @@ def run(args: argparse.Namespace) -> int:
     if is_stdout(args.json) and is_stdout(args.save):
         raise InvalidParameterError("--json/--save", "-", "only one of them can go to stdout (-)")
     settings = settings_from_args(args)
-    result = run_sim(settings)
     # The robot's kinematics give the end-effector (payload frame) error; the payload does not change them.
     robot = load_robot(settings.robot, package_dirs=settings.package_dirs, payload_frame=settings.payload_frame)
+    if args.save and not is_stdout(args.save):  # the destination must have room for the result, before the run
+        steps = _run_time(settings) / settings.period
+        size = result_bytes(steps, robot.model.nq, robot.model.nv, settings.controller)
+        check_writable(args.save, "--save", size=size)
+    result = run_sim(settings)
     metrics = compute_metrics(result, robot=robot)
     # stdout carries the table, or the one output sent there with "-" (then the table goes to stderr)
     to_stdout = is_stdout(args.json) or is_stdout(args.save)

@@ -51,3 +51,60 @@ def spread(values: Sequence[float]) -> dict:
         "max": float(fin.max()),
         "count": int(v.size),
     }
+
+
+#: Relative spread over replicas above which a number is called rounding-sensitive.
+SENSITIVE_SPREAD = 0.01
+
+
+def is_sensitive(values: Sequence[float], rel: float = SENSITIVE_SPREAD) -> bool:
+    """Whether the replicas' values move by more than ``rel`` (relative), or only some of them are finite.
+
+    A number is rounding-sensitive when it is not the same on every machine: its replicas span more than
+    ``max |v| > (1 + rel) min |v|``, or a replica is NaN (it diverged) while another is not.
+    """
+    v = np.asarray(values, dtype=float)
+    fin = np.isfinite(v)
+    if not fin.all():
+        return bool(fin.any())
+    lo, hi = float(np.abs(v).min()), float(np.abs(v).max())
+    return hi > lo * (1.0 + rel) if lo > 0 else hi > 0
+
+
+def format_spread(values: Sequence[float], fmt=lambda x: f"{x:.4g}", rel: float = SENSITIVE_SPREAD) -> str:
+    """A number over replicas as text: the first replica's value when it is not rounding-sensitive, else
+    ``"median (min-max)"`` of the finite replicas (``values[0]`` is the run itself)."""
+    v = np.asarray(values, dtype=float)
+    if not is_sensitive(v, rel):
+        return fmt(float(v[0]))
+    s = spread(v)
+    text = f"{fmt(s['median'])} ({fmt(s['min'])}-{fmt(s['max'])})"
+    bad = int((~np.isfinite(v)).sum())
+    return text + (f", {bad} of {v.size} NaN" if bad else "")
+
+
+def replica_start_deg(k: int) -> tuple[float, ...]:
+    """The paper's start angles [deg] with joints 2 and 3 moved by (k, -k) ulp: replica ``k`` of the PUMA's runs.
+
+    Joint 1 starts at 0, whose ulp is subnormal and would be absorbed by the first sum, so it stays.
+    """
+    from .. import puma_params
+
+    return tuple(float(x) for x in nudge_ulp(puma_params.Q_START_DEG, (0, k, -k)))
+
+
+def outcome_text(stops: Sequence[tuple[str, float]]) -> str:
+    """What the replicas' runs did, in one cell: ``stops`` holds each replica's (reason, stop time [s]), reason
+    ``""`` for a run that completed.
+
+    ``"no"`` when every replica completed, the first reason when every replica stopped for the same reason at the
+    same time, else ``"k of N replicas stop, at t = ... s: <reason without its numbers>"``.
+    """
+    broke = [(why, t) for why, t in stops if why]
+    if not broke:
+        return "no"
+    if len(broke) == len(stops) and len({t for _, t in broke}) == 1 and len({w for w, _ in broke}) == 1:
+        return broke[0][0]
+    times = ", ".join(f"{t:.2f}" for _, t in broke)
+    why = broke[0][0].split(": ", 1)[-1].split(" (")[0]
+    return f"{len(broke)} of {len(stops)} replicas stop, at t = {times} s: {why}"

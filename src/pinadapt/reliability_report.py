@@ -1,0 +1,175 @@
+"""Tables and figures of the reliability studies (:mod:`pinadapt.reliability`), as ``pinadapt faults`` writes them.
+
+A row that carries ``"replicas"`` (the same run with its start moved by a few ulp, see
+:mod:`pinadapt.experiments.replicas`) shows each number that moves by more than 1% over them as
+``median (min-max)``, the others as one number.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from .experiments.replicas import format_spread, outcome_text
+from .reliability import FAULT_RUN_DURATION, trace_of
+from .tables import num, nums, separator
+
+
+# ------------------------------------------------------------------------------------------------- tables
+def _fmt(xs, digits: int = 4) -> str:
+    return nums(xs, f".{digits}f", inf="nan")
+
+
+def _g(x: float) -> str:
+    return num(x, ".3g", nan="-", inf="-")
+
+
+def _key(row: dict, key: str, fmt) -> str:
+    return _cell(row, lambda x: x[key], fmt)
+
+
+def _cell(row: dict, get, fmt) -> str:
+    """One table cell: ``fmt`` of ``get(row)`` (a number or a vector), or over the row's replicas each entry as
+    one number or ``median (min-max)`` where it moves (:func:`~pinadapt.experiments.replicas.format_spread`)."""
+    reps = row.get("replicas")
+    if not reps:
+        v = get(row)
+        return fmt(v) if np.ndim(v) == 0 else " ".join(fmt(x) for x in v)
+    vals = np.array([np.asarray(get(r), dtype=float) for r in reps])
+    if vals.ndim == 1:
+        return format_spread(vals, fmt)
+    return " ".join(format_spread(vals[:, j], fmt) for j in range(vals.shape[1]))
+
+
+def _outcome(row: dict, stop_key: str) -> str:
+    reps = row.get("replicas") or [row]
+    return outcome_text([(r["reason"] or "", r[stop_key]) for r in reps])
+
+
+def _replica_note(rows: list[dict]) -> str:
+    counts = sorted({len(r["replicas"]) for r in rows if r.get("replicas")})
+    if not counts:
+        return ""
+    return (
+        f"\nRows of the paper's controller are {' / '.join(map(str, counts))} replicas (the start of joints 2 and 3 "
+        "moved by 0, +1, -1, ... ulp, as another machine's rounding would): a number that moves by more than 1% "
+        "over them is given as median (min-max), the others are the same on every replica.\n"
+    )
+
+
+def _last(xs) -> float:
+    return xs[-1] if len(xs) else math.nan
+
+
+def long_run_markdown(rows: list[dict]) -> str:
+    """A markdown table of :func:`~pinadapt.reliability.long_run_study`'s rows."""
+    f4 = lambda x: _fmt([x]) if np.isfinite(x) else "nan"  # noqa: E731
+    out = [
+        "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | last/2nd | "
+        "creep deg/cycle | error at last rest deg | max trace(P) | final trace(P) | trace(P) growth per rest "
+        "(median, max) | NaN | diverged |",
+        separator("l", 13),
+    ]
+    for r in rows:
+        c = functools.partial(_key, r)
+        nan = {bool(x["nan_in_state"]) for x in r.get("replicas") or [r]}
+        out.append(
+            f"| {r['variant']} | {c('duration_s', lambda x: f'{x:.1f}')} | {c('max_error_deg', f4)} | "
+            f"{c('second_cycle_max_error_deg', f4)} | {c('last_cycle_max_error_deg', f4)} | "
+            f"{c('growth_last_over_second', lambda x: f'{x:.2f}')} | "
+            f"{c('creep_deg_per_cycle', lambda x: f'{x:+.4f}')} | "
+            f"{_cell(r, lambda x: _last(x['rest_error_deg']), f4)} | {c('trace_P_max', _g)} | "
+            f"{c('trace_P_final', _g)} | {c('trace_P_dwell_growth_median', _g)}, "
+            f"{c('trace_P_dwell_growth_max', _g)} | "
+            f"{'/'.join('yes' if x else 'no' for x in sorted(nan))} | {_outcome(r, 'duration_s')} |"
+        )
+    return "\n".join(out) + "\n" + _replica_note(rows)
+
+
+def fault_markdown(rows: list[dict]) -> str:
+    """A markdown table of :func:`~pinadapt.reliability.fault_study`'s rows."""
+    f4 = lambda x: _fmt([x]) if np.isfinite(x) else "nan"  # noqa: E731
+    out = [
+        f"| scenario | controller | max error deg (j1 j2 j3) | error at {FAULT_RUN_DURATION:g} s deg | "
+        "peak torque N m | saturated steps | diverged |",
+        separator("l", 7),
+    ]
+    for r in rows:
+        c = functools.partial(_key, r)
+        out.append(
+            f"| {r['scenario']} | {r['variant']} | {c('max_error_deg', f4)} | {c('settle_error_deg', f4)} | "
+            f"{c('peak_torque_nm', lambda x: f'{x:.1f}')} | {c('saturated_steps', lambda x: f'{x:g}')} | "
+            f"{_outcome(r, 'stop_s')} |"
+        )
+    return "\n".join(out) + "\n" + _replica_note(rows)
+
+
+# ------------------------------------------------------------------------------------------------- figures
+def _figure(nrows: int, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, height))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _save_png(fig, path) -> None:
+    from .plots import save_figure
+
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+
+
+#: Floor of the log-scale error plots [deg].
+ERROR_FLOOR_DEG = 1e-4
+
+
+def plot_errors(results: dict, path, title: str) -> None:
+    """|tracking error| [deg] per joint over time (log scale), one line per controller, one panel per joint."""
+    n = next(iter(results.values())).error.shape[1]
+    fig, axes = _figure(n, 2.2 * n)
+    for label, res in results.items():
+        e = np.maximum(np.abs(np.degrees(res.error)), ERROR_FLOOR_DEG)
+        for j in range(n):
+            axes[j].semilogy(res.t, e[:, j], lw=1, label=label)
+    for j in range(n):
+        axes[j].set_ylabel(f"|e{j + 1}| [deg]")
+        axes[j].grid(alpha=0.3, which="both")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(fontsize=7, ncol=2)
+    _save_png(fig, path)
+
+
+def plot_trace(results: dict, path) -> None:
+    """trace(P) of the identifiers over a long run, log scale (PNG)."""
+    fig, (ax,) = _figure(1, 3.2)
+    for label, res in results.items():
+        tr = trace_of(res)
+        if tr is None:
+            continue
+        ax.semilogy(res.t[: len(tr)], tr, lw=1, label=label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("trace(P)")
+    ax.set_title("RLS covariance over a long back-and-forth run")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    _save_png(fig, path)
+
+
+def plot_cycles(rows: list[dict], path) -> None:
+    """Max |error| [deg] (over the joints) per forth-and-back cycle, one line per variant, log scale (PNG)."""
+    fig, (ax,) = _figure(1, 3.4)
+    for r in rows:
+        y = np.maximum(np.asarray(r["cycle_max_error_deg"], dtype=float), ERROR_FLOOR_DEG)
+        ax.semilogy(np.arange(1, len(y) + 1), y, marker="o", ms=3, lw=1, label=r["variant"])
+    ax.set_xlabel("cycle (forth, rest, back, rest)")
+    ax.set_ylabel("max |e| in the cycle [deg]")
+    ax.set_title("Tracking error from cycle to cycle")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    _save_png(fig, path)
