@@ -310,8 +310,8 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
-    from .closed_loop import SimulationSettings, build, run_setup
     from .experiments.replicas import replica_start_deg
+    from .runs import SimulationSettings, build, run_setup
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
@@ -386,8 +386,8 @@ def fault_study(
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     ``replicas``: as in :func:`long_run_study` (the noise is the same on every replica).
     """
-    from .closed_loop import SimulationSettings, run
     from .experiments.replicas import replica_start_deg
+    from .runs import SimulationSettings, run
 
     if scenarios is None:
         scenarios = FAULT_SCENARIOS

@@ -115,11 +115,11 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..budget import result_bytes
-    from ..closed_loop import run as run_sim
     from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, check_writable, is_stdout
     from ..metrics import compute_metrics
     from ..model import load_robot
+    from ..runs import run as run_sim
 
     for path, name in ((args.json, "--json"), (args.save, "--save")):
         if path:
