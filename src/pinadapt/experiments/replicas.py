@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def nudge_ulp(x, steps) -> np.ndarray:
@@ -39,7 +40,7 @@ def ulp_offsets(count: int) -> list[int]:
     return out[:count]
 
 
-def spread(values: Sequence[float]) -> dict:
+def spread(values: ArrayLike) -> dict:
     """Median, minimum and maximum of the replicas' values (NaN-aware), with their count."""
     v = np.asarray(values, dtype=float)
     fin = v[np.isfinite(v)]
@@ -57,7 +58,7 @@ def spread(values: Sequence[float]) -> dict:
 SENSITIVE_SPREAD = 0.01
 
 
-def is_sensitive(values: Sequence[float], rel: float = SENSITIVE_SPREAD) -> bool:
+def is_sensitive(values: ArrayLike, rel: float = SENSITIVE_SPREAD) -> bool:
     """Whether the replicas' values move by more than ``rel`` (relative), or only some of them are finite.
 
     A number is rounding-sensitive when it is not the same on every machine: its replicas span more than
@@ -71,7 +72,7 @@ def is_sensitive(values: Sequence[float], rel: float = SENSITIVE_SPREAD) -> bool
     return hi > lo * (1.0 + rel) if lo > 0 else hi > 0
 
 
-def format_spread(values: Sequence[float], fmt=lambda x: f"{x:.4g}", rel: float = SENSITIVE_SPREAD) -> str:
+def format_spread(values: ArrayLike, fmt=lambda x: f"{x:.4g}", rel: float = SENSITIVE_SPREAD) -> str:
     """A number over replicas as text: the first replica's value when it is not rounding-sensitive, else
     ``"median (min-max)"`` of the finite replicas (``values[0]`` is the run itself)."""
     v = np.asarray(values, dtype=float)
