@@ -12,7 +12,7 @@ import scipy.linalg
 
 import pinadapt
 from pinadapt.controllers.analytic import reference_linearization, scale_model, stationary_gain
-from pinadapt.controllers.base import one_step_gain, riccati_step
+from pinadapt.controllers.base import Diagnostics, backward_riccati, one_step_gain, riccati_step
 from pinadapt.exceptions import InvalidParameterError, UnknownNameError
 from pinadapt.trajectory import make_trajectory, sample_reference
 
@@ -73,6 +73,66 @@ def test_one_step_gain_is_the_first_riccati_step_from_Q():
     Q, R = 0.1 * np.eye(6), 1e-3 * np.eye(3)
     K, _ = riccati_step(A, B, Q, R, Q)
     np.testing.assert_allclose(one_step_gain(A, B, Q, R), K, rtol=1e-12)
+
+
+def test_backward_riccati_is_the_textbook_recursion():
+    """The pass (one product G' P G + diag(Q, R) per step, Eqs. 18-19 from its blocks) against the textbook
+    expressions K = (R + B' P B)^-1 B' P A, P = A' P A + Q - A' P B K, (P + P') / 2 from the same P(k+1), on 200
+    random steps: 1e-12 relative (a reordering of the same sums); every P(k+1) exactly symmetric."""
+    rng = np.random.default_rng(6)
+    A = np.stack([_random_system(rng)[0] for _ in range(200)])
+    B = 0.1 * rng.standard_normal((200, 6, 3))
+    Q, R = np.diag([1e4, 1e4, 1e4, 0.1, 0.1, 0.1]), 1e-6 * np.eye(3)
+    K, P_next = backward_riccati(A, B, Q, R)
+    np.testing.assert_array_equal(P_next[-1], scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R))
+    for k in range(199, 0, -1):  # each step from the pass's own P(k+1)
+        P = P_next[k]
+        PB = P @ B[k]
+        K_k = np.linalg.solve(R + B[k].T @ PB, PB.T @ A[k])
+        np.testing.assert_allclose(K[k], K_k, rtol=0, atol=1e-12 * np.abs(K_k).max())
+        P = A[k].T @ P @ A[k] + Q - A[k].T @ PB @ K_k
+        P = 0.5 * (P + P.T)
+        np.testing.assert_allclose(P_next[k - 1], P, rtol=0, atol=1e-12 * np.abs(P).max())
+        np.testing.assert_array_equal(P_next[k - 1], P_next[k - 1].T)
+    K1, P1 = riccati_step(A[5], B[5], Q, R, P_next[5])  # the single step is the pass's step
+    np.testing.assert_array_equal(K1, K[5])
+    np.testing.assert_array_equal(P1, P_next[4])
+
+
+def test_stacked_one_step_gain_has_each_gains_bits():
+    """Eq. (23) on stacks of A, B gives every gain the bits of the call on that sample alone."""
+    rng = np.random.default_rng(7)
+    A = np.stack([_random_system(rng)[0] for _ in range(20)])
+    B = 0.1 * rng.standard_normal((20, 6, 3))
+    Q, R = 0.1 * np.eye(6), 1e-6 * np.eye(3)
+    K = one_step_gain(A, B, Q, R)
+    for k in range(20):
+        np.testing.assert_array_equal(K[k], one_step_gain(A[k], B[k], Q, R))
+
+
+def test_lazy_diagnostics_are_computed_once_when_read():
+    """A lazy entry is listed among the keys but computed only when read, once; copies, ``{**d}``, items and
+    pickling read it; setting a key replaces a pending one."""
+    import pickle
+
+    calls = []
+
+    def costly():
+        calls.append(1)
+        return np.arange(3.0)
+
+    d = Diagnostics({"a": np.zeros(2)}, lazy={"b": costly, "c": costly})
+    assert list(d) == ["a", "b", "c"] and len(d) == 3 and "b" in d and not calls
+    np.testing.assert_array_equal(d["b"], np.arange(3.0))
+    d["b"]  # noqa: B018 - read again: not recomputed
+    assert len(calls) == 1
+    d["c"] = np.ones(1)
+    assert len(calls) == 1
+    assert set({**Diagnostics(lazy={"x": costly})}) == {"x"} and len(calls) == 2
+    assert isinstance(dict(Diagnostics(lazy={"x": costly}))["x"], np.ndarray) and len(calls) == 3
+    e = pickle.loads(pickle.dumps(Diagnostics({"a": 1}, lazy={"x": costly})))
+    assert type(e) is dict and isinstance(e["x"], np.ndarray)
+    assert all(v is not None for v in Diagnostics(lazy={"x": costly}).values())
 
 
 # ---------------------------------------------------------------------------------------------- controllers

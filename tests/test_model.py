@@ -18,9 +18,10 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import pinadapt  # noqa: E402
 from pinadapt import puma_params as P  # noqa: E402, N812
 from pinadapt.exceptions import InvalidParameterError, ModelError, UnknownNameError  # noqa: E402
-from pinadapt.model import RobotModel, discretize, load_robot  # noqa: E402
+from pinadapt.model import UNIT_ROUNDOFF, RobotModel, discretize, load_robot, series_terms, zoh_series  # noqa: E402
 from puma_lagrange_euler import PumaLE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -214,6 +215,65 @@ def test_zoh_matches_integrated_linear_ode(stretched_linearization):
     blk[:6, :6], blk[:6, 6:] = A_c, B_c
     E = scipy.linalg.expm(T * blk)
     np.testing.assert_allclose(A_z, E[:6, :6], rtol=1e-13, atol=1e-15)
+
+
+def _expm_zoh(A_c, B_c, T):
+    """The ZOH of one matrix pair by scipy's expm of the block (the reference of the series)."""
+    p, m = B_c.shape
+    blk = np.zeros((p + m, p + m))
+    blk[:p, :p], blk[:p, p:] = A_c, B_c
+    E = scipy.linalg.expm(T * blk)
+    return E[:p, :p], E[:p, p:]
+
+
+@pytest.mark.parametrize("robot", ["puma3", "ur5"])
+def test_zoh_series_matches_expm_per_sample(robot):
+    """The batched Taylor series of zoh_series against scipy's expm of each sample alone: 1e-12 relative (1-norm of
+    [A B]) along a reference, at T = 1 ms (no scaling), 50 ms and 1 s (scaled and squared). Observed ~1e-16 to
+    2e-13."""
+    st = pinadapt.build(pinadapt.SimulationSettings(robot=robot, duration=0.3, controller="pd"))
+    ref, m = st.reference, st.nominal
+    k = np.arange(0, len(ref.t), 15)
+    u = np.array([m.rnea(ref.q[i], ref.v[i], ref.a[i]) for i in k])
+    A_c, B_c = m.linearize_many(ref.q[k], ref.v[k], u)
+    for T in (1e-3, 0.05, 1.0):
+        A, B = discretize(A_c, B_c, T, "zoh")
+        for i in range(len(k)):
+            A0, B0 = _expm_zoh(A_c[i], B_c[i], T)
+            W, W0 = np.hstack((A[i], B[i])), np.hstack((A0, B0))
+            assert np.abs(W - W0).sum(axis=0).max() <= 1e-12 * np.abs(W0).sum(axis=0).max(), (T, i)
+
+
+def test_zoh_series_of_a_subset_has_the_same_bits_and_stacks_keep_their_shape():
+    """Each matrix is summed with its own number of terms and scaling: a subset (or one matrix alone) gets the bits
+    it gets in the whole stack; a (2, 3, p, p) stack comes back with that leading shape."""
+    rng = np.random.default_rng(5)
+    A_c = rng.standard_normal((24, 6, 6)) * rng.uniform(0.1, 300.0, (24, 1, 1))  # norms from < 1 to >> 1 at T
+    B_c = rng.standard_normal((24, 6, 3))
+    A, B = zoh_series(A_c, B_c, 0.01)
+    for sel in ([3], [0, 7, 11], list(range(1, 24, 2))):
+        A1, B1 = zoh_series(A_c[sel], B_c[sel], 0.01)
+        np.testing.assert_array_equal(A1, A[sel])
+        np.testing.assert_array_equal(B1, B[sel])
+    A2, B2 = zoh_series(A_c.reshape(2, 12, 6, 6)[:, :3], B_c.reshape(2, 12, 6, 3)[:, :3], 0.01)
+    assert A2.shape == (2, 3, 6, 6) and B2.shape == (2, 3, 6, 3)
+    np.testing.assert_array_equal(A2[1, 2], A[14])
+    for i in range(24):  # and every one of them against expm, most of them scaled and squared
+        A0, B0 = _expm_zoh(A_c[i], B_c[i], 0.01)
+        np.testing.assert_allclose(np.hstack((A[i], B[i])), np.hstack((A0, B0)), rtol=0, atol=1e-12 * np.abs(A0).max())
+
+
+def test_series_terms_meet_their_bound():
+    """The chosen number of terms m bounds the truncation by 2^-53 and m - 1 does not (so it is the fewest)."""
+    theta = np.array([1e-6, 1e-3, 0.06, 0.5, 1.0])
+    m = series_terms(theta)
+    assert list(m) == sorted(m) and m[-1] <= 18
+
+    def bound(t, j):
+        return t ** (j + 1) / math.factorial(j + 1) / (1 - t / (j + 2)) * math.exp(t)
+
+    for t, j in zip(theta, m, strict=True):
+        assert bound(t, j) <= UNIT_ROUNDOFF and (j == 1 or bound(t, j - 1) > UNIT_ROUNDOFF)
 
 
 def test_linearize_discrete_is_discretize_of_linearize(puma):

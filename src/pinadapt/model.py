@@ -20,7 +20,6 @@ import pinocchio as pin
 
 from . import puma_params
 from . import validation as val
-from .blas import scipy_linalg
 from .exceptions import InvalidParameterError, ModelError, UnknownNameError
 
 #: Methods of :func:`discretize`.
@@ -378,16 +377,14 @@ class RobotModel:
         n, K = self.nv, len(qs)
         A_c = np.zeros((K, 2 * n, 2 * n))
         A_c[:, :n, n:] = np.eye(n)
-        Minv = np.empty((K, n, n))
-        model, data = self.model, self.data
-        for i in range(K):
-            pin.computeABADerivatives(model, data, qs[i], vs[i], taus[i])
-            # The arrays are views into data: copy them before the next call overwrites them.
-            A_c[i, n:, :n] = data.ddq_dq
-            A_c[i, n:, n:] = data.ddq_dv
-            Minv[i] = data.Minv
         B_c = np.zeros((K, 2 * n, n))
-        B_c[:, n:, :] = np.triu(Minv) + np.swapaxes(np.triu(Minv, 1), 1, 2)  # only the upper triangle is guaranteed
+        lower_q, lower_v, Minv = A_c[:, n:, :n], A_c[:, n:, n:], B_c[:, n:, :]
+        model, data, derivatives = self.model, self.data, pin.computeABADerivatives
+        for i, (q, v, tau) in enumerate(zip(qs, vs, taus, strict=True)):
+            # The arrays are views into data: copy them before the next call overwrites them.
+            lower_q[i], lower_v[i], Minv[i] = derivatives(model, data, q, v, tau)
+        iu, ju = np.triu_indices(n, 1)
+        Minv[:, ju, iu] = Minv[:, iu, ju]  # only the upper triangle is guaranteed: mirror it
         return A_c, B_c
 
     def linearize_discrete(
@@ -441,21 +438,91 @@ def discretize(A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "z
     """Discretize ``d/dt x = A_c x + B_c u`` over a period T with the input held.
 
     ``euler``: the paper's Eq. (6), ``A = I + T A_c``, ``B = T B_c``.
-    ``zoh``: exact, ``[[A, B], [0, I]] = expm(T [[A_c, B_c], [0, 0]])``.
+    ``zoh``: exact, ``[[A, B], [0, I]] = exp(T [[A_c, B_c], [0, 0]])``, by :func:`zoh_series`.
 
-    A_c (..., p, p) and B_c (..., p, m) may be stacks: they are discretized at once (one stacked
-    ``scipy.linalg.expm``, which gives every matrix bit for bit what it gives it alone).
+    A_c (..., p, p) and B_c (..., p, m) may be stacks: they are discretized at once, each matrix to the same bits as
+    alone.
     """
     T = val.positive("period", period)
     val.choice("discretization", method, DISCRETIZATIONS)
-    p, m = B_c.shape[-2:]
     if method == "euler":
-        return np.eye(p) + T * A_c, T * B_c
-    blk = np.zeros(A_c.shape[:-2] + (p + m, p + m))
-    blk[..., :p, :p] = A_c
-    blk[..., :p, p:] = B_c
-    E = scipy_linalg().expm(T * blk)
-    return E[..., :p, :p].copy(), E[..., :p, p:].copy()
+        return np.eye(A_c.shape[-1]) + T * A_c, T * B_c
+    return zoh_series(A_c, B_c, T)
+
+
+#: Unit roundoff of float64, the bound :func:`zoh_series` puts on its truncation error (relative, 1-norm).
+UNIT_ROUNDOFF = 2.0**-53
+#: Largest 1-norm of T [A_c B_c] summed directly; a larger one is scaled by 2^-s to it and squared back s times.
+SERIES_NORM = 1.0
+#: Most terms of the series (enough for a 1-norm of SERIES_NORM: 1 / 19! < 2^-53 / 3).
+SERIES_TERMS = 18
+
+
+def series_terms(theta: np.ndarray) -> np.ndarray:
+    """The fewest terms m of the exponential's Taylor series whose truncation error is below 2^-53 (relative).
+
+    For ||X|| = theta <= 1 (any submultiplicative norm), the remainder after the term X^m / m! is at most
+    theta^(m+1) / (m+1)! / (1 - theta / (m+2)), and ||exp(X)|| >= exp(-theta); m is the smallest with
+    theta^(m+1) / (m+1)! / (1 - theta / (m+2)) * exp(theta) <= 2^-53.
+    """
+    theta = np.asarray(theta, dtype=float)
+    m = np.full(theta.shape, SERIES_TERMS)
+    for j in range(SERIES_TERMS - 1, 0, -1):  # m decreasing: keep j where it still meets the bound
+        bound = theta ** (j + 1) / math.factorial(j + 1) / (1.0 - theta / (j + 2)) * np.exp(theta)
+        m = np.where(bound <= UNIT_ROUNDOFF, j, m)
+    return m
+
+
+def zoh_series(A_c: np.ndarray, B_c: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact ZOH discretization ``[A B] = [I 0] exp(T [[A_c, B_c], [0, 0]])`` of stacks, by the Taylor series.
+
+    With X = T [A_c B_c] (the top rows of the block, whose bottom rows are zero), the top rows W = [A B] of
+    exp(X) = sum_j X^j / j! are summed by Horner's rule on those rows alone,
+    W <- [I 0] + (X_A W + [0 X_B]) / j for j = m, ..., 1 from W = [I 0], where X_A, X_B are the blocks of X.
+    Each matrix gets its own number of terms m (:func:`series_terms`, truncation error <= 2^-53 relative in the
+    1-norm) and, when ||X||_1 > 1, its own scaling X / 2^s with s squarings [A B] <- [A^2, A B + B] after;
+    matrices are grouped by (m, s), so each comes out with the bits it would have alone.
+    Checked against ``scipy.linalg.expm`` to 1e-12 relative (``tests/test_model.py``); the rounding of the sum
+    itself is of the order of m 2^-53.
+
+    Parameters
+    ----------
+    A_c : (..., p, p), B_c : (..., p, n); T : the period [s].
+
+    Returns
+    -------
+    A : (..., p, p), B : (..., p, n).
+    """
+    p, n = B_c.shape[-2:]
+    lead = A_c.shape[:-2]
+    X = np.concatenate((A_c, B_c), axis=-1).reshape((-1, p, p + n)) * T  # (K, p, p + n)
+    norm = np.abs(X).sum(axis=1).max(axis=1) if len(X) else np.zeros(0)  # ||X||_1 of [[X], [0]]
+    if not np.all(np.isfinite(norm)):
+        raise InvalidParameterError("A_c, B_c", "non-finite", "the matrices to discretize must be finite")
+    with np.errstate(divide="ignore"):
+        s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / SERIES_NORM))).astype(int)
+    m = series_terms(norm / 2.0**s)
+    W = np.zeros_like(X)
+    eye = np.zeros((p, p + n))
+    eye[:, :p] = np.eye(p)
+    for key in np.unique(m * 4096 + s):
+        idx = np.flatnonzero(m * 4096 + s == key)
+        mj, sj = divmod(int(key), 4096)
+        Xg = X[idx] / 2.0**sj
+        XA, XB = Xg[:, :, :p], Xg[:, :, p:]
+        Wg = Xg / mj + eye  # j = m: [I 0] + X / m
+        for j in range(mj - 1, 0, -1):
+            Wg = np.matmul(XA, Wg)
+            Wg[:, :, p:] += XB
+            Wg /= j
+            Wg += eye
+        for _ in range(sj):  # exp(X) = exp(X / 2^s)^(2^s): [A B]^2 = [A^2, A B + B]
+            sq = np.matmul(Wg[:, :, :p], Wg)
+            sq[:, :, p:] += Wg[:, :, p:]
+            Wg = sq
+        W[idx] = Wg
+    W = W.reshape(lead + (p, p + n))
+    return W[..., :p].copy(), W[..., p:].copy()
 
 
 def frame_index(model: pin.Model, name: str) -> int:

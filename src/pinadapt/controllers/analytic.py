@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import validation as val
 from ..model import DISCRETIZATIONS, RobotModel, discretize
-from .base import Controller, backward_riccati, one_step_gain, state_scale
+from .base import Controller, Diagnostics, backward_riccati, one_step_gain, state_scale
 
 
 def reference_linearization(
@@ -38,18 +38,18 @@ def reference_linearization(
     A : (M, 2n, 2n), B : (M, 2n, n) with M = len(indices).
     """
     idx = np.arange(len(reference.t)) if indices is None else np.asarray(indices, dtype=int)
-    slot: dict = {}  # holds repeat the same point: linearize and discretize it once
-    first = []  # the first sample of every distinct point
-    where = np.empty(len(idx), dtype=int)
-    for i, k in enumerate(idx):
-        key = (reference.q[k].tobytes(), reference.v[k].tobytes(), u_n[k].tobytes())
-        if key not in slot:
-            slot[key] = len(first)
-            first.append(k)
-        where[i] = slot[key]
-    A_c, B_c = model.linearize_many(reference.q[first], reference.v[first], u_n[first])
+    # A hold repeats the same point: linearize and discretize each run of equal (q, v, u_n) (compared bit for bit)
+    # once.
+    points = np.ascontiguousarray(np.concatenate((reference.q[idx], reference.v[idx], u_n[idx]), axis=1))
+    bits = points.view(np.uint64)
+    new = np.ones(len(idx), dtype=bool)
+    new[1:] = np.any(bits[1:] != bits[:-1], axis=1)  # differs from the sample before it
+    first = np.flatnonzero(new)
+    where = None if len(first) == len(idx) else np.cumsum(new) - 1
+    k = idx[first]
+    A_c, B_c = model.linearize_many(reference.q[k], reference.v[k], u_n[k])
     A, B = discretize(A_c, B_c, reference.period, method)  # all points at once
-    return A[where], B[where]
+    return (A, B) if where is None else (A[where], B[where])
 
 
 def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,20 +91,25 @@ class _AnalyticBase(Controller):
     def _gains(self) -> np.ndarray:
         raise NotImplementedError
 
-    def _inverted(self) -> np.ndarray:
-        """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic)."""
+    def _inverted(self, B: np.ndarray, P_next: np.ndarray | None) -> np.ndarray:
+        """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic), from B(k) and P(k+1)."""
         raise NotImplementedError
 
     def compute(self, k, q, v):
         dx = self.deviation(k, q, v)  # (2n,) SI
         return self.u_n[k].copy(), -self.K_si[k] @ dx  # Eq. (17) / (22)
 
-    def diagnostics(self):
+    def diagnostics(self) -> Diagnostics:
         N = self.reference.steps
-        return {
-            "K_norm": np.linalg.norm(self.K_si[:N], ord=2, axis=(1, 2)),
-            "cond_W": np.linalg.cond(self._inverted()[:N]),
-        }
+        # An SVD per step each: computed when read, from this run's arrays (a later reset replaces them).
+        K_si, B, P_next = self.K_si[:N], self.B[:N], getattr(self, "P_next", None)
+        P_next = None if P_next is None else P_next[:N]
+        return Diagnostics(
+            lazy={
+                "K_norm": lambda: np.linalg.norm(K_si, ord=2, axis=(1, 2)),
+                "cond_W": lambda: np.linalg.cond(self._inverted(B, P_next)),
+            }
+        )
 
     def settings(self):
         return {
@@ -119,11 +124,10 @@ class OneStepAnalytic(_AnalyticBase):
     name = "onestep-analytic"
 
     def _gains(self):
-        Q, R = self.Q, self.R
-        return np.array([one_step_gain(self.A[k], self.B[k], Q, R) for k in range(len(self.A))])
+        return one_step_gain(self.A, self.B, self.Q, self.R)  # all samples at once (stacked A, B)
 
-    def _inverted(self):
-        return self.R[None] + np.einsum("kji,jl,klm->kim", self.B, self.Q, self.B)  # R + B' Q B
+    def _inverted(self, B, P_next):
+        return self.R[None] + np.einsum("kji,jl,klm->kim", B, self.Q, B)  # R + B' Q B
 
 
 class TVLQRAnalytic(_AnalyticBase):
@@ -136,9 +140,8 @@ class TVLQRAnalytic(_AnalyticBase):
         self.P_final = self.P_next[-1]  # S of Eq. (20)
         return K
 
-    def _inverted(self):
-        B = self.B
-        return self.R + np.swapaxes(B, 1, 2) @ self.P_next @ B  # R + B' P(k+1) B
+    def _inverted(self, B, P_next):
+        return self.R + np.swapaxes(B, 1, 2) @ P_next @ B  # R + B' P(k+1) B
 
 
 def stationary_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
+import pinocchio as pin
 
 from .. import validation as val
 from ..model import RobotModel
@@ -56,9 +58,10 @@ class Controller(ABC):
         self.reference = reference
         self.period = reference.period
         self._same_space = self.model.nq == self.model.nv
-        self.u_n = np.array(
-            [self.model.rnea(reference.q[k], reference.v[k], reference.a[k]) for k in range(len(reference.t))]
-        )
+        self.u_n = np.empty(reference.v.shape)
+        rnea, model, data = pin.rnea, self.model.model, self.model.data
+        for k, (q, v, a) in enumerate(zip(reference.q, reference.v, reference.a, strict=True)):
+            self.u_n[k] = rnea(model, data, q, v, a)
 
     def replan(self, reference: Reference) -> None:
         """Switch to a new reference mid-run, keeping what has been learned (default: a :meth:`reset`).
@@ -109,16 +112,82 @@ class Controller(ABC):
         return np.concatenate((dq, v - ref.v[k]))
 
 
+class Diagnostics(dict):
+    """A controller's per-step diagnostics, of which some are computed only when first read.
+
+    ``Diagnostics(values, lazy={"name": fn})``: the entries of ``lazy`` (those that need, e.g., an SVD per step)
+    are listed among the keys from the start and computed by ``fn()`` on first access (``d[name]``, ``get``,
+    ``items``, ``values``, copies, comparison, pickling); a run that never reads them never pays for them.
+    """
+
+    def __init__(self, values: dict | None = None, lazy: dict[str, Callable[[], np.ndarray]] | None = None):
+        super().__init__(values or {})
+        self._lazy = dict(lazy or {})
+        for key in self._lazy:
+            super().__setitem__(key, None)
+
+    def _fill(self, key=None) -> None:
+        for k in [key] if key is not None else list(self._lazy):
+            fn = self._lazy.pop(k, None)
+            if fn is not None:
+                super().__setitem__(k, fn())
+
+    def __getitem__(self, key):
+        self._fill(key)
+        return super().__getitem__(key)
+
+    def __setitem__(self, key, value) -> None:
+        self._lazy.pop(key, None)
+        super().__setitem__(key, value)
+
+    def __iter__(self):  # (also makes dict(d), {**d} and update(d) read through __getitem__)
+        return iter(list(super().keys()))
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def items(self):  # type: ignore[override]
+        self._fill()
+        return super().items()
+
+    def values(self):  # type: ignore[override]
+        self._fill()
+        return super().values()
+
+    def pop(self, key, *default):
+        self._fill(key)
+        return super().pop(key, *default)
+
+    def copy(self) -> dict:  # type: ignore[override]
+        self._fill()
+        return dict(super().items())
+
+    def __eq__(self, other) -> bool:
+        self._fill()
+        return super().__eq__(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        self._fill()
+        return super().__repr__()
+
+    def __reduce__(self):
+        return (dict, (self.copy(),))
+
+
 def one_step_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """The paper's Eq. (23): K = (R + B' Q B)^-1 B' Q A, the minimizer of J_2 (Eq. 21) for u = -K x.
 
     Setting dJ_2/du = B' Q (A x + B u) + R u = 0 gives u = -(R + B' Q B)^-1 B' Q A x; the Hessian R + B' Q B is
     positive definite for Q >= 0, R > 0, so this is the unique minimizer.
 
-    Shapes: A (2n, 2n), B (2n, n), Q (2n, 2n), R (n, n); K (n, 2n).
+    Shapes: A (2n, 2n), B (2n, n), Q (2n, 2n), R (n, n); K (n, 2n); or stacks A (..., 2n, 2n), B (..., 2n, n),
+    K (..., n, 2n), each gain the same bits as alone.
     """
     QB = Q @ B
-    return np.linalg.solve(R + B.T @ QB, QB.T @ A)
+    QBt = np.swapaxes(QB, -1, -2)
+    return np.linalg.solve(R + np.swapaxes(B, -1, -2) @ QB, QBt @ A)
 
 
 def one_step_cost(A, B, Q, R, x: np.ndarray, u: np.ndarray) -> float:
@@ -127,19 +196,64 @@ def one_step_cost(A, B, Q, R, x: np.ndarray, u: np.ndarray) -> float:
     return 0.5 * float(x1 @ Q @ x1 + u @ R @ u)
 
 
-def riccati_step(A, B, Q, R, P_next) -> tuple[np.ndarray, np.ndarray]:
+def riccati_step(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P_next: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """One backward step of the finite-horizon LQ, the paper's Eqs. (18)-(19).
 
     K(k) = (R + B' P(k+1) B)^-1 B' P(k+1) A  (Eq. 18) and P(k) = A' P(k+1) A + Q - A' P(k+1) B K(k)  (Eq. 19).
     (The printed Eq. (19) reads ``B' P(k+1) A K(k)``, whose shapes do not multiply; ``A' P(k+1) B K(k)`` is
     the standard form.) Iterated from P(N) = S (Eq. 20) down to k = 0.
 
-    Returns K(k) (n, 2n) and P(k) (2n, 2n), symmetrized.
+    Both come from one product: with G = [A B] and M = G' P(k+1) G + diag(Q, R), whose blocks are
+    M_11 = A' P A + Q, M_12 = A' P B, M_21 = B' P A and M_22 = R + B' P B, K = M_22^-1 M_21 and
+    P(k) = M_11 - M_12 K (the Schur complement of M_22), re-symmetrized as (P + P') / 2. The step of
+    :func:`backward_riccati`, the same arithmetic.
+
+    Returns K(k) (n, 2n) and P(k) (2n, 2n).
     """
-    PB = P_next @ B
-    K = np.linalg.solve(R + B.T @ PB, PB.T @ A)  # Eq. (18)
-    P = A.T @ P_next @ A + Q - A.T @ PB @ K  # Eq. (19)
-    return K, 0.5 * (P + P.T)
+    K, _, P = _riccati_pass(A[None], B[None], Q, R, np.asarray(P_next, dtype=float))
+    return K[0], P
+
+
+def _riccati_pass(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P_end: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eqs. (18)-(19) backward from P(N+1) = ``P_end`` over A (N+1, p, p), B (N+1, p, n): K, P(k+1) and P(0).
+
+    A step is a few numpy calls on work arrays allocated once, [A(k) B(k)] and its transpose stacked for all k
+    before the loop, and LAPACK's ``dgesv`` for the n x n solve (numpy's ``linalg.solve`` wrapper costs more than
+    the solve at this size).
+    """
+    from ..blas import scipy_linalg
+
+    gesv = scipy_linalg().lapack.dgesv
+    N1, p, n = B.shape
+    G = np.concatenate((A, B), axis=2)  # (N+1, p, p + n)
+    Gt = np.ascontiguousarray(np.swapaxes(G, 1, 2))
+    QR = np.zeros((p + n, p + n))
+    QR[:p, :p], QR[p:, p:] = Q, R
+    PG, M, MK, D = np.empty((p, p + n)), np.empty((p + n, p + n)), np.empty((p, p)), np.empty((p, p))
+    M11, M12, M21, M22 = M[:p, :p], M[:p, p:], M[p:, :p], M[p:, p:]
+    P_next = np.empty((N1, p, p))
+    P_next[-1] = P_end
+    P0 = np.empty((p, p))
+    P_k = [P0, *P_next[:-1]]  # P(k) is written where P(k+1) of step k - 1 is read
+    K: list[np.ndarray] = []
+    dot, subtract, add, multiply = np.dot, np.subtract, np.add, np.multiply
+    for G_k, Gt_k, P1, P in zip(G[::-1], Gt[::-1], P_next[::-1], P_k[::-1], strict=True):
+        dot(P1, G_k, out=PG)
+        dot(Gt_k, PG, out=M)
+        M += QR  # M = G' P(k+1) G + diag(Q, R)
+        _, _, x, info = gesv(M22, M21)  # Eq. (18): K = (R + B' P B)^-1 B' P A
+        if info:
+            raise np.linalg.LinAlgError(f"R + B' P(k+1) B is singular (LAPACK dgesv info {info})")
+        K.append(x)
+        dot(M12, x, out=MK)
+        subtract(M11, MK, out=D)  # Eq. (19): P(k) = A' P A + Q - A' P B K
+        add(D, D.T, out=P)  # re-symmetrized, (P + P') / 2
+        multiply(P, 0.5, out=P)
+    return np.array(K[::-1]), P_next, P0
 
 
 def backward_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,13 +271,8 @@ def backward_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray)
     K : (N+1, n, 2n), the gains of Eq. (18); P_next : (N+1, 2n, 2n), P(k+1), the cost-to-go after step k
     (P_next[N] = S).
     """
-    import scipy.linalg
+    from ..blas import scipy_linalg
 
-    N1, p, n = B.shape
-    P = scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R)  # S of Eq. (20)
-    K = np.empty((N1, n, p))
-    P_next = np.empty((N1, p, p))
-    for k in range(N1 - 1, -1, -1):  # Eqs. (18)-(19), backward
-        P_next[k] = P
-        K[k], P = riccati_step(A[k], B[k], Q, R, P)
+    S = scipy_linalg().solve_discrete_are(A[-1], B[-1], Q, R)  # Eq. (20)
+    K, P_next, _ = _riccati_pass(A, B, Q, R, S)
     return K, P_next

@@ -60,7 +60,7 @@ from ..exceptions import DivergenceError, InvalidParameterError
 from ..identification import ResidualRLS
 from ..model import DISCRETIZATIONS, RobotModel
 from .analytic import reference_linearization, scale_model
-from .base import Controller, backward_riccati, state_scale
+from .base import Controller, Diagnostics, backward_riccati, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -435,27 +435,32 @@ class AdaptiveResidual(Controller):
                 self._phi[0] = 1.0 / nu
                 phi_u /= nu
 
-    def diagnostics(self):
+    def diagnostics(self) -> Diagnostics:
         p, scale = 2 * self.n, self.scale
         state = self._state_log  # (N, d, 2n + d): [Theta | P] = [c' ; dB' | P] after each step's update
         c = state[:, 0, :p]
-        return {
-            "c_hat": c / scale,
-            "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / scale,
-            "trace_P": np.trace(state[:, :, p:], axis1=1, axis2=2),
-            "tau_comp": self._comp,
-            "dB_norm": self._dB_norm(),
-            "prediction_error": np.linalg.norm(self._err_log, axis=1),
-            "K_norm": np.linalg.norm(self.K_si[: len(state)], ord=2, axis=(1, 2)),
-            **({"m_hat": self._m_log} if self.payload is not None else {}),
-            **({"rank_guarded": self._guarded} if self.rank_guard else {}),
-        }
+        K_si, kept, tau_s = self.K_si[: len(state)], state.copy(), self.tau_s
+        return Diagnostics(
+            {
+                "c_hat": c / scale,
+                "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / scale,
+                "trace_P": np.trace(state[:, :, p:], axis1=1, axis2=2),
+                "tau_comp": self._comp,
+                "prediction_error": np.linalg.norm(self._err_log, axis=1),
+                **({"m_hat": self._m_log} if self.payload is not None else {}),
+                **({"rank_guarded": self._guarded} if self.rank_guard else {}),
+            },
+            # an SVD per step each: computed when read, from this run's arrays (a later reset replaces them)
+            lazy={
+                "dB_norm": lambda: self._dB_norm(kept, tau_s),
+                "K_norm": lambda: np.linalg.norm(K_si, ord=2, axis=(1, 2)),
+            },
+        )
 
-    def _dB_norm(self) -> np.ndarray:
-        state = self._state_log
+    def _dB_norm(self, state: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
         if not self.rls.m:
             return np.zeros(len(state))
-        dB = state[:, 1:, : 2 * self.n].transpose(0, 2, 1) / self.tau_s  # (N, 2n, n) per N m
+        dB = state[:, 1:, : 2 * self.n].transpose(0, 2, 1) / tau_s  # (N, 2n, n) per N m
         out = np.full(len(state), np.nan)
         ok = np.all(np.isfinite(dB), axis=(1, 2))
         out[ok] = np.linalg.norm(dB[ok], ord=2, axis=(1, 2))

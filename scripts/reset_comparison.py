@@ -1,0 +1,113 @@
+"""Record the model-based controllers' runs and precomputation, or compare them with a recording.
+
+The runs whose numbers a change of the reset's arithmetic may move: ``onestep-analytic``, ``tvlqr-analytic`` (ZOH
+and Euler) and ``adaptive-residual`` (B correction, bias only, the payload-mass prior, degrees) on the PUMA at 0 and
+2.3 kg and T = 1 and 5 ms, and on the UR5 and the Panda with 1 kg. For each, the closed-loop arrays and diagnostics
+of :func:`pinadapt.simulate` and the controller's precomputed A, B, K (and P(k+1)) are stored; ``compare`` prints,
+per run, the largest difference of every array relative to that array's largest magnitude, and whether it is bit
+for bit (the numbers in docs/bench.md).
+
+``nudge`` compares with the same runs whose start configuration is moved by 1 ulp per nonzero entry: how
+rounding-sensitive each run is in the tree it is run on, whatever the change.
+
+Run: python scripts/reset_comparison.py record before.npz   (on the tree before the change)
+     python scripts/reset_comparison.py compare before.npz  (on the tree after it)
+     python scripts/reset_comparison.py nudge before.npz    (on the tree before it: the runs' own sensitivity)
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+import pinadapt
+
+RUNS = [
+    (robot, payload, period, controller, options)
+    for robot, payload, period in [("puma3", 0.0, 1e-3), ("puma3", 2.3, 1e-3), ("puma3", 2.3, 5e-3)]
+    for controller, options in [
+        ("onestep-analytic", {}),
+        ("tvlqr-analytic", {}),
+        ("tvlqr-analytic", {"discretization": "euler"}),
+        ("adaptive-residual", {}),
+        ("adaptive-residual", {"correction": "none"}),
+        ("adaptive-residual", {"prior": "payload-mass"}),
+        ("adaptive-residual", {"units": "deg"}),
+    ]
+] + [
+    (robot, 1.0, 1e-3, controller, options)
+    for robot in ("ur5", "panda")
+    for controller, options in [("onestep-analytic", {}), ("tvlqr-analytic", {}), ("adaptive-residual", {})]
+]
+ARRAYS = ("q_true", "v_true", "tau", "tau_ff", "tau_fb", "error")
+PRECOMPUTED = ("A", "B", "K", "P_next")
+
+
+def label(robot, payload, period, controller, options) -> str:
+    opts = ",".join(f"{k}={v}" for k, v in options.items())
+    return f"{controller}[{opts}]/{robot}/{payload:g}kg/{period * 1e3:g}ms"
+
+
+def arrays() -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for robot, payload, period, controller, options in RUNS:
+        s = pinadapt.SimulationSettings(
+            robot=robot, payload=payload, period=period, controller=controller, options=options
+        )
+        setup = pinadapt.build(s)
+        res = pinadapt.simulate(setup.controller, setup.plant, setup.reference)
+        name = label(robot, payload, period, controller, options)
+        for a in ARRAYS:
+            out[f"{name}|{a}"] = np.asarray(getattr(res, a))
+        for key, value in res.diagnostics.items():
+            out[f"{name}|diag:{key}"] = np.asarray(value, dtype=float)
+        for a in PRECOMPUTED:
+            if hasattr(setup.controller, a):
+                out[f"{name}|pre:{a}"] = np.asarray(getattr(setup.controller, a))
+    return out
+
+
+def compare(path: str) -> None:
+    old = dict(np.load(path))
+    new = arrays()
+    runs: dict[str, list[str]] = {}
+    for key in sorted(old):
+        name, what = key.split("|")
+        a, b = old[key], new.get(key)
+        if b is None or a.shape != b.shape:
+            runs.setdefault(name, []).append(f"{what}: missing or reshaped")
+            continue
+        if np.array_equal(a, b, equal_nan=True):
+            continue
+        scale = np.nanmax(np.abs(a)) or 1.0
+        runs.setdefault(name, []).append(f"{what} {np.nanmax(np.abs(a - b)) / scale:.1e}")
+    for robot, payload, period, controller, options in RUNS:
+        name = label(robot, payload, period, controller, options)
+        print(f"{name}: " + ("bit for bit" if name not in runs else "; ".join(runs[name])))
+
+
+def nudged_reset(reset):
+    """``Plant.reset`` with the start configuration's nonzero entries moved up by 1 ulp."""
+
+    def wrapped(self, q0, v0):
+        q0 = np.asarray(q0, dtype=float)
+        return reset(self, np.where(q0 != 0.0, np.nextafter(q0, np.inf), q0), v0)
+
+    return wrapped
+
+
+def main() -> None:
+    pinadapt.limit_blas_threads(1)
+    what, path = sys.argv[1], sys.argv[2]
+    if what == "record":
+        np.savez_compressed(path, **arrays())
+    elif what == "nudge":
+        pinadapt.Plant.reset = nudged_reset(pinadapt.Plant.reset)
+        compare(path)
+    else:
+        compare(path)
+
+
+if __name__ == "__main__":
+    main()
