@@ -243,3 +243,27 @@ def test_bad_parameters(nominal, name):
         with pytest.raises(InvalidParameterError) as exc:
             pinadapt.make_controller(name, nominal, **{key: value})
         assert exc.value.name == key
+
+
+@pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic", "adaptive-residual"])
+def test_replan_reuses_the_shared_end_and_gives_the_bits_of_a_reset(nominal, reference, name):
+    """replan() onto the rest of the motion, onto the same hold twice and onto a new motion: A, B, K and P(k+1) are
+    those of a fresh controller reset on the new reference, bit for bit (what the end shares with the last
+    reference is taken from it, the rest computed the same way)."""
+    from pinadapt.tracker import hold_reference
+
+    half = reference.steps // 2
+    tail = pinadapt.Reference(
+        reference.t[half:] - reference.t[half], reference.q[half:], reference.v[half:], reference.a[half:]
+    )
+    hold = hold_reference(reference, 40)
+    back = sample_reference(make_trajectory("quintic", reference.q[half], reference.q[0], 0.2), 4e-3, 0.3)
+    ctrl = pinadapt.make_controller(name, nominal)
+    ctrl.reset(reference)
+    for new in (tail, hold, hold, back, tail):
+        ctrl.replan(new)
+        fresh = pinadapt.make_controller(name, nominal)
+        fresh.reset(new)
+        for attr in ("A", "B", "K", "P_next"):
+            if hasattr(fresh, attr):
+                np.testing.assert_array_equal(getattr(ctrl, attr), getattr(fresh, attr), err_msg=attr)

@@ -213,3 +213,13 @@ def test_plant_entry_compares_mujoco_with_pinocchio(report):
     res = bench.result_map(report)
     pin_t, mj_t = res["plant-run/pinocchio/puma3"], res["plant-run/mujoco/puma3"]
     assert mj_t["floor_us"] == pin_t["median_us"] and mj_t["ratio"] > 0
+
+
+def test_replan_entry_times_the_three_replans_against_the_reset_floor():
+    """replan/, replan-rest/ and replan-hold/ of a model-based controller, each with N_new + 1 linearization floors."""
+    cfg = bench.BenchConfig(**{**TINY, "controllers": ("tvlqr-analytic", "pd"), "duration": 0.02})
+    out = {t.name: t for t in bench.bench_replan(cfg, lambda s: None)}
+    assert set(out) == {f"{k}/tvlqr-analytic/puma3" for k in ("replan", "replan-rest", "replan-hold")}
+    for t in out.values():
+        assert t.median_us > 0 and t.floor_us > 0 and t.ratio == pytest.approx(t.median_us / t.floor_us)
+        assert t.note.endswith("steps")

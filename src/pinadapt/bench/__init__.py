@@ -13,6 +13,9 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     one RK4 period of the true plant, replaying the recorded torques.
 ``sim/<controller>/<robot>``
     the wall time of :func:`pinadapt.simulate` over the whole run (1 s at 1 kHz), reset included.
+``replan/<controller>/<robot>``, ``replan-rest/...``, ``replan-hold/...``
+    ``Tracker.replan`` mid-motion onto a new motion, the rest of the same motion, the same hold
+    (:mod:`~pinadapt.bench.replan`), against N + 1 times the per-sample floor like a reset.
 ``paper``
     the wall time of the ``pinadapt paper`` command, in a subprocess.
 ``campaign/<how>``
@@ -66,6 +69,7 @@ from .harness import (
 from .machine import THREAD_ENV, blas_threads, limit_blas_threads, machine_info
 from .plants import bench_plants
 from .processes import PROCESSES, time_processes
+from .replan import REPLAN_CONTROLLERS, bench_replan, replan_references
 from .report import format_table, growth_exponent, plot_scaling, result_map, scaling_points
 
 __all__ = [
@@ -94,6 +98,9 @@ __all__ = [
     "machine_info",
     "missing",
     "PROCESSES",
+    "REPLAN_CONTROLLERS",
+    "bench_replan",
+    "replan_references",
     "time_processes",
     "paper_command",
     "plot_scaling",

@@ -15,11 +15,13 @@ Both precompute every gain in ``reset``: a control step is one matrix-vector pro
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .. import validation as val
 from ..model import DISCRETIZATIONS, RobotModel, discretize
-from .base import Controller, Diagnostics, backward_riccati, one_step_gain, state_scale
+from .base import Controller, Diagnostics, one_step_gain, riccati_pass, solve_dare, state_scale
 
 
 def reference_linearization(
@@ -40,8 +42,7 @@ def reference_linearization(
     idx = np.arange(len(reference.t)) if indices is None else np.asarray(indices, dtype=int)
     # A hold repeats the same point: linearize and discretize each run of equal (q, v, u_n) (compared bit for bit)
     # once.
-    points = np.ascontiguousarray(np.concatenate((reference.q[idx], reference.v[idx], u_n[idx]), axis=1))
-    bits = points.view(np.uint64)
+    bits = point_bits(reference, u_n)[idx]
     new = np.ones(len(idx), dtype=bool)
     new[1:] = np.any(bits[1:] != bits[:-1], axis=1)  # differs from the sample before it
     first = np.flatnonzero(new)
@@ -55,6 +56,87 @@ def reference_linearization(
 def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A, B in scaled state units x_s = D x, D = diag(scale): A_s = D A D^-1, B_s = D B (on stacks (..., 2n, .))."""
     return A * scale[:, None] / scale[None, :], B * scale[:, None]
+
+
+def point_bits(reference, u_n: np.ndarray) -> np.ndarray:
+    """(N+1, nq + 2 nv) the bits of each linearization point [q_d(k) v_d(k) u_n(k)], as unsigned integers."""
+    points = np.concatenate((reference.q, reference.v, u_n), axis=1)
+    return np.ascontiguousarray(points).view(np.uint64)
+
+
+def common_suffix(a: np.ndarray, b: np.ndarray) -> int:
+    """How many last rows of ``a`` and ``b`` (point bits) are equal bit for bit."""
+    m = min(len(a), len(b))
+    same = np.all(a[len(a) - m :] == b[len(b) - m :], axis=1)
+    return m if same.all() else m - 1 - int(np.flatnonzero(~same)[-1])
+
+
+class Precomputed(NamedTuple):
+    """What a model-based reset computed from its reference, kept so that a re-plan can reuse it."""
+
+    points: np.ndarray  #: (N+1, w) :func:`point_bits` of the reference
+    period: float  #: [s]
+    A: np.ndarray  #: (N+1, 2n, 2n) controller units
+    B: np.ndarray  #: (N+1, 2n, n)
+    K: np.ndarray  #: (N+1, n, 2n) the gains
+    P_next: np.ndarray | None  #: (N+1, 2n, 2n) P(k+1) of the TV-LQ (None for the one-step gain)
+    P0: np.ndarray | None  #: (2n, 2n) P(0)
+
+
+def precompute(
+    model: RobotModel,
+    reference,
+    u_n: np.ndarray,
+    method: str,
+    scale: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    *,
+    riccati: bool,
+    previous: Precomputed | None = None,
+) -> Precomputed:
+    """A(k), B(k) in controller units and the gains along ``reference``: the TV-LQ (Eqs. 16-20, ``riccati``) or the
+    one-step gain (Eq. 23).
+
+    With ``previous`` (the last reference's, same model, weights and discretization), the samples at the end of
+    the new reference that equal the end of the old one bit for bit ((q_d, v_d, u_n), same period) take their
+    A, B, K and P(k+1) from it, and the backward pass starts from the kept P at the first of them: the same
+    arithmetic on the same numbers, so the same bits as a full reset, for a fraction of its cost (a re-plan onto
+    the same hold, or onto the rest of the same motion, costs no linearization and no Riccati step).
+    """
+    points = point_bits(reference, u_n)
+    N1 = len(points)
+    L = 0
+    if previous is not None and previous.period == reference.period and previous.points.shape[1] == points.shape[1]:
+        L = common_suffix(previous.points, points)
+    M = len(previous.points) if previous is not None else 0  # the previous reference's N + 1
+    parts_A, parts_B = [], []
+    if L < N1:
+        A, B = reference_linearization(model, reference, u_n, method, indices=np.arange(N1 - L))
+        A, B = scale_model(A, B, scale)
+        parts_A.append(A)
+        parts_B.append(B)
+    if L:
+        parts_A.append(previous.A[M - L :])
+        parts_B.append(previous.B[M - L :])
+    A = np.concatenate(parts_A) if len(parts_A) > 1 else parts_A[0]
+    B = np.concatenate(parts_B) if len(parts_B) > 1 else parts_B[0]
+    if not riccati:
+        K = one_step_gain(A[: N1 - L], B[: N1 - L], Q, R)  # all samples at once (stacked A, B)
+        if L:
+            K = np.concatenate((K, previous.K[M - L :]))
+        return Precomputed(points, reference.period, A, B, K, None, None)
+    if not L:
+        K, P_next, P0 = riccati_pass(A, B, Q, R, solve_dare(A[-1], B[-1], Q, R))  # S of Eq. (20)
+        return Precomputed(points, reference.period, A, B, K, P_next, P0)
+    P_at = previous.P_next[M - L - 1] if L < M else previous.P0  # P(N + 1 - L): the kept pass's P there
+    K_end, P_end = previous.K[M - L :], previous.P_next[M - L :]
+    if L == N1:
+        return Precomputed(points, reference.period, A, B, K_end, P_end, P_at)
+    K, P_next, P0 = riccati_pass(A[: N1 - L], B[: N1 - L], Q, R, P_at)
+    return Precomputed(
+        points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next[:-1], P_end)), P0
+    )
 
 
 class _AnalyticBase(Controller):
@@ -81,15 +163,29 @@ class _AnalyticBase(Controller):
         self.units = units
         self.discretization = val.choice("discretization", discretization, DISCRETIZATIONS)
 
-    def reset(self, reference) -> None:
-        super().reset(reference)
-        A, B = reference_linearization(self.model, reference, self.u_n, self.discretization)
-        self.A, self.B = scale_model(A, B, self.scale)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
-        self.K = self._gains()  # (N+1, n, 2n) in controller units
-        self.K_si = self.K * self.scale[None, None, :]  # du = -K_si dx with dx in SI
+    #: Whether the gains are the TV-LQ's (a backward Riccati pass) rather than the one-step gain.
+    riccati = False
 
-    def _gains(self) -> np.ndarray:
-        raise NotImplementedError
+    def reset(self, reference) -> None:
+        self._reset(reference, None)
+
+    def replan(self, reference) -> None:
+        """A new reference; what its end shares with the last one bit for bit is reused (:func:`precompute`)."""
+        self._reset(reference, getattr(self, "precomputed", None))
+
+    def _reset(self, reference, previous: Precomputed | None) -> None:
+        super().reset(reference)
+        pre = precompute(
+            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
+            riccati=self.riccati, previous=previous,
+        )  # fmt: skip
+        self.precomputed = pre
+        self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
+        self.K = pre.K  # (N+1, n, 2n) in controller units
+        if pre.P_next is not None:
+            self.P_next = pre.P_next
+            self.P_final = pre.P_next[-1]  # S of Eq. (20)
+        self.K_si = self.K * self.scale[None, None, :]  # du = -K_si dx with dx in SI
 
     def _inverted(self, B: np.ndarray, P_next: np.ndarray | None) -> np.ndarray:
         """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic), from B(k) and P(k+1)."""
@@ -123,9 +219,6 @@ class OneStepAnalytic(_AnalyticBase):
 
     name = "onestep-analytic"
 
-    def _gains(self):
-        return one_step_gain(self.A, self.B, self.Q, self.R)  # all samples at once (stacked A, B)
-
     def _inverted(self, B, P_next):
         return self.R[None] + np.einsum("kji,jl,klm->kim", B, self.Q, B)  # R + B' Q B
 
@@ -134,11 +227,7 @@ class TVLQRAnalytic(_AnalyticBase):
     """Finite-horizon time-varying LQ (Eqs. 16-20) along the reference, terminal weight = stationary DARE."""
 
     name = "tvlqr-analytic"
-
-    def _gains(self):
-        K, self.P_next = backward_riccati(self.A, self.B, self.Q, self.R)
-        self.P_final = self.P_next[-1]  # S of Eq. (20)
-        return K
+    riccati = True
 
     def _inverted(self, B, P_next):
         return self.R + np.swapaxes(B, 1, 2) @ P_next @ B  # R + B' P(k+1) B

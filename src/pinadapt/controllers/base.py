@@ -212,11 +212,11 @@ def riccati_step(
 
     Returns K(k) (n, 2n) and P(k) (2n, 2n).
     """
-    K, _, P = _riccati_pass(A[None], B[None], Q, R, np.asarray(P_next, dtype=float))
+    K, _, P = riccati_pass(A[None], B[None], Q, R, np.asarray(P_next, dtype=float))
     return K[0], P
 
 
-def _riccati_pass(
+def riccati_pass(
     A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P_end: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eqs. (18)-(19) backward from P(N+1) = ``P_end`` over A (N+1, p, p), B (N+1, p, n): K, P(k+1) and P(0).
@@ -271,8 +271,12 @@ def backward_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray)
     K : (N+1, n, 2n), the gains of Eq. (18); P_next : (N+1, 2n, 2n), P(k+1), the cost-to-go after step k
     (P_next[N] = S).
     """
+    K, P_next, _ = riccati_pass(A, B, Q, R, solve_dare(A[-1], B[-1], Q, R))  # S of Eq. (20)
+    return K, P_next
+
+
+def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The stationary cost-to-go P of the discrete LQ on a constant (A, B) (scipy's DARE solver), (2n, 2n)."""
     from ..blas import scipy_linalg
 
-    S = scipy_linalg().solve_discrete_are(A[-1], B[-1], Q, R)  # Eq. (20)
-    K, P_next, _ = _riccati_pass(A, B, Q, R, S)
-    return K, P_next
+    return scipy_linalg().solve_discrete_are(A, B, Q, R)

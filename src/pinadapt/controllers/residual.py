@@ -59,8 +59,8 @@ from .. import validation as val
 from ..exceptions import DivergenceError, InvalidParameterError
 from ..identification import ResidualRLS
 from ..model import DISCRETIZATIONS, RobotModel
-from .analytic import reference_linearization, scale_model
-from .base import Controller, Diagnostics, backward_riccati, state_scale
+from .analytic import Precomputed, precompute
+from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -231,12 +231,19 @@ class AdaptiveResidual(Controller):
 
     # ------------------------------------------------------------------ reference-only precomputation
     def reset(self, reference) -> None:
+        self._reset(reference, None)
+
+    def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
         n, p = self.n, 2 * self.n
-        A, B = reference_linearization(self.model, reference, self.u_n, self.discretization)
-        self.A, self.B = scale_model(A, B, self.scale)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
+        pre = precompute(
+            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
+            riccati=True, previous=previous,
+        )  # fmt: skip
+        self.precomputed = pre
+        self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         N1 = len(self.A)
-        self.K, self.P_next = backward_riccati(self.A, self.B, self.Q, self.R)  # K(k), P(k+1)
+        self.K, self.P_next = pre.K, pre.P_next  # K(k), P(k+1)
         self.PB = self.P_next @ self.B  # (N+1, 2n, n)
         self.G = np.linalg.solve(np.swapaxes(self.B, 1, 2) @ self.PB, np.swapaxes(self.PB, 1, 2))  # (N+1, n, 2n)
         self.K_si = self.K * self.scale[None, None, :]  # du_fb = -K_si dx with dx in SI
@@ -261,7 +268,7 @@ class AdaptiveResidual(Controller):
             self.P_next,
             np.concatenate((eye, -self.A, -self.B), axis=2),
         )
-        self.samples = [Sample(*row) for row in zip(*(list(c) for c in columns), strict=True)]
+        self.samples = list(map(Sample._make, zip(*(list(c) for c in columns), strict=True)))
         self._minus_tau_s = -self.tau_s
         self._scaled = bool(np.any(self.scale != 1.0))
         # xz = [x(k); x(k-1); du(k-1)], (5n,): the residual y(k-1) is [I -A(k-1) -B(k-1)] xz.
@@ -310,7 +317,7 @@ class AdaptiveResidual(Controller):
         mass = (self.payload.m_hat, self.payload.P) if self.payload is not None else None
         own, self._tau_scale = self._tau_scale, getattr(self, "tau_s", self._tau_scale)
         try:
-            self.reset(reference)
+            self._reset(reference, getattr(self, "precomputed", None))  # what the new end shares is reused
         finally:
             self._tau_scale = own
         rls.Theta[...], rls.P[...] = kept[0], kept[1]
