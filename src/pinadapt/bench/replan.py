@@ -24,8 +24,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..closed_loop import SimulationSettings, build
 from ..exceptions import PinadaptError
+from ..runs import SimulationSettings, build
 from ..tracker import Tracker, hold_reference
 from ..trajectory import Reference, make_trajectory, sample_reference
 from .entries import entry

@@ -97,6 +97,7 @@ def run_case(spec: Spec, case: int, labels: list[str] | None = None) -> tuple[li
     (the plant is reset, and its noise restarted, at the start of every run).
     """
     from .. import build, make_controller, run_setup
+    from ..controllers import with_plant_delay
 
     params = draw_case(spec, case)
     rows, secs = [], []
@@ -111,7 +112,7 @@ def run_case(spec: Spec, case: int, labels: list[str] | None = None) -> tuple[li
                 setup = build(s)
                 ctrl = setup.controller
             else:
-                ctrl = make_controller(entry.name, setup.nominal, **s.options)
+                ctrl = make_controller(entry.name, setup.nominal, **with_plant_delay(entry.name, s.options, s.delay))
             res = run_setup(setup, ctrl, settings=s, compare=False)
             rows.append(row_from_result(case, entry.label, params, res))
         except PinadaptError as exc:
@@ -124,7 +125,7 @@ def run_batch(raw: dict, batch: list[tuple[int, list[str]]]) -> list[tuple[dict,
     """Run a batch of (case, controller labels) of the spec ``raw``: [(row, seconds)], in batch order."""
     limit_threads_once()
     spec = _spec(raw)
-    out = []
+    out: list[tuple[dict, float]] = []
     for case, labels in batch:
         rows, secs = run_case(spec, case, labels)
         out.extend(zip(rows, secs, strict=True))
