@@ -106,31 +106,32 @@ def precompute(
     """
     points = point_bits(reference, u_n)
     N1 = len(points)
-    L = 0
-    if previous is not None and previous.period == reference.period and previous.points.shape[1] == points.shape[1]:
-        L = common_suffix(previous.points, points)
-    M = len(previous.points) if previous is not None else 0  # the previous reference's N + 1
+    prev = previous
+    if prev is not None and not (prev.period == reference.period and prev.points.shape[1] == points.shape[1]):
+        prev = None
+    L = common_suffix(prev.points, points) if prev is not None else 0  # samples shared at the end
+    M = len(prev.points) if prev is not None else 0  # the previous reference's N + 1
     parts_A, parts_B = [], []
     if L < N1:
         A, B = reference_linearization(model, reference, u_n, method, indices=np.arange(N1 - L))
         A, B = scale_model(A, B, scale)
         parts_A.append(A)
         parts_B.append(B)
-    if L:
-        parts_A.append(previous.A[M - L :])
-        parts_B.append(previous.B[M - L :])
+    if prev is not None and L:
+        parts_A.append(prev.A[M - L :])
+        parts_B.append(prev.B[M - L :])
     A = np.concatenate(parts_A) if len(parts_A) > 1 else parts_A[0]
     B = np.concatenate(parts_B) if len(parts_B) > 1 else parts_B[0]
     if not riccati:
         K = one_step_gain(A[: N1 - L], B[: N1 - L], Q, R)  # all samples at once (stacked A, B)
-        if L:
-            K = np.concatenate((K, previous.K[M - L :]))
+        if prev is not None and L:
+            K = np.concatenate((K, prev.K[M - L :]))
         return Precomputed(points, reference.period, A, B, K, None, None)
-    if not L:
+    if prev is None or prev.P_next is None or prev.P0 is None or not L:
         K, P_next, P0 = riccati_pass(A, B, Q, R, solve_dare(A[-1], B[-1], Q, R))  # S of Eq. (20)
         return Precomputed(points, reference.period, A, B, K, P_next, P0)
-    P_at = previous.P_next[M - L - 1] if L < M else previous.P0  # P(N + 1 - L): the kept pass's P there
-    K_end, P_end = previous.K[M - L :], previous.P_next[M - L :]
+    P_at = prev.P_next[M - L - 1] if L < M else prev.P0  # P(N + 1 - L): the kept pass's P there
+    K_end, P_end = prev.K[M - L :], prev.P_next[M - L :]
     if L == N1:
         return Precomputed(points, reference.period, A, B, K_end, P_end, P_at)
     K, P_next, P0 = riccati_pass(A[: N1 - L], B[: N1 - L], Q, R, P_at)
@@ -196,7 +197,7 @@ class _AnalyticBase(Controller):
         return self.u_n[k].copy(), -self.K_si[k] @ dx  # Eq. (17) / (22)
 
     def diagnostics(self) -> Diagnostics:
-        N = self.reference.steps
+        N = self.reference.steps if self.reference is not None else 0
         # An SVD per step each: computed when read, from this run's arrays (a later reset replaces them).
         K_si, B, P_next = self.K_si[:N], self.B[:N], getattr(self, "P_next", None)
         P_next = None if P_next is None else P_next[:N]

@@ -40,6 +40,10 @@ class Controller(ABC):
 
     #: Registry name (``--controller``).
     name: ClassVar[str] = ""
+    #: The LQ weights and the state units, for the controllers that have them (set by their constructors).
+    Q: np.ndarray
+    R: np.ndarray
+    units: str
 
     def __init__(self, model: RobotModel):
         if not isinstance(model, RobotModel):
@@ -105,6 +109,8 @@ class Controller(ABC):
     def deviation(self, k: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The paper's perturbation state dx(k) = x(k) - x_n(k) = [q (-) q_d; v - v_d], (2n,) in SI."""
         ref = self.reference
+        if ref is None:
+            raise RuntimeError(f"{self.name}: reset(reference) before compute()")
         if self._same_space:
             dq = q - ref.q[k]
         else:

@@ -243,6 +243,7 @@ class AdaptiveResidual(Controller):
         self.precomputed = pre
         self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         N1 = len(self.A)
+        assert pre.P_next is not None  # (the TV-LQ's)
         self.K, self.P_next = pre.K, pre.P_next  # K(k), P(k+1)
         self.PB = self.P_next @ self.B  # (N+1, 2n, n)
         self.G = np.linalg.solve(np.swapaxes(self.B, 1, 2) @ self.PB, np.swapaxes(self.PB, 1, 2))  # (N+1, n, 2n)
