@@ -243,6 +243,9 @@ def d(tmp_path_factory) -> Path:
     import pinadapt
 
     pinadapt.run(controller="pd", duration=0.01).save(d / "run.npz")  # a good run, for the options of `plot`
+    (d / "wchanged.csv").write_text("t,q1,q2,q3\n0,0,45,45\n0.3,5,40,50\n")  # a run from a file, then the file edited
+    pinadapt.run(waypoints=str(d / "wchanged.csv"), controller="pd", compare=False).save(d / "wchanged.npz")
+    (d / "wchanged.csv").write_text("t,q1,q2,q3\n0,0,45,45\n0.3,6,40,50\n")
     for name, make, _ in HOSTILE_RUNS:
         make(d / "run.npz", d / name)
     ok = 'cases = 2\nduration = 0.02\n[parameters]\nperiod = 0.01\n[[controllers]]\nname = "pd"\n'
@@ -516,6 +519,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("plot {d}/run.npz --out {d}/afile/sub", ("--out", "is a file, not a folder")),
     ("plot {d}/missing.npz --prefix p", ("is not a file",)),
     *[(f"plot {{d}}/{name}", frags) for name, _, frags in HOSTILE_RUNS],
+    ("plot {d}/wchanged.npz", ("trajectory_sha256", "wchanged.csv has changed since the run was recorded", "sha256")),
 ]
 
 #: Option groups that every simulation command shares (cli/_common.add_run_options): the rows of ``simulate``

@@ -52,3 +52,22 @@ def test_settings_dataclass_round_trip():
     d = s.to_dict()
     assert d["options"]["Kp"] == [1.0, 2.0, 3.0]
     assert {f.name for f in dataclasses.fields(SimulationSettings)} == set(d)
+
+
+def test_a_recorded_run_from_a_file_is_rebuilt_and_refused_when_the_file_changed(tmp_path):
+    """SimulationSettings.from_record(result.settings) runs the same case again (the same torques, bit for bit);
+    once the waypoint file has changed, build refuses it with an InvalidParameterError naming both sha256."""
+    csv = tmp_path / "w.csv"
+    csv.write_text("t,q1,q2,q3\n0,0,45,45\n0.3,5,40,50\n")
+    res = run(SimulationSettings(waypoints=str(csv), controller="pd"), compare=False)
+    recorded = res.settings["trajectory_source"]["sha256"]
+    again = SimulationSettings.from_record(res.settings)
+    assert again.trajectory_sha256 == recorded and again.waypoints == str(csv)
+    np.testing.assert_array_equal(run(again, compare=False).tau, res.tau)
+    csv.write_text("t,q1,q2,q3\n0,0,45,45\n0.3,6,40,50\n")
+    with pytest.raises(InvalidParameterError) as err:
+        build(again)
+    msg = str(err.value)
+    assert "changed" in msg and recorded in msg and "\n" not in msg
+    with pytest.raises(InvalidParameterError, match="object or arrays"):
+        SimulationSettings.from_record({**res.settings, "waypoints": None, "trajectory": "waypoints"})

@@ -34,7 +34,7 @@ from .trajectory import (
     make_trajectory,
     sample_reference,
 )
-from .waypoints import Samples, array_hash, read_samples, read_waypoints, samples_reference
+from .waypoints import Samples, Waypoints, array_hash, read_samples, read_waypoints, samples_reference
 
 #: Plants of :class:`SimulationSettings` (``mujoco`` needs the ``mujoco`` extra).
 PLANTS = ("pinocchio", "mujoco")
@@ -58,6 +58,8 @@ class SimulationSettings:
         :class:`pinadapt.Reference` already sampled at ``period`` (a reference at another period is refused).
     waypoints : a CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
     trajectory_file : a CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
+    trajectory_sha256 : the sha256 the ``waypoints`` or ``trajectory_file`` file must have (set by
+        :meth:`from_record` from a recorded run): a file whose content changed since is refused, naming both hashes.
     resample : interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
     q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
     motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
@@ -92,6 +94,7 @@ class SimulationSettings:
     trajectory: str | Trajectory | Samples | Reference = "paper"
     waypoints: str | None = None
     trajectory_file: str | None = None
+    trajectory_sha256: str | None = None
     resample: bool = False
     q0_deg: tuple[float, ...] | None = None
     qf_deg: tuple[float, ...] | None = None
@@ -116,6 +119,36 @@ class SimulationSettings:
     armature: tuple[float, ...] | None = None
     actuator_lag: float = 0.0
     effects: str | None = None
+
+    @classmethod
+    def from_record(cls, record: dict) -> SimulationSettings:
+        """The settings of a recorded run (a result's ``settings``, e.g. from a saved result), to run it again.
+
+        Every recorded field of these settings is taken (the robot from ``robot_source``, the path it was loaded
+        from). A trajectory read from a file keeps the sha256 recorded with it as ``trajectory_sha256``, so that
+        :func:`build` refuses the file if its content changed. A trajectory given as arrays or as an object cannot be
+        rebuilt from its record and is refused (pass it again as ``trajectory=``).
+        """
+        names = cls.__dataclass_fields__
+        values = {k: v for k, v in record.items() if k in names}
+        if "robot_source" in record:
+            values["robot"] = record["robot_source"]
+        traj = values.get("trajectory", "paper")
+        from_file = bool(values.get("waypoints") or values.get("trajectory_file"))
+        if not from_file and traj not in TRAJECTORIES:
+            raise InvalidParameterError(
+                "trajectory",
+                traj,
+                "the recorded run's trajectory was given as an object or arrays: pass it again as trajectory=",
+            )
+        if from_file:
+            values["trajectory"] = "paper"  # (the placeholder of a run from a file)
+            source = record.get("trajectory_source") or {}
+            values["trajectory_sha256"] = source.get("sha256", values.get("trajectory_sha256"))
+        for k, v in values.items():  # JSON lists back to the tuples of the fields
+            if isinstance(v, list) and k != "options":
+                values[k] = tuple(v)
+        return cls(**values)
 
     def to_dict(self) -> dict:
         """The settings as JSON-able values; a trajectory object is recorded by its kind (``waypoints``, ...)."""
@@ -279,10 +312,20 @@ def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dic
     if s.waypoints or s.trajectory_file:
         if not (isinstance(traj, str) and traj in ("paper", *_OWN)):
             raise InvalidParameterError("trajectory", _kind(traj), "give a trajectory or a file, not both")
-        if s.waypoints:
-            traj = read_waypoints(s.waypoints, robot)
-        elif s.trajectory_file:
-            traj = read_samples(s.trajectory_file, robot, resample=s.resample)
+        loaded: Waypoints | Samples = (
+            read_waypoints(s.waypoints, robot)
+            if s.waypoints
+            else read_samples(str(s.trajectory_file), robot, resample=s.resample)
+        )
+        path = s.waypoints or s.trajectory_file
+        if s.trajectory_sha256 is not None and loaded.sha256 != s.trajectory_sha256:
+            raise InvalidParameterError(
+                "trajectory_sha256",
+                path,
+                f"{'waypoints' if s.waypoints else 'trajectory_file'} {path} has changed since the run was recorded: "
+                f"its sha256 is {loaded.sha256}, the record's {s.trajectory_sha256}",
+            )
+        traj = loaded
     if not isinstance(traj, str):
         for name in ("q0_deg", "qf_deg", "motion_duration"):
             if getattr(s, name) is not None:

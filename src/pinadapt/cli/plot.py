@@ -24,7 +24,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..exceptions import PinadaptError
+    from ..exceptions import InvalidParameterError, PinadaptError
     from ..extras import require
     from ..runs import build
 
@@ -49,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
         setup = build(identified.settings_of(result))
         limits = setup.plant.torque_limit.tolist() if result.settings.get("saturate", True) else None
     except (PinadaptError, TypeError, ValueError) as exc:  # settings of another version, or tampered with
+        if isinstance(exc, InvalidParameterError) and exc.name == "trajectory_sha256":
+            raise  # the run's trajectory file has changed since: refused, never drawn against another reference
         print(f"pinadapt plot: warning: cannot rebuild the run's models ({exc}); drawing without them", file=sys.stderr)
     if (
         not args.no_identified

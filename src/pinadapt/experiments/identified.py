@@ -16,16 +16,11 @@ from ..runs import SimulationSettings, build
 
 
 def settings_of(result: SimulationResult) -> SimulationSettings:
-    """The :class:`SimulationSettings` a run was made with, from its JSON settings (unknown keys ignored)."""
-    fields = {f.name for f in dataclasses.fields(SimulationSettings)}
-    s = {k: v for k, v in result.settings.items() if k in fields}
-    for k in ("payload_offset", "q0_deg", "qf_deg", "inertia_scale", "noise_std", "package_dirs"):
-        if isinstance(s.get(k), list):
-            s[k] = tuple(s[k])
-    s["controller"] = "pd"  # only the models and the reference are needed: the cheapest controller
-    s["options"] = {}
-    s["check_feasible"] = False
-    return SimulationSettings(**s)
+    """The :class:`SimulationSettings` a run was made with, from its JSON settings
+    (:meth:`SimulationSettings.from_record`: unknown keys ignored, a trajectory file checked against its recorded
+    sha256 when built), with the cheapest controller: only the models and the reference are needed."""
+    s = SimulationSettings.from_record(result.settings)
+    return dataclasses.replace(s, controller="pd", options={}, check_feasible=False)
 
 
 def comparison(result: SimulationResult, setup=None) -> dict[str, np.ndarray] | None:
