@@ -224,3 +224,13 @@ def test_replan_entry_times_the_three_replans_against_the_reset_floor():
     for t in out.values():
         assert t.median_us > 0 and t.floor_us > 0 and t.ratio == pytest.approx(t.median_us / t.floor_us)
         assert t.note.endswith("steps")
+
+
+def test_delay_entry_is_a_ratio_to_the_plain_step(report):
+    res = bench.result_map(report)
+    plain = res["delay-step/adaptive-residual/D0/puma3"]
+    assert plain["median_us"] > 0 and "ratio" not in plain
+    for D in (1, 2):
+        r = res[f"delay-step/adaptive-residual/D{D}/puma3"]
+        assert r["samples"] == 10 and r["floor_us"] == plain["median_us"]
+        assert r["ratio"] == pytest.approx(r["median_us"] / r["floor_us"], rel=1e-12)
