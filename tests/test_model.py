@@ -20,7 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from pinadapt import puma_params as P  # noqa: E402, N812
 from pinadapt.exceptions import InvalidParameterError, ModelError, UnknownNameError  # noqa: E402
-from pinadapt.model import RobotModel, discretize, load_robot  # noqa: E402
+from pinadapt.linearization import discretize  # noqa: E402
+from pinadapt.model import RobotModel, load_robot  # noqa: E402
 from puma_lagrange_euler import PumaLE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -27,9 +27,10 @@ if TYPE_CHECKING:
         TrajectoryError,
         UnknownNameError,
     )
+    from .linearization import discretize
     from .loading import available_robots, load_robot
     from .metrics import Metrics, compute_metrics
-    from .model import RobotModel, discretize
+    from .model import RobotModel
     from .plant import Plant
     from .result import SimulationResult
     from .runs import SimulationSettings, build, run, run_setup
@@ -60,7 +61,7 @@ _LAZY = {
     "compute_metrics": "metrics",
     "RobotModel": "model",
     "available_robots": "loading",
-    "discretize": "model",
+    "discretize": "linearization",
     "load_robot": "loading",
     "Plant": "plant",
     "SimulationResult": "result",

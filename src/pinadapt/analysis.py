@@ -34,7 +34,8 @@ from . import validation as val
 from .controllers.analytic import reference_linearization, scale_model
 from .controllers.base import state_scale
 from .exceptions import InvalidParameterError
-from .model import DISCRETIZATIONS, RobotModel
+from .linearization import DISCRETIZATIONS
+from .model import RobotModel
 from .result import SimulationResult
 from .trajectory import Reference
 
@@ -210,7 +211,19 @@ def identified_vs_analytic(result: SimulationResult, setup=None) -> dict[str, np
     Taken from the run's diagnostics when it was made with ``compare=True`` (:func:`pinadapt.run`'s default),
     else computed by :func:`compare_identified` with the models of ``setup`` (anything with ``true_robot``,
     ``nominal`` and ``reference``, e.g. :func:`pinadapt.build`'s), or rebuilt from the settings the run recorded.
-    Keys as :func:`compare_identified`'s (``k``, ``t``, ``A_hat``, ``A_true``, ``A_rel_err_true``, ...).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run of an identifying controller (``A_hat``, ``B_hat`` in its diagnostics).
+    setup : Setup, optional
+        The run's models and reference (needed for a run of :func:`pinadapt.simulate`).
+
+    Returns
+    -------
+    dict of str to ndarray
+        Keys as :func:`compare_identified`'s: the steps ``k``, times ``t`` [s], ``A_hat``, ``A_true``,
+        ``A_rel_err_true`` (dimensionless), ...
 
     Raises
     ------

@@ -17,9 +17,19 @@ _SCIPY_LIMITED = False
 
 
 def limit_blas_threads(n: int = 1) -> list[str]:
-    """Limit the BLAS libraries loaded in this process to ``n`` threads; returns their file names.
+    """Limit the BLAS libraries loaded in this process to ``n`` threads.
 
     Libraries loaded later (scipy's, on its first import through :func:`scipy_linalg`) get the same limit.
+
+    Parameters
+    ----------
+    n : int
+        Threads per BLAS library (1: fastest on the small matrices of a control step).
+
+    Returns
+    -------
+    list of str
+        The file names of the libraries limited.
     """
     global _LIMIT, _SCIPY_LIMITED
     from threadpoolctl import threadpool_limits

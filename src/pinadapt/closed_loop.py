@@ -34,21 +34,46 @@ def simulate(
 ) -> SimulationResult:
     """Run ``controller`` on ``plant`` along ``reference`` from the reference's initial state.
 
-    The low-level loop (:func:`pinadapt.run` builds everything from settings and records them). The plant starts at the
-    reference's first sample; each period k the controller gets the measured state, the plant applies the
-    (possibly clipped) torque over one period, and the controller is told what was applied. A non-finite torque or
-    state, or an error beyond ``error_bound`` [rad], stops the run with ``diverged`` set and a ``reason``; the
-    arrays then hold NaN after the last good step, never silently.
+    The low-level loop (:func:`pinadapt.run` builds everything from settings and records them). The plant
+    starts at the reference's first sample; each period k the controller gets the measured state, the plant
+    applies the (possibly clipped) torque over one period, and the controller is told what was applied. A
+    non-finite torque or state, or an error beyond ``error_bound``, stops the run with ``diverged`` set and a
+    ``reason``; the arrays then hold NaN after the last good step, never silently.
 
     With ``delay`` = D >= 0 whole periods, ``compute(k, q, v)`` receives the state measured at step k - D (the
     measurement of step 0, the initial state, for k < D); the torque it returns is held over [kT, (k+1)T) and
     ``observe(k, tau)`` gets the torque applied at step k. The result's ``error`` is that of the true state at
     each sample (what the metrics and the divergence bound read); ``error_measured`` that of the measurement.
 
-    The three are checked together first: the reference's sample period must be the plant's (to 1e-6 of it), its
-    columns the plant robot's nq and nv, and the controller's model must have the plant's nq and nv.
-    ``compare``: add the identified-vs-analytic A, B comparison (:func:`pinadapt.analysis.add_comparison`: the
-    plant's robot as the true model, the controller's as the nominal) to an identifying controller's diagnostics.
+    Parameters
+    ----------
+    controller : Controller
+        Reset on ``reference`` here; its model must have the plant robot's nq and nv.
+    plant : Plant
+        The true arm; reset to the reference's first sample here.
+    reference : Reference
+        Sampled at the plant's period (to 1e-6 of it), with the plant robot's nq and nv columns.
+    settings : dict, optional
+        Recorded in the result's settings after the controller's own.
+    error_bound : float
+        A joint error [rad] beyond which the run stops as diverged (> 0; ``inf`` for no bound).
+    compare : bool
+        Add the identified-vs-analytic A, B comparison (:func:`pinadapt.analysis.add_comparison`: the plant's
+        robot as the true model, the controller's as the nominal) to an identifying controller's diagnostics.
+    delay : int
+        Measurement delay D in whole periods, >= 0.
+
+    Returns
+    -------
+    SimulationResult
+        States [rad, rad/s], torques [N m], errors [rad], the controller's diagnostics and per-step compute
+        times [s].
+
+    Raises
+    ------
+    InvalidParameterError
+        For a reference, controller model and plant that do not fit together, a bound <= 0 or NaN, or a
+        negative delay (before the run).
     """
     if not error_bound > 0:  # NaN would switch the divergence check off
         raise InvalidParameterError("error_bound", error_bound, "must be > 0 [rad] (inf for no bound)")

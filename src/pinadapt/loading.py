@@ -56,7 +56,14 @@ def puma3_urdf_path() -> Path:
 
 
 def available_robots() -> dict[str, str]:
-    """Names :func:`load_robot` accepts, each with a one-line description."""
+    """The robot names :func:`load_robot` accepts.
+
+    Returns
+    -------
+    dict of str to str
+        Each name (``puma3`` and the example-robot-data arms of :data:`ERD_ARMS`) with a one-line description
+        (which joints are locked at their neutral position).
+    """
     out = {"puma3": "the 3-joint PUMA of Lee & Chung (1982) (robots/puma3.urdf)"}
     for name, spec in ERD_ARMS.items():
         locked = f", locks {', '.join(spec['lock'])}" if spec["lock"] else ""
@@ -222,9 +229,20 @@ def load_robot(
 ):
     """Load a robot by name (``puma3`` or an example-robot-data arm) or from a URDF path.
 
+    Parameters
+    ----------
+    robot : str or Path
+        A name of :func:`available_robots` or the path of a ``.urdf`` file.
+    package_dirs : sequence of str or Path, optional
+        Folders where the URDF's ``package://`` meshes are looked up (URDF files only).
+    payload_frame : str, optional
+        The frame an unknown payload is attached to by default (default: ``tool`` for the PUMA, the chain's
+        last frame otherwise); it must exist in the model.
+
     Returns
     -------
     RobotModel
+        The model with its data, joint limits [rad, m] and effort limits [N m].
 
     Raises
     ------

@@ -24,18 +24,34 @@ class Metrics:
 
     Attributes
     ----------
-    max_error_deg : max_k |e_j(k)| [deg]
-    max_error_mm : max_error (rad) x radius_j [mm]
-    final_error_mm : |e_j(N)| x radius_j [mm]
-    rms_error_deg : RMS of e_j over the run [deg]
-    worst_case_mm : the paper's sqrt(e1^2 + (e2 + e3)^2) of the max errors [mm] (3-joint arms; NaN otherwise)
-    ee_max_error_mm : max |p(q) - p(q_d)| of the payload frame by forward kinematics [mm] (NaN when not computed)
-    peak_torque_nm : max_k |tau_j(k)| applied [N m]; peak_torque_time_s : when
-    saturated_steps : periods in which any joint was clipped
-    tau2_integral : sum_k |tau(k)|^2 T [N^2 m^2 s]
-    diverged : bool; reason : str
-    wall_time_s : the simulation loop's wall time [s]
-    step_time_us : median controller compute time per step [us]
+    max_error_deg : list of float
+        max_k |e_j(k)| per joint [deg].
+    max_error_mm : list of float
+        max_error (rad) x radius_j [mm].
+    final_error_mm : list of float
+        |e_j(N)| x radius_j [mm].
+    rms_error_deg : list of float
+        RMS of e_j over the run [deg].
+    worst_case_mm : float
+        The paper's sqrt(e1^2 + (e2 + e3)^2) of the max errors [mm] (3-joint arms; NaN otherwise).
+    ee_max_error_mm : float
+        max |p(q) - p(q_d)| of the payload frame by forward kinematics [mm] (NaN when not computed).
+    peak_torque_nm : list of float
+        max_k |tau_j(k)| applied [N m].
+    peak_torque_time_s : list of float
+        When each joint's peak torque was applied [s].
+    saturated_steps : int
+        Periods in which any joint was clipped.
+    tau2_integral : float
+        sum_k |tau(k)|^2 T [N^2 m^2 s].
+    diverged : bool
+        Whether the run stopped early.
+    reason : str
+        Why it stopped ("" when it did not).
+    wall_time_s : float
+        The simulation loop's wall time [s].
+    step_time_us : float
+        Median controller compute time per step [us].
     """
 
     max_error_deg: list[float]

@@ -2,7 +2,7 @@
 
 Everything dynamic in pinadapt goes through :class:`RobotModel`: RNEA for the nominal torques, ABA for the
 simulated plant, ``computeABADerivatives`` for the analytic perturbation model of the paper's Eq. (5) and its
-discretization, Euler as the paper's Eq. (6) or an exact zero-order hold.
+discretization (:mod:`pinadapt.linearization`: Euler as the paper's Eq. (6) or an exact zero-order hold).
 
 States live in the tangent space: a state deviation is ``dx = [pin.difference(q_ref, q); v - v_ref]`` of size
 2 nv, so arms with continuous joints (nq != nv) work the same way as the PUMA.
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,33 +19,9 @@ import pinocchio as pin
 
 from . import puma_params
 from . import validation as val
-from .blas import scipy_linalg
 from .exceptions import InvalidParameterError, ModelError, UnknownNameError
-
-#: Methods of :func:`discretize`.
-DISCRETIZATIONS = ("euler", "zoh")
-
-
-@dataclass(frozen=True)
-class Payload:
-    """A rigid payload attached to a frame.
-
-    Parameters
-    ----------
-    mass : float
-        [kg], >= 0.
-    frame : str
-        Name of the frame it is attached to.
-    offset : (3,) array
-        Position of its centre of mass in that frame [m].
-    inertia : (3, 3) array or None
-        Rotational inertia about its centre of mass, in the frame's axes [kg m^2]; None for a point mass.
-    """
-
-    mass: float
-    frame: str
-    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    inertia: np.ndarray | None = field(default=None, compare=False)
+from .linearization import DISCRETIZATIONS, discretize, linearize_many
+from .payload import Payload, frame_index, payload_inertia
 
 
 class RobotModel:
@@ -55,15 +30,38 @@ class RobotModel:
     Build one with :func:`load_robot`, :meth:`from_urdf` or :meth:`from_example_robot_data`. Derived models
     (:meth:`with_payload`, :meth:`with_inertia_scale`) are new objects; the original is never changed.
 
-    Attributes
+    Parameters
     ----------
     model : pin.Model
-    data : pin.Data
+        The kinematic tree with its inertias (SI: kg, m, kg m^2); kept, not copied.
     name : str
-    visual_model : pin.GeometryModel or None
-        For viewers.
-    payload_frame : str
-        Where an unknown payload goes by default (``tool`` for the PUMA, the chain's end otherwise).
+        The robot's label in settings and tables.
+    visual_model : pin.GeometryModel, optional
+        The meshes, for viewers.
+    urdf_path : Path, optional
+        The URDF the model was read from.
+    package_dirs : sequence of str
+        Folders where that URDF's ``package://`` meshes were resolved.
+    payload_frame : str, optional
+        Where an unknown payload goes by default (default: the chain's last frame); it must exist.
+    table_radii : sequence of float, optional
+        Per-joint lengths [m] turning joint errors [rad] into distances [mm] (default 1 m each).
+    check : bool
+        Refuse (``ModelError``) a model whose moving links have no positive mass or no positive definite
+        inertia tensor.
+
+    Attributes
+    ----------
+    model, name, visual_model, urdf_path, payload_frame
+        As given (``payload_frame`` resolved: ``tool`` for the PUMA, the chain's end otherwise).
+    data : pin.Data
+        Pinocchio's work space for ``model`` (overwritten by every dynamics call).
+    table_radii : (nv,) ndarray
+        Lengths [m] of the error-to-distance conversion (the paper's Table 1 radii for the PUMA).
+    payloads : tuple of Payload
+        The payloads carried (empty for a nominal model).
+    inertia_scale : (njoints - 1,) ndarray
+        The factors applied to each link's rotational inertia (ones for the URDF's own).
     """
 
     def __init__(
@@ -109,11 +107,22 @@ class RobotModel:
 
         Parameters
         ----------
-        path : path to the ``.urdf``.
-        package_dirs : folders where ``package://`` mesh paths are resolved (default: the URDF's folder).
-        payload_frame : default frame of an unknown payload (default: the last frame of the chain).
-        gravity : magnitude [m/s^2] along -z (default Pinocchio's 9.81).
-        lock_joints : joints fixed at their neutral value (fingers, grippers).
+        path : str or Path
+            The ``.urdf`` file.
+        package_dirs : sequence of str or Path, optional
+            Folders where ``package://`` mesh paths are resolved (default: the URDF's folder).
+        name : str, optional
+            The robot's label (default: the file's stem).
+        payload_frame : str, optional
+            Default frame of an unknown payload (default: the last frame of the chain).
+        gravity : float, optional
+            Magnitude [m/s^2] of gravity along -z (default Pinocchio's 9.81).
+        lock_joints : sequence of str
+            Joints fixed at their neutral value (fingers, grippers).
+
+        Returns
+        -------
+        RobotModel
         """
         from .loading import urdf_model
 
@@ -171,10 +180,19 @@ class RobotModel:
 
         Parameters
         ----------
-        mass : [kg], >= 0 (0 returns a plain copy).
-        frame : frame name (default :attr:`payload_frame`).
-        offset : (3,) centre of mass of the payload in that frame [m].
-        inertia : (3, 3) rotational inertia about its centre of mass in the frame's axes, or None (point mass).
+        mass : float
+            Its mass [kg], >= 0 (0 returns a plain copy that records the payload).
+        frame : str, optional
+            The frame it is attached to (default :attr:`payload_frame`); a frame on a moving link.
+        offset : sequence of 3 floats
+            Its centre of mass in that frame [m].
+        inertia : (3, 3) ndarray, optional
+            Its rotational inertia about its centre of mass in the frame's axes [kg m^2] (default: a point mass).
+
+        Returns
+        -------
+        RobotModel
+            A new model; this one is unchanged.
         """
         mass = val.scalar("payload mass", mass, low=0.0)
         frame = frame or self.payload_frame
@@ -194,7 +212,7 @@ class RobotModel:
         new.payloads = self.payloads + (Payload(mass, frame, (x, y, z), I_c),)
         if mass == 0.0:
             return new
-        joint, body = _payload_inertia(new.model, new.payloads[-1])
+        joint, body = payload_inertia(new.model, new.payloads[-1])
         new.model.inertias[joint] = new.model.inertias[joint] + body
         new.data = new.model.createData()
         return new
@@ -207,7 +225,13 @@ class RobotModel:
 
         Parameters
         ----------
-        scales : one factor per moving joint's body (``njoints - 1`` values), each > 0, or one for all.
+        scales : sequence of float or float
+            One factor per moving joint's body (``njoints - 1`` values), each > 0, or one for all.
+
+        Returns
+        -------
+        RobotModel
+            A new model (payloads kept as they are); this one is unchanged.
         """
         nb = self.model.njoints - 1
         s = val.vector("inertia scale", np.full(nb, scales, dtype=float) if np.ndim(scales) == 0 else scales)
@@ -221,7 +245,7 @@ class RobotModel:
         # Payloads are merged into their joint's body: take them out, scale the link alone, put them back.
         loads: dict[int, pin.Inertia] = {}
         for p in self.payloads:
-            joint, body = _payload_inertia(self.model, p)
+            joint, body = payload_inertia(self.model, p)
             loads[joint] = loads[joint] + body if joint in loads else body
         for j in range(1, self.model.njoints):
             Y = self.model.inertias[j] - loads[j] if j in loads else self.model.inertias[j]
@@ -375,20 +399,7 @@ class RobotModel:
 
     def linearize_many(self, qs: np.ndarray, vs: np.ndarray, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`linearize` at K points at once: A_c (K, 2 nv, 2 nv), B_c (K, 2 nv, nv)."""
-        n, K = self.nv, len(qs)
-        A_c = np.zeros((K, 2 * n, 2 * n))
-        A_c[:, :n, n:] = np.eye(n)
-        Minv = np.empty((K, n, n))
-        model, data = self.model, self.data
-        for i in range(K):
-            pin.computeABADerivatives(model, data, qs[i], vs[i], taus[i])
-            # The arrays are views into data: copy them before the next call overwrites them.
-            A_c[i, n:, :n] = data.ddq_dq
-            A_c[i, n:, n:] = data.ddq_dv
-            Minv[i] = data.Minv
-        B_c = np.zeros((K, 2 * n, n))
-        B_c[:, n:, :] = np.triu(Minv) + np.swapaxes(np.triu(Minv, 1), 1, 2)  # only the upper triangle is guaranteed
-        return A_c, B_c
+        return linearize_many(self.model, self.data, qs, vs, taus)
 
     def linearize_discrete(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float, method: str = "zoh"
@@ -437,45 +448,8 @@ class RobotModel:
                 )
 
 
-def discretize(A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "zoh") -> tuple[np.ndarray, np.ndarray]:
-    """Discretize ``d/dt x = A_c x + B_c u`` over a period T with the input held.
-
-    ``euler``: the paper's Eq. (6), ``A = I + T A_c``, ``B = T B_c``.
-    ``zoh``: exact, ``[[A, B], [0, I]] = expm(T [[A_c, B_c], [0, 0]])``.
-
-    A_c (..., p, p) and B_c (..., p, m) may be stacks: they are discretized at once (one stacked
-    ``scipy.linalg.expm``, which gives every matrix bit for bit what it gives it alone).
-    """
-    T = val.positive("period", period)
-    val.choice("discretization", method, DISCRETIZATIONS)
-    p, m = B_c.shape[-2:]
-    if method == "euler":
-        return np.eye(p) + T * A_c, T * B_c
-    blk = np.zeros(A_c.shape[:-2] + (p + m, p + m))
-    blk[..., :p, :p] = A_c
-    blk[..., :p, p:] = B_c
-    E = scipy_linalg().expm(T * blk)
-    return E[..., :p, :p].copy(), E[..., :p, p:].copy()
-
-
-def frame_index(model: pin.Model, name: str) -> int:
-    """Index of frame ``name``, the link's (BODY) frame when a link and a fixed joint share the name (z1's
-    ``gripperStator``), where ``Model.getFrameId`` raises; the two sit at the same place."""
-    ids = [i for i, f in enumerate(model.frames) if f.name == name]
-    if not ids:
-        raise UnknownNameError("frame", name, sorted({f.name for f in model.frames}))
-    bodies = [i for i in ids if model.frames[i].type == pin.FrameType.BODY]
-    return (bodies or ids)[0]
-
-
-def _payload_inertia(model: pin.Model, payload: Payload) -> tuple[int, pin.Inertia]:
-    """The joint carrying ``payload`` and the payload's spatial inertia in that joint's frame."""
-    f = model.frames[frame_index(model, payload.frame)]
-    I_c = np.zeros((3, 3)) if payload.inertia is None else payload.inertia
-    return f.parentJoint, f.placement.act(pin.Inertia(payload.mass, np.asarray(payload.offset), I_c))
-
-
-# Loading lives in .loading; its names stay importable from here.
+# Loading lives in .loading, the perturbation model in .linearization, payloads in .payload; their names below
+# stay importable from here.
 from .loading import ERD_ARMS, available_robots, load_robot, puma3_urdf_path  # noqa: E402
 
 __all__ = [

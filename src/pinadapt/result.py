@@ -25,25 +25,43 @@ class SimulationResult:
 
     Attributes
     ----------
-    t : (N+1,) sample times [s]
-    q, v : (N+1, nq), (N+1, nv) measured configuration [rad] and velocity [rad/s] (what the controller saw)
-    q_true, v_true : (N+1, nq), (N+1, nv) the plant's true state (differs from q, v under sensor noise)
-    q_ref, v_ref, a_ref : (N+1, nq), (N+1, nv), (N+1, nv) the reference
-    tau : (N, nv) applied torque, after saturation [N m]
-    tau_cmd : (N, nv) commanded torque, before saturation [N m]
-    tau_ff : (N, nv) nominal (feed-forward) part of the command [N m]
-    tau_fb : (N, nv) variational (feedback) part of the command [N m]
-    saturated : (N, nv) bool, where the plant clipped the torque
-    error : (N+1, nv) tracking error of the true state, q_true (-) q_ref in the tangent space [rad]
-    error_measured : (N+1, nv) that of the measured state, q (-) q_ref [rad] (equal to ``error`` without sensor
-        noise or encoders; under a delay the controller at step k saw the measurement of step k - D)
-    diagnostics : dict of arrays with a leading axis of N (controller-specific: trace_P, cond, K_norm, A_hat, ...)
-    settings : dict of every parameter of the run (JSON-able)
+    t : (N+1,) ndarray
+        Sample times [s].
+    q, v : (N+1, nq), (N+1, nv) ndarray
+        Measured configuration [rad] and velocity [rad/s] (what the controller saw).
+    q_true, v_true : (N+1, nq), (N+1, nv) ndarray
+        The plant's true state (differs from q, v under sensor noise).
+    q_ref, v_ref, a_ref : (N+1, nq), (N+1, nv), (N+1, nv) ndarray
+        The reference [rad, rad/s, rad/s^2].
+    tau : (N, nv) ndarray
+        Applied torque, after saturation [N m].
+    tau_cmd : (N, nv) ndarray
+        Commanded torque, before saturation [N m].
+    tau_ff : (N, nv) ndarray
+        Nominal (feed-forward) part of the command [N m].
+    tau_fb : (N, nv) ndarray
+        Variational (feedback) part of the command [N m].
+    saturated : (N, nv) bool ndarray
+        Where the plant clipped the torque.
+    error : (N+1, nv) ndarray
+        Tracking error of the true state, q_true (-) q_ref in the tangent space [rad].
+    error_measured : (N+1, nv) ndarray or None
+        That of the measured state, q (-) q_ref [rad] (equal to ``error`` without sensor noise or encoders;
+        under a delay the controller at step k saw the measurement of step k - D).
+    diagnostics : dict of str to ndarray
+        Arrays with a leading axis of N (controller-specific: trace_P, cond, K_norm, A_hat, ...).
+    settings : dict
+        Every parameter of the run (JSON-able).
     diverged : bool
-    reason : str, why the run stopped early ("" when it did not)
-    steps : int, number of periods actually simulated (== N unless diverged)
-    wall_time_s : float, time of the simulation loop alone [s]
-    step_time_s : (N,) compute time of the controller per step [s]
+        Whether the run stopped early.
+    reason : str
+        Why the run stopped early ("" when it did not).
+    steps : int
+        Number of periods actually simulated (== N unless diverged).
+    wall_time_s : float
+        Time of the simulation loop alone [s].
+    step_time_s : (N,) ndarray
+        Compute time of the controller per step [s].
     """
 
     t: np.ndarray

@@ -46,39 +46,78 @@ class SimulationSettings:
 
     Attributes
     ----------
-    robot : ``puma3``, an example-robot-data arm, or a URDF path.
-    controller : a name of :data:`pinadapt.controllers.CONTROLLERS`.
-    payload : unknown payload mass [kg] carried by the plant (a point mass).
-    payload_frame : frame it sits at (default: the robot's ``payload_frame``, ``tool`` for the PUMA).
-    payload_offset : its position in that frame [m].
-    period : sampling period T [s] (the paper does not give it; default 1 ms).
-    substeps : RK4 steps per period in the plant.
-    trajectory : ``paper``, ``quintic`` or ``trapezoidal`` (from q0_deg to qf_deg), or one's own:
+    robot : str
+        ``puma3``, an example-robot-data arm (:func:`pinadapt.available_robots`), or a URDF path.
+    controller : str
+        A name of :data:`pinadapt.controllers.CONTROLLERS`.
+    payload : float
+        Unknown payload mass [kg] carried by the plant (a point mass).
+    payload_frame : str or None
+        The frame it sits at (default: the robot's ``payload_frame``, ``tool`` for the PUMA).
+    payload_offset : tuple of 3 floats
+        Its position in that frame [m].
+    period : float
+        Sampling period T [s] (the paper does not give it; default 1 ms).
+    substeps : int
+        RK4 steps per period in the plant.
+    trajectory : str, Trajectory, Samples or Reference
+        ``paper``, ``quintic`` or ``trapezoidal`` (from ``q0_deg`` to ``qf_deg``), or one's own:
         :class:`pinadapt.Waypoints`, :class:`pinadapt.Samples`, any :class:`pinadapt.trajectory.Trajectory`, or a
         :class:`pinadapt.Reference` already sampled at ``period`` (a reference at another period is refused).
-    waypoints : a CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
-    trajectory_file : a CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
-    resample : interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
-    q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
-    motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
-    inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
-        for the PUMA, the same alternating pattern (1.1, 0.9, 1.1, 0.9, ...) otherwise); None for a perfect model.
-    saturate : clip torques at the URDF's effort limits.
-    quantization : encoder resolution [rad]; noise_std : (position [rad], velocity [rad/s]) noise.
-    seed : seed of the measurement noise.
-    cycles : 0 for one motion; k > 0 for k forth-and-back cycles of it, resting ``dwell`` [s] at each end.
-    payload_pickup_time : None (the payload is carried from the start, as in the paper) or the time [s] at which
-        the plant picks it up.
-    options : keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
-    plant : ``pinocchio`` (Pinocchio's ABA) or ``mujoco`` (MuJoCo's forward dynamics, the ``mujoco`` extra).
-    delay : whole periods D between a measurement and the torque computed from it (the controller at step k gets
+    waypoints : str or None
+        A CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
+    trajectory_file : str or None
+        A CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
+    resample : bool
+        Interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
+    q0_deg, qf_deg : tuple of float or None
+        Start and goal [deg] (default: the paper's motion for the PUMA, :func:`default_motion` otherwise).
+    motion_duration : float or None
+        Time of the motion [s] (default: the paper's 1 s).
+    duration : float or None
+        Length of the run [s] (default: the motion's, cycles included).
+    inertia_scale : tuple of float, ``"default"`` or None
+        The nominal model's per-link inertia factors (default: the paper's 10% error as (1.1, 0.9, 1.1) for the
+        PUMA, the same alternating pattern (1.1, 0.9, 1.1, 0.9, ...) otherwise); None for a perfect model.
+    saturate : bool
+        Clip torques at the URDF's effort limits.
+    quantization : float or None
+        Encoder resolution [rad].
+    noise_std : tuple of 2 floats or None
+        Standard deviations of the measurement noise (position [rad], velocity [rad/s]).
+    seed : int
+        Seed of the measurement noise.
+    cycles : int
+        0 for one motion; k > 0 for k forth-and-back cycles of it.
+    dwell : float
+        Rest [s] at each end of a cycle.
+    payload_pickup_time : float or None
+        None (the payload is carried from the start, as in the paper) or the time [s] at which the plant picks it
+        up.
+    package_dirs : tuple of str or None
+        Folders where a URDF's ``package://`` meshes are looked up.
+    check_feasible : bool
+        Refuse, before the run, a reference outside the joint limits or beyond the nominal model's effort limits
+        (and, for one's own motions, beyond the velocity limits).
+    options : dict
+        Keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
+    plant : str
+        ``pinocchio`` (Pinocchio's ABA) or ``mujoco`` (MuJoCo's forward dynamics, the ``mujoco`` extra).
+    delay : int
+        Whole periods D between a measurement and the torque computed from it (the controller at step k gets
         the state measured at step k - D; :func:`pinadapt.simulate`).
-    viscous : per-joint viscous friction B [N m s/rad] of the plant (torque -B v), or None.
-    coulomb : per-joint Coulomb friction F [N m] (torque -F tanh(v / coulomb_velocity)), or None.
-    coulomb_velocity : the smooth Coulomb model's velocity scale v_s [rad/s].
-    armature : per-joint rotor inertia reflected to the joint [kg m^2], added to the plant's mass matrix, or None.
-    actuator_lag : time constant of a first-order lag between command and joint torque [s] (0: none).
-    effects : a preset of :func:`pinadapt.effects.presets` (``puma560``); the explicit values above override it.
+    viscous : tuple of float or None
+        Per-joint viscous friction B [N m s/rad] of the plant (torque -B v).
+    coulomb : tuple of float or None
+        Per-joint Coulomb friction F [N m] (torque -F tanh(v / coulomb_velocity)).
+    coulomb_velocity : float
+        The smooth Coulomb model's velocity scale v_s [rad/s].
+    armature : tuple of float or None
+        Per-joint rotor inertia reflected to the joint [kg m^2], added to the plant's mass matrix.
+    actuator_lag : float
+        Time constant of a first-order lag between command and joint torque [s] (0: none).
+    effects : str or None
+        A preset of :func:`pinadapt.effects.presets` (``puma560``); the explicit values above override it.
         Every effect is the plant's alone: the controllers' nominal models stay as they are.
     """
 
@@ -382,11 +421,21 @@ def run_setup(
 
     Parameters
     ----------
-    setup : from :func:`build` (its plant, reference and nominal model can be reused across runs).
-    controller : a controller on ``setup.nominal`` to run instead of ``setup.controller``.
-    settings : the settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
-    compare : add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
-        (default True; it costs about 0.1 s per simulated second).
+    setup : Setup
+        From :func:`build` (its plant, reference and nominal model can be reused across runs).
+    controller : Controller, optional
+        A controller on ``setup.nominal`` to run instead of ``setup.controller``.
+    settings : SimulationSettings, optional
+        The settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
+    compare : bool
+        Add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics (default True;
+        it costs about 0.1 s per simulated second).
+
+    Returns
+    -------
+    SimulationResult
+        The run, its settings completed with the robot, trajectory source, payload frame, inertia scales and
+        plant effects actually used.
     """
     from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
 

@@ -55,18 +55,27 @@ class Tracker:
 
     Parameters
     ----------
-    controller : a :class:`pinadapt.Controller` on the nominal model (e.g. ``make_controller(name, model)``).
-    reference : a :class:`pinadapt.Reference` at the loop's period (the controller is reset on it here).
-    t0 : the time [s] of the reference's sample 0 on the caller's clock (default 0).
-    tolerance : how far t may be from the nearest sample, in periods, in [0, 0.5) (default 0.25).
-    hold : length [s] of each hold segment after the end (default 1 s).
+    controller : Controller
+        A controller on the nominal model (e.g. ``make_controller(name, model)``).
+    reference : Reference
+        The motion at the loop's period (the controller is reset on it here).
+    t0 : float
+        The time [s] of the reference's sample 0 on the caller's clock (default 0).
+    tolerance : float
+        How far t may be from the nearest sample, in periods, in [0, 0.5) (default 0.25).
+    hold : float
+        Length [s] of each hold segment after the end (default 1 s).
 
     Attributes
     ----------
-    k : the sample of the last ``torque()`` in the current reference (-1 before the first).
-    unreported : periods whose applied torque was not reported (the command was taken as applied).
-    holding : whether the reference has ended and the tracker holds its last position.
-    replans : number of re-plannings (including the holds).
+    k : int
+        The sample of the last ``torque()`` in the current reference (-1 before the first).
+    unreported : int
+        Periods whose applied torque was not reported (the command was taken as applied).
+    holding : bool
+        Whether the reference has ended and the tracker holds its last position.
+    replans : int
+        Number of re-plannings (including the holds).
     """
 
     def __init__(self, controller: Controller, reference: Reference, *, t0: float = 0.0, tolerance: float = 0.25,

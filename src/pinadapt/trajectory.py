@@ -182,12 +182,18 @@ class Reference:
 
     Attributes
     ----------
-    t : (N+1,) [s], strictly increasing with a constant step ``period`` (to 1e-6 of it)
-    q : (N+1, nq) configurations
-    v : (N+1, nv) velocities [rad/s, m/s for prismatic joints]
-    a : (N+1, nv) accelerations [rad/s^2, m/s^2]
-    theta : (N+1, nv) joint angles in the tangent space [rad]; optional when nq == nv (then q)
-    period : float, T [s]; optional (then t[1] - t[0])
+    t : (N+1,) ndarray
+        Times [s], strictly increasing with a constant step ``period`` (to 1e-6 of it).
+    q : (N+1, nq) ndarray
+        Configurations [rad, m for prismatic joints].
+    v : (N+1, nv) ndarray
+        Velocities [rad/s, m/s].
+    a : (N+1, nv) ndarray
+        Accelerations [rad/s^2, m/s^2].
+    theta : (N+1, nv) ndarray
+        Joint angles in the tangent space [rad]; optional when nq == nv (then q).
+    period : float
+        Sampling period T [s]; optional (then t[1] - t[0]).
 
     Raises
     ------
@@ -245,7 +251,7 @@ class Reference:
 
     @property
     def duration(self) -> float:
-        """t[N] - t[0] [s]."""
+        """Length [s] of the reference, t[N] - t[0]."""
         return float(self.t[-1] - self.t[0])
 
 

@@ -84,17 +84,21 @@ def monotone_slopes(t: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 class Waypoints(Trajectory):
-    """Joint positions at times, interpolated by the monotone C2 quintic Hermite spline (module docstring).
-
-    Parameters
-    ----------
-    t : (K,) times [s], strictly increasing, K >= 2; the motion is shifted to start at 0 (t - t[0]).
-    q : (K, nv) joint positions [rad, m for prismatic joints] (tangent-space angles for arms with nq != nv).
-    v : (K, nv) joint velocities at the waypoints [rad/s, m/s], optional (default: monotone slopes, rest at ends).
-    source : what the waypoints came from, recorded in the run's settings (a file name, default ``"array"``).
+    """Joint positions at times, interpolated by the monotone C2 quintic Hermite spline (:mod:`pinadapt.waypoints`).
 
     Before t = 0 the motion rests at q[0]; after the last time it rests at q[-1] (velocity and acceleration 0
     when the last velocity is 0, as by default).
+
+    Parameters
+    ----------
+    t : (K,) array_like
+        Times [s], strictly increasing, K >= 2; the motion is shifted to start at 0 (t - t[0]).
+    q : (K, nv) array_like
+        Joint positions [rad, m for prismatic joints] (tangent-space angles for arms with nq != nv).
+    v : (K, nv) array_like, optional
+        Joint velocities at the waypoints [rad/s, m/s] (default: monotone slopes, rest at the ends).
+    source : str
+        What the waypoints came from, recorded in the run's settings (a file name, default ``"array"``).
     """
 
     name = "waypoints"
@@ -159,15 +163,22 @@ class Waypoints(Trajectory):
 
 
 class Samples:
-    """A sampled motion: times, positions and optionally velocities and accelerations (module docstring).
+    """A sampled motion: times, positions and optionally velocities and accelerations (:mod:`pinadapt.waypoints`).
 
     Parameters
     ----------
-    t : (K,) times [s], strictly increasing (shifted to start at 0).
-    q : (K, nv) positions [rad, m] (tangent-space angles for arms with nq != nv).
-    v, a : (K, nv) velocities [rad/s, m/s] and accelerations [rad/s^2, m/s^2], optional.
-    resample : interpolate to the run's period when the samples are on another grid (default False: refused).
-    source : recorded in the run's settings (a file name, default ``"array"``).
+    t : (K,) array_like
+        Times [s], strictly increasing (shifted to start at 0).
+    q : (K, nv) array_like
+        Positions [rad, m] (tangent-space angles for arms with nq != nv).
+    v : (K, nv) array_like, optional
+        Velocities [rad/s, m/s] (default: the derivative of the cubic spline through q).
+    a : (K, nv) array_like, optional
+        Accelerations [rad/s^2, m/s^2] (default: that of the cubic spline through v, or through q without v).
+    resample : bool
+        Interpolate to the run's period when the samples are on another grid (default False: refused).
+    source : str
+        Recorded in the run's settings (a file name, default ``"array"``).
     """
 
     name = "samples"
@@ -352,7 +363,21 @@ def _read_table(path: str | Path, robot, what: str) -> tuple[dict[str, np.ndarra
 
 
 def read_waypoints(path: str | Path, robot) -> Waypoints:
-    """:class:`Waypoints` from a CSV ``t,q1,...,qn[,v1,...,vn]`` (deg or m, see :mod:`pinadapt.units`)."""
+    """:class:`Waypoints` from a CSV ``t,q1,...,qn[,v1,...,vn]``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file: times [s], positions [deg, m for prismatic joints], optionally velocities [deg/s, m/s]
+        (the units of :mod:`pinadapt.units`).
+    robot : RobotModel
+        The arm the waypoints are for (its joint count and joint types).
+
+    Returns
+    -------
+    Waypoints
+        With ``source`` the path and ``sha256`` the file's digest.
+    """
     cols, digest = _read_table(path, robot, "waypoints file")
     if "a" in cols or Path(path).suffix.lower() != ".csv":
         raise InvalidParameterError(
@@ -366,7 +391,22 @@ def read_waypoints(path: str | Path, robot) -> Waypoints:
 
 
 def read_samples(path: str | Path, robot, *, resample: bool = False) -> Samples:
-    """:class:`Samples` from a CSV ``t,q1..qn[,v1..vn[,a1..an]]`` (deg or m) or an .npz of t, q[, v, a] (SI)."""
+    """:class:`Samples` from a CSV ``t,q1..qn[,v1..vn[,a1..an]]`` or an .npz of t, q[, v, a].
+
+    Parameters
+    ----------
+    path : str or Path
+        A CSV in deg (m for prismatic joints) and s, or an .npz in SI units.
+    robot : RobotModel
+        The arm the samples are for (its joint count and joint types).
+    resample : bool
+        Interpolate to the run's period when the samples are on another grid.
+
+    Returns
+    -------
+    Samples
+        With ``source`` the path and ``sha256`` the file's digest.
+    """
     cols, digest = _read_table(path, robot, "trajectory file")
     if cols["q"].shape[1:] != (robot.nv,):
         raise InvalidParameterError(

@@ -56,14 +56,14 @@ DEFAULT_GAINS: dict[float, dict[str, dict[str, float]]] = {
 class DisturbanceObserver(Controller):
     """Computed torque on the nominal model plus a first-order disturbance observer.
 
+    Diagnostics: ``w_hat`` (N, n) [N m], the disturbance estimate used at each step.
+
     Parameters
     ----------
     model : RobotModel, the nominal model.
     Kp : float or (n,), position gain [1/s^2]; Kv : float or (n,), velocity gain [1/s] (defaults: tuned).
     cutoff : float > 0, the observer's bandwidth omega_c [rad/s] (default: tuned).
     aligned : time-aligned form for a delayed loop; delay : D [periods] it assumes.
-
-    Diagnostics: ``w_hat`` (N, n) [N m], the disturbance estimate used at each step.
     """
 
     name = "dob"

@@ -58,7 +58,8 @@ import numpy as np
 from .. import validation as val
 from ..exceptions import DivergenceError, InvalidParameterError
 from ..identification import ResidualRLS
-from ..model import DISCRETIZATIONS, RobotModel
+from ..linearization import DISCRETIZATIONS
+from ..model import RobotModel
 from .analytic import reference_linearization, scale_model
 from .base import Controller, backward_riccati, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
@@ -75,7 +76,7 @@ PRIORS = ("none", "payload-mass")
 #: Largest |tau_j / tau_s_j| a sample enters the residual RLS with: a sample beyond it (a torque of more than ten
 #: times the reference's largest, e.g. a loop whose arm is held while it reports the command as applied) has its
 #: regressor and residual both divided by |phi_u|_inf / PHI_MAX, which keeps phi' P phi bounded and P positive
-#: definite (the same equation, weighted less). Runs within it are unchanged.
+#: definite (the same equation, weighted less). A sample within it enters with its own weight.
 PHI_MAX = 10.0
 
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).

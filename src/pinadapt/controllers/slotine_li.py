@@ -45,7 +45,8 @@ import pinocchio as pin
 
 from .. import validation as val
 from ..exceptions import InvalidParameterError
-from ..model import RobotModel, frame_index
+from ..model import RobotModel
+from ..payload import frame_index
 from .base import Controller
 from .timing import aligned_deviation, check_delay, check_delay_fits
 
@@ -107,6 +108,8 @@ def adaptation_scale(model: pin.Model) -> np.ndarray:
 class SlotineLi(Controller):
     """Slotine & Li's adaptive computed torque on Pinocchio's joint-torque regressor.
 
+    Diagnostics: ``theta_hat`` (N, p), the adapted parameters after each step's update; ``s`` (N, n) [rad/s].
+
     Parameters
     ----------
     model : RobotModel, the nominal model (theta_hat(0) is its parameters).
@@ -118,8 +121,6 @@ class SlotineLi(Controller):
     bodies : ``payload`` (the body carrying the payload frame) or ``all``.
     aligned : time-aligned form for a delayed loop (see :mod:`pinadapt.controllers.timing`).
     delay : D, the loop delay [periods] the aligned form assumes (ignored by the plain form).
-
-    Diagnostics: ``theta_hat`` (N, p), the adapted parameters after each step's update; ``s`` (N, n) [rad/s].
     """
 
     name = "slotine-li"
