@@ -158,16 +158,8 @@ class PaperAdaptive(Controller):
     def compute(self, k, q, v):
         if self._D:
             return self._compute_aligned(k, q, v)
-        ref, rls = self.reference, self.rls
-        # Step 7, Eq. (7): y(k) = x(k) = D [q (-) q_d; v - v_d], (2n,), written into the preallocated x.
-        x = self._x
-        if self._same_space:
-            np.subtract(q, ref.q[k], out=self._xq)
-        else:
-            self._xq[:] = self.model.difference(ref.q[k], q)
-        np.subtract(v, ref.v[k], out=self._xv)
-        if not self._si:
-            x *= self.scale
+        rls = self.rls
+        x = self._state_error(k, q, v)  # Step 7, Eq. (7): y(k) = x(k)
         phi = self._phi
         if self._have_prev:  # Step 8: identify with x(k-1), du(k-1) -> x(k)
             try:
@@ -182,6 +174,19 @@ class PaperAdaptive(Controller):
         self._M[k] = rls.state
         self._steps = k + 1
         return self._u_n_ro[k], du  # u_n(k): a read-only view
+
+    def _state_error(self, i: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Eq. (7): x = D [q (-) q_d(i); v - v_d(i)], (2n,), written into the preallocated x and returned."""
+        ref = self.reference
+        assert ref is not None  # compute() runs after reset()
+        if self._same_space:
+            np.subtract(q, ref.q[i], out=self._xq)
+        else:
+            self._xq[:] = self.model.difference(ref.q[i], q)
+        np.subtract(v, ref.v[i], out=self._xv)
+        if not self._si:
+            self._x *= self.scale
+        return self._x
 
     def _act(self, k: int, x: np.ndarray) -> np.ndarray:
         """Step 9: the one-step optimal gain, Eq. (23), from [A B] = Theta' and du = -K x, Eq. (22)."""
@@ -206,16 +211,9 @@ class PaperAdaptive(Controller):
 
     def _compute_aligned(self, k, q, v):
         """The time-aligned form with D >= 1: identify with the period the measurement completes, predict."""
-        ref, rls, D = self.reference, self.rls, self._D
+        rls, D = self.rls, self._D
         j = k - D if k >= D else 0  # the instant the measurement describes
-        x = self._x
-        if self._same_space:
-            np.subtract(q, ref.q[j], out=self._xq)
-        else:
-            self._xq[:] = self.model.difference(ref.q[j], q)
-        np.subtract(v, ref.v[j], out=self._xv)
-        if not self._si:
-            x *= self.scale
+        x = self._state_error(j, q, v)
         if j != self._last_j:
             self._x_hist[j] = x
             if j >= 1:  # Eqs. (14)-(15) with phi = [x(j-1); du(j-1)] and y = x(j), du(j-1) as applied then
