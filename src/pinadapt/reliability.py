@@ -22,7 +22,7 @@ import numpy as np
 
 from . import puma_params
 from .progress import Progress
-from .tables import num, nums, separator
+from .tables import markdown_table, num, nums
 
 # The closed loop, the controllers and the metrics are imported where used, so that the CLI can list this module's
 # variants and scenarios (``pinadapt faults --help``) without loading Pinocchio.
@@ -394,39 +394,33 @@ def _g(x: float) -> str:
 
 def long_run_markdown(rows: list[dict]) -> str:
     """A markdown table of :func:`long_run_study`'s rows."""
-    out = [
-        "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | last/2nd | "
-        "creep deg/cycle | error at last rest deg | max trace(P) | final trace(P) | trace(P) growth per rest "
-        "(median, max) | NaN | diverged |",
-        separator("l", 13),
+    head = [
+        *("variant", "run [s]", "max error deg (j1 j2 j3)", "2nd cycle max deg", "last cycle max deg", "last/2nd"),
+        *("creep deg/cycle", "error at last rest deg", "max trace(P)", "final trace(P)"),
+        *("trace(P) growth per rest (median, max)", "NaN", "diverged"),
     ]
+    lines = []
     for r in rows:
         rest = r["rest_error_deg"][-1] if r["rest_error_deg"] else math.nan
-        out.append(
-            f"| {r['variant']} | {r['duration_s']:.1f} | {_fmt(r['max_error_deg'])} | "
-            f"{_fmt(r['second_cycle_max_error_deg'])} | {_fmt(r['last_cycle_max_error_deg'])} | "
-            f"{r['growth_last_over_second']:.2f} | {r['creep_deg_per_cycle']:+.4f} | {_fmt([rest])} | "
-            f"{_g(r['trace_P_max'])} | {_g(r['trace_P_final'])} | "
-            f"{_g(r['trace_P_dwell_growth_median'])}, {_g(r['trace_P_dwell_growth_max'])} | "
-            f"{'yes' if r['nan_in_state'] else 'no'} | {r['reason'] or 'no'} |"
+        lines.append(
+            [r["variant"], f"{r['duration_s']:.1f}", _fmt(r["max_error_deg"]), _fmt(r["second_cycle_max_error_deg"])]
+            + [_fmt(r["last_cycle_max_error_deg"]), f"{r['growth_last_over_second']:.2f}"]
+            + [f"{r['creep_deg_per_cycle']:+.4f}", _fmt([rest]), _g(r["trace_P_max"]), _g(r["trace_P_final"])]
+            + [f"{_g(r['trace_P_dwell_growth_median'])}, {_g(r['trace_P_dwell_growth_max'])}"]
+            + ["yes" if r["nan_in_state"] else "no", r["reason"] or "no"]
         )
-    return "\n".join(out) + "\n"
+    return markdown_table(head, lines) + "\n"
 
 
 def fault_markdown(rows: list[dict]) -> str:
     """A markdown table of :func:`fault_study`'s rows."""
-    out = [
-        f"| scenario | controller | max error deg (j1 j2 j3) | error at {FAULT_RUN_DURATION:g} s deg | "
-        "peak torque N m | saturated steps | diverged |",
-        separator("l", 7),
+    head = ["scenario", "controller", "max error deg (j1 j2 j3)", f"error at {FAULT_RUN_DURATION:g} s deg"]
+    lines = [
+        [r["scenario"], r["variant"], _fmt(r["max_error_deg"]), _fmt(r["settle_error_deg"])]
+        + [nums(r["peak_torque_nm"], ".1f"), r["saturated_steps"], r["reason"] or "no"]
+        for r in rows
     ]
-    for r in rows:
-        out.append(
-            f"| {r['scenario']} | {r['variant']} | {_fmt(r['max_error_deg'])} | {_fmt(r['settle_error_deg'])} | "
-            f"{' '.join(f'{x:.1f}' for x in r['peak_torque_nm'])} | {r['saturated_steps']} | "
-            f"{r['reason'] or 'no'} |"
-        )
-    return "\n".join(out) + "\n"
+    return markdown_table([*head, "peak torque N m", "saturated steps", "diverged"], lines) + "\n"
 
 
 # ------------------------------------------------------------------------------------------------- figures

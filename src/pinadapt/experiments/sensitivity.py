@@ -32,7 +32,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..tables import csv_text as csv_text_of
-from ..tables import num, separator
+from ..tables import markdown_table, num, nums
 from . import paper_values as pv
 from .replicas import nudge_ulp, ulp_offsets
 from .runner import Case, CaseResult, ControllerSpec
@@ -265,6 +265,10 @@ def _f(x, digits=3) -> str:
     return num(x, f".{digits}g", inf="inf", plain_ints=True)
 
 
+def _fs(xs) -> str:
+    return nums(xs, ".3g", sep=", ", inf="inf", plain_ints=True)
+
+
 def markdown(sens: dict) -> str:
     """The sensitivity tables in Markdown."""
     table = sens["rows"]
@@ -272,15 +276,15 @@ def markdown(sens: dict) -> str:
     out.append("Worst-case error sqrt(e1^2 + (e2 + e3)^2) [mm], one column per sign pattern (link 1, 2, 3).\n")
     ps = [r for r in table if r["experiment"] == "period_sign"]
     pats = list(dict.fromkeys(r["sign_pattern"] for r in ps))
-    out.append("| controller | T ms | " + " | ".join(pats) + " |")
-    out.append(separator(["l"] + ["r"] * (len(pats) + 1)))
+    lines = []
     for variant in dict.fromkeys(r["variant"] for r in ps):
         for T in sorted({r["period_s"] for r in ps if r["variant"] == variant}):
-            cells = []
+            cells = [variant, f"{T * 1e3:g}"]
             for p in pats:
                 rr = [r for r in ps if r["variant"] == variant and r["period_s"] == T and r["sign_pattern"] == p]
                 cells.append("diverged" if rr and rr[0]["diverged"] else (_f(rr[0]["worst_case_mm"]) if rr else ""))
-            out.append(f"| {variant} | {T * 1e3:g} | " + " | ".join(cells) + " |")
+            lines.append(cells)
+    out.append(markdown_table(["controller", "T ms", *pats], lines, ["l"] + ["r"] * (len(pats) + 1)))
     for title, exp, key in (
         ("Where the payload sits (maximum load, T = 1 ms)", "payload_place", "payload_place"),
         ("PD without load, per sign pattern (T = 1 ms)", "pd_sign_noload", "sign_pattern"),
@@ -289,32 +293,29 @@ def markdown(sens: dict) -> str:
         if not rows_:
             continue
         out.append(f"\n## {title}\n")
-        out.append(
-            "| controller | case | max error deg (1, 2, 3) | worst case mm | peak torque N m | saturated | diverged |"
-        )
-        out.append(separator("l l l r l r l"))
-        for r in rows_:
-            out.append(
-                f"| {r['variant']} | {r[key]} | {', '.join(_f(x, 3) for x in r['max_error_deg'])} | "
-                f"{_f(r['worst_case_mm'])} | {', '.join(_f(x, 3) for x in r['peak_torque_nm'])} | "
-                f"{r['saturated_steps']} | {'yes' if r['diverged'] else 'no'} |"
-            )
+        head = ["controller", "case", "max error deg (1, 2, 3)", "worst case mm", "peak torque N m", "saturated"]
+        lines = [
+            [r["variant"], r[key], _fs(r["max_error_deg"]), _f(r["worst_case_mm"]), _fs(r["peak_torque_nm"])]
+            + [r["saturated_steps"], "yes" if r["diverged"] else "no"]
+            for r in rows_
+        ]
+        out.append(markdown_table([*head, "diverged"], lines, "l l l r l r l"))
     out.append("\n## The paper's controller: Q, R and P(0) by decades (maximum load, T = 1 ms)\n")
     out.append(
         "One parameter at a time, the others at the paper's values (Q 0.1 I, R 1e-6 I, P(0) 1500 I). Worst-case "
         "error [mm] per value; ratio = largest / smallest over the sweep (a diverged run counts as infinite).\n"
     )
-    out.append("| variant | parameter | values | worst case mm | ratio max/min | round-off ratio | sensitive |")
-    out.append(separator("l l l l r r l"))
+    lines = []
     for s in sens["tuning_summary"]:
         if s["parameter"] == "QR_x10":
             continue
-        vals = ", ".join(_f(v) for v in s["values"])
         errs = ", ".join("div." if d else _f(e) for e, d in zip(s["worst_case_mm"], s["diverged"], strict=True))
-        out.append(
-            f"| {s['variant']} | {s['parameter']} | {vals} | {errs} | {_f(s['ratio_max_min'])} | "
-            f"{_f(s['noise_ratio'])} | {'yes' if s['sensitive'] else 'no'} |"
+        lines.append(
+            [s["variant"], s["parameter"], _fs(s["values"]), errs, _f(s["ratio_max_min"]), _f(s["noise_ratio"])]
+            + ["yes" if s["sensitive"] else "no"]
         )
+    head = ["variant", "parameter", "values", "worst case mm", "ratio max/min", "round-off ratio", "sensitive"]
+    out.append(markdown_table(head, lines, "l l l l r r l"))
     qr = [s for s in sens["tuning_summary"] if s["parameter"] == "QR_x10"]
     if qr:
         out.append("")
@@ -328,15 +329,13 @@ def markdown(sens: dict) -> str:
             "the size by which another machine's BLAS rounds; the spread it causes is how much the closed loop "
             "amplifies round-off, i.e. how many digits of a single run mean anything.\n"
         )
-        out.append("| variant | load kg | worst case mm per replica | max/min | max error deg (worst replica) |"
-                   " saturated steps |")  # fmt: skip
-        out.append(separator("l r l r l l"))
-        for s in ro:
-            out.append(
-                f"| {s['variant']} | {s['payload_kg']:g} | {', '.join(_f(x) for x in s['worst_case_mm'])} | "
-                f"{_f(s['ratio_max_min'])} | {', '.join(_f(x) for x in s['max_error_deg_max'])} | "
-                f"{', '.join(str(x) for x in s['saturated_steps'])} |"
-            )
+        head = ["variant", "load kg", "worst case mm per replica", "max/min", "max error deg (worst replica)"]
+        lines = [
+            [s["variant"], f"{s['payload_kg']:g}", _fs(s["worst_case_mm"]), _f(s["ratio_max_min"])]
+            + [_fs(s["max_error_deg_max"]), ", ".join(str(x) for x in s["saturated_steps"])]
+            for s in ro
+        ]
+        out.append(markdown_table([*head, "saturated steps"], lines, "l r l r l l"))
     return "\n".join(out) + "\n"
 
 

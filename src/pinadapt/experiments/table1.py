@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..tables import csv_text as csv_text_of
-from ..tables import num, separator
+from ..tables import markdown_table, num
 from . import paper_values as pv
 from .runner import Case, CaseResult, ControllerSpec
 
@@ -132,11 +132,11 @@ def _fmt(x, digits: int) -> str:
 
 def markdown(table: dict) -> str:
     """Table 1 in Markdown: one line per controller, load and joint, the paper's printed values beside ours."""
-    lines = [
-        "| load | controller | joint | max error deg | paper deg | max error mm | paper mm | final mm | paper final mm"
-        " | peak torque N m | saturated steps | diverged |",
-        separator("l l r r r r r r r r r l"),
+    header = [
+        *("load", "controller", "joint", "max error deg", "paper deg", "max error mm", "paper mm", "final mm"),
+        *("paper final mm", "peak torque N m", "saturated steps", "diverged"),
     ]
+    cells = []
     for r in table["rows"]:
         ctrl = r["variant"] + (" (ours)" if r.get("origin") == "ours" else "")
         load = f"({CASE_LETTERS.get(r['payload_kg'], '?')}) {r['payload_kg']:g} kg"
@@ -152,14 +152,14 @@ def markdown(table: dict) -> str:
 
             mm = _fmt(r["max_error_mm"][j], 2) + spread_text(r, j, 2, "max_error_mm")
             final = _fmt(r["final_error_mm"][j], 2) + spread_text(r, j, 2, "final_error_mm")
-            lines.append(
-                f"| {load if first else ''} | {ctrl if first else ''} | {j + 1} | {_fmt(r['max_error_deg'][j], 4)}"
-                f"{spread_text(r, j)} | "
-                f"{pj('max_error_deg', 4)} | {mm} | "
-                f"{pj('max_error_mm', 2)} | {final} | "
-                f"{pj('final_error_mm', 2)} | {_fmt(r['peak_torque_nm'][j], 1)} | "
-                f"{r['saturated_steps'] if first else ''} | {('yes' if r['diverged'] else 'no') if first else ''} |"
+            deg = _fmt(r["max_error_deg"][j], 4) + spread_text(r, j)
+            cells.append(
+                [load if first else "", ctrl if first else "", j + 1, deg, pj("max_error_deg", 4), mm]
+                + [pj("max_error_mm", 2), final, pj("final_error_mm", 2)]
+                + [_fmt(r["peak_torque_nm"][j], 1), r["saturated_steps"] if first else ""]
+                + [("yes" if r["diverged"] else "no") if first else ""]
             )
+    lines = [markdown_table(header, cells, "l l r r r r r r r r r l")]
     s = table["settings"]
     head = (
         f"Table 1, reproduced: {s['robot']}, paper trajectory in {s['motion_duration_s']:g} s, T = "
@@ -209,31 +209,28 @@ def summary_markdown(table: dict) -> str:
     One line per controller and load (joints 1, 2, 3 in one cell), plus the paper's printed PD and adaptive rows.
     """
     loads = sorted({r["payload_kg"] for r in table["rows"]})
-    lines = [
-        "| controller | "
-        + " | ".join(f"({CASE_LETTERS.get(p, '?')}) {p:g} kg" for p in loads)
-        + " | saturated steps |",
-        separator("l", len(loads) + 2),
-    ]
+    header = ["controller", *(f"({CASE_LETTERS.get(p, '?')}) {p:g} kg" for p in loads), "saturated steps"]
+    cells = []
 
     def cell(v) -> str:
         return "-" if v is None else " ".join(_fmt(x, 4) for x in v)
 
     for key, label in (("pd", "**paper, PD**"), ("adaptive", "**paper, adaptive**")):
         vals = [pv.paper_value(key, p, "max_error_deg") for p in loads]
-        lines.append(f"| {label} | " + " | ".join(cell(v) for v in vals) + " | - |")
+        cells.append([label, *(cell(v) for v in vals), "-"])
     variants = list(dict.fromkeys(r["variant"] for r in table["rows"]))
     for var in variants:
         rows = {r["payload_kg"]: r for r in table["rows"] if r["variant"] == var}
         origin = next(iter(rows.values())).get("origin")
         label = var + (" (ours)" if origin == "ours" else "")
-        cells = []
+        line = [label]
         for p in loads:
             r = rows.get(p)
             div = " (diverged)" if r is not None and r["diverged"] else ""
-            cells.append("-" if r is None else cell(r["max_error_deg"]) + spread_text(r) + div)
-        sat = " / ".join(str(rows[p]["saturated_steps"]) if p in rows else "-" for p in loads)
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {sat} |")
+            line.append("-" if r is None else cell(r["max_error_deg"]) + spread_text(r) + div)
+        line.append(" / ".join(str(rows[p]["saturated_steps"]) if p in rows else "-" for p in loads))
+        cells.append(line)
+    lines = [markdown_table(header, cells, "l")]
     s = table["settings"]
     head = (
         f"Max tracking error per joint [deg] (joints 1 2 3), T = {s['period_s'] * 1e3:g} ms, nominal inertia scales "
