@@ -33,7 +33,7 @@ from .metrics import compute_metrics
 from .model import ERD_ARMS, RobotModel, load_robot
 from .progress import Progress
 from .runs import SimulationSettings, alternating_scale, build
-from .tables import num, separator
+from .tables import markdown_table, num
 
 #: The paper's payload-to-arm mass ratio: its "maximum load (~2.3 kg)" over the PUMA's three links (29.54 kg).
 PAPER_LOAD_RATIO: float = puma_params.MAX_LOAD / sum(puma_params.MASSES)
@@ -279,10 +279,10 @@ def _num(x: float, fmt: str) -> str:
 
 def format_markdown(rows: Sequence[ArmRow]) -> str:
     """The comparison as a Markdown table, one line per run, the best max error of each arm in bold."""
-    head = (
-        "| arm | dof (nq) | payload [kg] | controller | max \\|e\\| [deg] (joint) | end-effector max error [mm] "
-        "| final \\|e\\| [deg] | peak \\|tau\\| / limit | saturated steps | diverged |\n" + separator("l", 10) + "\n"
-    )
+    head = [
+        *("arm", "dof (nq)", "payload [kg]", "controller", "max \\|e\\| [deg] (joint)", "end-effector max error [mm]"),
+        *("final \\|e\\| [deg]", "peak \\|tau\\| / limit", "saturated steps", "diverged"),
+    ]
     best: dict[str, float] = {}
     for r in rows:
         if not r.diverged and math.isfinite(r.max_error_deg):
@@ -294,11 +294,11 @@ def format_markdown(rows: Sequence[ArmRow]) -> str:
             err = f"**{err}**"
         div = "no" if not r.diverged else ("yes: " + _short(r.reason))
         lines.append(
-            f"| {r.arm} | {r.dof} ({r.nq}) | {r.payload_kg:.3f} | {r.variant} | {err} ({r.worst_joint}) "
-            f"| {_num(r.ee_max_error_mm, '.3g')} | {_num(r.final_error_deg, '.3g')} "
-            f"| {_num(r.peak_torque_ratio, '.2f')} | {r.saturated_steps} | {div} |"
+            [r.arm, f"{r.dof} ({r.nq})", f"{r.payload_kg:.3f}", r.variant, f"{err} ({r.worst_joint})"]
+            + [_num(r.ee_max_error_mm, ".3g"), _num(r.final_error_deg, ".3g"), _num(r.peak_torque_ratio, ".2f")]
+            + [r.saturated_steps, div]
         )
-    return head + "\n".join(lines) + "\n"
+    return markdown_table(head, lines) + "\n"
 
 
 #: Markers around the generated part of a Markdown file (``pinadapt arms --update FILE``).

@@ -12,7 +12,7 @@ import re
 
 import numpy as np
 
-from ..tables import num, separator
+from ..tables import markdown_table, num
 from . import claims as claims_mod
 from . import paper_values as pv
 from . import sensitivity, table1
@@ -86,16 +86,12 @@ def open_choices(settings: dict) -> str:
         ("PD gains", "Kp = 100, Kv = 20", "the same (computed torque on the nominal model)", "-"),
         ("Divergence", "-", f"a run stops when an error exceeds {s['divergence_bound_deg']:g} deg", "-"),
     ]
-    lines = ["| choice | the paper | ours | swept |", separator("l", 4)]
-    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
-    return "\n".join(lines)
+    return markdown_table(["choice", "the paper", "ours", "swept"], rows)
 
 
 def verdict_table(claims: list[dict]) -> str:
-    lines = ["| # | claim | source | verdict |", separator("r l l l")]
-    for i, c in enumerate(claims, 1):
-        lines.append(f"| {i} | {c['claim']} | {c['source']} | **{c['verdict']}** |")
-    return "\n".join(lines)
+    rows = [[i, c["claim"], c["source"], f"**{c['verdict']}**"] for i, c in enumerate(claims, 1)]
+    return markdown_table(["#", "claim", "source", "verdict"], rows, "r l l l")
 
 
 def claim_details(claims: list[dict]) -> str:
@@ -126,13 +122,13 @@ def explanation(pr) -> str:
             "D^(q_d)^-1 dtau, dtau = RNEA_true - RNEA_nominal along the reference (`experiments/explain.py`). "
             "Integrating this linear system predicts the PD's max errors from the models alone:\n"
         )
-        out.append("| load kg | predicted deg | closed loop deg | paper deg | peak dtau N m |")
-        out.append(separator("r l l l l"))
-        for L in ex["loads"]:
-            out.append(
-                f"| {L['payload_kg']:g} | {_vec(L['predicted_deg'])} | {_vec(L['measured_deg'])} | "
-                f"{_vec(L['paper_deg'])} | {_vec(L['peak_mismatch_nm'])} |"
-            )
+        head = ["load kg", "predicted deg", "closed loop deg", "paper deg", "peak dtau N m"]
+        rows = [
+            [f"{L['payload_kg']:g}", _vec(L["predicted_deg"]), _vec(L["measured_deg"]), _vec(L["paper_deg"])]
+            + [_vec(L["peak_mismatch_nm"])]
+            for L in ex["loads"]
+        ]
+        out.append(markdown_table(head, rows, "r l l l l"))
         pred = np.array([L["predicted_deg"] for L in ex["loads"]])
         meas = np.array([L["measured_deg"] for L in ex["loads"]])
         rel = float(np.max(np.abs(pred - meas) / np.maximum(meas, 1e-12)))
@@ -225,10 +221,9 @@ def explanation(pr) -> str:
                 "gain is mostly velocity damping. On the exact A, B of the arm with 2.3 kg at the stretched pose "
                 "(diagonals, in SI: du = -K dx):\n"
             )
-            out.append("| units | position gain N m/rad | velocity gain N m s/rad | diag B'QB (vs R = 1e-6) |")
-            out.append(separator("l", 4))
-            for u, g in gains.items():
-                out.append(f"| {u} | {_vec(g['position_gain'])} | {_vec(g['velocity_gain'])} | {_vec(g['BQB'])} |")
+            head = ["units", "position gain N m/rad", "velocity gain N m s/rad", "diag B'QB (vs R = 1e-6)"]
+            rows = [[u, _vec(g["position_gain"]), _vec(g["velocity_gain"]), _vec(g["BQB"])] for u, g in gains.items()]
+            out.append(markdown_table(head, rows))
             out.append("\nFor comparison the PD's gains are D^(q) Kp and D^(q) Kv, i.e. 100 and 20 times the inertia.")
         converged = {v: pr.identification.get(v, {}).get("B_rel_err_true", math.nan) < IDENTIFIED_REL_ERR
                      for v in variants}  # fmt: skip
@@ -309,16 +304,14 @@ def render(pr) -> str:
             "1 N m in torque on every joint (the paper's torque perturbation is not printed): max over the motion of "
             "the first-order term A_c dx + B_c du and of the higher-order remainder, per joint [rad/s^2].",
             "",
-            "| joint | max first order | max higher order | ratio | ratio, q alone | v alone | tau alone |",
-            separator("r", 7),
         ]
-        for j in range(len(v["ratio"])):
-            md.append(
-                f"| {j + 1} | {_f(v['max_first_order'][j])} | {_f(v['max_higher_order'][j])} | {_f(v['ratio'][j])} | "
-                f"{_f(v.get('ratio_q', [math.nan] * 3)[j])} | {_f(v.get('ratio_v', [math.nan] * 3)[j])} | "
-                f"{_f(v.get('ratio_tau', [math.nan] * 3)[j])} |"
-            )
-        md.append("")
+        head = ["joint", "max first order", "max higher order", "ratio", "ratio, q alone", "v alone", "tau alone"]
+        rows = [
+            [j + 1, _f(v["max_first_order"][j]), _f(v["max_higher_order"][j]), _f(v["ratio"][j])]
+            + [_f(v.get(key, [math.nan] * 3)[j]) for key in ("ratio_q", "ratio_v", "ratio_tau")]
+            for j in range(len(v["ratio"]))
+        ]
+        md += [markdown_table(head, rows, "r"), ""]
     sens_md = re.sub(r"(?m)^## ", "### ", sensitivity.markdown(pr.sensitivity))  # nested under "Sensitivity"
     md += ["## Sensitivity", "", sens_md, "", "## Claims: rules and evidence", ""]
     md += [claim_details(claims), "## Figures", ""]
