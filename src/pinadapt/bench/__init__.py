@@ -19,6 +19,9 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     the wall time per case of a small campaign (:mod:`pinadapt.campaign.scaling`) with 1 worker, 2 local workers
     and a 2-worker Dask cluster on 127.0.0.1; ``floor_us`` is the seconds inside the runs per case and worker, the
     notes give the speed-ups over 1 worker and the machinery's overhead (drawing, scheduling, recording).
+``delay-step/adaptive-residual/D<d>/<robot>``
+    the ``adaptive-residual`` step on a loop of D = 0, 1, 2 periods of delay (told to the controller), replayed
+    alternately; the delayed ones carry the D = 0 step as their floor (:mod:`~pinadapt.bench.delay`).
 ``peer/<peer>/pd/<robot>``
     the paper's PD closed loop built in Drake (``drake``) and in the Robotics Toolbox for Python (``rtb``) as their
     users would, when installed (``pinadapt[peers]``); max errors checked equal to pinadapt's; ratio = the time of
@@ -42,6 +45,7 @@ The package: :mod:`~pinadapt.bench.harness` (figures, timing, the configuration)
 from __future__ import annotations
 
 from .campaign import bench_campaign
+from .delay import bench_delay
 from .entries import (
     ENTRIES,
     bench_paper,
@@ -77,6 +81,7 @@ from .report import format_table, growth_exponent, plot_scaling, result_map, sca
 __all__ = [
     "CONTROLLER_NAMES",
     "ENTRIES",
+    "bench_delay",
     "bench_plants",
     "RESET_FLOOR",
     "ROBOTS",
