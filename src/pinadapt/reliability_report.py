@@ -14,7 +14,7 @@ import numpy as np
 
 from .experiments.replicas import format_spread, outcome_text
 from .reliability import FAULT_RUN_DURATION, trace_of
-from .tables import num, nums, separator
+from .tables import markdown_table, num, nums
 
 
 # ------------------------------------------------------------------------------------------------- tables
@@ -66,44 +66,39 @@ def _last(xs) -> float:
 def long_run_markdown(rows: list[dict]) -> str:
     """A markdown table of :func:`~pinadapt.reliability.long_run_study`'s rows."""
     f4 = lambda x: _fmt([x]) if np.isfinite(x) else "nan"  # noqa: E731
-    out = [
-        "| variant | run [s] | max error deg (j1 j2 j3) | 2nd cycle max deg | last cycle max deg | last/2nd | "
-        "creep deg/cycle | error at last rest deg | max trace(P) | final trace(P) | trace(P) growth per rest "
-        "(median, max) | NaN | diverged |",
-        separator("l", 13),
+    head = [
+        *("variant", "run [s]", "max error deg (j1 j2 j3)", "2nd cycle max deg", "last cycle max deg", "last/2nd"),
+        *("creep deg/cycle", "error at last rest deg", "max trace(P)", "final trace(P)"),
+        *("trace(P) growth per rest (median, max)", "NaN", "diverged"),
     ]
+    lines = []
     for r in rows:
         c = functools.partial(_key, r)
         nan = {bool(x["nan_in_state"]) for x in r.get("replicas") or [r]}
-        out.append(
-            f"| {r['variant']} | {c('duration_s', lambda x: f'{x:.1f}')} | {c('max_error_deg', f4)} | "
-            f"{c('second_cycle_max_error_deg', f4)} | {c('last_cycle_max_error_deg', f4)} | "
-            f"{c('growth_last_over_second', lambda x: f'{x:.2f}')} | "
-            f"{c('creep_deg_per_cycle', lambda x: f'{x:+.4f}')} | "
-            f"{_cell(r, lambda x: _last(x['rest_error_deg']), f4)} | {c('trace_P_max', _g)} | "
-            f"{c('trace_P_final', _g)} | {c('trace_P_dwell_growth_median', _g)}, "
-            f"{c('trace_P_dwell_growth_max', _g)} | "
-            f"{'/'.join('yes' if x else 'no' for x in sorted(nan))} | {_outcome(r, 'duration_s')} |"
+        lines.append(
+            [r["variant"], c("duration_s", lambda x: f"{x:.1f}"), c("max_error_deg", f4)]
+            + [c("second_cycle_max_error_deg", f4), c("last_cycle_max_error_deg", f4)]
+            + [c("growth_last_over_second", lambda x: f"{x:.2f}"), c("creep_deg_per_cycle", lambda x: f"{x:+.4f}")]
+            + [_cell(r, lambda x: _last(x["rest_error_deg"]), f4), c("trace_P_max", _g), c("trace_P_final", _g)]
+            + [f"{c('trace_P_dwell_growth_median', _g)}, {c('trace_P_dwell_growth_max', _g)}"]
+            + ["/".join("yes" if x else "no" for x in sorted(nan)), _outcome(r, "duration_s")]
         )
-    return "\n".join(out) + "\n" + _replica_note(rows)
+    return markdown_table(head, lines) + "\n" + _replica_note(rows)
 
 
 def fault_markdown(rows: list[dict]) -> str:
     """A markdown table of :func:`~pinadapt.reliability.fault_study`'s rows."""
     f4 = lambda x: _fmt([x]) if np.isfinite(x) else "nan"  # noqa: E731
-    out = [
-        f"| scenario | controller | max error deg (j1 j2 j3) | error at {FAULT_RUN_DURATION:g} s deg | "
-        "peak torque N m | saturated steps | diverged |",
-        separator("l", 7),
-    ]
+    head = ["scenario", "controller", "max error deg (j1 j2 j3)", f"error at {FAULT_RUN_DURATION:g} s deg"]
+    lines = []
     for r in rows:
         c = functools.partial(_key, r)
-        out.append(
-            f"| {r['scenario']} | {r['variant']} | {c('max_error_deg', f4)} | {c('settle_error_deg', f4)} | "
-            f"{c('peak_torque_nm', lambda x: f'{x:.1f}')} | {c('saturated_steps', lambda x: f'{x:g}')} | "
-            f"{_outcome(r, 'stop_s')} |"
+        lines.append(
+            [r["scenario"], r["variant"], c("max_error_deg", f4), c("settle_error_deg", f4)]
+            + [c("peak_torque_nm", lambda x: f"{x:.1f}"), c("saturated_steps", lambda x: f"{x:g}")]
+            + [_outcome(r, "stop_s")]
         )
-    return "\n".join(out) + "\n" + _replica_note(rows)
+    return markdown_table([*head, "peak torque N m", "saturated steps", "diverged"], lines) + "\n" + _replica_note(rows)
 
 
 # ------------------------------------------------------------------------------------------------- figures
