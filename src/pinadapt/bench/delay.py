@@ -9,44 +9,16 @@ their ratio is the delay-aware step's cost relative to the plain step of the sam
 
 from __future__ import annotations
 
-import gc
-import time
-
 import numpy as np
 
 from ..closed_loop import simulate
 from ..exceptions import PinadaptError
 from ..runs import SimulationSettings, build
-from .entries import Log, entry
+from .entries import Log, entry, replay_steps
 from .harness import BenchConfig, Timing, missing, summarize
 
 #: The delays [periods] timed; the first is the plain step, the others' floor.
 DELAYS = (0, 1, 2)
-
-
-def replay_delayed(setup, result, delay: int) -> np.ndarray:
-    """Times [s] of ``compute`` + ``observe`` at every step of ``result``, fed the measurements of step k - D."""
-    c = setup.controller
-    q, v, tau = result.q, result.v, result.tau
-    c.reset(setup.reference)
-    out = np.full(result.steps, np.nan)
-    perf = time.perf_counter
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for k in range(result.steps):
-            j = k - delay if k > delay else 0
-            qk, vk, tk = q[j], v[j], tau[k]
-            t0 = perf()
-            c.compute(k, qk, vk)
-            c.observe(k, tk)
-            out[k] = perf() - t0
-    except (PinadaptError, np.linalg.LinAlgError):
-        pass
-    finally:
-        if enabled:
-            gc.enable()
-    return out[np.isfinite(out)]
 
 
 def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) -> list[Timing]:
@@ -64,10 +36,10 @@ def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) ->
     samples: dict[int, list[np.ndarray]] = {D: [] for D in DELAYS}
     for _ in range(cfg.warmup):
         for D, (setup, res) in runs.items():
-            replay_delayed(setup, res, D)
+            replay_steps(setup, res, D)
     for _ in range(cfg.replays):
         for D, (setup, res) in runs.items():
-            samples[D].append(replay_delayed(setup, res, D))
+            samples[D].append(replay_steps(setup, res, D))
     out = []
     for D in DELAYS:
         setup, res = runs[D]
@@ -87,4 +59,4 @@ def bench_delay_entry(cfg: BenchConfig, log: Log) -> list[Timing]:
     return bench_delay(cfg)
 
 
-__all__ = ["DELAYS", "bench_delay", "replay_delayed"]
+__all__ = ["DELAYS", "bench_delay"]

@@ -97,8 +97,12 @@ def closed_loop(robot: str, controller: str, *, payload: float = 0.0, duration: 
     return setup, result
 
 
-def replay_steps(setup: Setup, result) -> np.ndarray:
-    """Times [s] of ``compute`` + ``observe`` at every step of ``result``, fed the states and torques it recorded."""
+def replay_steps(setup: Setup, result, delay: int = 0) -> np.ndarray:
+    """Times [s] of ``compute`` + ``observe`` at every step of ``result``, fed the states and torques it recorded.
+
+    With ``delay`` = D the controller at step k gets the state recorded at step k - D (step 0's for k < D), as in a
+    run with that delay (:func:`pinadapt.simulate`).
+    """
     c, ref = setup.controller, setup.reference
     q, v, tau = result.q, result.v, result.tau
     steps = result.steps
@@ -109,7 +113,8 @@ def replay_steps(setup: Setup, result) -> np.ndarray:
     gc.disable()
     try:
         for k in range(steps):
-            qk, vk, tk = q[k], v[k], tau[k]
+            j = k - delay if k > delay else 0
+            qk, vk, tk = q[j], v[j], tau[k]
             t0 = perf()
             c.compute(k, qk, vk)
             c.observe(k, tk)
