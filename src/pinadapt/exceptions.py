@@ -41,6 +41,8 @@ class InvalidParameterError(PinadaptError, ValueError):
         The argument's name.
     value : object
         The value given.
+    problem : str
+        What is wrong with it, with the valid range or choices.
     """
 
     def __init__(self, name: str, value: object, problem: str):
@@ -51,7 +53,15 @@ class InvalidParameterError(PinadaptError, ValueError):
 
 
 class ModelError(PinadaptError):
-    """A robot description that cannot be used: missing or malformed URDF, a link without usable inertia."""
+    """A robot description that cannot be used: missing or malformed URDF, a link without usable inertia.
+
+    Attributes
+    ----------
+    path : str or None
+        The URDF file, where one is at fault.
+    link : str or None
+        The link at fault, where one is.
+    """
 
     def __init__(self, message: str, path: str | None = None, link: str | None = None):
         self.path = path
@@ -60,7 +70,15 @@ class ModelError(PinadaptError):
 
 
 class TrajectoryError(PinadaptError, ValueError):
-    """A reference motion that cannot be followed: outside the joint limits, or beyond the effort limits."""
+    """A reference motion that cannot be followed: outside the joint limits, or beyond the effort limits.
+
+    Attributes
+    ----------
+    joint : str or None
+        The offending joint.
+    value : float or None
+        The offending value, in SI (rad or m, rad/s or m/s, N m or N).
+    """
 
     def __init__(self, message: str, joint: str | None = None, value: float | None = None):
         self.joint = joint
@@ -75,6 +93,8 @@ class OutputError(PinadaptError):
     ----------
     path : str
         The output path.
+    problem : str
+        Why it cannot be written.
     """
 
     def __init__(self, path: str, problem: str):
