@@ -9,7 +9,7 @@ MuJoCo plant. Every effect is the plant's alone: the controllers' nominal models
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +17,7 @@ import numpy as np
 from .effects import load_preset
 from .exceptions import PinadaptError
 from .metrics import compute_metrics
+from .progress import Progress
 from .reliability import Variant
 from .runs import SimulationSettings, run
 from .tables import markdown_table, nums
@@ -72,15 +73,31 @@ def real_loop_study(
     variants: Sequence[Variant] = REAL_LOOP_VARIANTS,
     cases: Sequence[Case] | None = None,
     plants: Sequence[str] = PLANTS,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> list[dict]:
     """Every variant under every case at every period on every plant.
 
+    Parameters
+    ----------
+    payload : float
+        The paper's unknown payload [kg].
+    periods : sequence of float
+        Sampling periods T [s].
+    variants : sequence of Variant
+        The controllers and their options.
+    cases : sequence of Case, optional
+        The plant effects (default :func:`real_loop_cases`).
+    plants : sequence of str
+        ``pinocchio`` and/or ``mujoco``.
+    progress : Progress, optional
+        Counts one item per run (len(plants) len(periods) len(cases) len(variants) in all).
+
     Returns
     -------
-    rows : one dict per run: ``case``, ``case_key``, ``plant``, ``period_s``, ``variant``, ``key``,
-        ``max_error_deg`` (true state, per joint), ``peak_torque_nm``, ``saturated_steps``, ``diverged``, ``reason``.
-        A run that is refused (a bad combination) is a row whose ``reason`` says why.
+    list of dict
+        One row per run: ``case``, ``case_key``, ``plant``, ``period_s``, ``variant``, ``key``, ``max_error_deg``
+        (true state, per joint) [deg], ``peak_torque_nm`` [N m], ``saturated_steps``, ``diverged``, ``reason``. A
+        run that is refused (a bad combination) is a row whose ``reason`` says why.
     """
     cases = real_loop_cases() if cases is None else cases
     rows = []
@@ -88,8 +105,6 @@ def real_loop_study(
         for T in periods:
             for case in cases:
                 for var in variants:
-                    if progress:
-                        progress(f"{plant} T = {T * 1e3:g} ms {case.label} / {var.label}")
                     s = SimulationSettings(
                         controller=var.controller,
                         payload=payload,
@@ -115,6 +130,8 @@ def real_loop_study(
                             reason=m.reason,
                         )
                     rows.append(row)
+                    if progress is not None:
+                        progress.step(f"{plant} T = {T * 1e3:g} ms {case.label} / {var.label}")
     return rows
 
 

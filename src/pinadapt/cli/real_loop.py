@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 from pathlib import Path
 
 
@@ -51,6 +50,7 @@ def _command(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
     from ..io import atomic_write_json, atomic_write_text, check_writable
+    from ..progress import Progress
     from ..real_loop import PLANTS, REAL_LOOP_VARIANTS, plot_real_loop, real_loop_cases, real_loop_markdown
     from ..real_loop import real_loop_study as study
     from ..reliability import select
@@ -68,10 +68,8 @@ def run(args: argparse.Namespace) -> int:
 
         require_mujoco()
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"[real-loop] {msg}", file=sys.stderr, flush=True)
-
+    runs = len(plants) * len(periods) * len(cases) * len(variants)
+    progress = Progress(runs, enabled=not args.quiet, unit="runs")
     rows = study(
         payload=args.payload, periods=periods, variants=variants, cases=cases, plants=plants, progress=progress
     )
