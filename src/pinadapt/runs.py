@@ -34,7 +34,7 @@ from .trajectory import (
     make_trajectory,
     sample_reference,
 )
-from .waypoints import Samples, array_hash, read_samples, read_waypoints, samples_reference
+from .waypoints import Samples, Waypoints, array_hash, read_samples, read_waypoints, samples_reference
 
 #: Plants of :class:`SimulationSettings` (``mujoco`` needs the ``mujoco`` extra).
 PLANTS = ("pinocchio", "mujoco")
@@ -46,39 +46,81 @@ class SimulationSettings:
 
     Attributes
     ----------
-    robot : ``puma3``, an example-robot-data arm, or a URDF path.
-    controller : a name of :data:`pinadapt.controllers.CONTROLLERS`.
-    payload : unknown payload mass [kg] carried by the plant (a point mass).
-    payload_frame : frame it sits at (default: the robot's ``payload_frame``, ``tool`` for the PUMA).
-    payload_offset : its position in that frame [m].
-    period : sampling period T [s] (the paper does not give it; default 1 ms).
-    substeps : RK4 steps per period in the plant.
-    trajectory : ``paper``, ``quintic`` or ``trapezoidal`` (from q0_deg to qf_deg), or one's own:
+    robot : str
+        ``puma3``, an example-robot-data arm (:func:`pinadapt.available_robots`), or a URDF path.
+    controller : str
+        A name of :data:`pinadapt.controllers.CONTROLLERS`.
+    payload : float
+        Unknown payload mass [kg] carried by the plant (a point mass).
+    payload_frame : str or None
+        The frame it sits at (default: the robot's ``payload_frame``, ``tool`` for the PUMA).
+    payload_offset : tuple of 3 floats
+        Its position in that frame [m].
+    period : float
+        Sampling period T [s] (the paper does not give it; default 1 ms).
+    substeps : int
+        RK4 steps per period in the plant.
+    trajectory : str, Trajectory, Samples or Reference
+        ``paper``, ``quintic`` or ``trapezoidal`` (from ``q0_deg`` to ``qf_deg``), or one's own:
         :class:`pinadapt.Waypoints`, :class:`pinadapt.Samples`, any :class:`pinadapt.trajectory.Trajectory`, or a
         :class:`pinadapt.Reference` already sampled at ``period`` (a reference at another period is refused).
-    waypoints : a CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
-    trajectory_file : a CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
-    resample : interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
-    q0_deg, qf_deg : start and goal [deg] (default: the paper's motion for the PUMA, a default motion otherwise).
-    motion_duration : time of the motion [s]; duration : length of the run [s] (default: the motion's).
-    inertia_scale : the nominal model's per-link inertia factors (default the paper's 10% error as (1.1, 0.9, 1.1)
-        for the PUMA, the same alternating pattern (1.1, 0.9, 1.1, 0.9, ...) otherwise); None for a perfect model.
-    saturate : clip torques at the URDF's effort limits.
-    quantization : encoder resolution [rad]; noise_std : (position [rad], velocity [rad/s]) noise.
-    seed : seed of the measurement noise.
-    cycles : 0 for one motion; k > 0 for k forth-and-back cycles of it, resting ``dwell`` [s] at each end.
-    payload_pickup_time : None (the payload is carried from the start, as in the paper) or the time [s] at which
-        the plant picks it up.
-    options : keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
-    plant : ``pinocchio`` (Pinocchio's ABA) or ``mujoco`` (MuJoCo's forward dynamics, the ``mujoco`` extra).
-    delay : whole periods D between a measurement and the torque computed from it (the controller at step k gets
+    waypoints : str or None
+        A CSV file ``t,q1,...,qn[,v1,...,vn]`` of waypoints (deg, m for prismatic joints), instead.
+    trajectory_file : str or None
+        A CSV (same columns, optionally then a1..an) or .npz (t, q, v, a in SI) of samples, instead.
+    trajectory_sha256 : str or None
+        The sha256 the ``waypoints`` or ``trajectory_file`` file must have (set by :meth:`from_record` from a
+        recorded run): a file whose content changed since is refused, naming both hashes.
+    resample : bool
+        Interpolate samples that are not on the period's grid (default: refuse them, naming both periods).
+    q0_deg, qf_deg : tuple of float or None
+        Start and goal [deg] (default: the paper's motion for the PUMA, :func:`default_motion` otherwise).
+    motion_duration : float or None
+        Time of the motion [s] (default: the paper's 1 s).
+    duration : float or None
+        Length of the run [s] (default: the motion's, cycles included).
+    inertia_scale : tuple of float, ``"default"`` or None
+        The nominal model's per-link inertia factors (default: the paper's 10% error as (1.1, 0.9, 1.1) for the
+        PUMA, the same alternating pattern (1.1, 0.9, 1.1, 0.9, ...) otherwise); None for a perfect model.
+    saturate : bool
+        Clip torques at the URDF's effort limits.
+    quantization : float or None
+        Encoder resolution [rad].
+    noise_std : tuple of 2 floats or None
+        Standard deviations of the measurement noise (position [rad], velocity [rad/s]).
+    seed : int
+        Seed of the measurement noise.
+    cycles : int
+        0 for one motion; k > 0 for k forth-and-back cycles of it.
+    dwell : float
+        Rest [s] at each end of a cycle.
+    payload_pickup_time : float or None
+        None (the payload is carried from the start, as in the paper) or the time [s] at which the plant picks it
+        up.
+    package_dirs : tuple of str or None
+        Folders where a URDF's ``package://`` meshes are looked up.
+    check_feasible : bool
+        Refuse, before the run, a reference outside the joint limits or beyond the nominal model's effort limits
+        (and, for one's own motions, beyond the velocity limits).
+    options : dict
+        Keyword arguments for the controller (units, guard, Q, R, P0, forgetting, ...).
+    plant : str
+        ``pinocchio`` (Pinocchio's ABA) or ``mujoco`` (MuJoCo's forward dynamics, the ``mujoco`` extra).
+    delay : int
+        Whole periods D between a measurement and the torque computed from it (the controller at step k gets
         the state measured at step k - D; :func:`pinadapt.simulate`).
-    viscous : per-joint viscous friction B [N m s/rad] of the plant (torque -B v), or None.
-    coulomb : per-joint Coulomb friction F [N m] (torque -F tanh(v / coulomb_velocity)), or None.
-    coulomb_velocity : the smooth Coulomb model's velocity scale v_s [rad/s].
-    armature : per-joint rotor inertia reflected to the joint [kg m^2], added to the plant's mass matrix, or None.
-    actuator_lag : time constant of a first-order lag between command and joint torque [s] (0: none).
-    effects : a preset of :func:`pinadapt.effects.presets` (``puma560``); the explicit values above override it.
+    viscous : tuple of float or None
+        Per-joint viscous friction B [N m s/rad] of the plant (torque -B v).
+    coulomb : tuple of float or None
+        Per-joint Coulomb friction F [N m] (torque -F tanh(v / coulomb_velocity)).
+    coulomb_velocity : float
+        The smooth Coulomb model's velocity scale v_s [rad/s].
+    armature : tuple of float or None
+        Per-joint rotor inertia reflected to the joint [kg m^2], added to the plant's mass matrix.
+    actuator_lag : float
+        Time constant of a first-order lag between command and joint torque [s] (0: none).
+    effects : str or None
+        A preset of :func:`pinadapt.effects.presets` (``puma560``); the explicit values above override it.
         Every effect is the plant's alone: the controllers' nominal models stay as they are.
     """
 
@@ -92,6 +134,7 @@ class SimulationSettings:
     trajectory: str | Trajectory | Samples | Reference = "paper"
     waypoints: str | None = None
     trajectory_file: str | None = None
+    trajectory_sha256: str | None = None
     resample: bool = False
     q0_deg: tuple[float, ...] | None = None
     qf_deg: tuple[float, ...] | None = None
@@ -116,6 +159,36 @@ class SimulationSettings:
     armature: tuple[float, ...] | None = None
     actuator_lag: float = 0.0
     effects: str | None = None
+
+    @classmethod
+    def from_record(cls, record: dict) -> SimulationSettings:
+        """The settings of a recorded run (a result's ``settings``, e.g. from a saved result), to run it again.
+
+        Every recorded field of these settings is taken (the robot from ``robot_source``, the path it was loaded
+        from). A trajectory read from a file keeps the sha256 recorded with it as ``trajectory_sha256``, so that
+        :func:`build` refuses the file if its content changed. A trajectory given as arrays or as an object cannot be
+        rebuilt from its record and is refused (pass it again as ``trajectory=``).
+        """
+        names = cls.__dataclass_fields__
+        values = {k: v for k, v in record.items() if k in names}
+        if "robot_source" in record:
+            values["robot"] = record["robot_source"]
+        traj = values.get("trajectory", "paper")
+        from_file = bool(values.get("waypoints") or values.get("trajectory_file"))
+        if not from_file and traj not in TRAJECTORIES:
+            raise InvalidParameterError(
+                "trajectory",
+                traj,
+                "the recorded run's trajectory was given as an object or arrays: pass it again as trajectory=",
+            )
+        if from_file:
+            values["trajectory"] = "paper"  # (the placeholder of a run from a file)
+            source = record.get("trajectory_source") or {}
+            values["trajectory_sha256"] = source.get("sha256", values.get("trajectory_sha256"))
+        for k, v in values.items():  # JSON lists back to the tuples of the fields
+            if isinstance(v, list) and k != "options":
+                values[k] = tuple(v)
+        return cls(**values)
 
     def to_dict(self) -> dict:
         """The settings as JSON-able values; a trajectory object is recorded by its kind (``waypoints``, ...)."""
@@ -279,10 +352,20 @@ def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dic
     if s.waypoints or s.trajectory_file:
         if not (isinstance(traj, str) and traj in ("paper", *_OWN)):
             raise InvalidParameterError("trajectory", _kind(traj), "give a trajectory or a file, not both")
-        if s.waypoints:
-            traj = read_waypoints(s.waypoints, robot)
-        elif s.trajectory_file:
-            traj = read_samples(s.trajectory_file, robot, resample=s.resample)
+        loaded: Waypoints | Samples = (
+            read_waypoints(s.waypoints, robot)
+            if s.waypoints
+            else read_samples(str(s.trajectory_file), robot, resample=s.resample)
+        )
+        path = s.waypoints or s.trajectory_file
+        if s.trajectory_sha256 is not None and loaded.sha256 != s.trajectory_sha256:
+            raise InvalidParameterError(
+                "trajectory_sha256",
+                path,
+                f"{'waypoints' if s.waypoints else 'trajectory_file'} {path} has changed since the run was recorded: "
+                f"its sha256 is {loaded.sha256}, the record's {s.trajectory_sha256}",
+            )
+        traj = loaded
     if not isinstance(traj, str):
         for name in ("q0_deg", "qf_deg", "motion_duration"):
             if getattr(s, name) is not None:
@@ -382,11 +465,21 @@ def run_setup(
 
     Parameters
     ----------
-    setup : from :func:`build` (its plant, reference and nominal model can be reused across runs).
-    controller : a controller on ``setup.nominal`` to run instead of ``setup.controller``.
-    settings : the settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
-    compare : add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics
-        (default True; it costs about 0.1 s per simulated second).
+    setup : Setup
+        From :func:`build` (its plant, reference and nominal model can be reused across runs).
+    controller : Controller, optional
+        A controller on ``setup.nominal`` to run instead of ``setup.controller``.
+    settings : SimulationSettings, optional
+        The settings to record (default ``setup.settings``; pass the run's own when ``setup`` is shared).
+    compare : bool
+        Add the identified-vs-analytic A, B comparison to an identifying controller's diagnostics (default True;
+        it costs about 0.1 s per simulated second).
+
+    Returns
+    -------
+    SimulationResult
+        The run, its settings completed with the robot, trajectory source, payload frame, inertia scales and
+        plant effects actually used.
     """
     from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
 

@@ -58,10 +58,11 @@ import numpy as np
 from .. import validation as val
 from ..exceptions import DivergenceError, InvalidParameterError
 from ..identification import ResidualRLS
-from ..model import DISCRETIZATIONS, RobotModel
-from .analytic import reference_linearization, scale_model
+from ..linearization import DISCRETIZATIONS
+from ..model import RobotModel
+from .analytic import Precomputed, precompute
 from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
-from .base import Controller, backward_riccati, state_scale
+from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -76,7 +77,7 @@ PRIORS = ("none", "payload-mass")
 #: Largest |tau_j / tau_s_j| a sample enters the residual RLS with: a sample beyond it (a torque of more than ten
 #: times the reference's largest, e.g. a loop whose arm is held while it reports the command as applied) has its
 #: regressor and residual both divided by |phi_u|_inf / PHI_MAX, which keeps phi' P phi bounded and P positive
-#: definite (the same equation, weighted less). Runs within it are unchanged.
+#: definite (the same equation, weighted less). A sample within it enters with its own weight.
 PHI_MAX = 10.0
 
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
@@ -245,12 +246,20 @@ class AdaptiveResidual(Controller):
 
     # ------------------------------------------------------------------ reference-only precomputation
     def reset(self, reference) -> None:
+        self._reset(reference, None)
+
+    def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
         n, p = self.n, 2 * self.n
-        A, B = reference_linearization(self.model, reference, self.u_n, self.discretization)
-        self.A, self.B = scale_model(A, B, self.scale)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
+        pre = precompute(
+            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
+            riccati=True, previous=previous,
+        )  # fmt: skip
+        self.precomputed = pre
+        self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         N1 = len(self.A)
-        self.K, self.P_next = backward_riccati(self.A, self.B, self.Q, self.R)  # K(k), P(k+1)
+        assert pre.P_next is not None  # (the TV-LQ's)
+        self.K, self.P_next = pre.K, pre.P_next  # K(k), P(k+1)
         self.PB = self.P_next @ self.B  # (N+1, 2n, n)
         self.G = np.linalg.solve(np.swapaxes(self.B, 1, 2) @ self.PB, np.swapaxes(self.PB, 1, 2))  # (N+1, n, 2n)
         self.K_si = self.K * self.scale[None, None, :]  # du_fb = -K_si dx with dx in SI
@@ -275,7 +284,7 @@ class AdaptiveResidual(Controller):
             self.P_next,
             np.concatenate((eye, -self.A, -self.B), axis=2),
         )
-        self.samples = [Sample(*row) for row in zip(*(list(c) for c in columns), strict=True)]
+        self.samples = list(map(Sample._make, zip(*(list(c) for c in columns), strict=True)))
         self._minus_tau_s = -self.tau_s
         self._scaled = bool(np.any(self.scale != 1.0))
         # xz = [x(k); x(k-1); du(k-1)], (5n,): the residual y(k-1) is [I -A(k-1) -B(k-1)] xz.
@@ -327,7 +336,7 @@ class AdaptiveResidual(Controller):
         mass = (self.payload.m_hat, self.payload.P) if self.payload is not None else None
         own, self._tau_scale = self._tau_scale, getattr(self, "tau_s", self._tau_scale)
         try:
-            self.reset(reference)
+            self._reset(reference, getattr(self, "precomputed", None))  # what the new end shares is reused
         finally:
             self._tau_scale = own
         rls.Theta[...], rls.P[...] = kept[0], kept[1]
@@ -458,27 +467,32 @@ class AdaptiveResidual(Controller):
                 self._phi[0] = 1.0 / nu
                 phi_u /= nu
 
-    def diagnostics(self):
+    def diagnostics(self) -> Diagnostics:
         p, scale = 2 * self.n, self.scale
         state = self._state_log  # (N, d, 2n + d): [Theta | P] = [c' ; dB' | P] after each step's update
         c = state[:, 0, :p]
-        return {
-            "c_hat": c / scale,
-            "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / scale,
-            "trace_P": np.trace(state[:, :, p:], axis1=1, axis2=2),
-            "tau_comp": self._comp,
-            "dB_norm": self._dB_norm(),
-            "prediction_error": np.linalg.norm(self._err_log, axis=1),
-            "K_norm": np.linalg.norm(self.K_si[: len(state)], ord=2, axis=(1, 2)),
-            **({"m_hat": self._m_log} if self.payload is not None else {}),
-            **({"rank_guarded": self._guarded} if self.rank_guard else {}),
-        }
+        K_si, kept, tau_s = self.K_si[: len(state)], state.copy(), self.tau_s
+        return Diagnostics(
+            {
+                "c_hat": c / scale,
+                "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / scale,
+                "trace_P": np.trace(state[:, :, p:], axis1=1, axis2=2),
+                "tau_comp": self._comp,
+                "prediction_error": np.linalg.norm(self._err_log, axis=1),
+                **({"m_hat": self._m_log} if self.payload is not None else {}),
+                **({"rank_guarded": self._guarded} if self.rank_guard else {}),
+            },
+            # an SVD per step each: computed when read, from this run's arrays (a later reset replaces them)
+            lazy={
+                "dB_norm": lambda: self._dB_norm(kept, tau_s),
+                "K_norm": lambda: np.linalg.norm(K_si, ord=2, axis=(1, 2)),
+            },
+        )
 
-    def _dB_norm(self) -> np.ndarray:
-        state = self._state_log
+    def _dB_norm(self, state: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
         if not self.rls.m:
             return np.zeros(len(state))
-        dB = state[:, 1:, : 2 * self.n].transpose(0, 2, 1) / self.tau_s  # (N, 2n, n) per N m
+        dB = state[:, 1:, : 2 * self.n].transpose(0, 2, 1) / tau_s  # (N, 2n, n) per N m
         out = np.full(len(state), np.nan)
         ok = np.all(np.isfinite(dB), axis=(1, 2))
         out[ok] = np.linalg.norm(dB[ok], ord=2, axis=(1, 2))
