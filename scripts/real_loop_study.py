@@ -152,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.figures is not None:
         case = hardest(outcomes)
         paths = figures(case, args.figures)
-        blocks += [f"Hardest case: {case.label} (figures {', '.join(p.name for p in paths)})."]
+        images = "\n\n".join(f"![{p.stem}](figures/{p.name})" for p in paths)
+        blocks += [f"### Figures of the hardest case: {case.label}", images]
     text = "\n\n".join(blocks) + "\n"
     if args.update is not None:
         doc = args.update.read_text()
