@@ -58,10 +58,11 @@ import numpy as np
 from .. import validation as val
 from ..exceptions import DivergenceError, InvalidParameterError
 from ..identification import ResidualRLS
-from ..model import DISCRETIZATIONS, RobotModel
-from .analytic import reference_linearization, scale_model
+from ..linearization import DISCRETIZATIONS
+from ..model import RobotModel
+from .analytic import Precomputed, precompute
 from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
-from .base import Controller, backward_riccati, cancellation_gain, cancelling_input, state_scale
+from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -76,11 +77,25 @@ PRIORS = ("none", "payload-mass")
 #: Largest |tau_j / tau_s_j| a sample enters the residual RLS with: a sample beyond it (a torque of more than ten
 #: times the reference's largest, e.g. a loop whose arm is held while it reports the command as applied) has its
 #: regressor and residual both divided by |phi_u|_inf / PHI_MAX, which keeps phi' P phi bounded and P positive
-#: definite (the same equation, weighted less). Runs within it are unchanged.
+#: definite (the same equation, weighted less). A sample within it enters with its own weight.
 PHI_MAX = 10.0
 
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
+
+
+def cancellation_gain(B: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """G = (B' P B)^-1 B' P, (n, 2n): du_c = -G c minimizes (B du + c)' P (B du + c).
+
+    The residual B du_c + c is then P-orthogonal to range(B): B' P (B du_c + c) = 0.
+    """
+    PB = P @ B
+    return np.linalg.solve(B.T @ PB, PB.T)
+
+
+def cancelling_input(B: np.ndarray, P: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """du_c = -(B' P B)^-1 B' P c, the input that cancels the bias c in the cost-to-go metric P, (n,)."""
+    return -cancellation_gain(B, P) @ c
 
 
 class Sample(NamedTuple):
@@ -135,13 +150,19 @@ class AdaptiveResidual(Controller):
     return_time, brake_time : tau_q, tau_v [s], the time constants of the realizable reference's position and
         velocity returning to the reference's (default 0.05 and 0.005).
 
-    With ``prior="payload-mass"`` (:mod:`~pinadapt.controllers.payload`: a scalar RLS on the mass m of a point
-    payload at a known place, from the residual mapped to torque, -G(k) y(k) ~ Y_p(k) m),
+    With ``prior="payload-mass"``, a payload m changes the torque by m Y_p(q, qd, qdd) and the inertia by m M_p(q)
+    (:func:`payload_regressor`, exact). The nominal model's one-step error is then y(k) ~ -B(k) Y_p(k) m, where Y_p
+    is taken at the *measured* mean acceleration of the sample, a(k) = (qd(k+1) - qd(k)) / T:
+    Y_p(k) ~ Y_p(q_d, qd_d, qdd_d) + M_p (a(k) - qdd_d(k)). Mapped to torque by the cancellation gain
+    (G B = I), z(k) = -G(k) y(k) ~ Y_p(k) m, normalized by tau_s, gives a scalar RLS with forgetting r (Eqs. 14-15
+    with one parameter and n outputs). One sample fixes m (two different torques are needed to tell a bias from an
+    input-gain error; one mass explains both). Then
 
-        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c):
+        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c),
 
-    the payload's torque along the reference fed forward and the LQ's action scaled to the loaded inertia, while the
-    generic residual RLS identifies what m_hat Y_p does not explain, from y(k) + B(k) Y_p(k) m_hat.
+    the payload's torque along the reference fed forward and the LQ's action scaled from the nominal to the loaded
+    inertia (computed torque's D(q), here M_n + m_hat M_p), while the generic residual RLS identifies what m_hat Y_p
+    does not explain (the inertia errors), from y(k) + B(k) Y_p(k) m_hat.
 
     Diagnostics (leading axis N): ``c_hat`` (N, 2n) the identified bias c in SI (rad, rad/s per sample);
     ``c_effective`` (N, 2n) the bias of the du-linear model at the current torque, c + dB (u_n + du_fb), in SI;
@@ -225,12 +246,20 @@ class AdaptiveResidual(Controller):
 
     # ------------------------------------------------------------------ reference-only precomputation
     def reset(self, reference) -> None:
+        self._reset(reference, None)
+
+    def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
         n, p = self.n, 2 * self.n
-        A, B = reference_linearization(self.model, reference, self.u_n, self.discretization)
-        self.A, self.B = scale_model(A, B, self.scale)  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
+        pre = precompute(
+            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
+            riccati=True, previous=previous,
+        )  # fmt: skip
+        self.precomputed = pre
+        self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         N1 = len(self.A)
-        self.K, self.P_next = backward_riccati(self.A, self.B, self.Q, self.R)  # K(k), P(k+1)
+        assert pre.P_next is not None  # (the TV-LQ's)
+        self.K, self.P_next = pre.K, pre.P_next  # K(k), P(k+1)
         self.PB = self.P_next @ self.B  # (N+1, 2n, n)
         self.G = np.linalg.solve(np.swapaxes(self.B, 1, 2) @ self.PB, np.swapaxes(self.PB, 1, 2))  # (N+1, n, 2n)
         self.K_si = self.K * self.scale[None, None, :]  # du_fb = -K_si dx with dx in SI
@@ -255,7 +284,7 @@ class AdaptiveResidual(Controller):
             self.P_next,
             np.concatenate((eye, -self.A, -self.B), axis=2),
         )
-        self.samples = [Sample(*row) for row in zip(*(list(c) for c in columns), strict=True)]
+        self.samples = list(map(Sample._make, zip(*(list(c) for c in columns), strict=True)))
         self._minus_tau_s = -self.tau_s
         self._scaled = bool(np.any(self.scale != 1.0))
         # xz = [x(k); x(k-1); du(k-1)], (5n,): the residual y(k-1) is [I -A(k-1) -B(k-1)] xz.
@@ -307,7 +336,7 @@ class AdaptiveResidual(Controller):
         mass = (self.payload.m_hat, self.payload.P) if self.payload is not None else None
         own, self._tau_scale = self._tau_scale, getattr(self, "tau_s", self._tau_scale)
         try:
-            self.reset(reference)
+            self._reset(reference, getattr(self, "precomputed", None))  # what the new end shares is reused
         finally:
             self._tau_scale = own
         rls.Theta[...], rls.P[...] = kept[0], kept[1]
@@ -320,7 +349,16 @@ class AdaptiveResidual(Controller):
         if self._dc is not None:
             return self._compute_delayed(k, q, v)
         s = self.samples[k]
-        x, u_n = self._deviation(k, q, v), s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
+        x, u_n = self._x, s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
+        if self._same_space:
+            self._x_q[:] = q
+            self._x_v[:] = v
+            x -= s.x_ref
+        else:
+            self._x_q[:] = self.model.difference(self.reference.q[k], q)
+            np.subtract(v, self.reference.v[k], out=self._x_v)
+        if self._scaled:
+            x *= self.scale
         rls, payload = self.rls, self.payload
         if self._have_prev:
             # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1) (2n,), then Eqs. (14)-(15) with phi from observe()
@@ -341,19 +379,6 @@ class AdaptiveResidual(Controller):
         self._have_prev = True
         self._xz_prev[:] = x  # x(k) is the next step's x(k-1)
         return u_n.copy(), du
-
-    def _deviation(self, i, q, v):
-        """x(i) = D [q (-) q_d(i); v - v_d(i)] (2n,) controller units, in the buffer xz."""
-        if self._same_space:
-            x_ref = self.samples[i].x_ref
-            np.subtract(q, x_ref[: self.n], out=self._x_q)
-            np.subtract(v, x_ref[self.n :], out=self._x_v)
-        else:
-            self._x_q[:] = self.model.difference(self.reference.q[i], q)
-            np.subtract(v, self.reference.v[i], out=self._x_v)
-        if self._scaled:
-            self._x *= self.scale
-        return self._x
 
     def _act(self, k: int, s: Sample, x: np.ndarray, u_n: np.ndarray) -> np.ndarray:
         """du(k) = du_fb + du_c: the LQ feedback on the state x and the cancellation of the identified residual."""
@@ -405,7 +430,15 @@ class AdaptiveResidual(Controller):
         identified model, act on the prediction."""
         dc, rls = self._dc, self.rls
         j = dc.instant(k)
-        x = self._deviation(j, q, v)  # x(j): the deviation at the instant the measurement describes
+        x = self._x  # x(j) = D [q (-) q_d(j); v - v_d(j)]: the deviation at the instant the measurement describes
+        if self._same_space:
+            np.subtract(q, self.samples[j].x_ref[: self.n], out=self._x_q)
+            np.subtract(v, self.samples[j].x_ref[self.n :], out=self._x_v)
+        else:
+            self._x_q[:] = self.model.difference(self.reference.q[j], q)
+            np.subtract(v, self.reference.v[j], out=self._x_v)
+        if self._scaled:
+            x *= self.scale
         new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
         if new is not None:
             y, phi = new  # the residual of period j - 1, with the torque applied then
@@ -434,27 +467,32 @@ class AdaptiveResidual(Controller):
                 self._phi[0] = 1.0 / nu
                 phi_u /= nu
 
-    def diagnostics(self):
+    def diagnostics(self) -> Diagnostics:
         p, scale = 2 * self.n, self.scale
         state = self._state_log  # (N, d, 2n + d): [Theta | P] = [c' ; dB' | P] after each step's update
         c = state[:, 0, :p]
-        return {
-            "c_hat": c / scale,
-            "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / scale,
-            "trace_P": np.trace(state[:, :, p:], axis1=1, axis2=2),
-            "tau_comp": self._comp,
-            "dB_norm": self._dB_norm(),
-            "prediction_error": np.linalg.norm(self._err_log, axis=1),
-            "K_norm": np.linalg.norm(self.K_si[: len(state)], ord=2, axis=(1, 2)),
-            **({"m_hat": self._m_log} if self.payload is not None else {}),
-            **({"rank_guarded": self._guarded} if self.rank_guard else {}),
-        }
+        K_si, kept, tau_s = self.K_si[: len(state)], state.copy(), self.tau_s
+        return Diagnostics(
+            {
+                "c_hat": c / scale,
+                "c_effective": (-self._E_log[:, :, -1] if self.rls.m else c) / scale,
+                "trace_P": np.trace(state[:, :, p:], axis1=1, axis2=2),
+                "tau_comp": self._comp,
+                "prediction_error": np.linalg.norm(self._err_log, axis=1),
+                **({"m_hat": self._m_log} if self.payload is not None else {}),
+                **({"rank_guarded": self._guarded} if self.rank_guard else {}),
+            },
+            # an SVD per step each: computed when read, from this run's arrays (a later reset replaces them)
+            lazy={
+                "dB_norm": lambda: self._dB_norm(kept, tau_s),
+                "K_norm": lambda: np.linalg.norm(K_si, ord=2, axis=(1, 2)),
+            },
+        )
 
-    def _dB_norm(self) -> np.ndarray:
-        state = self._state_log
+    def _dB_norm(self, state: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
         if not self.rls.m:
             return np.zeros(len(state))
-        dB = state[:, 1:, : 2 * self.n].transpose(0, 2, 1) / self.tau_s  # (N, 2n, n) per N m
+        dB = state[:, 1:, : 2 * self.n].transpose(0, 2, 1) / tau_s  # (N, 2n, n) per N m
         out = np.full(len(state), np.nan)
         ok = np.all(np.isfinite(dB), axis=(1, 2))
         out[ok] = np.linalg.norm(dB[ok], ord=2, axis=(1, 2))

@@ -1,0 +1,179 @@
+"""The perturbation model of the paper's Eqs. (5)-(6): linearized dynamics and their discretization.
+
+:func:`linearize_many` takes Pinocchio's analytic ABA derivatives along a trajectory (the continuous-time A_c, B_c
+of Eq. (5), in the tangent space); :func:`discretize` holds the input over a period, by Euler as the paper's
+Eq. (6) or by an exact zero-order hold. :meth:`pinadapt.RobotModel.linearize` and
+:meth:`pinadapt.RobotModel.linearize_discrete` are the per-robot entry points.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from . import validation as val
+from .exceptions import InvalidParameterError
+
+#: Methods of :func:`discretize`.
+DISCRETIZATIONS = ("euler", "zoh")
+
+
+def linearize_many(
+    model: pin.Model, data: pin.Data, qs: np.ndarray, vs: np.ndarray, taus: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The continuous-time perturbation model (Eq. (5)) at K points (q_i, v_i, tau_i).
+
+    ``d/dt dx = A_c dx + B_c du`` with ``dx = [dq; dv]`` in the tangent space,
+    ``A_c = [[0, I], [d(aba)/dq, d(aba)/dv]]`` and ``B_c = [[0], [M(q)^-1]]``.
+
+    Parameters
+    ----------
+    model : pin.Model
+        The arm.
+    data : pin.Data
+        Its work space (overwritten).
+    qs : (K, nq) ndarray
+        Configurations [rad, m].
+    vs : (K, nv) ndarray
+        Velocities [rad/s, m/s].
+    taus : (K, nv) ndarray
+        Joint torques [N m, N].
+
+    Returns
+    -------
+    A_c : (K, 2 nv, 2 nv) ndarray
+        State matrices [1/s].
+    B_c : (K, 2 nv, nv) ndarray
+        Input matrices (inverse mass matrices in the lower block).
+    """
+    n, K = model.nv, len(qs)
+    A_c = np.zeros((K, 2 * n, 2 * n))
+    A_c[:, :n, n:] = np.eye(n)
+    B_c = np.zeros((K, 2 * n, n))
+    lower_q, lower_v, Minv = A_c[:, n:, :n], A_c[:, n:, n:], B_c[:, n:, :]
+    derivatives = pin.computeABADerivatives
+    for i, (q, v, tau) in enumerate(zip(qs, vs, taus, strict=True)):
+        # The arrays are views into data: copy them before the next call overwrites them.
+        lower_q[i], lower_v[i], Minv[i] = derivatives(model, data, q, v, tau)
+    iu, ju = np.triu_indices(n, 1)
+    Minv[:, ju, iu] = Minv[:, iu, ju]  # only the upper triangle is guaranteed: mirror it
+    return A_c, B_c
+
+
+def discretize(A_c: np.ndarray, B_c: np.ndarray, period: float, method: str = "zoh") -> tuple[np.ndarray, np.ndarray]:
+    """Discretize ``d/dt x = A_c x + B_c u`` over a period T with the input held.
+
+    ``euler``: the paper's Eq. (6), ``A = I + T A_c``, ``B = T B_c``.
+    ``zoh``: exact, ``[[A, B], [0, I]] = exp(T [[A_c, B_c], [0, 0]])``, by :func:`zoh_series`.
+
+    Parameters
+    ----------
+    A_c : (..., p, p) ndarray
+        Continuous-time state matrix [1/s]; a stack is discretized at once, each matrix to the bits it gets alone.
+    B_c : (..., p, m) ndarray
+        Continuous-time input matrix (state units per input unit and second).
+    period : float
+        Sampling period T [s], > 0.
+    method : str
+        ``zoh`` (exact for a held input) or ``euler`` (the paper's first-order form).
+
+    Returns
+    -------
+    A : (..., p, p) ndarray
+        Discrete state matrix (dimensionless).
+    B : (..., p, m) ndarray
+        Discrete input matrix (state units per input unit).
+    """
+    T = val.positive("period", period)
+    val.choice("discretization", method, DISCRETIZATIONS)
+    if method == "euler":
+        return np.eye(A_c.shape[-1]) + T * A_c, T * B_c
+    return zoh_series(A_c, B_c, T)
+
+
+#: Unit roundoff of float64, the bound :func:`zoh_series` puts on its truncation error (relative, 1-norm).
+UNIT_ROUNDOFF = 2.0**-53
+#: Largest 1-norm of T [A_c B_c] summed directly; a larger one is scaled by 2^-s to it and squared back s times.
+SERIES_NORM = 1.0
+#: Most terms of the series (enough for a 1-norm of SERIES_NORM: 1 / 19! < 2^-53 / 3).
+SERIES_TERMS = 18
+
+
+def series_terms(theta: np.ndarray) -> np.ndarray:
+    """The fewest terms m of the exponential's Taylor series whose truncation error is below 2^-53 (relative).
+
+    For ||X|| = theta <= 1 (any submultiplicative norm), the remainder after the term X^m / m! is at most
+    theta^(m+1) / (m+1)! / (1 - theta / (m+2)), and ||exp(X)|| >= exp(-theta); m is the smallest with
+    theta^(m+1) / (m+1)! / (1 - theta / (m+2)) * exp(theta) <= 2^-53.
+    """
+    theta = np.asarray(theta, dtype=float)
+    m = np.full(theta.shape, SERIES_TERMS)
+    for j in range(SERIES_TERMS - 1, 0, -1):  # m decreasing: keep j where it still meets the bound
+        bound = theta ** (j + 1) / math.factorial(j + 1) / (1.0 - theta / (j + 2)) * np.exp(theta)
+        m = np.where(bound <= UNIT_ROUNDOFF, j, m)
+    return m
+
+
+def zoh_series(A_c: np.ndarray, B_c: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exact ZOH discretization ``[A B] = [I 0] exp(T [[A_c, B_c], [0, 0]])`` of stacks, by the Taylor series.
+
+    With X = T [A_c B_c] (the top rows of the block, whose bottom rows are zero), the top rows W = [A B] of
+    exp(X) = sum_j X^j / j! are summed by Horner's rule on those rows alone,
+    W <- [I 0] + (X_A W + [0 X_B]) / j for j = m, ..., 1 from W = [I 0], where X_A, X_B are the blocks of X.
+    Each matrix gets its own number of terms m (:func:`series_terms`, truncation error <= 2^-53 relative in the
+    1-norm) and, when ||X||_1 > 1, its own scaling X / 2^s with s squarings [A B] <- [A^2, A B + B] after;
+    matrices are grouped by (m, s), so each comes out with the bits it would have alone.
+    Checked against ``scipy.linalg.expm`` to 1e-12 relative (``tests/test_model.py``); the rounding of the sum
+    itself is of the order of m 2^-53.
+
+    Parameters
+    ----------
+    A_c : (..., p, p), B_c : (..., p, n); T : the period [s].
+
+    Returns
+    -------
+    A : (..., p, p), B : (..., p, n).
+    """
+    p, n = B_c.shape[-2:]
+    lead = A_c.shape[:-2]
+    X = np.concatenate((A_c, B_c), axis=-1).reshape((-1, p, p + n)) * T  # (K, p, p + n)
+    norm = np.abs(X).sum(axis=1).max(axis=1) if len(X) else np.zeros(0)  # ||X||_1 of [[X], [0]]
+    if not np.all(np.isfinite(norm)):
+        raise InvalidParameterError("A_c, B_c", "non-finite", "the matrices to discretize must be finite")
+    with np.errstate(divide="ignore"):
+        s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / SERIES_NORM))).astype(int)
+    m = series_terms(norm / 2.0**s)
+    W = np.zeros_like(X)
+    eye = np.zeros((p, p + n))
+    eye[:, :p] = np.eye(p)
+    for key in np.unique(m * 4096 + s):
+        idx = np.flatnonzero(m * 4096 + s == key)
+        mj, sj = divmod(int(key), 4096)
+        Xg = X[idx] / 2.0**sj
+        XA, XB = Xg[:, :, :p], Xg[:, :, p:]
+        Wg = Xg / mj + eye  # j = m: [I 0] + X / m
+        for j in range(mj - 1, 0, -1):
+            Wg = np.matmul(XA, Wg)
+            Wg[:, :, p:] += XB
+            Wg /= j
+            Wg += eye
+        for _ in range(sj):  # exp(X) = exp(X / 2^s)^(2^s): [A B]^2 = [A^2, A B + B]
+            sq = np.matmul(Wg[:, :, :p], Wg)
+            sq[:, :, p:] += Wg[:, :, p:]
+            Wg = sq
+        W[idx] = Wg
+    W = W.reshape(lead + (p, p + n))
+    return W[..., :p].copy(), W[..., p:].copy()
+
+
+__all__ = [
+    "DISCRETIZATIONS",
+    "SERIES_TERMS",
+    "UNIT_ROUNDOFF",
+    "discretize",
+    "linearize_many",
+    "series_terms",
+    "zoh_series",
+]
