@@ -10,13 +10,8 @@ import pytest
 from pinadapt.closed_loop import simulate
 from pinadapt.controllers import CONTROLLERS, make_controller
 from pinadapt.controllers.analytic import stationary_gain
-from pinadapt.controllers.residual import (
-    AdaptiveResidual,
-    ResidualRLS,
-    cancellation_gain,
-    cancelling_input,
-    payload_regressor,
-)
+from pinadapt.controllers.cancellation import cancellation_gain, cancelling_input
+from pinadapt.controllers.residual import AdaptiveResidual, ResidualRLS, payload_regressor
 from pinadapt.exceptions import DivergenceError, InvalidParameterError, UnknownNameError
 from pinadapt.identification import RecursiveLeastSquares
 from pinadapt.metrics import compute_metrics

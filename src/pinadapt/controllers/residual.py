@@ -28,12 +28,9 @@ errors). So, every sampling period k:
    G(k) = (B' P B)^-1 B' P precomputed;
 5. command u_n(k) + du_fb(k) + du_c(k).
 
-Why the regressor holds the *total* torque: with a wrong inertia (payload) the true acceleration is
-M_t^-1 (tau - h_t) and the nominal M_n^-1 (tau - h_n), so the residual is (B_t - B_n) tau - (B_t h_t - B_n h_n):
-linear in tau with a bias that follows gravity and velocity smoothly. The part that jumps when the reference's
-acceleration switches sign, (M_n - M_t) qdd_d, is carried by dB u_n(k), and u_n(k) is known in advance. A bias alone
-must re-learn it after every jump, and, because the true input matrix B_t differs from B_n (by a factor 3 on joint 3
-with the full payload), a bias-only loop converges at a rate set by that mismatch and the forgetting.
+The regressor holds the *total* torque because the residual of a wrong inertia is affine in it, (B_t - B_n) tau -
+(B_t h_t - B_n h_n) (docs/residual.md derives it). :mod:`pinadapt.controllers.cancellation` holds step 4 for one
+sample.
 
 Everything that depends only on the reference (u_n, A, B, K, P(k+1), G, tau_s and the stacked forms below) is
 precomputed in ``reset``, one :class:`Sample` per reference sample. A step is then about 35 numpy calls on arrays of
@@ -82,20 +79,6 @@ PHI_MAX = 10.0
 
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
-
-
-def cancellation_gain(B: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """G = (B' P B)^-1 B' P, (n, 2n): du_c = -G c minimizes (B du + c)' P (B du + c).
-
-    The residual B du_c + c is then P-orthogonal to range(B): B' P (B du_c + c) = 0.
-    """
-    PB = P @ B
-    return np.linalg.solve(B.T @ PB, PB.T)
-
-
-def cancelling_input(B: np.ndarray, P: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """du_c = -(B' P B)^-1 B' P c, the input that cancels the bias c in the cost-to-go metric P, (n,)."""
-    return -cancellation_gain(B, P) @ c
 
 
 class Sample(NamedTuple):
@@ -498,7 +481,7 @@ class AdaptiveResidual(Controller):
             "anti_windup": self.anti_windup,
             "return_time": self.return_time,
             "brake_time": self.brake_time,
-            # the prior's keys only when it is used: a default run's settings stay as they were
+            # the prior's keys only when it is used: a run without the prior records none of them
             **(
                 {
                     "prior": self.prior,
@@ -512,13 +495,4 @@ class AdaptiveResidual(Controller):
         }
 
 
-__all__ = [
-    "CORRECTIONS",
-    "PRIORS",
-    "AdaptiveResidual",
-    "ResidualRLS",
-    "Sample",
-    "cancellation_gain",
-    "cancelling_input",
-    "payload_regressor",
-]
+__all__ = ["CORRECTIONS", "PRIORS", "AdaptiveResidual", "ResidualRLS", "Sample", "payload_regressor"]
