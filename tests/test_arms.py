@@ -35,7 +35,8 @@ from pinadapt.controllers import CONTROLLERS
 from pinadapt.exceptions import InvalidParameterError, ModelError, TrajectoryError, UnknownNameError
 from pinadapt.model import ERD_ARMS, RobotModel, load_robot
 from pinadapt.plant import Plant
-from pinadapt.runs import SimulationSettings, alternating_scale, build, default_motion
+from pinadapt.runs import SimulationSettings, alternating_scale, build
+from pinadapt.trajectory import default_motion
 
 ARMS = ("ur5", "panda", "kinova")
 

@@ -10,7 +10,7 @@ Every arm gets the paper's experiment (Section 3, Table 1, case (c)) scaled to i
 - the nominal model has the paper's *10% inertia error*, alternating in sign link by link: the rotational
   inertia about each link's centre of mass is scaled by (1.1, 0.9, 1.1, 0.9, ...) (the PUMA's (1.1, 0.9, 1.1));
 - the motion is the paper's profile (constant acceleration switching sign at half time) over 1 s, along the
-  arm's default motion (:func:`pinadapt.runs.default_motion`: every joint swings inside its limits).
+  arm's default motion (:func:`pinadapt.trajectory.default_motion`: every joint swings inside its limits).
 
 Nothing is tuned per arm: every controller runs with its defaults (the paper's Q = 0.1 I, R = 1e-6 I, P(0),
 r = 0.95, PD Kp = 100, Kv = 20), so the table says how each strategy transfers, including where it loses.

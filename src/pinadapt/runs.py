@@ -31,6 +31,7 @@ from .trajectory import (
     Trajectory,
     check_feasible,
     check_reference,
+    default_motion,
     make_trajectory,
     sample_reference,
 )
@@ -219,37 +220,6 @@ class Setup:
 def alternating_scale(links: int, error: float = 0.1) -> tuple[float, ...]:
     """The paper's +-10% inertia error on ``links`` links: (1 + e, 1 - e, 1 + e, ...), the PUMA's (1.1, 0.9, 1.1)."""
     return tuple(1.0 + error if i % 2 == 0 else 1.0 - error for i in range(links))
-
-
-def default_motion(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    """Start and goal angles (nv,) [rad] of the default motion: the paper's for the PUMA; else a swing in the limits.
-
-    For another arm every degree of freedom moves by 2 h_j in alternating directions (+, -, +, ...) about a centre
-    c_j: theta_0 = c - sign h, theta_f = c + sign h, so that every joint is exercised. The swing is
-    h_j = min(0.3 rad, 0.4 (upper_j - lower_j)) and the centre is the URDF's zero posture moved inside the limits
-    with a margin of h_j / 4, c_j = clip(0, lower_j + 1.25 h_j, upper_j - 1.25 h_j) (0 for continuous joints).
-    The zero posture rather than the middle of the range: it keeps the gravity torques low (TALOS's arm, lifted
-    sideways at mid-range, would exceed its effort limits). Angles are tangent-space coordinates from the neutral
-    configuration (``RobotModel.from_angles``): q = theta for revolute and prismatic joints.
-    """
-    if robot.name == "puma3":
-        return np.radians(puma_params.Q_START_DEG), np.radians(puma_params.Q_GOAL_DEG)
-    model = robot.model
-    centre = np.zeros(robot.nv)  # [rad]
-    half = np.full(robot.nv, 0.3)  # [rad]
-    lo, hi = robot.lower_limit, robot.upper_limit  # (nq,)
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq != jm.nv:  # continuous joint, q = (cos, sin): unlimited
-            continue
-        for c in range(jm.nv):
-            iq, iv = jm.idx_q + c, jm.idx_v + c
-            span = hi[iq] - lo[iq]
-            if np.isfinite(span):
-                half[iv] = min(0.3, 0.4 * span)
-                centre[iv] = min(max(0.0, lo[iq] + 1.25 * half[iv]), hi[iq] - 1.25 * half[iv])
-    sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
-    return centre - sign * half, centre + sign * half
 
 
 def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setup:

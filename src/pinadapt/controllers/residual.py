@@ -10,27 +10,20 @@ errors). So, every sampling period k:
    discretization A(k), B(k) of the nominal model along the reference; one backward Riccati pass in ``reset``,
    terminal weight the stationary (DARE) solution at the last sample, so past the motion's end (a hold) the gain is
    the stationary one (as :class:`~pinadapt.controllers.analytic.TVLQRAnalytic`);
-3. residual RLS (:class:`~pinadapt.identification.ResidualRLS`): the one-step prediction error of the nominal model,
-
-       y(k) = x(k+1) - A(k) x(k) - B(k) du(k)                     (2n,)  [controller units]
-
-   is modelled as ``y = c + dB tau(k) / tau_s`` (``correction="B"``) or ``y = c`` (``correction="none"``),
-   regressor phi = [1; tau / tau_s] with the applied torque tau = u_n + du normalized by tau_s, the largest
-   |u_n| of each joint along the reference (so every entry of phi is O(1)); forgetting r ~ 0.99, trace guard;
+3. residual RLS (:class:`~pinadapt.identification.ResidualRLS`): the nominal model's one-step prediction error
+   y(k) = x(k+1) - A(k) x(k) - B(k) du(k) (2n,) [controller units] is modelled as ``y = c + dB tau(k) / tau_s``
+   (``correction="B"``) or ``y = c`` (``correction="none"``), regressor phi = [1; tau / tau_s] with the applied
+   torque tau = u_n + du normalized by tau_s, the largest |u_n| of each joint along the reference (so every entry
+   of phi is O(1)); forgetting r ~ 0.99, trace guard;
 4. cancellation through the input: with the corrected input matrix B_e = B + dB / tau_s and the effective bias at
    this torque, c_e = c + (dB / tau_s)(u_n + du_fb), the input du_c minimizing the cost-to-go of what is left,
-   ||B_e du_c + c_e||^2 weighted by P(k+1), is
-
-       du_c = -(B_e' P(k+1) B_e)^-1 B_e' P(k+1) c_e,
-
-   which makes B_e du_c + c_e P(k+1)-orthogonal to range(B_e) and cancels c_e exactly when it lies in range(B_e)
-   (a constant torque disturbance does: its ZOH effect is B d). Without correction this is du_c = -G(k) c with
-   G(k) = (B' P B)^-1 B' P precomputed;
+   ||B_e du_c + c_e||^2 weighted by P(k+1), is du_c = -(B_e' P(k+1) B_e)^-1 B_e' P(k+1) c_e, which makes
+   B_e du_c + c_e P(k+1)-orthogonal to range(B_e) and cancels c_e exactly when it lies in range(B_e) (a constant
+   torque disturbance does: its ZOH effect is B d). Bias only: du_c = -G(k) c, G(k) = (B' P B)^-1 B' P precomputed;
 5. command u_n(k) + du_fb(k) + du_c(k).
 
-The regressor holds the *total* torque because the residual of a wrong inertia is affine in it, (B_t - B_n) tau -
-(B_t h_t - B_n h_n) (docs/residual.md derives it). :mod:`pinadapt.controllers.cancellation` holds step 4 for one
-sample.
+The regressor holds the *total* torque: the residual of a wrong inertia, (B_t - B_n) tau - (B_t h_t - B_n h_n), is
+affine in it (docs/residual.md). :mod:`pinadapt.controllers.cancellation` is step 4 for one sample.
 
 Everything that depends only on the reference (u_n, A, B, K, P(k+1), G, tau_s and the stacked forms below) is
 precomputed in ``reset``, one :class:`Sample` per reference sample. A step is then about 35 numpy calls on arrays of
@@ -133,13 +126,9 @@ class AdaptiveResidual(Controller):
     return_time, brake_time : tau_q, tau_v [s], the time constants of the realizable reference's position and
         velocity returning to the reference's (default 0.05 and 0.005).
 
-    With ``prior="payload-mass"``, a payload m changes the torque by m Y_p(q, qd, qdd) and the inertia by m M_p(q)
-    (:func:`payload_regressor`, exact). The nominal model's one-step error is then y(k) ~ -B(k) Y_p(k) m, where Y_p
-    is taken at the *measured* mean acceleration of the sample, a(k) = (qd(k+1) - qd(k)) / T:
-    Y_p(k) ~ Y_p(q_d, qd_d, qdd_d) + M_p (a(k) - qdd_d(k)). Mapped to torque by the cancellation gain
-    (G B = I), z(k) = -G(k) y(k) ~ Y_p(k) m, normalized by tau_s, gives a scalar RLS with forgetting r (Eqs. 14-15
-    with one parameter and n outputs). One sample fixes m (two different torques are needed to tell a bias from an
-    input-gain error; one mass explains both). Then
+    With ``prior="payload-mass"`` the payload's mass is identified first, by a scalar RLS on the nominal model's
+    one-step error mapped to torque (:mod:`~pinadapt.controllers.payload`; one sample fixes m, where two different
+    torques are needed to tell a bias from an input-gain error). Then
 
         tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c),
 
