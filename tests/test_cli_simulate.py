@@ -178,3 +178,26 @@ def test_a_prismatic_joint_is_printed_in_mm_and_newtons(tmp_path, capsys):
     assert rows[1].split()[2] == "mm" and rows[1].endswith(" N")
     assert "max |e| mm" not in capsys.readouterr().out  # link-radius columns are the paper's PUMA's only
     assert json.loads(out.read_text())["joint_units"] == ["rad", "m"]
+
+
+_LOADED = (
+    "import sys; from pinadapt.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+    "heavy = {{'numpy', 'pinocchio', 'scipy', 'matplotlib', 'meshcat'}}\n"
+    "print(sorted({{m.split('.')[0] for m in sys.modules}} & heavy))"
+)
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--help"], []),  # the subcommands by name and help only
+        (["simulate", "--controller", "pd", "--duration", "0.01"], ["numpy", "pinocchio"]),
+    ],
+)
+def test_a_command_loads_only_what_it_uses(argv, expected):
+    import subprocess
+    import sys
+
+    code = _LOADED.format(argv=argv)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.stdout.strip().splitlines()[-1] == repr(expected), proc.stderr

@@ -43,7 +43,8 @@ for bit.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
+
+from ..blas import scipy_linalg
 
 #: Default time constants of the realizable reference's return [s]: its position's and its velocity's.
 RETURN_TIME, BRAKE_TIME = 0.05, 0.005
@@ -53,7 +54,8 @@ def return_matrix(period: float, return_time: float = RETURN_TIME, brake_time: f
     """Phi (2, 2): the ZOH over ``period`` [s] of s_q'' = -w_q w_v s_q - (w_q + w_v) s_q', the overdamped return
     with poles -w_q = -1 / ``return_time`` and -w_v = -1 / ``brake_time`` [s] (critically damped when equal)."""
     wq, wv = 1.0 / return_time, 1.0 / brake_time
-    return expm(period * np.array([[0.0, 1.0], [-wq * wv, -(wq + wv)]]))
+    # scipy on first use (its BLAS threads capped): importing the controllers must not load it
+    return scipy_linalg().expm(period * np.array([[0.0, 1.0], [-wq * wv, -(wq + wv)]]))
 
 
 class RealizableReference:
