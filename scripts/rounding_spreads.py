@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 import pinadapt
-from pinadapt import analysis, puma_params
+from pinadapt import puma_params
 from pinadapt.experiments.replicas import is_sensitive, replica_start_deg, spread, ulp_offsets
 from pinadapt.reliability import LONG_RUN_VARIANTS, long_run_study, select
 
@@ -43,7 +43,7 @@ def _range(values) -> str:
 
 
 def _replicas(count: int, **kw) -> list:
-    return [pinadapt.run(q0_deg=replica_start_deg(k), **kw) for k in ulp_offsets(count)]
+    return [pinadapt.run(q0_deg=replica_start_deg(k), compare=False, **kw) for k in ulp_offsets(count)]
 
 
 def table1(count: int) -> str:
@@ -163,7 +163,6 @@ def main(argv=None) -> int:
     if a.count is not None and a.count < 1:
         print(f"rounding_spreads.py: --count must be >= 1, got {a.count}", file=sys.stderr)
         return 2
-    analysis.AUTO_COMPARE = False  # the identified-vs-analytic comparison is not needed here
     t0 = time.perf_counter()
     names = list(SECTIONS) if a.section == "all" else [a.section]
     parts = [SECTIONS[n](a.count or (3 if n == "long" else 11)) for n in names]

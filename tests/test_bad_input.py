@@ -437,6 +437,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("real-loop --payload -1", ("--payload", "[0, inf)")),
     ("real-loop --periods 0.001 0", ("--periods", "(0, inf)")),
     (f"real-loop --periods {NAN}", ("--periods", "finite")),
+    ("real-loop --replicas 0", ("--replicas", ">= 1")),
     ("real-loop --lag 0", ("--lag", "(0, inf)")),
     ("real-loop --variants nope", ("unknown real-loop variant 'nope'", "pd", "adaptive-residual")),
     ("real-loop --cases nope", ("unknown real-loop case 'nope'", "none", "delay1", "puma560")),

@@ -66,3 +66,18 @@ def test_docs_example_runs():
     scope: dict = {}
     exec(compile(code, str(DOC), "exec"), scope)
     assert scope["m"].saturated_steps > 0  # the preset's friction saturates joint 1 (see the docs)
+
+
+def test_the_papers_controller_runs_on_replicas_and_at_5_ms_they_agree():
+    """With ``replicas`` the paper's controller runs with the start moved by 0 and +1 ulp; at T = 5 ms its loop
+    damps the rounding (docs/rounding.md), so the table shows single numbers, and the note says what the rows are."""
+    deg = next(v for v in REAL_LOOP_VARIANTS if v.key == "adaptive-deg")
+    none = [c for c in real_loop_cases() if c.key == "none"]
+    (row,) = real_loop_study(periods=(5e-3,), variants=[deg], cases=none, plants=("pinocchio",), replicas=2)
+    assert row["replica_offsets"] == [0, 1] and len(row["replicas"]) == 2
+    np.testing.assert_allclose(row["replicas"][1]["max_error_deg"], row["max_error_deg"], rtol=1e-3)
+    md = real_loop_markdown([row])
+    assert "are 2 replicas" in md
+    (line,) = [x for x in md.splitlines() if x.startswith("| none | adaptive (deg) |")]
+    cells = [c.strip() for c in line.split("|")[3:-1]]  # max errors, peak torques, saturated steps, diverged
+    assert len(cells[0].split()) == 3 and "(" not in "".join(cells), line  # one number each (0.2056 0.1137 1.098)

@@ -16,9 +16,10 @@ import numpy as np
 
 from .effects import load_preset
 from .exceptions import PinadaptError
+from .experiments.replicas import merged_row, replica_note, replica_start_deg, row_cell
 from .metrics import compute_metrics
 from .progress import Progress
-from .reliability import Variant
+from .reliability import Variant, replica_offsets
 from .runs import SimulationSettings, run
 from .tables import markdown_table, nums
 
@@ -74,6 +75,7 @@ def real_loop_study(
     cases: Sequence[Case] | None = None,
     plants: Sequence[str] = PLANTS,
     progress: Progress | None = None,
+    replicas: int = 1,
 ) -> list[dict]:
     """Every variant under every case at every period on every plant.
 
@@ -90,7 +92,10 @@ def real_loop_study(
     plants : sequence of str
         ``pinocchio`` and/or ``mujoco``.
     progress : Progress, optional
-        Counts one item per run (len(plants) len(periods) len(cases) len(variants) in all).
+        Counts one item per run.
+    replicas : int
+        Runs of each rounding-sensitive variant (the paper's controller), the start of joints 2 and 3 moved by
+        0, +1, -1, ... ulp; its row then carries every replica's row under ``"replicas"``.
 
     Returns
     -------
@@ -105,34 +110,56 @@ def real_loop_study(
         for T in periods:
             for case in cases:
                 for var in variants:
-                    s = SimulationSettings(
-                        controller=var.controller,
-                        payload=payload,
-                        period=T,
-                        plant=plant,
-                        options=dict(var.options),
-                        **case.overrides,
-                    )
-                    row = {"case": case.label, "case_key": case.key, "plant": plant, "period_s": T}
-                    row.update({"variant": var.label, "key": var.key})
-                    try:
-                        m = compute_metrics(run(s))
-                    except PinadaptError as exc:
-                        nan = [math.nan] * 3
-                        row.update(max_error_deg=nan, peak_torque_nm=nan, saturated_steps=0, diverged=True)
-                        row["reason"] = f"not run: {exc}"
-                    else:
-                        row.update(
-                            max_error_deg=m.max_error_deg,
-                            peak_torque_nm=m.peak_torque_nm,
-                            saturated_steps=m.saturated_steps,
-                            diverged=m.diverged,
-                            reason=m.reason,
-                        )
-                    rows.append(row)
-                    if progress is not None:
-                        progress.step(f"{plant} T = {T * 1e3:g} ms {case.label} / {var.label}")
+                    offsets = replica_offsets(var, replicas)
+                    runs = []
+                    for k in offsets:
+                        q0 = replica_start_deg(k) if k else None
+                        runs.append(_run_row(var, case, plant, T, payload, q0))
+                        if progress is not None:
+                            rep = f", replica {k:+d}" if k else ""
+                            progress.step(f"{plant} T = {T * 1e3:g} ms {case.label} / {var.label}{rep}")
+                    rows.append(merged_row(runs, offsets))
     return rows
+
+
+def _run_row(var: Variant, case: Case, plant: str, T: float, payload: float, q0_deg) -> dict:
+    """One run of the study as a row (a refused combination is a row whose ``reason`` says why)."""
+    s = SimulationSettings(
+        controller=var.controller,
+        payload=payload,
+        period=T,
+        plant=plant,
+        options=dict(var.options),
+        q0_deg=q0_deg,
+        **case.overrides,
+    )
+    row = {"case": case.label, "case_key": case.key, "plant": plant, "period_s": T}
+    row.update({"variant": var.label, "key": var.key})
+    try:
+        m = compute_metrics(run(s))
+    except PinadaptError as exc:
+        nan = [math.nan] * 3
+        row.update(max_error_deg=nan, peak_torque_nm=nan, saturated_steps=0, diverged=True)
+        row["reason"] = f"not run: {exc}"
+    else:
+        row.update(
+            max_error_deg=m.max_error_deg,
+            peak_torque_nm=m.peak_torque_nm,
+            saturated_steps=m.saturated_steps,
+            diverged=m.diverged,
+            reason=m.reason,
+        )
+    return row
+
+
+def _diverged(row: dict) -> str:
+    reps = row.get("replicas") or [row]
+    broke = [r for r in reps if r["diverged"]]
+    if not broke:
+        return "no"
+    if len(reps) == 1 or len({r["reason"] for r in broke}) == 1 and len(broke) == len(reps):
+        return _short(broke[0]["reason"])
+    return f"{len(broke)} of {len(reps)}: " + ", ".join(_short(r["reason"]) for r in broke)
 
 
 def _short(reason: str) -> str:
@@ -164,11 +191,16 @@ def real_loop_markdown(rows: Sequence[dict]) -> str:
                 if r is None:
                     line += ["", "", "", ""]
                     continue
-                div = _short(r["reason"]) if r["diverged"] else "no"
-                line += [nums(r["max_error_deg"], ".4g"), nums(r["peak_torque_nm"], ".4g"), r["saturated_steps"], div]
+                g4 = lambda x: nums([x], ".4g")  # noqa: E731
+                line += [
+                    row_cell(r, lambda x: x["max_error_deg"], g4),
+                    row_cell(r, lambda x: x["peak_torque_nm"], g4),
+                    row_cell(r, lambda x: x["saturated_steps"], lambda x: f"{x:g}"),
+                    _diverged(r),
+                ]
             lines.append(line)
         out += [markdown_table(head, lines), ""]
-    return "\n".join(out)
+    return "\n".join(out) + replica_note(list(rows))
 
 
 def plot_real_loop(rows: Sequence[dict], path) -> None:

@@ -125,13 +125,6 @@ def replica_offsets(var: Variant, replicas: int) -> list[int]:
     return ulp_offsets(replicas) if var.controller in ROUNDING_SENSITIVE else [0]
 
 
-def _merged(rows: list[dict], offsets: list[int]) -> dict:
-    """Replica 0's row, with every replica's row under ``"replicas"`` when there are several."""
-    if len(rows) == 1:
-        return rows[0]
-    return {**rows[0], "replicas": rows, "replica_offsets": offsets}
-
-
 def select(items: Sequence, keys: Sequence[str] | None, kind: str) -> list:
     """The items (Variant or Scenario) whose ``key`` is in ``keys`` (all if None), in the order given by ``keys``."""
     from . import validation as val
@@ -310,7 +303,7 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
-    from .experiments.replicas import replica_start_deg
+    from .experiments.replicas import merged_row, replica_start_deg
     from .runs import SimulationSettings, build, run_setup
 
     val.positive("duration", duration)
@@ -340,7 +333,7 @@ def long_run_study(
                 results[var.label] = res
             if progress is not None:
                 progress.step(f"long run ({cycles} cycles): {var.label}" + (f", replica {k:+d}" if k else ""))
-        rows.append(_merged(runs, offsets))
+        rows.append(merged_row(runs, offsets))
     return rows, results
 
 
@@ -386,7 +379,7 @@ def fault_study(
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     ``replicas``: as in :func:`long_run_study` (the noise is the same on every replica).
     """
-    from .experiments.replicas import replica_start_deg
+    from .experiments.replicas import merged_row, replica_start_deg
     from .runs import SimulationSettings, run
 
     if scenarios is None:
@@ -419,5 +412,5 @@ def fault_study(
                     pickup[var.label] = res
                 if progress is not None:
                     progress.step(f"faults: {sc.label} / {var.label}" + (f", replica {k:+d}" if k else ""))
-            rows.append(_merged(runs, offsets))
+            rows.append(merged_row(runs, offsets))
     return rows, pickup

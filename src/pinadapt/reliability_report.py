@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .experiments.replicas import format_spread, outcome_text
+from .experiments.replicas import outcome_text, replica_note, row_cell
 from .reliability import FAULT_RUN_DURATION, trace_of
 from .tables import markdown_table, num, nums
 
@@ -27,36 +27,12 @@ def _g(x: float) -> str:
 
 
 def _key(row: dict, key: str, fmt) -> str:
-    return _cell(row, lambda x: x[key], fmt)
-
-
-def _cell(row: dict, get, fmt) -> str:
-    """One table cell: ``fmt`` of ``get(row)`` (a number or a vector), or over the row's replicas each entry as
-    one number or ``median (min-max)`` where it moves (:func:`~pinadapt.experiments.replicas.format_spread`)."""
-    reps = row.get("replicas")
-    if not reps:
-        v = get(row)
-        return fmt(v) if np.ndim(v) == 0 else " ".join(fmt(x) for x in v)
-    vals = np.array([np.asarray(get(r), dtype=float) for r in reps])
-    if vals.ndim == 1:
-        return format_spread(vals, fmt)
-    return " ".join(format_spread(vals[:, j], fmt) for j in range(vals.shape[1]))
+    return row_cell(row, lambda x: x[key], fmt)
 
 
 def _outcome(row: dict, stop_key: str) -> str:
     reps = row.get("replicas") or [row]
     return outcome_text([(r["reason"] or "", r[stop_key]) for r in reps])
-
-
-def _replica_note(rows: list[dict]) -> str:
-    counts = sorted({len(r["replicas"]) for r in rows if r.get("replicas")})
-    if not counts:
-        return ""
-    return (
-        f"\nRows of the paper's controller are {' / '.join(map(str, counts))} replicas (the start of joints 2 and 3 "
-        "moved by 0, +1, -1, ... ulp, as another machine's rounding would): a number that moves by more than 1% "
-        "over them is given as median (min-max), the others are the same on every replica.\n"
-    )
 
 
 def _last(xs) -> float:
@@ -79,11 +55,11 @@ def long_run_markdown(rows: list[dict]) -> str:
             [r["variant"], c("duration_s", lambda x: f"{x:.1f}"), c("max_error_deg", f4)]
             + [c("second_cycle_max_error_deg", f4), c("last_cycle_max_error_deg", f4)]
             + [c("growth_last_over_second", lambda x: f"{x:.2f}"), c("creep_deg_per_cycle", lambda x: f"{x:+.4f}")]
-            + [_cell(r, lambda x: _last(x["rest_error_deg"]), f4), c("trace_P_max", _g), c("trace_P_final", _g)]
+            + [row_cell(r, lambda x: _last(x["rest_error_deg"]), f4), c("trace_P_max", _g), c("trace_P_final", _g)]
             + [f"{c('trace_P_dwell_growth_median', _g)}, {c('trace_P_dwell_growth_max', _g)}"]
             + ["/".join("yes" if x else "no" for x in sorted(nan)), _outcome(r, "duration_s")]
         )
-    return markdown_table(head, lines) + "\n" + _replica_note(rows)
+    return markdown_table(head, lines) + "\n" + replica_note(rows)
 
 
 def fault_markdown(rows: list[dict]) -> str:
@@ -98,7 +74,7 @@ def fault_markdown(rows: list[dict]) -> str:
             + [c("peak_torque_nm", lambda x: f"{x:.1f}"), c("saturated_steps", lambda x: f"{x:g}")]
             + [_outcome(r, "stop_s")]
         )
-    return markdown_table([*head, "peak torque N m", "saturated steps", "diverged"], lines) + "\n" + _replica_note(rows)
+    return markdown_table([*head, "peak torque N m", "saturated steps", "diverged"], lines) + "\n" + replica_note(rows)
 
 
 # ------------------------------------------------------------------------------------------------- figures

@@ -34,13 +34,18 @@ def add_parser(sub) -> None:
         help="cases (default all): " + ", ".join(c.key for c in real_loop_cases()),
     )
     p.add_argument("--plants", nargs="+", default=None, help="plants (default both): " + ", ".join(PLANTS))
+    p.add_argument(
+        "--replicas", type=int, default=3,
+        help="runs of each variant of the paper's controller, the start moved by 0, +1, -1, ... ulp: its "
+        "rounding-sensitive numbers are given with their spread (default 3; 1: one run, no spread)",
+    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
 def _command(args: argparse.Namespace) -> str:
     parts = ["pinadapt", "real-loop", "--out", str(args.out), "--payload", f"{args.payload:g}", "--periods"]
-    parts += [f"{T:g}" for T in args.periods] + ["--lag", f"{args.lag:g}"]
+    parts += [f"{T:g}" for T in args.periods] + ["--lag", f"{args.lag:g}", "--replicas", str(args.replicas)]
     for opt in ("variants", "cases", "plants"):
         if getattr(args, opt):
             parts += ["--" + opt, *getattr(args, opt)]
@@ -49,17 +54,21 @@ def _command(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
+    from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..progress import Progress
     from ..real_loop import PLANTS, REAL_LOOP_VARIANTS, plot_real_loop, real_loop_cases, real_loop_markdown
     from ..real_loop import real_loop_study as study
-    from ..reliability import select
+    from ..reliability import replica_offsets, select
+    from .faults import MAX_REPLICAS
 
     out = Path(args.out)
     check_writable(out / "real_loop.json", "--out")
     val.scalar("--payload", args.payload, low=0.0)
     periods = [val.positive("--periods", T) for T in args.periods]
     val.positive("--lag", args.lag)
+    if val.integer("--replicas", args.replicas, low=1) > MAX_REPLICAS:
+        raise InvalidParameterError("--replicas", args.replicas, f"must be at most {MAX_REPLICAS}")
     variants = select(REAL_LOOP_VARIANTS, args.variants, "real-loop variant")
     cases = select(real_loop_cases(args.lag), args.cases, "real-loop case")
     plants = [val.choice("plant", p, PLANTS) for p in (args.plants or PLANTS)]
@@ -68,11 +77,13 @@ def run(args: argparse.Namespace) -> int:
 
         require_mujoco()
 
-    runs = len(plants) * len(periods) * len(cases) * len(variants)
+    per_variant = sum(len(replica_offsets(v, args.replicas)) for v in variants)
+    runs = len(plants) * len(periods) * len(cases) * per_variant
     progress = Progress(runs, enabled=not args.quiet, unit="runs")
     rows = study(
-        payload=args.payload, periods=periods, variants=variants, cases=cases, plants=plants, progress=progress
-    )
+        payload=args.payload, periods=periods, variants=variants, cases=cases, plants=plants, progress=progress,
+        replicas=args.replicas,
+    )  # fmt: skip
     command = _command(args)
     atomic_write_json(out / "real_loop.json", {"rows": rows, "command": command})
     plot_real_loop(rows, out / "real_loop.png")

@@ -74,12 +74,15 @@ def is_sensitive(values: ArrayLike, rel: float = SENSITIVE_SPREAD) -> bool:
 
 def format_spread(values: ArrayLike, fmt=lambda x: f"{x:.4g}", rel: float = SENSITIVE_SPREAD) -> str:
     """A number over replicas as text: the first replica's value when it is not rounding-sensitive, else
-    ``"median (min-max)"`` of the finite replicas (``values[0]`` is the run itself)."""
+    ``"median (min-max)"`` of the finite replicas (``values[0]`` is the run itself; ``"(min to max)"`` when a bound
+    carries a sign)."""
     v = np.asarray(values, dtype=float)
     if not is_sensitive(v, rel):
         return fmt(float(v[0]))
     s = spread(v)
-    text = f"{fmt(s['median'])} ({fmt(s['min'])}-{fmt(s['max'])})"
+    lo, hi = fmt(s["min"]), fmt(s["max"])
+    sep = " to " if hi.startswith(("-", "+")) or lo.startswith(("-", "+")) else "-"  # "(-3 to -1)", not "(-3--1)"
+    text = f"{fmt(s['median'])} ({lo}{sep}{hi})"
     bad = int((~np.isfinite(v)).sum())
     return text + (f", {bad} of {v.size} NaN" if bad else "")
 
@@ -109,3 +112,36 @@ def outcome_text(stops: Sequence[tuple[str, float]]) -> str:
     times = ", ".join(f"{t:.2f}" for _, t in broke)
     why = broke[0][0].split(": ", 1)[-1].split(" (")[0]
     return f"{len(broke)} of {len(stops)} replicas stop, at t = {times} s: {why}"
+
+
+def row_cell(row: dict, get, fmt) -> str:
+    """One table cell of a result row: ``fmt`` of ``get(row)`` (a number, or a vector as numbers joined by spaces);
+    for a row that carries its replicas' rows under ``"replicas"``, each entry over them by :func:`format_spread`."""
+    reps = row.get("replicas")
+    if not reps:
+        v = get(row)
+        return fmt(v) if np.ndim(v) == 0 else " ".join(fmt(x) for x in v)
+    vals = np.array([np.asarray(get(r), dtype=float) for r in reps])
+    if vals.ndim == 1:
+        return format_spread(vals, fmt)
+    return " ".join(format_spread(vals[:, j], fmt) for j in range(vals.shape[1]))
+
+
+def merged_row(rows: list[dict], offsets: list[int]) -> dict:
+    """Replica 0's row, with every replica's row under ``"replicas"`` (and their ulp offsets) when there are
+    several."""
+    if len(rows) == 1:
+        return rows[0]
+    return {**rows[0], "replicas": rows, "replica_offsets": list(offsets)}
+
+
+def replica_note(rows: list[dict]) -> str:
+    """The sentence under a table some of whose rows are replicas ('' when none is)."""
+    counts = sorted({len(r["replicas"]) for r in rows if r.get("replicas")})
+    if not counts:
+        return ""
+    return (
+        f"\nRows of the paper's controller are {' / '.join(map(str, counts))} replicas (the start of joints 2 and 3 "
+        "moved by 0, +1, -1, ... ulp, as another machine's rounding would): a number that moves by more than 1% "
+        "over them is given as median (min-max), the others are the same on every replica.\n"
+    )
