@@ -166,12 +166,21 @@ def holds(duration: float = 8.0, payload: float = 2.3) -> str:
         f"| controller | {head} | diverged |",
         "|---" * (len(times) + 2) + "|",
     ]
+    # the rows of the paper's controller are REPLICAS replicas: a number that moves by more than 1% over them is
+    # given as median (min-max)
     for label, ctrl, opts in HOLD_ROWS:
-        res = pinadapt.run(controller=ctrl, payload=payload, duration=duration, options=dict(opts))
-        e = np.degrees(np.abs(res.error))
-        cells = [", ".join(_fmt(x) for x in e[int(round(t / res.period))]) for t in times]
-        why = res.reason if res.diverged else "no"
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {why} |")
+        count = REPLICAS if ctrl == "adaptive" else 1  # the paper's controller is the rounding-sensitive one
+        runs = [
+            pinadapt.run(
+                controller=ctrl, payload=payload, duration=duration, options=dict(opts), q0_deg=replica_start_deg(k)
+            )
+            for k in ulp_offsets(count)
+        ]
+        cells = []
+        for t in times:
+            at = [np.degrees(np.abs(r.error[min(int(round(t / r.period)), len(r.error) - 1)])) for r in runs]
+            cells.append(_joints(at))
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {_outcome(runs)} |")
     return "\n".join(lines) + "\n"
 
 
