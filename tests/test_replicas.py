@@ -39,6 +39,7 @@ def test_sensitivity_is_a_relative_spread_of_one_percent_or_a_change_of_outcome(
     assert format_spread([2.0, 2.01]) == "2"
     assert format_spread([2.0, 3.0, 1.0]) == "2 (1-3)"
     assert format_spread([-2.0, -3.0, 1.0]) == "-2 (-3 to 1)"
+    assert format_spread([np.nan, 0.5, np.nan]) == "0.5, 2 of 3 NaN"
     assert format_spread([2.0, np.nan, 1.0], fmt=lambda x: f"{x:.1f}") == "1.5 (1.0-2.0), 1 of 3 NaN"
 
 

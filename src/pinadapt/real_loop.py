@@ -157,7 +157,7 @@ def _diverged(row: dict) -> str:
     broke = [r for r in reps if r["diverged"]]
     if not broke:
         return "no"
-    if len(reps) == 1 or len({r["reason"] for r in broke}) == 1 and len(broke) == len(reps):
+    if len(broke) == len(reps) and len({_short(r["reason"]) for r in broke}) == 1:
         return _short(broke[0]["reason"])
     return f"{len(broke)} of {len(reps)}: " + ", ".join(_short(r["reason"]) for r in broke)
 

@@ -80,10 +80,12 @@ def format_spread(values: ArrayLike, fmt=lambda x: f"{x:.4g}", rel: float = SENS
     if not is_sensitive(v, rel):
         return fmt(float(v[0]))
     s = spread(v)
+    bad = int((~np.isfinite(v)).sum())
+    if s["min"] == s["max"]:  # one finite value (or equal ones) beside NaN replicas
+        return f"{fmt(s['min'])}, {bad} of {v.size} NaN"
     lo, hi = fmt(s["min"]), fmt(s["max"])
     sep = " to " if hi.startswith(("-", "+")) or lo.startswith(("-", "+")) else "-"  # "(-3 to -1)", not "(-3--1)"
     text = f"{fmt(s['median'])} ({lo}{sep}{hi})"
-    bad = int((~np.isfinite(v)).sum())
     return text + (f", {bad} of {v.size} NaN" if bad else "")
 
 
