@@ -62,7 +62,7 @@ from ..linearization import DISCRETIZATIONS
 from ..model import RobotModel
 from .analytic import Precomputed, precompute
 from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
-from .base import Controller, Diagnostics, state_scale
+from .base import Controller, Diagnostics, cancellation_gain, cancelling_input, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -82,20 +82,6 @@ PHI_MAX = 10.0
 
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
-
-
-def cancellation_gain(B: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """G = (B' P B)^-1 B' P, (n, 2n): du_c = -G c minimizes (B du + c)' P (B du + c).
-
-    The residual B du_c + c is then P-orthogonal to range(B): B' P (B du_c + c) = 0.
-    """
-    PB = P @ B
-    return np.linalg.solve(B.T @ PB, PB.T)
-
-
-def cancelling_input(B: np.ndarray, P: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """du_c = -(B' P B)^-1 B' P c, the input that cancels the bias c in the cost-to-go metric P, (n,)."""
-    return -cancellation_gain(B, P) @ c
 
 
 class Sample(NamedTuple):
@@ -150,19 +136,13 @@ class AdaptiveResidual(Controller):
     return_time, brake_time : tau_q, tau_v [s], the time constants of the realizable reference's position and
         velocity returning to the reference's (default 0.05 and 0.005).
 
-    With ``prior="payload-mass"``, a payload m changes the torque by m Y_p(q, qd, qdd) and the inertia by m M_p(q)
-    (:func:`payload_regressor`, exact). The nominal model's one-step error is then y(k) ~ -B(k) Y_p(k) m, where Y_p
-    is taken at the *measured* mean acceleration of the sample, a(k) = (qd(k+1) - qd(k)) / T:
-    Y_p(k) ~ Y_p(q_d, qd_d, qdd_d) + M_p (a(k) - qdd_d(k)). Mapped to torque by the cancellation gain
-    (G B = I), z(k) = -G(k) y(k) ~ Y_p(k) m, normalized by tau_s, gives a scalar RLS with forgetting r (Eqs. 14-15
-    with one parameter and n outputs). One sample fixes m (two different torques are needed to tell a bias from an
-    input-gain error; one mass explains both). Then
+    With ``prior="payload-mass"`` (:mod:`~pinadapt.controllers.payload`: a scalar RLS on the mass m of a point
+    payload at a known place, from the residual mapped to torque, -G(k) y(k) ~ Y_p(k) m),
 
-        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c),
+        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c):
 
-    the payload's torque along the reference fed forward and the LQ's action scaled from the nominal to the loaded
-    inertia (computed torque's D(q), here M_n + m_hat M_p), while the generic residual RLS identifies what m_hat Y_p
-    does not explain (the inertia errors), from y(k) + B(k) Y_p(k) m_hat.
+    the payload's torque along the reference fed forward and the LQ's action scaled to the loaded inertia, while the
+    generic residual RLS identifies what m_hat Y_p does not explain, from y(k) + B(k) Y_p(k) m_hat.
 
     Diagnostics (leading axis N): ``c_hat`` (N, 2n) the identified bias c in SI (rad, rad/s per sample);
     ``c_effective`` (N, 2n) the bias of the du-linear model at the current torque, c + dB (u_n + du_fb), in SI;
@@ -349,16 +329,7 @@ class AdaptiveResidual(Controller):
         if self._dc is not None:
             return self._compute_delayed(k, q, v)
         s = self.samples[k]
-        x, u_n = self._x, s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
-        if self._same_space:
-            self._x_q[:] = q
-            self._x_v[:] = v
-            x -= s.x_ref
-        else:
-            self._x_q[:] = self.model.difference(self.reference.q[k], q)
-            np.subtract(v, self.reference.v[k], out=self._x_v)
-        if self._scaled:
-            x *= self.scale
+        x, u_n = self._deviation(k, q, v), s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
         rls, payload = self.rls, self.payload
         if self._have_prev:
             # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1) (2n,), then Eqs. (14)-(15) with phi from observe()
@@ -379,6 +350,19 @@ class AdaptiveResidual(Controller):
         self._have_prev = True
         self._xz_prev[:] = x  # x(k) is the next step's x(k-1)
         return u_n.copy(), du
+
+    def _deviation(self, i, q, v):
+        """x(i) = D [q (-) q_d(i); v - v_d(i)] (2n,) controller units, in the buffer xz."""
+        if self._same_space:
+            x_ref = self.samples[i].x_ref
+            np.subtract(q, x_ref[: self.n], out=self._x_q)
+            np.subtract(v, x_ref[self.n :], out=self._x_v)
+        else:
+            self._x_q[:] = self.model.difference(self.reference.q[i], q)
+            np.subtract(v, self.reference.v[i], out=self._x_v)
+        if self._scaled:
+            self._x *= self.scale
+        return self._x
 
     def _act(self, k: int, s: Sample, x: np.ndarray, u_n: np.ndarray) -> np.ndarray:
         """du(k) = du_fb + du_c: the LQ feedback on the state x and the cancellation of the identified residual."""
@@ -430,15 +414,7 @@ class AdaptiveResidual(Controller):
         identified model, act on the prediction."""
         dc, rls = self._dc, self.rls
         j = dc.instant(k)
-        x = self._x  # x(j) = D [q (-) q_d(j); v - v_d(j)]: the deviation at the instant the measurement describes
-        if self._same_space:
-            np.subtract(q, self.samples[j].x_ref[: self.n], out=self._x_q)
-            np.subtract(v, self.samples[j].x_ref[self.n :], out=self._x_v)
-        else:
-            self._x_q[:] = self.model.difference(self.reference.q[j], q)
-            np.subtract(v, self.reference.v[j], out=self._x_v)
-        if self._scaled:
-            x *= self.scale
+        x = self._deviation(j, q, v)  # x(j): the deviation at the instant the measurement describes
         new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
         if new is not None:
             y, phi = new  # the residual of period j - 1, with the torque applied then
