@@ -151,5 +151,13 @@ def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics
         diverged=bool(result.diverged),
         reason=result.reason,
         wall_time_s=float(result.wall_time_s),
-        step_time_us=float(np.median(st) * 1e6) if st.size else math.nan,
+        step_time_us=_median(st) * 1e6 if st.size else math.nan,
     )
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array of finite numbers (the same value), without its NaN check, whose first
+    call imports ``numpy.ma`` (70 ms of a ``pinadapt simulate`` process on a loaded machine)."""
+    s = np.sort(x)
+    m = s.size // 2
+    return float(s[m]) if s.size % 2 else float((s[m - 1] + s[m]) / 2.0)
