@@ -10,30 +10,20 @@ errors). So, every sampling period k:
    discretization A(k), B(k) of the nominal model along the reference; one backward Riccati pass in ``reset``,
    terminal weight the stationary (DARE) solution at the last sample, so past the motion's end (a hold) the gain is
    the stationary one (as :class:`~pinadapt.controllers.analytic.TVLQRAnalytic`);
-3. residual RLS (:class:`~pinadapt.identification.ResidualRLS`): the one-step prediction error of the nominal model,
-
-       y(k) = x(k+1) - A(k) x(k) - B(k) du(k)                     (2n,)  [controller units]
-
-   is modelled as ``y = c + dB tau(k) / tau_s`` (``correction="B"``) or ``y = c`` (``correction="none"``),
-   regressor phi = [1; tau / tau_s] with the applied torque tau = u_n + du normalized by tau_s, the largest
-   |u_n| of each joint along the reference (so every entry of phi is O(1)); forgetting r ~ 0.99, trace guard;
+3. residual RLS (:class:`~pinadapt.identification.ResidualRLS`): the nominal model's one-step prediction error
+   y(k) = x(k+1) - A(k) x(k) - B(k) du(k) (2n,) [controller units] is modelled as ``y = c + dB tau(k) / tau_s``
+   (``correction="B"``) or ``y = c`` (``correction="none"``), regressor phi = [1; tau / tau_s] with the applied
+   torque tau = u_n + du normalized by tau_s, the largest |u_n| of each joint along the reference (so every entry
+   of phi is O(1)); forgetting r ~ 0.99, trace guard;
 4. cancellation through the input: with the corrected input matrix B_e = B + dB / tau_s and the effective bias at
    this torque, c_e = c + (dB / tau_s)(u_n + du_fb), the input du_c minimizing the cost-to-go of what is left,
-   ||B_e du_c + c_e||^2 weighted by P(k+1), is
-
-       du_c = -(B_e' P(k+1) B_e)^-1 B_e' P(k+1) c_e,
-
-   which makes B_e du_c + c_e P(k+1)-orthogonal to range(B_e) and cancels c_e exactly when it lies in range(B_e)
-   (a constant torque disturbance does: its ZOH effect is B d). Without correction this is du_c = -G(k) c with
-   G(k) = (B' P B)^-1 B' P precomputed;
+   ||B_e du_c + c_e||^2 weighted by P(k+1), is du_c = -(B_e' P(k+1) B_e)^-1 B_e' P(k+1) c_e, which makes
+   B_e du_c + c_e P(k+1)-orthogonal to range(B_e) and cancels c_e exactly when it lies in range(B_e) (a constant
+   torque disturbance does: its ZOH effect is B d). Bias only: du_c = -G(k) c, G(k) = (B' P B)^-1 B' P precomputed;
 5. command u_n(k) + du_fb(k) + du_c(k).
 
-Why the regressor holds the *total* torque: with a wrong inertia (payload) the true acceleration is
-M_t^-1 (tau - h_t) and the nominal M_n^-1 (tau - h_n), so the residual is (B_t - B_n) tau - (B_t h_t - B_n h_n):
-linear in tau with a bias that follows gravity and velocity smoothly. The part that jumps when the reference's
-acceleration switches sign, (M_n - M_t) qdd_d, is carried by dB u_n(k), and u_n(k) is known in advance. A bias alone
-must re-learn it after every jump, and, because the true input matrix B_t differs from B_n (by a factor 3 on joint 3
-with the full payload), a bias-only loop converges at a rate set by that mismatch and the forgetting.
+The regressor holds the *total* torque: the residual of a wrong inertia, (B_t - B_n) tau - (B_t h_t - B_n h_n), is
+affine in it (docs/residual.md). :mod:`pinadapt.controllers.cancellation` is step 4 for one sample.
 
 Everything that depends only on the reference (u_n, A, B, K, P(k+1), G, tau_s and the stacked forms below) is
 precomputed in ``reset``, one :class:`Sample` per reference sample. A step is then about 35 numpy calls on arrays of
@@ -62,7 +52,7 @@ from ..linearization import DISCRETIZATIONS
 from ..model import RobotModel
 from .analytic import Precomputed, precompute
 from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
-from .base import Controller, Diagnostics, cancellation_gain, cancelling_input, state_scale
+from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -136,13 +126,15 @@ class AdaptiveResidual(Controller):
     return_time, brake_time : tau_q, tau_v [s], the time constants of the realizable reference's position and
         velocity returning to the reference's (default 0.05 and 0.005).
 
-    With ``prior="payload-mass"`` (:mod:`~pinadapt.controllers.payload`: a scalar RLS on the mass m of a point
-    payload at a known place, from the residual mapped to torque, -G(k) y(k) ~ Y_p(k) m),
+    With ``prior="payload-mass"`` the payload's mass is identified first, by a scalar RLS on the nominal model's
+    one-step error mapped to torque (:mod:`~pinadapt.controllers.payload`; one sample fixes m, where two different
+    torques are needed to tell a bias from an input-gain error). Then
 
-        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c):
+        tau(k) = u_n(k) + m_hat Y_p(q_d(k), qd_d(k), qdd_d(k)) + (I + m_hat M_p M_n^-1)(du_fb + du_c),
 
-    the payload's torque along the reference fed forward and the LQ's action scaled to the loaded inertia, while the
-    generic residual RLS identifies what m_hat Y_p does not explain, from y(k) + B(k) Y_p(k) m_hat.
+    the payload's torque along the reference fed forward and the LQ's action scaled from the nominal to the loaded
+    inertia (computed torque's D(q), here M_n + m_hat M_p), while the generic residual RLS identifies what m_hat Y_p
+    does not explain (the inertia errors), from y(k) + B(k) Y_p(k) m_hat.
 
     Diagnostics (leading axis N): ``c_hat`` (N, 2n) the identified bias c in SI (rad, rad/s per sample);
     ``c_effective`` (N, 2n) the bias of the du-linear model at the current torque, c + dB (u_n + du_fb), in SI;
@@ -329,7 +321,16 @@ class AdaptiveResidual(Controller):
         if self._dc is not None:
             return self._compute_delayed(k, q, v)
         s = self.samples[k]
-        x, u_n = self._deviation(k, q, v), s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
+        x, u_n = self._x, s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
+        if self._same_space:
+            self._x_q[:] = q
+            self._x_v[:] = v
+            x -= s.x_ref
+        else:
+            self._x_q[:] = self.model.difference(self.reference.q[k], q)
+            np.subtract(v, self.reference.v[k], out=self._x_v)
+        if self._scaled:
+            x *= self.scale
         rls, payload = self.rls, self.payload
         if self._have_prev:
             # y = x(k) - A(k-1) x(k-1) - B(k-1) du(k-1) (2n,), then Eqs. (14)-(15) with phi from observe()
@@ -350,19 +351,6 @@ class AdaptiveResidual(Controller):
         self._have_prev = True
         self._xz_prev[:] = x  # x(k) is the next step's x(k-1)
         return u_n.copy(), du
-
-    def _deviation(self, i, q, v):
-        """x(i) = D [q (-) q_d(i); v - v_d(i)] (2n,) controller units, in the buffer xz."""
-        if self._same_space:
-            x_ref = self.samples[i].x_ref
-            np.subtract(q, x_ref[: self.n], out=self._x_q)
-            np.subtract(v, x_ref[self.n :], out=self._x_v)
-        else:
-            self._x_q[:] = self.model.difference(self.reference.q[i], q)
-            np.subtract(v, self.reference.v[i], out=self._x_v)
-        if self._scaled:
-            self._x *= self.scale
-        return self._x
 
     def _act(self, k: int, s: Sample, x: np.ndarray, u_n: np.ndarray) -> np.ndarray:
         """du(k) = du_fb + du_c: the LQ feedback on the state x and the cancellation of the identified residual."""
@@ -414,7 +402,15 @@ class AdaptiveResidual(Controller):
         identified model, act on the prediction."""
         dc, rls = self._dc, self.rls
         j = dc.instant(k)
-        x = self._deviation(j, q, v)  # x(j): the deviation at the instant the measurement describes
+        x = self._x  # x(j) = D [q (-) q_d(j); v - v_d(j)]: the deviation at the instant the measurement describes
+        if self._same_space:
+            np.subtract(q, self.samples[j].x_ref[: self.n], out=self._x_q)
+            np.subtract(v, self.samples[j].x_ref[self.n :], out=self._x_v)
+        else:
+            self._x_q[:] = self.model.difference(self.reference.q[j], q)
+            np.subtract(v, self.reference.v[j], out=self._x_v)
+        if self._scaled:
+            x *= self.scale
         new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
         if new is not None:
             y, phi = new  # the residual of period j - 1, with the torque applied then
@@ -487,7 +483,7 @@ class AdaptiveResidual(Controller):
             "anti_windup": self.anti_windup,
             "return_time": self.return_time,
             "brake_time": self.brake_time,
-            # the prior's keys only when it is used: a default run's settings stay as they were
+            # the prior's keys only when it is used: a run without the prior records none of them
             **(
                 {
                     "prior": self.prior,
@@ -501,13 +497,4 @@ class AdaptiveResidual(Controller):
         }
 
 
-__all__ = [
-    "CORRECTIONS",
-    "PRIORS",
-    "AdaptiveResidual",
-    "ResidualRLS",
-    "Sample",
-    "cancellation_gain",
-    "cancelling_input",
-    "payload_regressor",
-]
+__all__ = ["CORRECTIONS", "PRIORS", "AdaptiveResidual", "ResidualRLS", "Sample", "payload_regressor"]
