@@ -23,6 +23,7 @@ from pinadapt.arms import (
     PAPER_LOAD_RATIO,
     Variant,
     arm_mass,
+    compare_arms,
     default_variants,
     format_markdown,
     replace_generated,
@@ -452,3 +453,14 @@ def test_arms_command_updates_a_document(tmp_path, capsys):
     assert "| talos_arm | 6 (6) |" in text and text.startswith("# Arms\n")
     assert "| talos_arm |" in capsys.readouterr().out
     assert main(["arms", "--controllers", "nope"]) == 2
+
+
+def test_the_papers_controller_runs_on_replicas(arms):
+    """``replicas=2``: the paper's controller runs again with the default start moved by (+1, -1, ...) ulp, the
+    row keeps both runs, and the table says what its rows are; PD runs once."""
+    deg = next(v for v in default_variants() if v.label == "adaptive-deg")
+    pd = next(v for v in default_variants() if v.label == "pd")
+    rows = compare_arms(["ur5"], [pd, deg], motion_duration=MOTION_S, duration=0.1, replicas=2)
+    assert rows[0].replicas == [] and len(rows[1].replicas) == 2
+    assert rows[1].replicas[0]["max_error_deg"] == rows[1].max_error_deg  # the first replica is the run itself
+    assert "are 2 replicas" in format_markdown(rows)

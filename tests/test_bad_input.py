@@ -462,6 +462,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("arms --arms {d}/bad.urdf", ("not well-formed XML",)),
     ("arms --controllers nope", ("'nope'", "pd", "adaptive-deg")),
     ("arms --load-fraction -1", ("load fraction", "[0, inf)")),
+    ("arms --replicas 0", ("--replicas", ">= 1")),
     (f"arms --load-fraction {NAN}", ("load fraction", "finite")),
     (f"arms --inertia-error {NAN}", ("inertia error", "finite")),
     ("arms --inertia-error 1", ("inertia error", "[0, 1)")),

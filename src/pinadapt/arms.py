@@ -29,11 +29,14 @@ from . import validation as val
 from .closed_loop import simulate
 from .controllers import CONTROLLERS
 from .exceptions import InvalidParameterError, PinadaptError, UnknownNameError
+from .experiments.replicas import nudge_ulp, replica_note, row_cell
 from .metrics import compute_metrics
 from .model import ERD_ARMS, RobotModel, load_robot
 from .progress import Progress
+from .reliability import replica_offsets
 from .runs import SimulationSettings, alternating_scale, build
 from .tables import markdown_table, num
+from .trajectory import default_motion
 
 #: The paper's payload-to-arm mass ratio: its "maximum load (~2.3 kg)" over the PUMA's three links (29.54 kg).
 PAPER_LOAD_RATIO: float = puma_params.MAX_LOAD / sum(puma_params.MASSES)
@@ -111,6 +114,8 @@ class ArmRow:
     peak_torque_ratio : max over joints of peak |tau_j| / effort limit_j (applied torques, so <= 1 when clipped).
     saturated_steps : periods with a clipped joint.
     diverged : bool; reason : why (empty otherwise).
+    replicas : for a rounding-sensitive controller run on replicas (:func:`compare_arms`), every replica's row as a
+        dict (the first is this run); empty otherwise.
     """
 
     arm: str
@@ -128,6 +133,7 @@ class ArmRow:
     saturated_steps: int
     diverged: bool
     reason: str
+    replicas: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -143,12 +149,18 @@ def arm_settings(
     motion_duration: float | None = None,
     duration: float | None = None,
     plant_settings: dict | None = None,
+    start_ulp: int = 0,
 ) -> SimulationSettings:
     """The settings of one comparison run: the scaled payload at the robot's payload frame, the alternating
     inertia error (none when ``inertia_error`` is 0), the paper's motion profile along the default motion;
-    ``plant_settings``: plant fields of :class:`SimulationSettings` (plant, delay, viscous, ..., effects)."""
+    ``plant_settings``: plant fields of :class:`SimulationSettings` (plant, delay, viscous, ..., effects);
+    ``start_ulp``: a replica, the default motion's start angles [deg] moved by (k, -k, k, ...) ulp."""
     e = val.scalar("inertia error", inertia_error, low=0.0, high=1.0, high_open=True)
     links = robot.model.njoints - 1
+    q0_deg = None
+    if start_ulp:
+        q0 = np.degrees(default_motion(robot)[0])
+        q0_deg = tuple(float(x) for x in nudge_ulp(q0, start_ulp * (-1) ** np.arange(len(q0))))
     return SimulationSettings(
         robot=robot.name if robot.urdf_path is None or robot.name == "puma3" else str(robot.urdf_path),
         controller=variant.controller,
@@ -161,13 +173,15 @@ def arm_settings(
         inertia_scale=alternating_scale(links, e) if e > 0 else None,
         package_dirs=robot.package_dirs or None,
         options=dict(variant.options),
+        q0_deg=q0_deg,
         **(plant_settings or {}),
     )
 
 
 def run_arm(robot: RobotModel | str, variant: Variant, **scenario) -> ArmRow:
     """One comparison run of ``variant`` on ``robot`` (a name or a loaded model); ``scenario``: see
-    :func:`arm_settings` (load_fraction, inertia_error, period, motion_duration, duration, plant_settings)."""
+    :func:`arm_settings` (load_fraction, inertia_error, period, motion_duration, duration, plant_settings,
+    start_ulp)."""
     model = load_robot(robot) if isinstance(robot, str) else robot
     s = arm_settings(model, variant, **scenario)
     setup = build(s, robot=model)
@@ -213,13 +227,15 @@ def compare_arms(
     duration: float | None = None,
     progress: Progress | None = None,
     plant_settings: dict | None = None,
+    replicas: int = 1,
 ) -> list[ArmRow]:
     """Every variant on every arm (``plant_settings``: the plant fields of :class:`SimulationSettings`).
 
     Every input is checked and every arm loaded before the first run, so a bad name or value fails at once; a run
     that is refused (a default motion beyond an arm's effort limits, ...) becomes a row that says why.
     ``progress`` (a :class:`~pinadapt.progress.Progress` over ``len(arms) * len(variants)`` runs) is advanced
-    after each run.
+    after each run. ``replicas``: runs of each rounding-sensitive variant (the paper's controller), the start moved
+    by 0, +1, -1, ... ulp; its row keeps them all in ``replicas``.
 
     Returns
     -------
@@ -249,6 +265,14 @@ def compare_arms(
         for v in variants:
             try:
                 row = run_arm(model, v, **scenario)
+                offsets = replica_offsets(v.controller, replicas)
+                if len(offsets) > 1:
+                    others = []
+                    for k in offsets[1:]:
+                        others.append(run_arm(model, v, start_ulp=k, **scenario))
+                        if progress is not None:
+                            progress.step(f"{model.name} / {v.label}, replica {k:+d}")
+                    row.replicas = [r.to_dict() for r in (row, *others)]
             except PinadaptError as exc:  # e.g. a motion beyond the effort limits: a row that says so
                 row = ArmRow(
                     arm=model.name,
@@ -289,16 +313,31 @@ def format_markdown(rows: Sequence[ArmRow]) -> str:
             best[r.arm] = min(best.get(r.arm, math.inf), r.max_error_deg)
     lines = []
     for r in rows:
-        err = _num(r.max_error_deg, ".3g")
+        d = r.to_dict()
+
+        def cell(key: str, fmt: str, d=d) -> str:
+            return row_cell(d, lambda x: x[key], lambda v: _num(v, fmt))
+
+        err = cell("max_error_deg", ".3g")
         if r.arm in best and r.max_error_deg == best[r.arm] and not r.diverged:
             err = f"**{err}**"
-        div = "no" if not r.diverged else ("yes: " + _short(r.reason))
+        reps = r.replicas or [d]
+        broke = [rep for rep in reps if rep["diverged"]]
+        div = "no" if not broke else ("yes: " + _short(r.reason or broke[0]["reason"]))
+        if broke and len(broke) < len(reps):
+            div = f"{len(broke)} of {len(reps)} replicas: " + _short(broke[0]["reason"])
         lines.append(
             [r.arm, f"{r.dof} ({r.nq})", f"{r.payload_kg:.3f}", r.variant, f"{err} ({r.worst_joint})"]
-            + [_num(r.ee_max_error_mm, ".3g"), _num(r.final_error_deg, ".3g"), _num(r.peak_torque_ratio, ".2f")]
-            + [r.saturated_steps, div]
+            + [cell("ee_max_error_mm", ".3g"), cell("final_error_deg", ".3g"), cell("peak_torque_ratio", ".2f")]
+            + [cell("saturated_steps", "g"), div]
         )
-    return markdown_table(head, lines) + "\n"
+    return (
+        markdown_table(head, lines)
+        + "\n"
+        + replica_note(
+            [r.to_dict() for r in rows], "every joint's start moved by k (+1, -1, +1, ...) ulp, k = 0, +1, -1, ..."
+        )
+    )
 
 
 #: Markers around the generated part of a Markdown file (``pinadapt arms --update FILE``).

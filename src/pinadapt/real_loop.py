@@ -110,7 +110,7 @@ def real_loop_study(
         for T in periods:
             for case in cases:
                 for var in variants:
-                    offsets = replica_offsets(var, replicas)
+                    offsets = replica_offsets(var.controller, replicas)
                     runs = []
                     for k in offsets:
                         q0 = replica_start_deg(k) if k else None

@@ -117,12 +117,12 @@ FAULT_RUN_DURATION = 1.5
 ROUNDING_SENSITIVE = frozenset({"adaptive"})
 
 
-def replica_offsets(var: Variant, replicas: int) -> list[int]:
-    """The ulp offsets of the start at which ``var`` runs: ``replicas`` of them for a rounding-sensitive
-    controller (:data:`ROUNDING_SENSITIVE`), else only the run itself (0)."""
+def replica_offsets(controller: str, replicas: int) -> list[int]:
+    """The ulp offsets of the start at which a run of ``controller`` is made: ``replicas`` of them for a
+    rounding-sensitive controller (:data:`ROUNDING_SENSITIVE`), else only the run itself (0)."""
     from .experiments.replicas import ulp_offsets
 
-    return ulp_offsets(replicas) if var.controller in ROUNDING_SENSITIVE else [0]
+    return ulp_offsets(replicas) if controller in ROUNDING_SENSITIVE else [0]
 
 
 def select(items: Sequence, keys: Sequence[str] | None, kind: str) -> list:
@@ -314,7 +314,7 @@ def long_run_study(
     for var in variants:
         if not var.available():
             continue
-        offsets = replica_offsets(var, replicas)
+        offsets = replica_offsets(var.controller, replicas)
         runs = []
         for k in offsets:
             s = SimulationSettings(
@@ -392,7 +392,7 @@ def fault_study(
         for var in variants:
             if not var.available():
                 continue
-            offsets = replica_offsets(var, replicas)
+            offsets = replica_offsets(var.controller, replicas)
             runs = []
             for k in offsets:
                 res = run(

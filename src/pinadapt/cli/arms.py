@@ -34,6 +34,11 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None, help="length of each run [s] (default: the motion's)")
     p.add_argument("--json", default=None, help="write the rows to this JSON file")
     p.add_argument("--update", default=None, metavar="FILE", help="replace the generated table inside FILE")
+    p.add_argument(
+        "--replicas", type=int, default=3,
+        help="runs of each variant of the paper's controller, the start moved by 0, +1, -1, ... ulp: its "
+        "rounding-sensitive numbers are given with their spread (default 3; 1: one run, no spread)",
+    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     add_plant_options(p)
     p.set_defaults(func=run)
@@ -49,8 +54,11 @@ def run(args: argparse.Namespace) -> int:
         replace_generated,
         variants_by_label,
     )
+    from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..progress import Progress
+    from ..reliability import replica_offsets
+    from .faults import MAX_REPLICAS
 
     for path, name in ((args.json, "--json"), (args.update, "--update")):
         if path:
@@ -63,11 +71,14 @@ def run(args: argparse.Namespace) -> int:
     for k in ("motion_duration", "duration"):
         if getattr(args, k) is not None:
             val.positive("--" + k.replace("_", "-"), getattr(args, k))
+    if val.integer("--replicas", args.replicas, low=1) > MAX_REPLICAS:
+        raise InvalidParameterError("--replicas", args.replicas, f"must be at most {MAX_REPLICAS}")
     variants = variants_by_label(args.controllers) if args.controllers else default_variants()
     plant = plant_settings_from_args(args)
 
     arms = list(args.arms or DEFAULT_ARMS)
-    progress = Progress(len(arms) * len(variants), enabled=not args.quiet, unit="runs")
+    per_arm = sum(len(replica_offsets(v.controller, args.replicas)) for v in variants)
+    progress = Progress(len(arms) * per_arm, enabled=not args.quiet, unit="runs")
     rows = compare_arms(
         arms,
         variants,
@@ -78,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration,
         progress=progress,
         plant_settings=plant,
+        replicas=args.replicas,
     )
     table = format_markdown(rows)
     print(table, end="")

@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     def count(vs) -> int:
-        return sum(len(replica_offsets(v, args.replicas)) for v in vs if v.available())
+        return sum(len(replica_offsets(v.controller, args.replicas)) for v in vs if v.available())
 
     runs = 0 if args.no_faults else len(scenarios) * count(variants)
     runs += 0 if args.no_long else count(long_variants)

@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
 
         require_mujoco()
 
-    per_variant = sum(len(replica_offsets(v, args.replicas)) for v in variants)
+    per_variant = sum(len(replica_offsets(v.controller, args.replicas)) for v in variants)
     runs = len(plants) * len(periods) * len(cases) * per_variant
     progress = Progress(runs, enabled=not args.quiet, unit="runs")
     rows = study(

@@ -137,13 +137,18 @@ def merged_row(rows: list[dict], offsets: list[int]) -> dict:
     return {**rows[0], "replicas": rows, "replica_offsets": list(offsets)}
 
 
-def replica_note(rows: list[dict]) -> str:
-    """The sentence under a table some of whose rows are replicas ('' when none is)."""
+#: How the replicas of the PUMA studies move the start (:func:`replica_start_deg`).
+PUMA_REPLICAS = "the start of joints 2 and 3 moved by 0, +1, -1, ... ulp"
+
+
+def replica_note(rows: list[dict], how: str = PUMA_REPLICAS) -> str:
+    """The sentence under a table some of whose rows are replicas ('' when none is); ``how``: how a replica
+    differs from the run."""
     counts = sorted({len(r["replicas"]) for r in rows if r.get("replicas")})
     if not counts:
         return ""
     return (
-        f"\nRows of the paper's controller are {' / '.join(map(str, counts))} replicas (the start of joints 2 and 3 "
-        "moved by 0, +1, -1, ... ulp, as another machine's rounding would): a number that moves by more than 1% "
+        f"\nRows of the paper's controller are {' / '.join(map(str, counts))} replicas ({how}, as another "
+        "machine's rounding would): a number that moves by more than 1% "
         "over them is given as median (min-max), the others are the same on every replica.\n"
     )
