@@ -19,7 +19,7 @@ from .exceptions import PinadaptError
 from .metrics import compute_metrics
 from .progress import Progress
 from .reliability import Variant
-from .runs import SimulationSettings, run
+from .runs import run
 from .tables import markdown_table, nums
 
 #: Time constant of the actuator-lag case [s]: our choice (a current loop of a few hundred Hz), not a datum of
@@ -105,14 +105,7 @@ def real_loop_study(
         for T in periods:
             for case in cases:
                 for var in variants:
-                    s = SimulationSettings(
-                        controller=var.controller,
-                        payload=payload,
-                        period=T,
-                        plant=plant,
-                        options=dict(var.options),
-                        **case.overrides,
-                    )
+                    s = var.settings(payload=payload, period=T, plant=plant, **case.overrides)
                     row = {"case": case.label, "case_key": case.key, "plant": plant, "period_s": T}
                     row.update({"variant": var.label, "key": var.key})
                     try:

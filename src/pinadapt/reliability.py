@@ -17,11 +17,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import puma_params
 from .progress import Progress
+
+if TYPE_CHECKING:
+    from .runs import SimulationSettings
 
 # The closed loop, the controllers and the metrics are imported where used, so that the CLI can list this module's
 # variants and scenarios (``pinadapt faults --help``) without loading Pinocchio.
@@ -47,6 +51,16 @@ class Variant:
         from .controllers import CONTROLLERS
 
         return self.controller in CONTROLLERS
+
+    def settings(self, replica: int = 0, **fields) -> SimulationSettings:
+        """The run settings of this variant: its controller and options, ``fields`` (other settings), and for a
+        round-off replica k != 0 the start moved by k ulp (:func:`pinadapt.experiments.replicas.replica_start_deg`).
+        """
+        from .experiments.replicas import replica_start_deg
+        from .runs import SimulationSettings
+
+        q0 = replica_start_deg(replica) if replica else None
+        return SimulationSettings(controller=self.controller, options=dict(self.options), q0_deg=q0, **fields)
 
 
 #: The variants of the long-run study: the paper's adaptive controller literal (si) and in degrees, with the
@@ -310,8 +324,7 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
-    from .experiments.replicas import replica_start_deg
-    from .runs import SimulationSettings, build, run_setup
+    from .runs import build, run_setup
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
@@ -324,16 +337,7 @@ def long_run_study(
         offsets = replica_offsets(var, replicas)
         runs = []
         for k in offsets:
-            s = SimulationSettings(
-                controller=var.controller,
-                payload=payload,
-                period=period,
-                cycles=cycles,
-                dwell=dwell,
-                options=dict(var.options),
-                q0_deg=replica_start_deg(k) if k else None,
-                **(plant_settings or {}),
-            )
+            s = var.settings(k, payload=payload, period=period, cycles=cycles, dwell=dwell, **(plant_settings or {}))
             res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
             runs.append(long_run_row(var, res, cycles, leg, motion))
             if k == 0:
@@ -386,8 +390,7 @@ def fault_study(
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     ``replicas``: as in :func:`long_run_study` (the noise is the same on every replica).
     """
-    from .experiments.replicas import replica_start_deg
-    from .runs import SimulationSettings, run
+    from .runs import run
 
     if scenarios is None:
         scenarios = FAULT_SCENARIOS
@@ -402,18 +405,8 @@ def fault_study(
             offsets = replica_offsets(var, replicas)
             runs = []
             for k in offsets:
-                res = run(
-                    SimulationSettings(
-                        controller=var.controller,
-                        payload=payload,
-                        period=period,
-                        seed=seed,
-                        duration=FAULT_RUN_DURATION,
-                        options=dict(var.options),
-                        q0_deg=replica_start_deg(k) if k else None,
-                        **{**(plant_settings or {}), **over},
-                    )
-                )
+                fields = dict(payload=payload, period=period, seed=seed, duration=FAULT_RUN_DURATION)
+                res = run(var.settings(k, **fields, **{**(plant_settings or {}), **over}))
                 runs.append(_fault_row(sc, var, res))
                 if k == 0 and "payload_pickup_time" in over and len(over) == 1:
                     pickup[var.label] = res
