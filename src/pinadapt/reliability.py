@@ -139,6 +139,13 @@ def replica_offsets(var: Variant, replicas: int) -> list[int]:
     return ulp_offsets(replicas) if var.controller in ROUNDING_SENSITIVE else [0]
 
 
+def _runnable(variants: Sequence[Variant], replicas: int):
+    """(variant, its replica offsets) for each variant whose controller is registered, in order."""
+    for var in variants:
+        if var.available():
+            yield var, replica_offsets(var, replicas)
+
+
 def _merged(rows: list[dict], offsets: list[int]) -> dict:
     """Replica 0's row, with every replica's row under ``"replicas"`` when there are several."""
     if len(rows) == 1:
@@ -331,10 +338,7 @@ def long_run_study(
     leg = motion + val.scalar("dwell", dwell, low=0.0)
     cycles = max(1, int(round(duration / (2 * leg))))
     rows, results = [], {}
-    for var in variants:
-        if not var.available():
-            continue
-        offsets = replica_offsets(var, replicas)
+    for var, offsets in _runnable(variants, replicas):
         runs = []
         for k in offsets:
             s = var.settings(k, payload=payload, period=period, cycles=cycles, dwell=dwell, **(plant_settings or {}))
@@ -399,10 +403,7 @@ def fault_study(
     rows, pickup = [], {}
     for sc in scenarios:
         over = sc.overrides
-        for var in variants:
-            if not var.available():
-                continue
-            offsets = replica_offsets(var, replicas)
+        for var, offsets in _runnable(variants, replicas):
             runs = []
             for k in offsets:
                 fields = dict(payload=payload, period=period, seed=seed, duration=FAULT_RUN_DURATION)

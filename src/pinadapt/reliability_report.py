@@ -148,9 +148,14 @@ def plot_trace(results: dict, path) -> None:
         if tr is None:
             continue
         ax.semilogy(res.t[: len(tr)], tr, lw=1, label=label)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("trace(P)")
-    ax.set_title("RLS covariance over a long back-and-forth run")
+    _finish(fig, ax, path, "t [s]", "trace(P)", "RLS covariance over a long back-and-forth run")
+
+
+def _finish(fig, ax, path, xlabel: str, ylabel: str, title: str) -> None:
+    """Label a one-panel log-scale figure, grid and legend it, and write it to ``path`` (PNG)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     _save_png(fig, path)
@@ -162,9 +167,5 @@ def plot_cycles(rows: list[dict], path) -> None:
     for r in rows:
         y = np.maximum(np.asarray(r["cycle_max_error_deg"], dtype=float), ERROR_FLOOR_DEG)
         ax.semilogy(np.arange(1, len(y) + 1), y, marker="o", ms=3, lw=1, label=r["variant"])
-    ax.set_xlabel("cycle (forth, rest, back, rest)")
-    ax.set_ylabel("max |e| in the cycle [deg]")
-    ax.set_title("Tracking error from cycle to cycle")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    _save_png(fig, path)
+    labels = ("cycle (forth, rest, back, rest)", "max |e| in the cycle [deg]", "Tracking error from cycle to cycle")
+    _finish(fig, ax, path, *labels)
