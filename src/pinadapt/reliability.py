@@ -17,15 +17,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import puma_params
 from .progress import Progress
-
-if TYPE_CHECKING:
-    from .runs import SimulationSettings
 
 # The closed loop, the controllers and the metrics are imported where used, so that the CLI can list this module's
 # variants and scenarios (``pinadapt faults --help``) without loading Pinocchio.
@@ -51,16 +47,6 @@ class Variant:
         from .controllers import CONTROLLERS
 
         return self.controller in CONTROLLERS
-
-    def settings(self, replica: int = 0, **fields) -> SimulationSettings:
-        """The run settings of this variant: its controller and options, ``fields`` (other settings), and for a
-        round-off replica k != 0 the start moved by k ulp (:func:`pinadapt.experiments.replicas.replica_start_deg`).
-        """
-        from .experiments.replicas import replica_start_deg
-        from .runs import SimulationSettings
-
-        q0 = replica_start_deg(replica) if replica else None
-        return SimulationSettings(controller=self.controller, options=dict(self.options), q0_deg=q0, **fields)
 
 
 #: The variants of the long-run study: the paper's adaptive controller literal (si) and in degrees, with the
@@ -137,20 +123,6 @@ def replica_offsets(var: Variant, replicas: int) -> list[int]:
     from .experiments.replicas import ulp_offsets
 
     return ulp_offsets(replicas) if var.controller in ROUNDING_SENSITIVE else [0]
-
-
-def _runnable(variants: Sequence[Variant], replicas: int):
-    """(variant, its replica offsets) for each variant whose controller is registered, in order."""
-    for var in variants:
-        if var.available():
-            yield var, replica_offsets(var, replicas)
-
-
-def _merged(rows: list[dict], offsets: list[int]) -> dict:
-    """Replica 0's row, with every replica's row under ``"replicas"`` when there are several."""
-    if len(rows) == 1:
-        return rows[0]
-    return {**rows[0], "replicas": rows, "replica_offsets": offsets}
 
 
 def select(items: Sequence, keys: Sequence[str] | None, kind: str) -> list:
@@ -331,24 +303,37 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
-    from .runs import build, run_setup
+    from .experiments.replicas import merged_row, replica_start_deg
+    from .runs import SimulationSettings, build, run_setup
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
     leg = motion + val.scalar("dwell", dwell, low=0.0)
     cycles = max(1, int(round(duration / (2 * leg))))
     rows, results = [], {}
-    for var, offsets in _runnable(variants, replicas):
+    for var in variants:
+        if not var.available():
+            continue
+        offsets = replica_offsets(var, replicas)
         runs = []
         for k in offsets:
-            s = var.settings(k, payload=payload, period=period, cycles=cycles, dwell=dwell, **(plant_settings or {}))
+            s = SimulationSettings(
+                controller=var.controller,
+                payload=payload,
+                period=period,
+                cycles=cycles,
+                dwell=dwell,
+                options=dict(var.options),
+                q0_deg=replica_start_deg(k) if k else None,
+                **(plant_settings or {}),
+            )
             res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
             runs.append(long_run_row(var, res, cycles, leg, motion))
             if k == 0:
                 results[var.label] = res
             if progress is not None:
                 progress.step(f"long run ({cycles} cycles): {var.label}" + (f", replica {k:+d}" if k else ""))
-        rows.append(_merged(runs, offsets))
+        rows.append(merged_row(runs, offsets))
     return rows, results
 
 
@@ -394,7 +379,8 @@ def fault_study(
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     ``replicas``: as in :func:`long_run_study` (the noise is the same on every replica).
     """
-    from .runs import run
+    from .experiments.replicas import merged_row, replica_start_deg
+    from .runs import SimulationSettings, run
 
     if scenarios is None:
         scenarios = FAULT_SCENARIOS
@@ -403,15 +389,28 @@ def fault_study(
     rows, pickup = [], {}
     for sc in scenarios:
         over = sc.overrides
-        for var, offsets in _runnable(variants, replicas):
+        for var in variants:
+            if not var.available():
+                continue
+            offsets = replica_offsets(var, replicas)
             runs = []
             for k in offsets:
-                fields = dict(payload=payload, period=period, seed=seed, duration=FAULT_RUN_DURATION)
-                res = run(var.settings(k, **fields, **{**(plant_settings or {}), **over}))
+                res = run(
+                    SimulationSettings(
+                        controller=var.controller,
+                        payload=payload,
+                        period=period,
+                        seed=seed,
+                        duration=FAULT_RUN_DURATION,
+                        options=dict(var.options),
+                        q0_deg=replica_start_deg(k) if k else None,
+                        **{**(plant_settings or {}), **over},
+                    )
+                )
                 runs.append(_fault_row(sc, var, res))
                 if k == 0 and "payload_pickup_time" in over and len(over) == 1:
                     pickup[var.label] = res
                 if progress is not None:
                     progress.step(f"faults: {sc.label} / {var.label}" + (f", replica {k:+d}" if k else ""))
-            rows.append(_merged(runs, offsets))
+            rows.append(merged_row(runs, offsets))
     return rows, pickup
