@@ -116,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--figures", type=Path, default=None, help="folder for the figures of the hardest case")
     p.add_argument("--figures-only", default=None, metavar="T,D,EFFECTS,PLANT", help="only the figures of this case")
     p.add_argument("--json", type=Path, default=None, help="write every outcome to this JSON file")
+    p.add_argument("--replicas", type=int, default=3, help="runs of the paper's controller per case (default 3)")
     args = p.parse_args(argv)
     if args.update is not None and START not in args.update.read_text():
         p.error(f"--update: {args.update} has no {START} marker")
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
               end="", file=sys.stderr, flush=True)  # fmt: skip
 
     cases = rl.study_cases(periods=args.periods, plants=args.plants)
-    outcomes = rl.run_study(cases, args.controllers, progress)
+    outcomes = rl.run_study(cases, args.controllers, progress, replicas=args.replicas)
     blocks = ["### Every controller on the cases", rl.outcome_table(outcomes)]
     if "adaptive-residual" in args.controllers and "pd" in args.controllers:
         blocks += ["### Targets of the delay-aware `adaptive-residual`", targets_table(outcomes, cases)]
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         blocks += ["### Assumed delay one period off", table]
     if not args.no_stretch:
         stretch = rl.study_cases(periods=(1e-2,), plants=args.plants)
-        s_out = rl.run_study(stretch, args.controllers, progress)
+        s_out = rl.run_study(stretch, args.controllers, progress, replicas=args.replicas)
         blocks += ["### 10 ms (stretch)", rl.outcome_table(s_out)]
         if "adaptive-residual" in args.controllers and "pd" in args.controllers:
             blocks += [targets_table(s_out, stretch)]

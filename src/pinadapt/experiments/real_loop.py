@@ -16,13 +16,14 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from ..metrics import compute_metrics
 from ..runs import SimulationSettings, build, run_setup
 from ..tables import markdown_table, nums
+from .replicas import replica_note, row_cell
 
 #: The periods [s], delays [periods], effects and plants of the study.
 PERIODS = (1e-3, 5e-3)
@@ -101,6 +102,9 @@ class CaseOutcome:
     saturated_steps: int
     diverged: bool
     reason: str
+    #: For a rounding-sensitive controller run on replicas (:func:`run_study`): every replica's numbers
+    #: (``max_error_deg``, ``peak_torque_nm``, ``saturated_steps``, ``diverged``, ``reason``), the first this run.
+    replicas: list = field(default_factory=list)
 
     @property
     def worst_deg(self) -> float:
@@ -143,18 +147,43 @@ def run_case(
 
 
 def run_study(
-    cases: Sequence[LoopCase], keys: Sequence[str] | None = None, progress=None, **settings
+    cases: Sequence[LoopCase], keys: Sequence[str] | None = None, progress=None, *, replicas: int = 1, **settings
 ) -> list[CaseOutcome]:
-    """Every controller of :data:`STUDY_CONTROLLERS` (or ``keys`` of it) on every case, case by case."""
+    """Every controller of :data:`STUDY_CONTROLLERS` (or ``keys`` of it) on every case, case by case.
+
+    ``replicas``: the rounding-sensitive controllers (the paper's) run that many times, the start of joints 2 and 3
+    moved by 0, +1, -1, ... ulp; their outcome keeps every replica's numbers in ``replicas``."""
+    from ..reliability import replica_offsets
+    from .replicas import replica_start_deg
+
     keys = list(STUDY_CONTROLLERS) if keys is None else list(keys)
     out = []
     for case in cases:
         for key in keys:
             name, options = STUDY_CONTROLLERS[key]
-            out.append(run_case(case, name, options, label=key, **settings))
+            o = run_case(case, name, options, label=key, **settings)
+            offsets = replica_offsets(name, replicas)
+            if len(offsets) > 1:
+                others = [
+                    run_case(case, name, options, label=key, q0_deg=replica_start_deg(k), **settings)
+                    for k in offsets[1:]
+                ]
+                o.replicas = [_numbers(x) for x in (o, *others)]
+            out.append(o)
             if progress is not None:
                 progress(out[-1])
     return out
+
+
+def _numbers(o: CaseOutcome) -> dict:
+    nan = [math.nan] * len(o.max_error_deg)
+    return {
+        "max_error_deg": nan if o.diverged else list(o.max_error_deg),
+        "peak_torque_nm": list(o.peak_torque_nm),
+        "saturated_steps": o.saturated_steps,
+        "diverged": o.diverged,
+        "reason": o.reason,
+    }
 
 
 def score(outcomes: Sequence[CaseOutcome]) -> float:
@@ -201,8 +230,24 @@ def outcome_table(outcomes: Sequence[CaseOutcome]) -> str:
     head = ["case", "controller", "max error [deg]", "peak torque [N m]", "saturated steps", "diverged"]
     rows = []
     for o in outcomes:
-        err = "diverged" if o.diverged else nums(o.max_error_deg)
-        tq = nums((x for x in o.peak_torque_nm if np.isfinite(x)), ".0f")
-        div = o.reason.split(":")[0] if o.diverged else "no"
-        rows.append([o.case.label, o.controller, err, tq, o.saturated_steps, div])
-    return markdown_table(head, rows)
+        if o.replicas:
+            d = {"replicas": o.replicas}
+            err = (
+                "diverged"
+                if all(r["diverged"] for r in o.replicas)
+                else row_cell(d, lambda r: r["max_error_deg"], lambda x: nums([x]))
+            )
+            tq = row_cell(d, lambda r: r["peak_torque_nm"], lambda x: nums([x], ".0f"))
+            sat = row_cell(d, lambda r: r["saturated_steps"], lambda x: f"{x:g}")
+            stops = sorted({r["reason"].split(":")[0] for r in o.replicas if r["diverged"]})
+            broke = sum(r["diverged"] for r in o.replicas)
+            div = "no" if not broke else ", ".join(stops)
+            if 0 < broke < len(o.replicas) or len(stops) > 1:
+                div = f"{broke} of {len(o.replicas)} replicas: " + ", ".join(stops)
+        else:
+            err = "diverged" if o.diverged else nums(o.max_error_deg)
+            tq = nums((x for x in o.peak_torque_nm if np.isfinite(x)), ".0f")
+            sat = str(o.saturated_steps)
+            div = o.reason.split(":")[0] if o.diverged else "no"
+        rows.append([o.case.label, o.controller, err, tq, sat, div])
+    return markdown_table(head, rows) + replica_note([{"replicas": o.replicas} for o in outcomes if o.replicas])
