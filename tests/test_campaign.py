@@ -323,3 +323,11 @@ def test_a_delay_aware_controller_assumes_the_case_delay_when_not_told():
     rows = {r["controller"]: r for r in campaign.run_case(spec, 0)[0]}
     assert rows["default"]["max_error_deg"] == rows["told"]["max_error_deg"]
     assert rows["default"]["max_error_deg"] != rows["zero"]["max_error_deg"]
+
+
+def test_the_example_spec_parses():
+    """The README's campaign: 1,000 cases of the PUMA, every controller registered, labels distinct."""
+    spec = campaign.spec.load(Path(__file__).resolve().parents[1] / "examples" / "campaign_puma.toml")
+    assert spec.cases == 1000 and spec.seed == 1982
+    labels = [c.label for c in spec.controllers]
+    assert len(set(labels)) == len(labels) and "adaptive-residual (no anti-windup)" in labels
