@@ -7,12 +7,17 @@ of :func:`pinadapt.simulate` and the controller's precomputed A, B, K (and P(k+1
 per run, the largest difference of every array relative to that array's largest magnitude, and whether it is bit
 for bit (the numbers in docs/bench.md).
 
+``cpu`` prints the reset of each model-based controller on the PUMA, the UR5 and the Panda in CPU time
+(``time.process_time``, which a shared machine's preemption does not inflate, unlike the wall time of
+``pinadapt bench``) against N + 1 times the linearization floor, timed in alternation in the same process.
+
 ``nudge`` compares with the same runs whose start configuration is moved by 1 ulp per nonzero entry: how
 rounding-sensitive each run is in the tree it is run on, whatever the change.
 
 Run: python scripts/reset_comparison.py record before.npz   (on the tree before the change)
      python scripts/reset_comparison.py compare before.npz  (on the tree after it)
      python scripts/reset_comparison.py nudge before.npz    (on the tree before it: the runs' own sensitivity)
+     python scripts/reset_comparison.py cpu                 (on either tree)
 """
 
 from __future__ import annotations
@@ -97,8 +102,42 @@ def nudged_reset(reset):
     return wrapped
 
 
+def cpu_seconds(fn, number: int) -> float:
+    """CPU time [s] per call of ``fn`` over ``number`` calls (after one untimed call), the collector off."""
+    import gc
+    import time
+
+    fn()
+    gc.disable()
+    t0 = time.process_time()
+    for _ in range(number):
+        fn()
+    gc.enable()
+    return (time.process_time() - t0) / number
+
+
+def cpu() -> None:
+    from pinadapt.bench import floor_functions
+
+    for robot in ("puma3", "ur5", "panda"):
+        for name in ("onestep-analytic", "tvlqr-analytic", "adaptive-residual"):
+            s = pinadapt.SimulationSettings(robot=robot, controller=name, payload=2.3 if robot == "puma3" else 0.0)
+            setup = pinadapt.build(s)
+            c, ref = setup.controller, setup.reference
+            floor = floor_functions(setup)["linearize"]
+            floors, resets = [], []
+            for _ in range(5):  # alternated: the floor's and the reset's samples span the same stretch of time
+                floors.append(cpu_seconds(floor, 2000) * (ref.steps + 1))
+                resets.append(cpu_seconds(lambda c=c, ref=ref: c.reset(ref), 2))
+            f, r = float(np.median(floors)), float(np.median(resets))
+            print(f"reset/{name}/{robot}: {r * 1e3:.1f} ms CPU, floor {f * 1e3:.1f} ms, ratio {r / f:.2f}", flush=True)
+
+
 def main() -> None:
     pinadapt.limit_blas_threads(1)
+    if sys.argv[1] == "cpu":
+        cpu()
+        return
     what, path = sys.argv[1], sys.argv[2]
     if what == "record":
         np.savez_compressed(path, **arrays())
