@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 
 import pinadapt
-from pinadapt.controllers.analytic import reference_linearization, scale_model, stationary_gain
+from pinadapt.controllers.analytic import common_suffix, reference_linearization, scale_model, stationary_gain
 from pinadapt.controllers.base import Diagnostics, backward_riccati, one_step_gain, riccati_step
 from pinadapt.exceptions import InvalidParameterError, UnknownNameError
 from pinadapt.trajectory import make_trajectory, sample_reference
@@ -247,9 +247,10 @@ def test_bad_parameters(nominal, name):
 
 @pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic", "adaptive-residual"])
 def test_replan_reuses_the_shared_end_and_gives_the_bits_of_a_reset(nominal, reference, name):
-    """replan() onto the rest of the motion, onto the same hold twice and onto a new motion: A, B, K and P(k+1) are
-    those of a fresh controller reset on the new reference, bit for bit (what the end shares with the last
-    reference is taken from it, the rest computed the same way)."""
+    """replan() onto the rest of the motion, onto the same hold twice, onto a new motion and onto one that ends with the
+    reference's last 50 samples (a part shared): A, B, K and P(k+1) are those of a fresh controller reset on the
+    new reference, bit for bit (what the end shares with the last reference is taken from it, the rest computed
+    the same way)."""
     from pinadapt.tracker import hold_reference
 
     half = reference.steps // 2
@@ -258,12 +259,18 @@ def test_replan_reuses_the_shared_end_and_gives_the_bits_of_a_reset(nominal, ref
     )
     hold = hold_reference(reference, 40)
     back = sample_reference(make_trajectory("quintic", reference.q[half], reference.q[0], 0.2), 4e-3, 0.3)
+    mixed = pinadapt.Reference(  # a new start, then the reference's last 50 samples: the end shared in part
+        *(np.arange(110) * 4e-3, *(np.concatenate((x[:60], y[-50:])) for x, y in ((back.q, reference.q),
+          (back.v, reference.v), (back.a, reference.a))))
+    )  # fmt: skip
     ctrl = pinadapt.make_controller(name, nominal)
     ctrl.reset(reference)
-    for new in (tail, hold, hold, back, tail):
+    for new in (tail, hold, hold, back, tail, mixed, reference, mixed):
+        before = ctrl.precomputed.points
         ctrl.replan(new)
         fresh = pinadapt.make_controller(name, nominal)
         fresh.reset(new)
+        assert 0 < common_suffix(before, ctrl.precomputed.points) < 110 or new is not mixed
         for attr in ("A", "B", "K", "P_next"):
             if hasattr(fresh, attr):
                 np.testing.assert_array_equal(getattr(ctrl, attr), getattr(fresh, attr), err_msg=attr)

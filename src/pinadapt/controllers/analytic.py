@@ -135,9 +135,8 @@ def precompute(
     if L == N1:
         return Precomputed(points, reference.period, A, B, K_end, P_end, P_at)
     K, P_next, P0 = riccati_pass(A[: N1 - L], B[: N1 - L], Q, R, P_at)
-    return Precomputed(
-        points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next[:-1], P_end)), P0
-    )
+    # P_next[-1] of the pass is P_at, P(k+1) of its last sample; the kept P_end are P(k+1) of the shared samples
+    return Precomputed(points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next, P_end)), P0)
 
 
 class _AnalyticBase(Controller):
