@@ -223,11 +223,9 @@ class AdaptiveResidual(Controller):
     def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
         n, p = self.n, 2 * self.n
-        pre = precompute(
-            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
-            riccati=True, previous=previous,
-        )  # fmt: skip
-        self.precomputed = pre
+        self.precomputed = pre = precompute(
+            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R, riccati=True,
+            previous=previous)  # fmt: skip
         self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         N1 = len(self.A)
         assert pre.P_next is not None  # (the TV-LQ's)
