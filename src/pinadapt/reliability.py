@@ -48,6 +48,15 @@ class Variant:
 
         return self.controller in CONTROLLERS
 
+    def settings(self, replica: int = 0, **fields):
+        """The :class:`~pinadapt.runs.SimulationSettings` of this variant with ``fields``; ``replica`` k != 0
+        moves the PUMA's start by (0, k, -k) ulp (:func:`~pinadapt.experiments.replicas.replica_start_deg`)."""
+        from .experiments.replicas import replica_start_deg
+        from .runs import SimulationSettings
+
+        q0 = replica_start_deg(replica) if replica else None
+        return SimulationSettings(controller=self.controller, options=dict(self.options), q0_deg=q0, **fields)
+
 
 #: The variants of the long-run study: the paper's adaptive controller literal (si) and in degrees, with the
 #: trace guard at trace(P0) and at the package's default bound, the eig guard, without forgetting; the analytic
@@ -123,6 +132,13 @@ def replica_offsets(controller: str, replicas: int) -> list[int]:
     from .experiments.replicas import ulp_offsets
 
     return ulp_offsets(replicas) if controller in ROUNDING_SENSITIVE else [0]
+
+
+def _runnable(variants: Sequence[Variant], replicas: int):
+    """(variant, the ulp offsets of its replicas) for each variant whose controller is registered."""
+    for var in variants:
+        if var.available():
+            yield var, replica_offsets(var.controller, replicas)
 
 
 def select(items: Sequence, keys: Sequence[str] | None, kind: str) -> list:
@@ -303,30 +319,18 @@ def long_run_study(
     results : label -> SimulationResult (for figures).
     """
     from . import validation as val
-    from .experiments.replicas import merged_row, replica_start_deg
-    from .runs import SimulationSettings, build, run_setup
+    from .experiments.replicas import merged_row
+    from .runs import build, run_setup
 
     val.positive("duration", duration)
     motion = puma_params.MOTION_DURATION
     leg = motion + val.scalar("dwell", dwell, low=0.0)
     cycles = max(1, int(round(duration / (2 * leg))))
     rows, results = [], {}
-    for var in variants:
-        if not var.available():
-            continue
-        offsets = replica_offsets(var.controller, replicas)
+    for var, offsets in _runnable(variants, replicas):
         runs = []
         for k in offsets:
-            s = SimulationSettings(
-                controller=var.controller,
-                payload=payload,
-                period=period,
-                cycles=cycles,
-                dwell=dwell,
-                options=dict(var.options),
-                q0_deg=replica_start_deg(k) if k else None,
-                **(plant_settings or {}),
-            )
+            s = var.settings(k, payload=payload, period=period, cycles=cycles, dwell=dwell, **(plant_settings or {}))
             res = run_setup(build(s), compare=False)  # no identified-vs-analytic comparison over 60 s
             runs.append(long_run_row(var, res, cycles, leg, motion))
             if k == 0:
@@ -379,8 +383,8 @@ def fault_study(
     torques, saturated steps, diverged) and the results of the pick-up-only scenario per controller (a figure).
     ``replicas``: as in :func:`long_run_study` (the noise is the same on every replica).
     """
-    from .experiments.replicas import merged_row, replica_start_deg
-    from .runs import SimulationSettings, run
+    from .experiments.replicas import merged_row
+    from .runs import run
 
     if scenarios is None:
         scenarios = FAULT_SCENARIOS
@@ -389,23 +393,12 @@ def fault_study(
     rows, pickup = [], {}
     for sc in scenarios:
         over = sc.overrides
-        for var in variants:
-            if not var.available():
-                continue
-            offsets = replica_offsets(var.controller, replicas)
+        for var, offsets in _runnable(variants, replicas):
             runs = []
             for k in offsets:
+                fields = {**(plant_settings or {}), **over}
                 res = run(
-                    SimulationSettings(
-                        controller=var.controller,
-                        payload=payload,
-                        period=period,
-                        seed=seed,
-                        duration=FAULT_RUN_DURATION,
-                        options=dict(var.options),
-                        q0_deg=replica_start_deg(k) if k else None,
-                        **{**(plant_settings or {}), **over},
-                    )
+                    var.settings(k, payload=payload, period=period, seed=seed, duration=FAULT_RUN_DURATION, **fields)
                 )
                 runs.append(_fault_row(sc, var, res))
                 if k == 0 and "payload_pickup_time" in over and len(over) == 1:

@@ -232,3 +232,26 @@ def _accepted_options(cls) -> set[str]:
     import inspect
 
     return {p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "model")}
+
+
+#: Most replicas ``--replicas`` takes (each is a whole run of every variant of the paper's controller).
+MAX_REPLICAS = 21
+
+
+def add_replicas_option(p) -> None:
+    """``--replicas N``: runs of each variant of the paper's controller (the rounding-sensitive one)."""
+    p.add_argument(
+        "--replicas", type=int, default=3,
+        help="runs of each variant of the paper's controller, the start moved by 0, +1, -1, ... ulp: its "
+        "rounding-sensitive numbers are given with their spread (default 3; 1: one run, no spread)",
+    )  # fmt: skip
+
+
+def replicas_from_args(args) -> int:
+    """``--replicas``, checked: an integer in [1, MAX_REPLICAS]."""
+    from .. import validation as val
+    from ..exceptions import InvalidParameterError
+
+    if val.integer("--replicas", args.replicas, low=1) > MAX_REPLICAS:
+        raise InvalidParameterError("--replicas", args.replicas, f"must be at most {MAX_REPLICAS}")
+    return int(args.replicas)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import shlex
 
-from ._common import add_plant_options, plant_settings_from_args
+from ._common import add_plant_options, add_replicas_option, plant_settings_from_args, replicas_from_args
 
 
 def add_parser(sub) -> None:
@@ -34,11 +34,7 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None, help="length of each run [s] (default: the motion's)")
     p.add_argument("--json", default=None, help="write the rows to this JSON file")
     p.add_argument("--update", default=None, metavar="FILE", help="replace the generated table inside FILE")
-    p.add_argument(
-        "--replicas", type=int, default=3,
-        help="runs of each variant of the paper's controller, the start moved by 0, +1, -1, ... ulp: its "
-        "rounding-sensitive numbers are given with their spread (default 3; 1: one run, no spread)",
-    )  # fmt: skip
+    add_replicas_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     add_plant_options(p)
     p.set_defaults(func=run)
@@ -54,11 +50,9 @@ def run(args: argparse.Namespace) -> int:
         replace_generated,
         variants_by_label,
     )
-    from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..progress import Progress
     from ..reliability import replica_offsets
-    from .faults import MAX_REPLICAS
 
     for path, name in ((args.json, "--json"), (args.update, "--update")):
         if path:
@@ -71,8 +65,7 @@ def run(args: argparse.Namespace) -> int:
     for k in ("motion_duration", "duration"):
         if getattr(args, k) is not None:
             val.positive("--" + k.replace("_", "-"), getattr(args, k))
-    if val.integer("--replicas", args.replicas, low=1) > MAX_REPLICAS:
-        raise InvalidParameterError("--replicas", args.replicas, f"must be at most {MAX_REPLICAS}")
+    replicas_from_args(args)
     variants = variants_by_label(args.controllers) if args.controllers else default_variants()
     plant = plant_settings_from_args(args)
 

@@ -13,10 +13,13 @@ import argparse
 import shlex
 from pathlib import Path
 
-from ._common import add_plant_options, plant_arguments, plant_settings_from_args
-
-#: Most replicas ``--replicas`` takes (each is a whole run of every variant of the paper's controller).
-MAX_REPLICAS = 21
+from ._common import (
+    add_plant_options,
+    add_replicas_option,
+    plant_arguments,
+    plant_settings_from_args,
+    replicas_from_args,
+)
 
 #: The files ``pinadapt faults`` writes into ``--out`` (a new run replaces all of them, including the ones it skips).
 OUTPUTS = (
@@ -42,11 +45,7 @@ def add_parser(sub) -> None:
         p.add_argument(flag, nargs="+", default=None, metavar="KEY", help=f"{what} (default all): {keys}")
     p.add_argument("--no-long", action="store_true", help="skip the long runs")
     p.add_argument("--no-faults", action="store_true", help="skip the fault scenarios")
-    p.add_argument(
-        "--replicas", type=int, default=3,
-        help="runs of each variant of the paper's controller, the start moved by 0, +1, -1, ... ulp: its "
-        "rounding-sensitive numbers are given with their spread (default 3; 1: one run, no spread)",
-    )  # fmt: skip
+    add_replicas_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     add_plant_options(p)
     p.set_defaults(func=run)
@@ -128,8 +127,7 @@ def run(args: argparse.Namespace) -> int:
     val.positive("--period", args.period)
     val.scalar("--dwell", args.dwell, low=0.0)
     val.integer("--seed", args.seed)
-    if val.integer("--replicas", args.replicas, low=1) > MAX_REPLICAS:
-        raise InvalidParameterError("--replicas", args.replicas, f"must be at most {MAX_REPLICAS}")
+    replicas_from_args(args)
     variants = select(FAULT_VARIANTS, args.variants, "fault variant")
     scenarios = select(FAULT_SCENARIOS, args.scenarios, "fault scenario")
     long_variants = select(LONG_RUN_VARIANTS, args.long_variants, "long-run variant")

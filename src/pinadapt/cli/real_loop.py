@@ -10,6 +10,8 @@ import argparse
 import shlex
 from pathlib import Path
 
+from ._common import add_replicas_option, replicas_from_args
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("real-loop", help="real-loop study: delay, friction, rotor inertia, lag; pinocchio and mujoco")
@@ -34,11 +36,7 @@ def add_parser(sub) -> None:
         help="cases (default all): " + ", ".join(c.key for c in real_loop_cases()),
     )
     p.add_argument("--plants", nargs="+", default=None, help="plants (default both): " + ", ".join(PLANTS))
-    p.add_argument(
-        "--replicas", type=int, default=3,
-        help="runs of each variant of the paper's controller, the start moved by 0, +1, -1, ... ulp: its "
-        "rounding-sensitive numbers are given with their spread (default 3; 1: one run, no spread)",
-    )  # fmt: skip
+    add_replicas_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -54,21 +52,18 @@ def _command(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
-    from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..progress import Progress
     from ..real_loop import PLANTS, REAL_LOOP_VARIANTS, plot_real_loop, real_loop_cases, real_loop_markdown
     from ..real_loop import real_loop_study as study
     from ..reliability import replica_offsets, select
-    from .faults import MAX_REPLICAS
 
     out = Path(args.out)
     check_writable(out / "real_loop.json", "--out")
     val.scalar("--payload", args.payload, low=0.0)
     periods = [val.positive("--periods", T) for T in args.periods]
     val.positive("--lag", args.lag)
-    if val.integer("--replicas", args.replicas, low=1) > MAX_REPLICAS:
-        raise InvalidParameterError("--replicas", args.replicas, f"must be at most {MAX_REPLICAS}")
+    replicas_from_args(args)
     variants = select(REAL_LOOP_VARIANTS, args.variants, "real-loop variant")
     cases = select(real_loop_cases(args.lag), args.cases, "real-loop case")
     plants = [val.choice("plant", p, PLANTS) for p in (args.plants or PLANTS)]
