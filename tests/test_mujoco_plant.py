@@ -102,7 +102,9 @@ def test_closed_loop_agrees_within_rounding(controller, period, load, effects):
         assert np.all((e_mj > 0.5 * med) & (e_mj < 2.0 * med)), (e_mj, med)
         return
     lo, hi = family.min(axis=0), family.max(axis=0)
-    width = hi - lo + 1e-9 * hi
+    # plus 1e-6 relative: the two plants' states differ by 1e-12 (the test above) and the closed loop amplifies that
+    # (measured 2e-8 on joint 3 of adaptive-residual at 5 ms, 2.3 kg, viscous friction and armature), 50x margin
+    width = hi - lo + 1e-6 * hi
     assert np.all((e_mj >= lo - width) & (e_mj <= hi + width)), (e_mj, lo, hi)
 
 
