@@ -29,11 +29,10 @@ from . import validation as val
 from .closed_loop import simulate
 from .controllers import CONTROLLERS
 from .exceptions import InvalidParameterError, PinadaptError, UnknownNameError
-from .experiments.replicas import nudge_ulp, replica_note, row_cell
+from .experiments.replicas import nudge_ulp, replica_note, replica_offsets, row_cell
 from .metrics import compute_metrics
 from .model import ERD_ARMS, RobotModel, load_robot
 from .progress import Progress
-from .reliability import replica_offsets
 from .runs import SimulationSettings, alternating_scale, build
 from .tables import markdown_table, num
 from .trajectory import default_motion

@@ -108,6 +108,13 @@ def model_estimate(nv: int, source: str = "the model") -> Estimate:
     return Estimate(mem, 0.0, what)
 
 
+def _floats_per_step(nq: int, nv: int, controller: str) -> int:
+    """Floats a run stores per period: state, measurement, reference, torques, error, and the controller's
+    per-step matrices (none for ``pd``)."""
+    loop = 7 * nq + 10 * nv + 2
+    return loop + CONTROLLER_FLOATS_PER_NV2.get(controller, CONTROLLER_FLOATS_DEFAULT) * nv * nv
+
+
 def run_estimate(
     steps: float, nq: int, nv: int, *, substeps: int = 1, controller: str = "pd", period: float | None = None
 ) -> Estimate:
@@ -122,9 +129,7 @@ def run_estimate(
     period : the sampling period [s], for the description only.
     """
     steps = float(steps)
-    loop = 7 * nq + 10 * nv + 2  # state, measurement, reference, torques, error
-    ctrl = CONTROLLER_FLOATS_PER_NV2.get(controller, CONTROLLER_FLOATS_DEFAULT) * nv * nv
-    mem = 8.0 * steps * (loop + ctrl) + DATA_COPIES * data_bytes(nv)
+    mem = 8.0 * steps * _floats_per_step(nq, nv, controller) + DATA_COPIES * data_bytes(nv)
     per_sub = SUBSTEP_SECONDS + SUBSTEP_SECONDS_PER_DOF * nv
     seconds = steps * (STEP_SECONDS + substeps * per_sub)
     per = f" of {period:g} s" if period else ""
@@ -134,9 +139,7 @@ def run_estimate(
 
 def result_bytes(steps: float, nq: int, nv: int, controller: str = "pd") -> int:
     """Size of a run's saved result (``SimulationResult.save``, uncompressed) [bytes]: its per-step arrays."""
-    loop = 7 * nq + 10 * nv + 2
-    ctrl = CONTROLLER_FLOATS_PER_NV2.get(controller, CONTROLLER_FLOATS_DEFAULT) * nv * nv
-    return int(8.0 * (float(steps) + 1) * (loop + ctrl)) + 16384
+    return int(8.0 * (float(steps) + 1) * _floats_per_step(nq, nv, controller)) + 16384
 
 
 def check(estimate: Estimate, hint: str = "") -> Estimate:

@@ -16,10 +16,10 @@ import numpy as np
 
 from .effects import load_preset
 from .exceptions import PinadaptError
-from .experiments.replicas import merged_row, replica_note, replica_start_deg, row_cell
+from .experiments.replicas import merged_row, replica_note, replica_offsets, replica_start_deg, row_cell
 from .metrics import compute_metrics
 from .progress import Progress
-from .reliability import Variant, replica_offsets
+from .reliability import Variant
 from .runs import SimulationSettings, run
 from .tables import markdown_table, nums
 

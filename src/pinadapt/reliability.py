@@ -121,21 +121,11 @@ SCENARIOS: dict[str, dict] = {s.label: dict(s.overrides) for s in FAULT_SCENARIO
 #: Length of each fault run [s]: the 1 s motion and a 0.5 s hold at the goal.
 FAULT_RUN_DURATION = 1.5
 
-#: The controllers whose results move with rounding (the paper's unguarded RLS amplifies it; measured in
-#: docs/rounding.md): with ``replicas > 1`` the studies run each of their variants on that many replicas.
-ROUNDING_SENSITIVE = frozenset({"adaptive"})
-
-
-def replica_offsets(controller: str, replicas: int) -> list[int]:
-    """The ulp offsets of the start at which a run of ``controller`` is made: ``replicas`` of them for a
-    rounding-sensitive controller (:data:`ROUNDING_SENSITIVE`), else only the run itself (0)."""
-    from .experiments.replicas import ulp_offsets
-
-    return ulp_offsets(replicas) if controller in ROUNDING_SENSITIVE else [0]
-
 
 def _runnable(variants: Sequence[Variant], replicas: int):
     """(variant, the ulp offsets of its replicas) for each variant whose controller is registered."""
+    from .experiments.replicas import replica_offsets
+
     for var in variants:
         if var.available():
             yield var, replica_offsets(var.controller, replicas)

@@ -50,9 +50,9 @@ def run(args: argparse.Namespace) -> int:
         replace_generated,
         variants_by_label,
     )
+    from ..experiments.replicas import replica_offsets
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..progress import Progress
-    from ..reliability import replica_offsets
 
     for path, name in ((args.json, "--json"), (args.update, "--update")):
         if path:

@@ -103,6 +103,7 @@ def _write(stage: Path, args, command: str, rows, pickup, lrows, lres) -> str:
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
     from ..exceptions import InvalidParameterError
+    from ..experiments.replicas import replica_offsets
     from ..extras import require
     from ..io import check_writable, staged_folder
     from ..progress import Progress
@@ -113,7 +114,6 @@ def run(args: argparse.Namespace) -> int:
         check_budgets,
         fault_study,
         long_run_study,
-        replica_offsets,
         select,
     )
 

@@ -52,11 +52,12 @@ def _command(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from .. import validation as val
+    from ..experiments.replicas import replica_offsets
     from ..io import atomic_write_json, atomic_write_text, check_writable
     from ..progress import Progress
     from ..real_loop import PLANTS, REAL_LOOP_VARIANTS, plot_real_loop, real_loop_cases, real_loop_markdown
     from ..real_loop import real_loop_study as study
-    from ..reliability import replica_offsets, select
+    from ..reliability import select
 
     out = Path(args.out)
     check_writable(out / "real_loop.json", "--out")

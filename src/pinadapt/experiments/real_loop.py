@@ -153,8 +153,7 @@ def run_study(
 
     ``replicas``: the rounding-sensitive controllers (the paper's) run that many times, the start of joints 2 and 3
     moved by 0, +1, -1, ... ulp; their outcome keeps every replica's numbers in ``replicas``."""
-    from ..reliability import replica_offsets
-    from .replicas import replica_start_deg
+    from .replicas import replica_offsets, replica_start_deg
 
     keys = list(STUDY_CONTROLLERS) if keys is None else list(keys)
     out = []

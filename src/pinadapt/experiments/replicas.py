@@ -40,6 +40,17 @@ def ulp_offsets(count: int) -> list[int]:
     return out[:count]
 
 
+#: The controllers whose results move with rounding (the paper's unguarded RLS amplifies it; measured in
+#: docs/rounding.md): the studies run them on replicas.
+ROUNDING_SENSITIVE = frozenset({"adaptive"})
+
+
+def replica_offsets(controller: str, replicas: int) -> list[int]:
+    """The ulp offsets of the start at which a run of ``controller`` is made: ``replicas`` of them for a
+    rounding-sensitive controller (:data:`ROUNDING_SENSITIVE`), else only the run itself (0)."""
+    return ulp_offsets(replicas) if controller in ROUNDING_SENSITIVE else [0]
+
+
 def spread(values: ArrayLike) -> dict:
     """Median, minimum and maximum of the replicas' values (NaN-aware), with their count."""
     v = np.asarray(values, dtype=float)
