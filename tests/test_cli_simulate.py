@@ -201,3 +201,28 @@ def test_a_command_loads_only_what_it_uses(argv, expected):
     code = _LOADED.format(argv=argv)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.stdout.strip().splitlines()[-1] == repr(expected), proc.stderr
+
+
+def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas():
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from pinadapt.cli import main\n"
+        "assert main(['simulate', '--controller', 'pd', '--duration', '0.01']) == 0\n"
+        "from pinadapt.blas import blas_threads\n"
+        "print(sorted(m for m in sys.modules if m.startswith('pinadapt.')))\n"
+        "print(sorted({b['threads'] for b in blas_threads()}))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PINADAPT_BLAS_THREADS"}  # the default: one thread
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    *_, modules, threads = proc.stdout.strip().splitlines()
+    loaded = set(eval(modules))
+    assert "pinadapt.controllers.pd" in loaded
+    assert not loaded & {
+        "pinadapt.analysis", "pinadapt.identification", "pinadapt.controllers.adaptive",
+        "pinadapt.controllers.analytic", "pinadapt.controllers.residual",
+    }  # fmt: skip
+    assert threads == "[1]"  # numpy's OpenBLAS loaded before the limit is set

@@ -113,3 +113,13 @@ def test_metrics_to_dict_is_json_ready(log):
     d = compute_metrics(log).to_dict()
     assert isinstance(d["max_error_deg"], list) and len(d["max_error_deg"]) == 3
     json.dumps(d)
+
+
+def test_end_effector_error_is_the_row_by_row_maximum_bit_for_bit(puma, make_result):
+    # the vectorized maximum picks its candidates by a summed square and measures them as np.linalg.norm does
+    rng = np.random.default_rng(3)
+    q_ref = np.radians([20.0, 30.0, 100.0]) + rng.normal(0.0, 0.3, (200, 3))
+    q = q_ref + rng.normal(0.0, 0.02, (200, 3))
+    res = make_result(np.degrees(q - q_ref), np.zeros((199, 3)), q=q, q_ref=q_ref, q_true=q)
+    d = puma.frame_positions(q) - puma.frame_positions(q_ref)
+    assert compute_metrics(res, robot=puma).ee_max_error_mm == max(float(np.linalg.norm(e)) for e in d) * 1e3

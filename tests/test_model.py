@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -298,3 +299,14 @@ def test_payload_on_a_frame_fixed_to_the_base_is_refused(puma):
             puma.with_payload(5.0, frame)
         assert exc.value.name == "payload frame" and "base" in str(exc.value)
     assert np.abs(puma.with_payload(5.0, "tool").gravity(q) - puma.gravity(q)).max() > 1.0  # [N m]
+
+
+def test_frame_positions_are_the_per_sample_placements_bit_for_bit(puma):
+    # read through a view of the frame's placement in data; the same bits as reading each placement returned
+    qs = np.radians([20.0, 30.0, 100.0]) + np.linspace(-1.0, 1.0, 50)[:, None] * np.array([0.7, -0.4, 0.9])
+    want = np.empty((len(qs), 3))
+    for i, q in enumerate(qs):
+        pin.forwardKinematics(puma.model, puma.data, q)
+        want[i] = pin.updateFramePlacement(puma.model, puma.data, puma.model.getFrameId("tool")).translation
+    np.testing.assert_array_equal(puma.frame_positions(qs, "tool"), want)
+    assert puma.frame_positions(qs[:0], "tool").shape == (0, 3)

@@ -135,7 +135,7 @@ def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics
         idx = np.flatnonzero(good)
         if idx.size:
             d = robot.frame_positions(result.q[idx]) - robot.frame_positions(result.q_ref[idx])
-            ee = max(math.sqrt(e.dot(e)) for e in d) * 1e3  # |e| as np.linalg.norm computes it
+            ee = _max_norm(d) * 1e3
     st = result.step_time_s[np.isfinite(result.step_time_s)] if result.step_time_s.size else np.zeros(0)
     return Metrics(
         max_error_deg=np.degrees(max_rad).tolist(),
@@ -153,6 +153,19 @@ def compute_metrics(result: SimulationResult, radii=None, robot=None) -> Metrics
         wall_time_s=float(result.wall_time_s),
         step_time_us=_median(st) * 1e6 if st.size else math.nan,
     )
+
+
+def _max_norm(d: np.ndarray) -> float:
+    """max_k |d_k| of the rows of ``d`` (K, 3), each norm as ``np.linalg.norm`` computes it (``sqrt(d_k . d_k)``).
+
+    The squared norms of all rows are summed at once, which may round differently from ``dot`` in the last bits;
+    the rows within 1e-9 relative of that maximum are then measured one by one, so that the value is the one the
+    row-by-row maximum gives, bit for bit.
+    """
+    sq = np.einsum("ij,ij->i", d, d)
+    top = sq.max()
+    rows = d[sq >= top * (1.0 - 1e-9)] if math.isfinite(top) else d
+    return max(math.sqrt(e.dot(e)) for e in rows)
 
 
 def _median(x: np.ndarray) -> float:

@@ -375,10 +375,18 @@ class RobotModel:
         """World positions (K, 3) [m] of a frame (default: the payload frame) at the K configurations ``qs``."""
         fid = self._frame_id(frame or self.payload_frame)
         model, data = self.model, self.data
+        fk, place = pin.forwardKinematics, pin.updateFramePlacement
         out = np.empty((len(qs), 3))
+        live = data.oMf[fid].translation  # a view of the frame's placement in data, which each `place` updates
+        if live.flags.owndata:  # a binding that returns copies: read each placement
+            for i, q in enumerate(qs):
+                fk(model, data, q)
+                out[i] = place(model, data, fid).translation
+            return out
         for i, q in enumerate(qs):
-            pin.forwardKinematics(model, data, q)
-            out[i] = pin.updateFramePlacement(model, data, fid).translation
+            fk(model, data, q)
+            place(model, data, fid)
+            out[i] = live
         return out
 
     # ------------------------------------------------------------------ linearization

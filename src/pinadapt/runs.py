@@ -451,12 +451,12 @@ def run_setup(
         The run, its settings completed with the robot, trajectory source, payload frame, inertia scales and
         plant effects actually used.
     """
-    from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
-
     s = setup.settings if settings is None else settings
     ctrl = setup.controller if controller is None else controller
     res = simulate(ctrl, setup.plant, setup.reference, settings=s.to_dict(), delay=s.delay)
     if compare and "A_hat" in res.diagnostics and "B_hat" in res.diagnostics:
+        from . import analysis  # identified A, B beside the analytic ones, for the runs that identify them
+
         analysis.add_comparison(res, setup.true_robot, setup.nominal, setup.reference)
     if setup.trajectory_source is not None:
         res.settings["trajectory_source"] = setup.trajectory_source

@@ -416,17 +416,19 @@ def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0, v
                 value=peak,
             )
     limit = robot.effort_limit * torque_margin
-    for k in range(len(reference.t)):
-        tau = robot.rnea(reference.q[k], reference.v[k], reference.a[k])
-        over = np.abs(tau) > limit
-        if np.any(over):
-            j = int(np.argmax(np.abs(tau) / limit))
-            raise TrajectoryError(
-                f"the nominal torque of joint {names[j]!r} reaches {tau[j]:.2f} N m at t = {reference.t[k]:.3f} s, "
-                f"beyond its effort limit {limit[j]:.2f} N m",
-                joint=names[j],
-                value=float(tau[j]),
-            )
+    taus = np.array([robot.rnea(reference.q[k], reference.v[k], reference.a[k]) for k in range(len(reference.t))])
+    taus = taus.reshape(-1, robot.nv)  # (N + 1, nv) [N m]
+    over = np.any(np.abs(taus) > limit, axis=1)
+    if over.any():
+        k = int(np.argmax(over))  # the first sample over a limit
+        tau = taus[k]
+        j = int(np.argmax(np.abs(tau) / limit))
+        raise TrajectoryError(
+            f"the nominal torque of joint {names[j]!r} reaches {tau[j]:.2f} N m at t = {reference.t[k]:.3f} s, "
+            f"beyond its effort limit {limit[j]:.2f} N m",
+            joint=names[j],
+            value=float(tau[j]),
+        )
 
 
 class BackAndForth(Trajectory):

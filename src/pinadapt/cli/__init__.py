@@ -110,12 +110,14 @@ def main(argv: list[str] | None = None) -> int:
     if threads < 1:
         print(f"pinadapt: error: PINADAPT_BLAS_THREADS={raw!r}: expected an integer >= 1", file=sys.stderr)
         return 2
-    limit_blas_threads(threads)
     parser = build_parser(chosen_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return 0
+    import numpy  # noqa: F401  (its BLAS must be loaded for the limit to reach it; --help does without both)
+
+    limit_blas_threads(threads)
     try:
         return int(args.func(args) or 0)
     except PinadaptError as exc:

@@ -118,8 +118,7 @@ def run(args: argparse.Namespace) -> int:
     from ..exceptions import InvalidParameterError
     from ..io import atomic_write_json, check_writable, is_stdout
     from ..metrics import compute_metrics
-    from ..model import load_robot
-    from ..runs import run as run_sim
+    from ..runs import build, run_setup
 
     for path, name in ((args.json, "--json"), (args.save, "--save")):
         if path:
@@ -127,13 +126,14 @@ def run(args: argparse.Namespace) -> int:
     if is_stdout(args.json) and is_stdout(args.save):
         raise InvalidParameterError("--json/--save", "-", "only one of them can go to stdout (-)")
     settings = settings_from_args(args)
-    # The robot's kinematics give the end-effector (payload frame) error; the payload does not change them.
-    robot = load_robot(settings.robot, package_dirs=settings.package_dirs, payload_frame=settings.payload_frame)
+    setup = build(settings)
+    # The true arm's kinematics give the end-effector (payload frame) error; the payload does not change them.
+    robot = setup.true_robot
     if args.save and not is_stdout(args.save):  # the destination must have room for the result, before the run
         steps = _run_time(settings) / settings.period
         size = result_bytes(steps, robot.model.nq, robot.model.nv, settings.controller)
         check_writable(args.save, "--save", size=size)
-    result = run_sim(settings)
+    result = run_setup(setup)
     metrics = compute_metrics(result, robot=robot)
     # stdout carries the table, or the one output sent there with "-" (then the table goes to stderr)
     to_stdout = is_stdout(args.json) or is_stdout(args.save)
