@@ -13,9 +13,11 @@ import time
 from collections.abc import Callable
 
 #: The benchmark's campaign: the PUMA, 1 s runs at 5 ms, PD and the paper's adaptive controller (deg, trace).
+#: 96 cases (about 10 s with one worker on a 2-core Xeon): long enough that the start of the worker processes
+#: (each imports pinadapt and Pinocchio, about 0.5 s) weighs little in the throughput.
 BENCH_SPEC = {
     "name": "bench",
-    "cases": 24,
+    "cases": 96,
     "seed": 5,
     "parameters": {
         "payload": {"uniform": [0.0, 3.0]},
