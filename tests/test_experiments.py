@@ -21,6 +21,7 @@ from pinadapt.experiments import claims, explain, paper_values, sensitivity, tab
 from pinadapt.experiments.runner import (
     ALL_SPECS,
     Case,
+    CaseBatch,
     Progress,
     available_specs,
     limit_blas_threads,
@@ -383,3 +384,29 @@ def test_table1_rows_take_the_spread_of_their_round_off_replicas():
     reps.append(rep("adaptive-si", [10.0, 40.0, 13.0], diverged=True))  # a replica that diverges: sensitive
     table1.add_replica_spreads({"rows": rows}, reps)
     assert si["replica_spread"]["sensitive"] and ", 1 diverged" in table1.spread_text(si)
+
+
+def test_equal_cases_run_once_and_get_what_their_own_run_gives():
+    """A case equal to an earlier one (the controller's defaults named, 'default' inertia factors spelled out) is not
+    simulated again; its metrics and recorded settings are those of its own run, bit for bit (timings aside)."""
+    from pinadapt.experiments.runner import WorkerPool, run_key
+
+    base = Case(spec("adaptive-si"), 2.3, period=10e-3)
+    same = Case(spec("adaptive-si"), 2.3, period=10e-3, inertia_scale=(1.1, 0.9, 1.1), extra=(("P0", 1500.0),),
+                experiment="roundoff", tag="P0 +0 ulp")  # fmt: skip
+    other = Case(spec("adaptive-si"), 2.3, period=10e-3, extra=(("P0", 1500.0000000000002),))
+    assert run_key(base) == run_key(same) != run_key(other)
+    bar = Progress(3, stream=io.StringIO())
+    with WorkerPool(1) as pool:
+        batch = CaseBatch(pool, [base, same, other], bar)
+        first = batch.results(1)
+        assert len(batch.runs) == 1 and bar.done == 2  # the equal case counted with its run
+        out = batch.results()
+    assert len(batch.runs) == 2 and out[0] is first[0] and out[1].case is same and out[1].result is None
+
+    def untimed(m):
+        return {k: v for k, v in m.items() if k not in ("wall_time_s", "step_time_us")}
+
+    alone = run_case(same)
+    assert repr(untimed(out[1].metrics)) == repr(untimed(alone.metrics))
+    assert out[1].settings == alone.settings and out[0].settings != alone.settings  # its own options recorded

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -48,17 +48,35 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height: fl
     return fig, axes
 
 
+def _title(ax, text: str) -> None:
+    """A panel's title, at the top of the panel. Given explicitly, its height is not recomputed at every draw from the
+    tight boxes of the row's tick labels (matplotlib's automatic placement, which lifts a title over tick labels
+    drawn above the panel; these figures draw none there): that computation cost a third of the rendering."""
+    ax.set_title(text, fontsize=9, y=1.0)
+
+
 def _suptitle(fig: Figure, text: str) -> None:
     """A title over all panels, with room made for it at the top."""
     fig.suptitle(text, fontsize=10)
     fig.subplots_adjust(top=1 - 0.75 / fig.get_figheight())
 
 
+#: zlib level of the PNG files: 1 instead of Pillow's 6 encodes the paper's figures in 0.6 s instead of 0.8-1.0 s
+#: of CPU for 10% larger files (the same pixels).
+PNG_COMPRESS_LEVEL = 1
+
+
 def figure_png(fig: Figure, dpi: int = DPI) -> bytes:
     """The figure as PNG bytes."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return buf.getvalue()
+
+
+def render_png(draw: Callable[[], Figure], dpi: int = DPI) -> bytes:
+    """The figure ``draw()`` returns, as PNG bytes: how a worker process draws and renders a figure from a picklable
+    ``functools.partial`` of a plot function (the same bytes as in this process: the same code draws them)."""
+    return figure_png(draw(), dpi)
 
 
 def save_figure(fig: Figure, path: str | Path, dpi: int = DPI) -> Path:
@@ -108,7 +126,7 @@ def plot_errors(
         ax.axhline(0.0, color="0.6", lw=0.6)
         _mark_divergence(ax, res)
         ax.set_ylabel(ylab)
-        ax.set_title(titles[i] if titles else _label(res), fontsize=9)
+        _title(ax, titles[i] if titles else _label(res))
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8, ncol=3, loc="best")
     axes[-1, 0].set_xlabel("time [s]")
@@ -145,7 +163,7 @@ def plot_torques(
             for s in (-1, 1):
                 ax.axhline(s * limits[j], color="k", ls="--", lw=0.8)
         ax.set_ylabel(f"tau_{j + 1} [N m]")
-        ax.set_title(f"applied torque, joint {j + 1}", fontsize=9)
+        _title(ax, f"applied torque, joint {j + 1}")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc="best")
     axes[-1, 0].set_xlabel("time [s]")
@@ -181,7 +199,7 @@ def plot_torque_joint(
             for s in (-1, 1):
                 ax.axhline(s * limit, color="k", ls="--", lw=0.8)
         ax.set_ylabel("[N m]")
-        ax.set_title(title, fontsize=9)
+        _title(ax, title)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc="best", ncol=3)
     axes[-1, 0].set_xlabel("time [s]")
@@ -200,7 +218,7 @@ def plot_trace_P(results: Sequence[SimulationResult], labels: Sequence[str] | No
         ax.semilogy(res.t[: len(tr)], tr, color=COLORS[i % len(COLORS)], label=labels[i] if labels else _label(res))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("trace P(k)")
-    ax.set_title("RLS covariance (Eq. 15)", fontsize=9)
+    _title(ax, "RLS covariance (Eq. 15)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return fig
@@ -245,7 +263,7 @@ def plot_identified(
         H, R = (A_hat, A_ref) if name == "A" else (B_hat, B_ref)
         ax.plot(t, H[:, i, j], color="tab:red", lw=1.1, label="identified")
         ax.plot(t, R[:, i, j], color="k", lw=1.0, ls="--", label=ref_label)
-        ax.set_title(f"{name}[{i + 1},{j + 1}]", fontsize=9)
+        _title(ax, f"{name}[{i + 1},{j + 1}]")
         ax.set_ylim(*_robust_limits(H[:, i, j], R[:, i, j]))
         ax.grid(alpha=0.3)
     for p in range(len(panels), (rows - (1 if trace_P is not None else 0)) * 3):
@@ -256,7 +274,7 @@ def plot_identified(
         for ax in last[1:]:
             ax.set_visible(False)
         last[0].semilogy(t[: len(trace_P)], trace_P, color="tab:purple")
-        last[0].set_title("trace P(k)", fontsize=9)
+        _title(last[0], "trace P(k)")
         last[0].grid(alpha=0.3, which="both")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
@@ -305,7 +323,7 @@ def plot_linearization(
         ax.plot(t, first_order[:, j], color="tab:blue", lw=1.2, label="first-order term")
         ax.plot(t, higher_order[:, j], color="tab:red", lw=1.2, label="higher-order terms")
         ax.set_ylabel(ylabel)
-        ax.set_title(f"joint {j + 1}", fontsize=9)
+        _title(ax, f"joint {j + 1}")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
@@ -336,7 +354,7 @@ def plot_period_sweep(summary: Sequence[dict], *, suptitle: str | None = None) -
     ax.set_yscale("log")
     ax.set_xlabel("sampling period T [ms]")
     ax.set_ylabel("worst-case error [mm]")
-    ax.set_title("band: best to worst of the 8 inertia sign patterns (max load)", fontsize=9)
+    _title(ax, "band: best to worst of the 8 inertia sign patterns (max load)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     if suptitle:
@@ -357,7 +375,7 @@ def plot_tuning(summary: Sequence[dict], paper_values: dict[str, float]) -> Figu
             ax.loglog(s["values"], y, marker="o", color=COLORS[i % len(COLORS)], label=s["variant"])
         ax.axvline(paper_values[name], color="k", ls=":", lw=1)
         ax.set_xlabel(f"{name} (scalar x I)")
-        ax.set_title(f"sweep of {name}", fontsize=9)
+        _title(ax, f"sweep of {name}")
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("worst-case error [mm]")
     axes[0, 0].legend(fontsize=8)

@@ -323,7 +323,8 @@ def render(pr) -> str:
         "`table1.md|csv|json` (ours and the printed values; JSON: `rows`, `paper`, `settings`), "
         "`sensitivity.md|csv|json`, `claims.json`, `figures/*.png`, this report.",
         "",
-        "Wall time per phase [s]: " + ", ".join(f"{k} {t:.1f}" for k, t in pr.timings.items()) + ".",
+        "Time [s] (wall, from the start until each is done; the runs and the figures overlap in the worker "
+        "processes): " + ", ".join(f"{k} {t:.1f}" for k, t in pr.timings.items()) + ".",
         "",
     ]
     return "\n".join(md)

@@ -17,7 +17,6 @@ nothing, never a mix.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import platform
@@ -34,7 +33,7 @@ from ..io import atomic_write_bytes, atomic_write_json, atomic_write_text, stage
 from . import claims as claims_mod
 from . import explain, identified, report, sensitivity, table1
 from . import paper_values as pv
-from .runner import CaseResult, Progress, available_specs, default_jobs, limit_blas_threads, run_cases
+from .runner import CaseBatch, CaseResult, Progress, WorkerPool, available_specs, default_jobs, limit_blas_threads
 
 #: What :func:`run_paper` writes into its folder (a new run replaces every one of them).
 OUTPUTS = (
@@ -161,67 +160,65 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
     if missing:
         bar.message(f"pinadapt paper: {', '.join(missing)} is not registered yet: its rows are left out")
 
-    # ---- Table 1 and the sweeps
-    t0 = time.perf_counter()
-    t1_res = run_cases(t1_cases, jobs=jobs, progress=bar)
-    timings["table1"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    s_res = run_cases(s_cases, jobs=jobs, progress=bar)
-    timings["sensitivity"] = time.perf_counter() - t0
+    # ---- Table 1 and the sweeps: one batch (a sweep's case equal to a Table 1 case reuses its run), the long runs
+    # first; the figures are drawn and rendered by the same workers, queued behind the runs
+    with WorkerPool(jobs) as pool:
+        batch = CaseBatch(pool, t1_cases + s_cases, bar)
+        t1_res = batch.results(len(t1_cases))
+        timings["table1 runs"] = time.perf_counter() - t_start
+        t1, settings, load_setups = _table1(t1_res, specs, quick=quick, jobs=jobs)
+        full = load_setups[pv.PAYLOADS[-1]]
 
-    from .runner import _setup_for
+        # ---- Figs. 3-5: linearization validity on the true arm with the maximum load
+        validity = analysis.linearization_validity(full.true_robot, full.reference, dq_deg=1.0)
+        bar.step("linearization validity (Figs. 3-5)")
 
-    by_variant: dict[str, CaseResult] = {}
-    for cr in t1_res:
-        by_variant.setdefault(cr.case.spec.key, cr)
-    load_setups = {c.payload: _setup_for(c) for c in t1_cases if c.spec.key == specs[0].key}
-    settings = _settings(load_setups[pv.PAYLOADS[0]], specs, by_variant, quick=quick, jobs=jobs)
-    t1 = table1.table1_json(t1_res, settings)
-    sens = sensitivity.sensitivity_json(s_res, {**settings, "sensitive_ratio": sensitivity.SENSITIVE_RATIO})
-    table1.add_replica_spreads(t1, [r for r in sens["rows"] if r["experiment"] == "roundoff"])
+        # ---- identified vs analytic A, B of the adaptive runs at the maximum load
+        ident: dict = {}
+        comparisons: dict = {}
+        for cr in t1_res:
+            if cr.result is not None and cr.case.payload == pv.PAYLOADS[-1] and "A_hat" in cr.result.diagnostics:
+                cmp = identified.comparison(cr.result, load_setups[cr.case.payload])
+                if cmp is None:
+                    continue
+                comparisons[cr.case.spec.key] = cmp
+                ident[cr.case.spec.key] = identified.summary(cmp)
+        bar.step("identified vs analytic A, B")
 
-    # ---- Figs. 3-5: linearization validity on the true arm with the maximum load
-    t0 = time.perf_counter()
-    full = load_setups[pv.PAYLOADS[-1]]
-    validity = analysis.linearization_validity(full.true_robot, full.reference, dq_deg=1.0)
-    bar.step("linearization validity (Figs. 3-5)")
-    timings["linearization"] = time.perf_counter() - t0
+        # ---- why the PD's errors are what they are
+        pd_rows = {r["payload_kg"]: r["max_error_deg"] for r in t1["rows"] if r["variant"] == "pd"}
+        expl = explain.pd_explanation(
+            load_setups, pd_rows, {p: pv.paper_value("pd", p, "max_error_deg") for p in pv.PAYLOADS}
+        ) if pd_rows else {}  # fmt: skip
+        if expl:
+            mid = full.reference.q[full.reference.steps // 2]  # the stretched pose (45, 0, 90) deg at 0.5 s
+            expl["one_step_gains"] = explain.one_step_gains(full.true_robot, mid, full.reference.period)
+        bar.step("PD error explanation")
+        timings["analyses"] = time.perf_counter() - t_start
 
-    # ---- identified vs analytic A, B of the adaptive runs at the maximum load
-    t0 = time.perf_counter()
-    ident: dict = {}
-    comparisons: dict = {}
-    for cr in t1_res:
-        if cr.result is not None and cr.case.payload == pv.PAYLOADS[-1] and "A_hat" in cr.result.diagnostics:
-            cmp = identified.comparison(cr.result, load_setups[cr.case.payload])
-            if cmp is None:
-                continue
-            comparisons[cr.case.spec.key] = cmp
-            ident[cr.case.spec.key] = identified.summary(cmp)
-    bar.step("identified vs analytic A, B")
-    timings["identification"] = time.perf_counter() - t0
+        figures = _table1_figures(t1_res, validity, comparisons, settings, plots)
+        pending = [(name, caption, pool.submit(plots.render_png, draw)) for name, caption, draw in figures]
 
-    # ---- why the PD's errors are what they are
-    t0 = time.perf_counter()
-    pd_rows = {r["payload_kg"]: r["max_error_deg"] for r in t1["rows"] if r["variant"] == "pd"}
-    expl = explain.pd_explanation(
-        load_setups, pd_rows, {p: pv.paper_value("pd", p, "max_error_deg") for p in pv.PAYLOADS}
-    ) if pd_rows else {}  # fmt: skip
-    if expl:
-        mid = full.reference.q[full.reference.steps // 2]  # the stretched pose (45, 0, 90) deg at 0.5 s
-        expl["one_step_gains"] = explain.one_step_gains(full.true_robot, mid, full.reference.period)
-    bar.step("PD error explanation")
-    timings["explain"] = time.perf_counter() - t0
+        s_res = batch.results()[len(t1_cases) :]
+        timings["sweep runs"] = time.perf_counter() - t_start
+        sens = sensitivity.sensitivity_json(s_res, {**settings, "sensitive_ratio": sensitivity.SENSITIVE_RATIO})
+        table1.add_replica_spreads(t1, [r for r in sens["rows"] if r["experiment"] == "roundoff"])
 
-    # ---- claims
-    claims = claims_mod.evaluate(t1["rows"], sens, validity, sensitivity.SENSITIVE_RATIO)
-    bar.step("claims")
+        # ---- claims
+        claims = claims_mod.evaluate(t1["rows"], sens, validity, sensitivity.SENSITIVE_RATIO)
+        bar.step("claims")
 
-    # ---- figures
-    t0 = time.perf_counter()
-    with _renderer(jobs) as render:
-        figs = _figures(out, t1_res, sens, validity, comparisons, settings, bar, plots, render)
-    timings["figures"] = time.perf_counter() - t0
+        # ---- figures, written from this process in report order
+        figures = _sensitivity_figures(sens, plots)
+        pending += [(name, caption, pool.submit(plots.render_png, draw)) for name, caption, draw in figures]
+        figs = []
+        for name, caption, png in pending:
+            atomic_write_bytes(out / "figures" / name, png())
+            figs.append((f"figures/{name}", caption))
+            bar.step(f"figure {name}")
+        bar.total = bar.done  # the figure count was an estimate
+    timings["figures"] = time.perf_counter() - t_start
+    timings["runs (sum over the workers)"] = sum(cr.seconds for cr in batch.runs.values())
 
     # ---- files
     files = [
@@ -260,43 +257,36 @@ def _jsonable(validity: dict | None) -> dict | None:
     }
 
 
-@contextlib.contextmanager
-def _renderer(jobs: int):
-    """``render(fig) -> (() -> PNG bytes)``: in this process (``jobs`` 1) or in ``jobs`` worker processes, where the
-    figure is pickled, rendered by Agg and its bytes sent back (the same bytes: the same code draws them)."""
-    from .. import plots
+def _table1(t1_res: list[CaseResult], specs, *, quick: bool, jobs: int) -> tuple[dict, dict, dict]:
+    """Table 1 (without the replica spreads, which need the sweep), the settings block and the set-ups per load."""
+    from .runner import _setup_for
 
-    if jobs <= 1:
-        yield lambda fig: functools.partial(plots.figure_png, fig)
-        return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=limit_blas_threads) as pool:
-        yield lambda fig: pool.submit(plots.figure_png, fig).result
+    by_variant: dict[str, CaseResult] = {}
+    for cr in t1_res:
+        by_variant.setdefault(cr.case.spec.key, cr)
+    load_setups = {cr.case.payload: _setup_for(cr.case) for cr in t1_res if cr.case.spec.key == specs[0].key}
+    settings = _settings(load_setups[pv.PAYLOADS[0]], specs, by_variant, quick=quick, jobs=jobs)
+    return table1.table1_json(t1_res, settings), settings, load_setups
 
 
-def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plots, render) -> list[tuple[str, str]]:
-    """Draw every figure, render them through ``render`` (see :func:`_renderer`) and write them (atomically, from
-    this process); returns (relative path, caption) pairs in report order."""
-    figs: list[tuple[str, str]] = []
-    fdir = out / "figures"
-    pending: list[tuple[str, Any]] = []
+def _table1_figures(t1_res, validity, comparisons, settings, plots) -> list[tuple[str, str, Any]]:
+    """The figures of Table 1's runs and of the analyses, in report order: (file name, caption, ``draw``), where
+    ``draw()`` (a picklable partial of a plot function) returns the figure."""
+    P = functools.partial
+    figs: list[tuple[str, str, Any]] = []
 
-    def save(fig, name: str, caption: str) -> None:
-        pending.append((name, render(fig)))
-        figs.append((f"figures/{name}", caption))
+    def save(draw, name: str, caption: str) -> None:
+        figs.append((name, caption, draw))
 
     # Figs. 3-5
     if validity is not None:
         for j in range(np.asarray(validity["first_order"]).shape[1]):
-            fig = plots.plot_linearization(
+            draw = P(plots.plot_linearization,
                 validity["t"], validity["first_order"], validity["higher_order"], joints=[j],
                 suptitle=f"Fig. {3 + j}: first-order term vs higher-order terms, joint {j + 1} "
                 "(1 deg, 1 deg/s, 1 N m perturbation; 2.3 kg)",
             )  # fmt: skip
-            save(fig, f"fig{3 + j:02d}_linearization_joint{j + 1}.png",
+            save(draw, f"fig{3 + j:02d}_linearization_joint{j + 1}.png",
                  f"Paper's Fig. {3 + j}: linearization validity along the motion, joint {j + 1}")  # fmt: skip
     grid: dict[str, dict[float, Any]] = {}  # CaseResults whose result is set
     for cr in t1_res:
@@ -310,7 +300,7 @@ def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plot
             cr = grid[variant][p]
             letter = table1.CASE_LETTERS.get(p, "?")
             title = f"Fig. {first + i}: {cr.case.spec.label}, case ({letter}) {p:g} kg"
-            save(plots.plot_errors([cr.result], [title]), f"fig{first + i:02d}_errors_{variant}_{letter}.png",
+            save(P(plots.plot_errors, [cr.result], [title]), f"fig{first + i:02d}_errors_{variant}_{letter}.png",
                  f"Paper's Fig. {first + i}: tracking errors, {cr.case.spec.label}, case ({letter})")  # fmt: skip
     # every other controller: its three loads in one figure
     for variant, by_load in grid.items():
@@ -318,47 +308,60 @@ def _figures(out: Path, t1_res, sens, validity, comparisons, settings, bar, plot
             continue
         crs = [by_load[p] for p in sorted(by_load)]
         titles = [f"({table1.CASE_LETTERS.get(c.case.payload, '?')}) {c.case.payload:g} kg" for c in crs]
-        fig = plots.plot_errors([c.result for c in crs], titles, suptitle=f"tracking errors: {crs[0].case.spec.label}")
-        save(fig, f"errors_{variant}.png", f"Tracking errors, {crs[0].case.spec.label} (as Figs. 6-11)")
+        draw = P(
+            plots.plot_errors, [c.result for c in crs], titles, suptitle=f"tracking errors: {crs[0].case.spec.label}"
+        )
+        save(draw, f"errors_{variant}.png", f"Tracking errors, {crs[0].case.spec.label} (as Figs. 6-11)")
     # every controller at the maximum load, one panel each (the README's figure)
     top = [grid[v][pv.PAYLOADS[-1]] for v in grid if pv.PAYLOADS[-1] in grid[v]]
     if top:
-        fig = plots.plot_errors([c.result for c in top], [c.case.spec.label for c in top],
+        draw = P(plots.plot_errors, [c.result for c in top], [c.case.spec.label for c in top],
                                 suptitle=f"tracking errors with {pv.PAYLOADS[-1]:g} kg, every controller")  # fmt: skip
-        save(fig, "errors_max_load.png", f"Tracking errors with {pv.PAYLOADS[-1]:g} kg, every controller")
+        save(draw, "errors_max_load.png", f"Tracking errors with {pv.PAYLOADS[-1]:g} kg, every controller")
     # Figs. 12-14: applied torque per joint, one panel per controller, one line per load
     limits = settings["effort_limits_nm"]
     groups = [(grid[v][next(iter(grid[v]))].case.spec.label, [grid[v][p].result for p in sorted(grid[v])])
               for v in grid]  # fmt: skip
     for j in range(len(limits)):
-        fig = plots.plot_torque_joint(
-            groups, j, limit=limits[j], suptitle=f"Fig. {12 + j}: applied torque, joint {j + 1} (dashed: saturation)"
+        draw = P(
+            plots.plot_torque_joint,
+            groups,
+            j,
+            limit=limits[j],
+            suptitle=f"Fig. {12 + j}: applied torque, joint {j + 1} (dashed: saturation)",
         )
-        save(fig, f"fig{12 + j:02d}_torque_joint{j + 1}.png", f"Paper's Fig. {12 + j}: applied torque, joint {j + 1}")
+        save(draw, f"fig{12 + j:02d}_torque_joint{j + 1}.png", f"Paper's Fig. {12 + j}: applied torque, joint {j + 1}")
     # identified vs analytic, trace(P)
     for variant, cmp in comparisons.items():
         cr = grid[variant][pv.PAYLOADS[-1]]
-        fig = plots.plot_identified(
+        draw = P(plots.plot_identified,
             cmp["t"], cmp["A_hat"], cmp["B_hat"], cmp["A_ref"], cmp["B_ref"],
             trace_P=cr.result.diagnostics.get("trace_P")[np.asarray(cmp.get("k", np.arange(len(cmp["t"]))))],
             suptitle=f"identified (RLS) vs analytic (true arm, ZOH) A(k), B(k): {cr.case.spec.label}, 2.3 kg",
             ref_label="analytic (true)",
         )  # fmt: skip
         save(
-            fig, f"identified_{variant}.png", f"Identified vs analytic A, B and trace(P): {cr.case.spec.label}, 2.3 kg"
+            draw, f"identified_{variant}.png", f"Identified vs analytic A, B and trace(P): {cr.case.spec.label}, 2.3 kg"
         )
     adaptive = [(v, p) for v in grid for p in sorted(grid[v]) if "trace_P" in grid[v][p].result.diagnostics]
     if adaptive:
-        fig = plots.plot_trace_P([grid[v][p].result for v, p in adaptive], [f"{v}, {p:g} kg" for v, p in adaptive])
-        save(fig, "trace_P.png", "trace(P(k)) of the RLS covariance, every adaptive run")
+        draw = P(plots.plot_trace_P, [grid[v][p].result for v, p in adaptive], [f"{v}, {p:g} kg" for v, p in adaptive])
+        save(draw, "trace_P.png", "trace(P(k)) of the RLS covariance, every adaptive run")
+    return figs
+
+
+def _sensitivity_figures(sens: dict, plots) -> list[tuple[str, str, Any]]:
+    """The sweep's figures, as :func:`_table1_figures`."""
+    P = functools.partial
+    figs: list[tuple[str, str, Any]] = []
+
+    def save(draw, name: str, caption: str) -> None:
+        figs.append((name, caption, draw))
+
     if sens["period_sign_summary"]:
-        save(plots.plot_period_sweep(sens["period_sign_summary"]), "sensitivity_period.png",
+        save(P(plots.plot_period_sweep, sens["period_sign_summary"]), "sensitivity_period.png",
              "Worst-case error vs T; band over the 8 inertia sign patterns (2.3 kg)")  # fmt: skip
     if any(s["parameter"] != "QR_x10" for s in sens["tuning_summary"]):
-        save(plots.plot_tuning(sens["tuning_summary"], {"Q": pv.Q_DIAG, "R": pv.R_DIAG, "P0": pv.P0_DIAG}),
+        save(P(plots.plot_tuning, sens["tuning_summary"], {"Q": pv.Q_DIAG, "R": pv.R_DIAG, "P0": pv.P0_DIAG}),
              "sensitivity_tuning.png", "The paper's controller: worst-case error vs Q, R, P(0) (2.3 kg)")  # fmt: skip
-    for name, png in pending:
-        atomic_write_bytes(fdir / name, png())
-        bar.step(f"figure {name}")
-    bar.total = bar.done  # the figure count was an estimate
     return figs

@@ -207,33 +207,145 @@ def run_case(case: Case) -> CaseResult:
     return CaseResult(case, m, res.settings, res if case.keep else None, time.perf_counter() - t0)
 
 
+def run_key(case: Case) -> tuple:
+    """What a case's run depends on: the controller with its options (its constructor's defaults filled in), the
+    payload and where it sits, the period and the inertia factors (``"default"`` resolved: every case runs on the
+    paper's PUMA, whose default is :data:`pinadapt.puma_params.INERTIA_SCALE`). Two cases with the same key are the
+    same simulation; the labels (``experiment``, ``tag``) and ``keep`` do not enter."""
+    import inspect
+
+    from .. import puma_params
+
+    params = inspect.signature(CONTROLLERS[case.spec.controller].__init__).parameters.values()
+    options = {p.name: p.default for p in params if p.default is not inspect.Parameter.empty}
+    options.update(case.spec.options_dict)
+    options.update(dict(case.extra))
+    scale = puma_params.INERTIA_SCALE if case.inertia_scale == "default" else case.inertia_scale
+    return (
+        case.spec.controller,
+        tuple(sorted((k, _frozen(v)) for k, v in options.items())),
+        case.payload,
+        case.period,
+        _frozen(scale),
+        case.payload_frame,
+        _frozen(case.payload_offset),
+    )
+
+
+def _frozen(value):
+    """``value`` as a hashable, comparable object (arrays and sequences as tuples of their elements)."""
+    if isinstance(value, np.ndarray):
+        return ("array", value.shape, tuple(value.ravel().tolist()))
+    if isinstance(value, (list, tuple)):
+        return tuple(_frozen(v) for v in value)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+
+
+def _cost_order(cases: Sequence[Case]) -> list[int]:
+    """Indices of ``cases``, longest runs first (by steps: the shortest period first), cases of one plant together:
+    a pool that takes the long runs first ends on short ones, with no worker left waiting for one long run."""
+    return sorted(range(len(cases)), key=lambda i: (cases[i].period, repr(cases[i].plant_key), i))
+
+
+def _derived(case: Case, done: CaseResult) -> CaseResult:
+    """``done``'s run as the result of ``case``, an equal case (:func:`run_key`): its metrics, the settings the run
+    recorded with ``case``'s own options (as its own run records them: the defaults it names stay named) and, when
+    ``case`` keeps it, the run itself."""
+    settings = {**done.settings, "options": case.settings().to_dict()["options"]}
+    return CaseResult(case, dict(done.metrics), settings, done.result if case.keep else None, done.seconds)
+
+
+class CaseBatch:
+    """Cases submitted to a :class:`WorkerPool` (or run in this process when it has one job), each distinct run once.
+
+    A case equal to an earlier one of the batch (:func:`run_key`) is not simulated again: it gets the earlier case's
+    metrics and recorded settings (:func:`_derived`). :meth:`results` waits for them, in the order given.
+    """
+
+    def __init__(self, pool: WorkerPool, cases: Sequence[Case], progress: Progress | None = None):
+        self.given = list(cases)
+        self.cases = list(cases)  # the cases run (a run is kept when any of its cases keeps it)
+        self.progress = progress
+        self.pool = pool
+        first: dict[tuple, int] = {}
+        self.source: list[int] = []  # index of the case whose run each case uses
+        for i, c in enumerate(self.given):
+            j = first.setdefault(run_key(c), i)
+            self.source.append(j)
+            if c.keep and not self.cases[j].keep:
+                self.cases[j] = replace(self.cases[j], keep=True)
+        unique = [i for i, j in enumerate(self.source) if i == j]
+        self.unique = [unique[i] for i in _cost_order([self.cases[u] for u in unique])]
+        ex = pool.executor
+        self.futures = {i: ex.submit(run_case, self.cases[i]) for i in self.unique} if ex is not None else {}
+        self.runs: dict[int, CaseResult] = {}
+
+    def results(self, first: int | None = None) -> list[CaseResult]:
+        """The results of the first ``first`` cases (default all), in the order given; waits only for their runs
+        (runs them here, with one job)."""
+        given = self.given[:first]
+        needed = sorted({self.source[i] for i in range(len(given))} - set(self.runs))
+        if self.pool.executor is None:
+            for i in [u for u in self.unique if u in set(needed)]:
+                self._done(i, run_case(self.cases[i]))
+        else:
+            from concurrent.futures import as_completed
+
+            waiting = {self.futures[i]: i for i in needed}
+            for f in as_completed(waiting):
+                self._done(waiting[f], f.result())
+        out = []
+        for i, c in enumerate(given):
+            cr = self.runs[self.source[i]]
+            out.append(cr if cr.case is c else _derived(c, cr))
+        return out
+
+    def _done(self, i: int, cr: CaseResult) -> None:
+        self.runs[i] = cr
+        if self.progress is not None:
+            shared = self.source.count(i) - 1
+            note = f" (and {shared} equal case{'s' if shared > 1 else ''})" if shared else ""
+            self.progress.step(f"{self.cases[i].describe()}  {cr.seconds:.2f} s{note}", n=1 + shared)
+
+
+class WorkerPool:
+    """``jobs`` worker processes (forked where the platform allows it, BLAS held to one thread), or none with
+    ``jobs`` 1, for :class:`CaseBatch` and :meth:`submit`; a context manager."""
+
+    def __init__(self, jobs: int = 1):
+        self.jobs = max(1, int(jobs))
+        self.executor = None
+        if self.jobs > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            methods = multiprocessing.get_all_start_methods()
+            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+            self.executor = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx, initializer=limit_blas_threads)
+
+    def submit(self, fn: Callable, *args) -> Callable[[], object]:
+        """Start ``fn(*args)`` in a worker (here, when called, with one job); returns a function giving its value."""
+        if self.executor is None:
+            return lambda: fn(*args)
+        return self.executor.submit(fn, *args).result
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.executor is not None:
+            self.executor.shutdown(wait=True, cancel_futures=exc[0] is not None)
+
+
 def run_cases(
     cases: Sequence[Case], *, jobs: int = 1, progress: Progress | None = None, on_done: Callable | None = None
 ) -> list[CaseResult]:
-    """Run ``cases`` (in order of their plants, results returned in the order given).
+    """Run ``cases`` (results returned in the order given); equal cases (:func:`run_key`) are simulated once.
 
     Parameters
     ----------
     jobs : worker processes (1: in this process).
     progress : advanced once per case.
     """
-    order = sorted(range(len(cases)), key=lambda i: (repr(cases[i].plant_key), i))
-    out: list[CaseResult | None] = [None] * len(cases)
-    if jobs <= 1 or len(cases) < 2:
-        for i in order:
-            done = out[i] = run_case(cases[i])
-            if progress is not None:
-                progress.step(f"{cases[i].describe()}  {done.seconds:.2f} s")
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=limit_blas_threads) as pool:
-            futures = {pool.submit(run_case, cases[i]): i for i in order}
-            for f in as_completed(futures):
-                i = futures[f]
-                done = out[i] = f.result()
-                if progress is not None:
-                    progress.step(f"{cases[i].describe()}  {done.seconds:.2f} s")
-    return out  # type: ignore[return-value]
+    with WorkerPool(jobs if len(cases) > 1 else 1) as pool:
+        return CaseBatch(pool, cases, progress).results()
