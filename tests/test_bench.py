@@ -128,6 +128,7 @@ def test_processes_are_timed_against_the_baseline(monkeypatch):
     for name, t in out.items():
         if name != bench.processes.BASELINE:
             assert t.ratio == pytest.approx(t.median_us / base.median_us)
+    assert out["process/help"].note.endswith(bench.processes.bytecode_note())  # cached bytecode or compiled
     monkeypatch.setattr(bench.processes, "PROCESSES", {**fake, "process/help": ["-c", "import sys; sys.exit(3)"]})
     (bad,) = bench.time_processes(1)
     assert bad.median_us is None and "exit status 3" in bad.note

@@ -9,11 +9,16 @@
     ``sim/pd`` of the same run, timed in alternation with it.
 
 The processes are timed in alternation (baseline, help, simulate, baseline, ...), so that a burst of load from
-other processes falls on all of them alike; each ratio is of medians.
+other processes falls on all of them alike; each ratio is of medians. The pinadapt entries say whether the
+processes load pinadapt's modules from cached bytecode or compile them from source (:func:`bytecode_note`): the
+baseline's numpy and Pinocchio always come compiled from site-packages, while an editable install with
+``PYTHONDONTWRITEBYTECODE`` set compiles in every process the 38 modules of pinadapt a PD run loads (0.14-0.18 s
+of CPU for `compile` alone, measured at load 12 on the 2-core machine of docs/bench.md).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -36,6 +41,20 @@ PROCESSES = {
 BASELINE = "process/python-pinocchio"
 
 
+def bytecode_note() -> str:
+    """How the timed processes get pinadapt's modules: from cached bytecode, or compiled from source in each."""
+    import importlib.util
+
+    from .. import cli
+
+    cached = os.path.exists(importlib.util.cache_from_source(cli.__file__))
+    if cached:
+        return "pinadapt's bytecode cached"
+    if sys.flags.dont_write_bytecode:
+        return "pinadapt compiled from source in every process (PYTHONDONTWRITEBYTECODE set, no cached bytecode)"
+    return "pinadapt's bytecode written by the warm-up round"
+
+
 def time_processes(repeat: int, timeout: float = 300.0) -> list[Timing]:
     """Wall times of :data:`PROCESSES`: ``repeat`` rounds in alternation after a warm-up round, in a scratch folder."""
     times: dict[str, list[float]] = {name: [] for name in PROCESSES}
@@ -55,7 +74,13 @@ def time_processes(repeat: int, timeout: float = 300.0) -> list[Timing]:
                     return [missing(name, f"exit status {proc.returncode}: {tail[0]}")]
                 if i:  # round 0 warms the file cache
                     times[name].append(dt)
-    out = {name: summarize(name, t, note=" ".join(["python", *PROCESSES[name]])) for name, t in times.items()}
+    code = bytecode_note()
+    out = {
+        name: summarize(
+            name, t, note=" ".join(["python", *PROCESSES[name]]) + ("" if name == BASELINE else f"; {code}")
+        )
+        for name, t in times.items()
+    }
     base = out[BASELINE].median_us
     return [out[BASELINE]] + [t.with_floor(base) for name, t in out.items() if name != BASELINE]
 
@@ -85,4 +110,4 @@ def bench_metrics(cfg: BenchConfig, log: Log) -> list[Timing]:
     return out
 
 
-__all__ = ["BASELINE", "PROCESSES", "bench_metrics", "bench_processes", "time_processes"]
+__all__ = ["BASELINE", "PROCESSES", "bench_metrics", "bench_processes", "bytecode_note", "time_processes"]
