@@ -1,8 +1,9 @@
 """Record the model-based controllers' runs and precomputation, or compare them with a recording.
 
-The runs whose numbers a change of the reset's arithmetic may move: ``onestep-analytic``, ``tvlqr-analytic`` (ZOH
-and Euler) and ``adaptive-residual`` (B correction, bias only, the payload-mass prior, degrees) on the PUMA at 0 and
-2.3 kg and T = 1 and 5 ms, and on the UR5 and the Panda with 1 kg. For each, the closed-loop arrays and diagnostics
+The runs whose numbers a change of the reset's, the plant's or the loop's arithmetic may move: PD, ``adaptive`` (SI,
+degrees, the trace guard), ``onestep-analytic``, ``tvlqr-analytic`` (ZOH and Euler) and ``adaptive-residual`` (B
+correction, bias only, the payload-mass prior, degrees) on the PUMA at 0 and 2.3 kg and T = 1 and 5 ms, and PD,
+``adaptive`` and the three model-based controllers on the UR5 and the Panda with 1 kg (43 runs). For each, the closed-loop arrays and diagnostics
 of :func:`pinadapt.simulate` and the controller's precomputed A, B, K (and P(k+1)) are stored; ``compare`` prints,
 per run, the largest difference of every array relative to that array's largest magnitude, and whether it is bit
 for bit (the numbers in docs/bench.md).
@@ -32,6 +33,10 @@ RUNS = [
     (robot, payload, period, controller, options)
     for robot, payload, period in [("puma3", 0.0, 1e-3), ("puma3", 2.3, 1e-3), ("puma3", 2.3, 5e-3)]
     for controller, options in [
+        ("pd", {}),
+        ("adaptive", {}),
+        ("adaptive", {"units": "deg"}),
+        ("adaptive", {"guard": "trace"}),
         ("onestep-analytic", {}),
         ("tvlqr-analytic", {}),
         ("tvlqr-analytic", {"discretization": "euler"}),
@@ -43,7 +48,13 @@ RUNS = [
 ] + [
     (robot, 1.0, 1e-3, controller, options)
     for robot in ("ur5", "panda")
-    for controller, options in [("onestep-analytic", {}), ("tvlqr-analytic", {}), ("adaptive-residual", {})]
+    for controller, options in [
+        ("pd", {}),
+        ("adaptive", {}),
+        ("onestep-analytic", {}),
+        ("tvlqr-analytic", {}),
+        ("adaptive-residual", {}),
+    ]
 ]
 ARRAYS = ("q_true", "v_true", "tau", "tau_ff", "tau_fb", "error")
 PRECOMPUTED = ("A", "B", "K", "P_next")

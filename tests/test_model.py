@@ -298,3 +298,25 @@ def test_payload_on_a_frame_fixed_to_the_base_is_refused(puma):
             puma.with_payload(5.0, frame)
         assert exc.value.name == "payload frame" and "base" in str(exc.value)
     assert np.abs(puma.with_payload(5.0, "tool").gravity(q) - puma.gravity(q)).max() > 1.0  # [N m]
+
+
+@pytest.mark.parametrize("name", ["puma3", "ur5"])
+def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
+    """``pin.crba`` (the Python binding) returns a new array whose lower triangle is the upper one mirrored, even
+    when data.M held other values before: what RobotModel.mass_matrix and the PD controller rely on. Exactly
+    symmetric and equal to the upper triangle mirrored by hand, at 20 random configurations."""
+    import pinocchio as pin
+
+    robot = load_robot(name)
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = pin.randomConfiguration(model)
+        data.M[:] = rng.normal(size=data.M.shape)  # poisoned: the call must not read it
+        M = pin.crba(model, data, q)
+        np.testing.assert_array_equal(M, M.T)
+        np.testing.assert_array_equal(M, np.triu(M) + np.triu(M, 1).T)
+        M[0, 0] = -1.0  # a copy: data.M is not changed through it
+        assert data.M[0, 0] != -1.0
+        M = pin.crba(model, data, q)
+        np.testing.assert_array_equal(robot.mass_matrix(q), np.triu(M) + np.triu(M, 1).T)  # the former expression

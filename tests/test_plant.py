@@ -303,3 +303,26 @@ def test_noise_statistics(puma):
     np.testing.assert_allclose(dq.std(axis=0), std[0], rtol=0.05)
     np.testing.assert_allclose(dv.std(axis=0), std[1], rtol=0.05)
     assert np.all(np.abs(dq.mean(axis=0)) < 4 * std[0] / np.sqrt(4000))
+
+
+@pytest.mark.parametrize("kind", ["clipped", "friction"])
+def test_step_into_is_step_bit_for_bit(puma, kind):
+    """``step_into`` (the closed loop's form: applied torque, clipped-joint mask and new state written into given
+    rows) gives the bits of ``step`` over 60 periods of random torques, some beyond the effort limits, with the
+    stacked RK4 and with friction (the other RK4); the saturation count is the same, and q, v are views of the
+    state row written last."""
+    rng = np.random.default_rng(8)
+    options = {"clipped": {"substeps": 2}, "friction": {"viscous": [1.0, 2.0, 0.5], "coulomb": [2.0, 1.0, 1.0]}}[kind]
+    a, b = Plant(puma, 1e-3, **options), Plant(puma, 1e-3, **options)
+    a.reset(Q0, V0)
+    b.reset(Q0, V0)
+    taus = rng.uniform(-150.0, 150.0, (60, 3))
+    rows_tau, rows_sat, rows_x = np.empty((60, 3)), np.empty((60, 3), dtype=bool), np.empty((61, 6))
+    for k, tau in enumerate(taus):
+        applied, sat = a.step(tau)
+        b.step_into(tau, rows_tau[k], rows_sat[k], rows_x[k + 1])
+        np.testing.assert_array_equal(rows_tau[k], applied)
+        np.testing.assert_array_equal(rows_sat[k], sat)
+        np.testing.assert_array_equal(rows_x[k + 1], np.concatenate((a.q, a.v)))
+    assert a.saturated_steps == b.saturated_steps > 0
+    assert np.shares_memory(b.q, rows_x[-1]) and np.shares_memory(b.state, rows_x[-1])

@@ -109,9 +109,14 @@ def simulate(
     X_seen.flags.writeable = False
     q_seen, v_seen = X_seen[:, :nq], X_seen[:, nq:]
     stacked = isinstance(plant, Plant)  # Plant.state; any other plant is read through q and v
+    # Plant.step itself (not a subclass's): the plant writes the applied torque, the mask and the new state straight
+    # into their records (Plant.step_into, the same numbers), so that row k of X_true is the state at step k
+    into = stacked and type(plant).step is Plant.step
 
     plant.reset(reference.q[0], reference.v[0])
     controller.reset(reference)
+    if into:
+        X_true[0] = plant.state
     diverged, reason, k = False, "", 0
     same = nq == nv
     q_ref = reference.q
@@ -122,12 +127,15 @@ def simulate(
     bound2 = error_bound * error_bound * (1.0 - 1e-10) if 1e-100 <= error_bound <= 1e100 else -math.inf
     isfinite = math.isfinite
     compute, observe, step, measure = controller.compute, controller.observe, plant.step, plant.measure
+    step_into = plant.step_into if into else None
     add = np.add
     perf = time.perf_counter
     t_start = perf()
     try:
         for k in range(N + 1):
-            if stacked:
+            if into:
+                x = X_true[k]  # written by the plant
+            elif stacked:
                 x = plant.state
                 X_true[k] = x
             else:
@@ -173,9 +181,15 @@ def simulate(
             cmd = add(ff, fb, out=tau_cmd[k])
             if not isfinite(cmd.dot(zv)):
                 raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
-            applied, s = step(cmd)
-            observe(k, applied)
-            tau_ff[k], tau_fb[k], tau[k], sat[k] = ff, fb, applied, s
+            if into:
+                applied = tau[k]
+                step_into(cmd, applied, sat[k], X_true[k + 1])
+                observe(k, applied)
+                tau_ff[k], tau_fb[k] = ff, fb
+            else:
+                applied, s = step(cmd)
+                observe(k, applied)
+                tau_ff[k], tau_fb[k], tau[k], sat[k] = ff, fb, applied, s
     except DivergenceError as exc:
         diverged, reason = True, f"step {exc.step} (t = {exc.step * reference.period:.4f} s): {exc.reason}"
     except np.linalg.LinAlgError as exc:

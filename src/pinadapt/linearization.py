@@ -106,14 +106,17 @@ def series_terms(theta: np.ndarray) -> np.ndarray:
 
     For ||X|| = theta <= 1 (any submultiplicative norm), the remainder after the term X^m / m! is at most
     theta^(m+1) / (m+1)! / (1 - theta / (m+2)), and ||exp(X)|| >= exp(-theta); m is the smallest with
-    theta^(m+1) / (m+1)! / (1 - theta / (m+2)) * exp(theta) <= 2^-53.
+    theta^(m+1) / (m+1)! / (1 - theta / (m+2)) * exp(theta) <= 2^-53 (SERIES_TERMS when none below it is).
     """
     theta = np.asarray(theta, dtype=float)
-    m = np.full(theta.shape, SERIES_TERMS)
-    for j in range(SERIES_TERMS - 1, 0, -1):  # m decreasing: keep j where it still meets the bound
-        bound = theta ** (j + 1) / math.factorial(j + 1) / (1.0 - theta / (j + 2)) * np.exp(theta)
-        m = np.where(bound <= UNIT_ROUNDOFF, j, m)
-    return m
+    j = np.arange(1, SERIES_TERMS)[(slice(None),) + (None,) * theta.ndim]  # candidate m = 1..SERIES_TERMS - 1
+    power = np.power(theta, j + 1)  # theta^(m+1) for all m at once (pow, as theta ** (m+1) is for m + 1 > 2)
+    if SERIES_TERMS > 1:
+        power[0] = theta**2  # (numpy squares for the exponent 2)
+    factorial = np.array([float(math.factorial(k + 1)) for k in range(1, SERIES_TERMS)])
+    bound = power / factorial[(slice(None),) + (None,) * theta.ndim] / (1.0 - theta / (j + 2)) * np.exp(theta)
+    ok = bound <= UNIT_ROUNDOFF
+    return np.where(ok.any(axis=0), np.argmax(ok, axis=0) + 1, SERIES_TERMS)
 
 
 def zoh_series(A_c: np.ndarray, B_c: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -148,15 +151,19 @@ def zoh_series(A_c: np.ndarray, B_c: np.ndarray, T: float) -> tuple[np.ndarray, 
     W = np.zeros_like(X)
     eye = np.zeros((p, p + n))
     eye[:, :p] = np.eye(p)
-    for key in np.unique(m * 4096 + s):
-        idx = np.flatnonzero(m * 4096 + s == key)
+    keys = np.unique(m * 4096 + s)
+    for key in keys:
+        idx = np.flatnonzero(m * 4096 + s == key) if len(keys) > 1 else slice(None)
         mj, sj = divmod(int(key), 4096)
         Xg = X[idx] / 2.0**sj
-        XA, XB = Xg[:, :, :p], Xg[:, :, p:]
+        XA = Xg[:, :, :p]
+        XB0 = Xg.copy()  # [0 X_B]: added whole, a contiguous sum (0 + w is w; the zeros' signs are reset by + [I 0])
+        XB0[:, :, :p] = 0.0
         Wg = Xg / mj + eye  # j = m: [I 0] + X / m
+        spare = np.empty_like(Wg)  # the products alternate between two buffers: no new array per term
         for j in range(mj - 1, 0, -1):
-            Wg = np.matmul(XA, Wg)
-            Wg[:, :, p:] += XB
+            Wg, spare = np.matmul(XA, Wg, out=spare), Wg
+            Wg += XB0
             Wg /= j
             Wg += eye
         for _ in range(sj):  # exp(X) = exp(X / 2^s)^(2^s): [A B]^2 = [A^2, A B + B]

@@ -355,9 +355,12 @@ class RobotModel:
         return pin.aba(self.model, self.data, q, v, tau).copy()
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """The paper's D(q): joint-space inertia matrix (nv, nv), symmetric."""
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        """The paper's D(q): joint-space inertia matrix (nv, nv), symmetric, a new array.
+
+        Pinocchio's C++ CRBA fills the upper triangle; its Python ``crba`` returns a copy with the lower triangle
+        mirrored from the upper one (``tests/test_model.py`` checks it).
+        """
+        return pin.crba(self.model, self.data, q)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """The paper's G(q) [N m]."""

@@ -181,29 +181,58 @@ class Plant:
         tau, sat, clipped = self._clip(tau_cmd)
         if clipped:
             self.saturated_steps += 1
+        self._advance(tau, None)
+        return tau, sat
+
+    def step_into(self, tau_cmd: np.ndarray, tau_out: np.ndarray, sat_out: np.ndarray, state_out: np.ndarray) -> None:
+        """:meth:`step`, writing the applied torque, the clipped-joint mask and the new state [q; v] into the given
+        arrays (e.g. the rows of a run's records) instead of new ones: the same numbers, fewer calls per period.
+
+        The plant's state is then ``state_out`` itself (q and v are views of it): write it only through the plant.
+        """
+        lim = self.torque_limit
+        np.greater(np.abs(tau_cmd), lim, out=sat_out)
+        if np.count_nonzero(sat_out):
+            if lim is not self._lim:
+                self._lim, self._neg_lim = lim, -lim
+            tau_cmd.clip(self._neg_lim, lim, out=tau_out)
+            self.saturated_steps += 1
+        else:
+            tau_out[...] = tau_cmd
+        self._advance(tau_out, state_out)
+
+    def _advance(self, tau: np.ndarray, state_out: np.ndarray | None) -> None:
+        """Integrate one period with the applied torque ``tau`` held; the new state into ``state_out`` if given."""
         h = self.period / self.substeps  # [s]
         h2, h6 = 0.5 * h, h / 6.0
         model, data = self._model, self._data
         if model is not self._shape_of:  # nq, nv: a Pinocchio attribute costs as much as a small numpy call
             self._shape_of, self._nv, self._vector_space = model, model.nv, model.nq == model.nv
+        if self._vector_space and not self._dynamic:
+            self._step_vector(model, data, tau, h, h2, h6, state_out)
+            return
         if self._dynamic:
             self._step_effects(model, data, tau, h, h2, h6)
-        elif not self._vector_space:
-            self._step_manifold(model, data, tau, h, h2, h6)
         else:
-            self._step_vector(model, data, tau, h, h2, h6)
-        return tau, sat
+            self._step_manifold(model, data, tau, h, h2, h6)
+        if state_out is not None:  # the state held stacked in state_out, as _step_vector holds it
+            nq = self.q.shape[0]
+            state_out[:nq], state_out[nq:] = self.q, self.v
+            self._z, self.q, self.v = state_out, state_out[:nq], state_out[nq:]
+            self._zq, self._zv = self.q, self.v
 
     _shape_of = None  # the model whose nv and (nq == nv) are _nv and _vector_space
     _nv, _vector_space = 0, True
 
-    def _step_vector(self, model, data, tau, h, h2, h6) -> None:
+    def _step_vector(self, model, data, tau, h, h2, h6, state_out=None) -> None:
         """RK4 on the stacked state z = [q; v] (2n,) when q is a vector (nq == nv, as in Controller.deviation).
 
         The stage states z_i and derivatives [v_i; a_i] are rows [q_i, v_i, a_i] of one (4, 3n) buffer, so each
         stage is one product and one sum on 2n entries; the operations, and their order, are those of RK4 on q
         and v separately (q_i = q + c v_(i-1) is what ``pin.integrate`` computes on a vector space), bit for bit:
-        z_(i+1) = z + c_i [v_i; a_i], z' = z + h/6 (d_1 + 2 d_2 + 2 d_3 + d_4), summed left to right.
+        z_(i+1) = z + c_i [v_i; a_i], z' = z + h/6 (d_1 + 2 d_2 + 2 d_3 + d_4), summed left to right (one
+        reduction over the four rows d_i, which numpy adds in row order). The last substep's z' goes into
+        ``state_out`` when given.
         """
         n = self._nv
         views = self._views
@@ -213,14 +242,15 @@ class Plant:
             # the step sizes as (2n,) arrays and 2 as a 0-d array: a ufunc call with an array operand costs a
             # third less than with a Python float, for the same products
             c = (np.full(2 * n, h2), np.full(2 * n, h), np.full(2 * n, h6), np.array(2.0))
-            views = self._views = (S, rows, S[1:3, n:], c, h)
-        S, rows, D23, (h2v, hv, h6v, two), _ = views
+            views = self._views = (S, rows, S[1:3, n:], S[:, n:], np.empty(2 * n), c, h)
+        S, rows, D23, D, t, (h2v, hv, h6v, two), _ = views
         (_, v1, a1, _, d1), (q2, v2, a2, z2, d2), (q3, v3, a3, z3, d3), (q4, v4, a4, z4, d4) = rows
         z = self._z
         if z is None or self.q is not self._zq or self.v is not self._zv:  # the state was set from outside
             z = np.concatenate((self.q, self.v))
-        aba, add = pin.aba, np.add
-        for _ in range(self.substeps):
+        aba, add, total = pin.aba, np.add, np.add.reduce
+        last = self.substeps - 1
+        for i in range(self.substeps):
             # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's buffer (data.ddq); d_i = [v_i; a_i].
             q, v = z[:n], z[n:]
             v1[...] = v
@@ -232,11 +262,12 @@ class Plant:
             add(z, d3 * hv, out=z4)  # z_4 = z + h d_3
             a4[...] = aba(model, data, q4, v4, tau)
             D23 *= two  # 2 d_2, 2 d_3 (exact)
-            t = d1 + d2
-            t += d3
-            t += d4  # d_1 + 2 d_2 + 2 d_3 + d_4, left to right
+            total(D, axis=0, out=t)  # d_1 + 2 d_2 + 2 d_3 + d_4, left to right
             t *= h6v
-            z = z + t  # a new array: the states handed out earlier stay as they were
+            if i == last and state_out is not None:
+                z = add(z, t, out=state_out)
+            else:
+                z = z + t  # a new array: the states handed out earlier stay as they were
         self._z, self.q, self.v = z, z[:n], z[n:]
         self._zq, self._zv = self.q, self.v
 

@@ -227,29 +227,31 @@ def riccati_pass(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eqs. (18)-(19) backward from P(N+1) = ``P_end`` over A (N+1, p, p), B (N+1, p, n): K, P(k+1) and P(0).
 
-    A step is a few numpy calls on work arrays allocated once, [A(k) B(k)] and its transpose stacked for all k
-    before the loop, and LAPACK's ``dgesv`` for the n x n solve (numpy's ``linalg.solve`` wrapper costs more than
-    the solve at this size).
+    A step is seven calls on work arrays allocated once, [A(k) B(k)] and its transpose stacked for all k before
+    the loop, and LAPACK's ``dgesv`` for the n x n solve (numpy's ``linalg.solve`` wrapper costs more than the
+    solve at this size). The halving of the re-symmetrization is moved out of the loop without changing a bit:
+    the loop carries 2 P(k) = D + D' and multiplies by G'/2 instead of G' (scaling by 2 or 1/2 is exact, so
+    (G'/2) ((2 P) G) has the bits of G' (P G)), and the stack of 2 P(k+1) is halved once at the end.
     """
     from ..blas import scipy_linalg
 
     gesv = scipy_linalg().lapack.dgesv
     N1, p, n = B.shape
     G = np.concatenate((A, B), axis=2)  # (N+1, p, p + n)
-    Gt = np.ascontiguousarray(np.swapaxes(G, 1, 2))
+    Gt_half = np.swapaxes(G, 1, 2) * 0.5  # G'/2, contiguous (exact)
     QR = np.zeros((p + n, p + n))
     QR[:p, :p], QR[p:, p:] = Q, R
     PG, M, MK, D = np.empty((p, p + n)), np.empty((p + n, p + n)), np.empty((p, p)), np.empty((p, p))
     M11, M12, M21, M22 = M[:p, :p], M[:p, p:], M[p:, :p], M[p:, p:]
-    P_next = np.empty((N1, p, p))
-    P_next[-1] = P_end
-    P0 = np.empty((p, p))
-    P_k = [P0, *P_next[:-1]]  # P(k) is written where P(k+1) of step k - 1 is read
+    Dt = D.T
+    P2 = np.empty((N1 + 1, p, p))  # 2 P(0), 2 P(1), ..., 2 P(N+1)
+    P2[-1] = P_end
+    P2[-1] *= 2.0
     K: list[np.ndarray] = []
-    dot, subtract, add, multiply = np.dot, np.subtract, np.add, np.multiply
-    for G_k, Gt_k, P1, P in zip(G[::-1], Gt[::-1], P_next[::-1], P_k[::-1], strict=True):
-        dot(P1, G_k, out=PG)
-        dot(Gt_k, PG, out=M)
+    dot, subtract, add = np.dot, np.subtract, np.add
+    for G_k, Gt_k, P1, P in zip(G[::-1], Gt_half[::-1], P2[:0:-1], P2[-2::-1], strict=True):
+        dot(P1, G_k, out=PG)  # 2 P(k+1) G
+        dot(Gt_k, PG, out=M)  # G' P(k+1) G, the bits of G' (P(k+1) G)
         M += QR  # M = G' P(k+1) G + diag(Q, R)
         _, _, x, info = gesv(M22, M21)  # Eq. (18): K = (R + B' P B)^-1 B' P A
         if info:
@@ -257,9 +259,9 @@ def riccati_pass(
         K.append(x)
         dot(M12, x, out=MK)
         subtract(M11, MK, out=D)  # Eq. (19): P(k) = A' P A + Q - A' P B K
-        add(D, D.T, out=P)  # re-symmetrized, (P + P') / 2
-        multiply(P, 0.5, out=P)
-    return np.array(K[::-1]), P_next, P0
+        add(D, Dt, out=P)  # re-symmetrized: 2 P(k) = P + P'
+    P2 *= 0.5
+    return np.array(K[::-1]), P2[1:], P2[0]
 
 
 def backward_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -39,7 +39,6 @@ class PDComputedTorque(Controller):
         self.period = reference.period
         self._same_space = self.model.nq == self.model.nv
         self._m, self._d = self.model.model, self.model.data
-        self._lower = np.tril_indices(self.n, -1)  # strictly lower triangle of D(q)
 
     def compute(self, k, q, v):
         ref = self.reference
@@ -49,8 +48,9 @@ class PDComputedTorque(Controller):
             e = -self.model.difference(ref.q[k], q)
         de = ref.v[k] - v  # de = qd_d - qd [rad/s]
         tau_ff = pin.rnea(self._m, self._d, q, v, ref.a[k]).copy()  # D(q) qdd_d + h(q, qd) [N m]
-        D = pin.crba(self._m, self._d, q)  # (n, n); CRBA fills the upper triangle
-        D[self._lower] = D.T[self._lower]  # symmetric: lower = upper' (one indexed copy, not two np.triu)
+        # (n, n): Pinocchio's C++ CRBA fills the upper triangle; its Python ``crba`` returns the whole matrix, the
+        # lower triangle mirrored from the upper one (checked in tests/test_pd.py)
+        D = pin.crba(self._m, self._d, q)
         tau_fb = D @ (self.Kv * de + self.Kp * e)
         return tau_ff, tau_fb
 
