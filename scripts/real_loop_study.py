@@ -3,9 +3,13 @@
 
     PYTHONPATH=src python scripts/real_loop_study.py --update docs/real_loop_controllers.md \\
         --figures docs/figures --json real_loop.json
+    PYTHONPATH=src python scripts/real_loop_study.py --mismatch --update docs/real_loop_controllers.md
 
 ``--update`` replaces the block between ``<!-- real-loop:start -->`` and ``<!-- real-loop:end -->`` of that file
-with the generated tables; without it they are printed. Every run is the paper's case (2.3 kg, nominal inertia
+with the generated tables; without it they are printed. ``--mismatch`` makes only the mismatch matrix instead
+(``adaptive-residual`` assuming one period more and less than the loop's delay, with a fixed and with a
+self-correcting assumption, ``estimate_delay``), in the block between ``<!-- mismatch:start -->`` and
+``<!-- mismatch:end -->``. Every run is the paper's case (2.3 kg, nominal inertia
 scales (1.1, 0.9, 1.1), rated torque limits); errors are those of the true state.
 """
 
@@ -21,6 +25,7 @@ from pathlib import Path
 from pinadapt.experiments import real_loop as rl
 
 START, END = "<!-- real-loop:start -->", "<!-- real-loop:end -->"
+MISMATCH = "<!-- mismatch:start -->", "<!-- mismatch:end -->"
 PEERS = ("slotine-li", "slotine-li-aligned", "slotine-li-all", "slotine-li-all-aligned", "dob", "dob-aligned")
 
 
@@ -74,6 +79,110 @@ def off_by_one(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOut
     return "\n".join(lines), out
 
 
+def estimated_run(case: rl.LoopCase, assumed: int):
+    """adaptive-residual assuming ``assumed`` with the online delay estimate: (outcome, [(step, adopted delay)])."""
+    import numpy as np
+
+    from pinadapt.metrics import compute_metrics
+    from pinadapt.runs import SimulationSettings, build, run_setup
+
+    s = SimulationSettings(
+        controller="adaptive-residual", payload=case.payload, period=case.period, delay=case.delay,
+        effects=case.effects, plant=case.plant, options={"delay": assumed, "estimate_delay": True},
+    )  # fmt: skip
+    res = run_setup(build(s), compare=False)
+    m = compute_metrics(res)
+    d = np.asarray(res.diagnostics["delay"])
+    changes = [(int(i), int(d[i])) for i in np.flatnonzero(np.diff(d)) + 1]
+    out = rl.CaseOutcome(case, "adaptive-residual (estimated)", dict(s.options), list(m.max_error_deg),
+                         list(m.peak_torque_nm), int(m.saturated_steps), bool(res.diverged), res.reason)  # fmt: skip
+    return out, changes
+
+
+def mismatch_matrix(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOutcome], dict]:
+    """Per case and assumed delay D -+ 1: the fixed assumption and the self-correcting one, against PD."""
+    lines = [
+        "| case | assumed | fixed: max error [deg] | below PD | sat. | self-correcting: max error [deg] | below PD "
+        "| sat. | delay adopted at step | PD [deg] | PD sat. |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    out: list[rl.CaseOutcome] = []
+    met = {"fixed": 0, "estimated": 0, "runs": 0}
+    for c in cases:
+        pd = rl.run_case(c, "pd")
+        for assumed in (c.delay - 1, c.delay + 1):
+            if assumed < 0:
+                continue
+            fixed = rl.run_case(c, "adaptive-residual", {"delay": assumed}, label=f"adaptive-residual (D={assumed})")
+            est, changes = estimated_run(c, assumed)
+            out += [fixed, est]
+            progress(est)
+            cells = []
+            for key, o in (("fixed", fixed), ("estimated", est)):
+                below = not o.diverged and all(a < p for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
+                met[key] += below
+                cells.append(f"{'diverged' if o.diverged else fmt(o.max_error_deg)} | {'yes' if below else '**no**'} "
+                             f"| {o.saturated_steps}")  # fmt: skip
+            met["runs"] += 1
+            adopted = ", ".join(f"{k} (D={d})" for k, d in changes) or "never"
+            lines.append(f"| {c.label} | {assumed} | {cells[0]} | {cells[1]} | {adopted} | {fmt(pd.max_error_deg)} "
+                         f"| {pd.saturated_steps} |")  # fmt: skip
+    return "\n".join(lines), out, met
+
+
+def known_delay_check(cases: list[rl.LoopCase], progress, confirms=(1, 2, 3)) -> str:
+    """With the delay known, does the estimate ever move it? Per persistence ``confirm``: the cases whose delay
+    changed; for the default, whether every run is the one without the estimate bit for bit."""
+    import numpy as np
+
+    from pinadapt.controllers import residual_delay
+    from pinadapt.runs import SimulationSettings, build, run_setup
+
+    default = residual_delay.CONFIRM
+    moved: dict[int, list[str]] = {c: [] for c in confirms}
+    same = 0
+    try:
+        for case in cases:
+            s = SimulationSettings(
+                controller="adaptive-residual", payload=case.payload, period=case.period, delay=case.delay,
+                effects=case.effects, plant=case.plant, options={},
+            )  # fmt: skip
+            plain = run_setup(build(s), compare=False)
+            for c in confirms:
+                residual_delay.CONFIRM = c
+                s.options = {"estimate_delay": True}
+                res = run_setup(build(s), compare=False)
+                if np.any(np.asarray(res.diagnostics["delay"]) != case.delay):
+                    moved[c].append(case.label)
+                if c == default:
+                    same += bool(np.array_equal(res.tau, plain.tau) and np.array_equal(res.q_true, plain.q_true))
+            progress(rl.CaseOutcome(case, "adaptive-residual (known delay, estimated)", {}, [], [], 0, False, ""))
+    finally:
+        residual_delay.CONFIRM = default
+    lines = ["| persistence (steps) | known-delay cases whose delay the estimate changed |", "|---|---|"]
+    for c in confirms:
+        mark = " (default)" if c == default else ""
+        lines.append(f"| {c}{mark} | {len(moved[c])} of {len(cases)}: {', '.join(moved[c]) or 'none'} |")
+    return "\n".join(lines) + (f"\n\nWith the default, {same} of {len(cases)} runs are those without the estimate "
+                               "bit for bit (torques and true states).")  # fmt: skip
+
+
+def stiff_lq_table(cases: list[rl.LoopCase]) -> str:
+    """The fixed TV-LQ of adaptive-residual's weights on the delayed loop, the delay not known to it."""
+    from pinadapt.controllers.residual import DEFAULT_Q
+
+    lines = ["| case | TV-LQ (Q = diag(1e4, 0.1), delay not known) [deg] | sat. | PD [deg] | PD sat. |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for c in cases:
+        if c.delay == 0:
+            continue
+        Q = [DEFAULT_Q[0]] * 3 + [DEFAULT_Q[1]] * 3
+        o, pd = rl.run_case(c, "tvlqr-analytic", {"Q": Q}), rl.run_case(c, "pd")
+        lines.append(f"| {c.label} | {'diverged' if o.diverged else fmt(o.max_error_deg)} | {o.saturated_steps} "
+                     f"| {fmt(pd.max_error_deg)} | {pd.saturated_steps} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def hardest(outcomes: list[rl.CaseOutcome]) -> rl.LoopCase:
     """The case whose best controller's worst-joint error is the largest (the hardest for everyone)."""
     cases = {o.case for o in outcomes}
@@ -104,6 +213,18 @@ def figures(case: rl.LoopCase, folder: Path) -> list[Path]:
     return paths
 
 
+def write(args, text: str, start: str, end: str) -> None:
+    """The tables into the ``--update`` file's block, the ``--markdown`` file, or stdout."""
+    if args.update is not None:
+        doc = args.update.read_text()
+        i, j = doc.index(start) + len(start), doc.index(end)
+        args.update.write_text(doc[:i] + "\n" + text + doc[j:])
+    elif args.markdown is not None:
+        args.markdown.write_text(text)
+    else:
+        print(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--plants", nargs="+", default=list(rl.PLANTS), choices=rl.PLANTS)
@@ -117,9 +238,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--figures-only", default=None, metavar="T,D,EFFECTS,PLANT", help="only the figures of this case")
     p.add_argument("--json", type=Path, default=None, help="write every outcome to this JSON file")
     p.add_argument("--replicas", type=int, default=3, help="runs of the paper's controller per case (default 3)")
+    p.add_argument("--mismatch", action="store_true", help="only the mismatch matrix (assumed delay one period off)")
     args = p.parse_args(argv)
-    if args.update is not None and START not in args.update.read_text():
-        p.error(f"--update: {args.update} has no {START} marker")
+    start, end = MISMATCH if args.mismatch else (START, END)
+    if args.update is not None and start not in args.update.read_text():
+        p.error(f"--update: {args.update} has no {start} marker")
     if args.figures_only is not None:
         T, D, E, P = args.figures_only.split(",")
         case = rl.LoopCase(float(T), int(D), None if E == "none" else E, P)
@@ -134,6 +257,22 @@ def main(argv: list[str] | None = None) -> int:
               end="", file=sys.stderr, flush=True)  # fmt: skip
 
     cases = rl.study_cases(periods=args.periods, plants=args.plants)
+    if args.mismatch:
+        table, rows, met = mismatch_matrix(cases, progress)
+        print(file=sys.stderr)
+        known = rl.study_cases(periods=[*args.periods, 1e-2], plants=args.plants)
+        text = "\n\n".join([
+            table,
+            f"Below PD on every joint, no divergence: {met['fixed']} of {met['runs']} runs with the assumption "
+            f"fixed, {met['estimated']} of {met['runs']} self-correcting.",
+            "The delay known (the 12 cases and the 10 ms ones), with the estimate on:",
+            known_delay_check(known, progress),
+            "Why a fixed wrong assumption fails: the same stiff LQ without identification, on the delayed loop "
+            "(Pinocchio plant):",
+            stiff_lq_table(rl.study_cases(periods=args.periods, plants=("pinocchio",))),
+        ]) + "\n"  # fmt: skip
+        write(args, text, start, end)
+        return 0
     outcomes = rl.run_study(cases, args.controllers, progress, replicas=args.replicas)
     blocks = ["### Every controller on the cases", rl.outcome_table(outcomes)]
     if "adaptive-residual" in args.controllers and "pd" in args.controllers:
@@ -156,14 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         images = "\n\n".join(f"![{p.stem}](figures/{p.name})" for p in paths)
         blocks += [f"### Figures of the hardest case: {case.label}", images]
     text = "\n\n".join(blocks) + "\n"
-    if args.update is not None:
-        doc = args.update.read_text()
-        i, j = doc.index(START) + len(START), doc.index(END)
-        args.update.write_text(doc[:i] + "\n" + text + doc[j:])
-    elif args.markdown is not None:
-        args.markdown.write_text(text)
-    else:
-        print(text)
+    write(args, text, START, END)
     if args.json is not None:
         rows = [o.to_dict() for o in outcomes + extra]
         for r in rows:

@@ -366,6 +366,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --controller slotine-li --assumed-delay 50 --duration 0.05", ("delay", "longer than the run")),
     ("simulate --controller pd --aligned", ("--aligned", "not an option of controller 'pd'")),
     ("simulate --controller pd --assumed-delay 1", ("--assumed-delay", "not an option of controller 'pd'")),
+    ("simulate --controller pd --estimate-delay", ("--estimate-delay", "not an option of controller 'pd'")),
     # simulate: vector lengths for the robot (3 links)
     ("simulate --inertia-scale 1 1", ("inertia scale", "expected 3 values", "got 2")),
     ("simulate --inertia-scale 1 -1 1", ("inertia scale", "> 0")),

@@ -99,3 +99,46 @@ def test_delay_zero_is_the_controller_without_the_option(loop):
 def test_bad_options(puma, options, fragment):
     with pytest.raises(InvalidParameterError, match=fragment):
         AdaptiveResidual(puma, **options)
+
+
+def _assumed(T, D, assumed, effects=None, **options):
+    return pinadapt.run(
+        pinadapt.SimulationSettings(
+            controller="adaptive-residual", payload=2.3, period=T, delay=D, effects=effects,
+            options={"delay": assumed, **options},
+        ),
+        compare=False,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("assumed", [0, 2])
+def test_a_delay_assumed_one_period_off_corrects_itself(assumed):
+    """1 ms, D = 1, PUMA 560 friction and armature: assuming 0 diverges at 0.44 s with the assumption fixed; with
+    ``estimate_delay`` the true delay is adopted within the first 20 steps (measured: step 12 for 0, 8 for 2), the
+    run does not diverge and stays below PD on every joint (measured 0.415 0.006 0.006 and 0.416 0.051 0.041 deg
+    against PD's 11.6 15.9 34.6: a factor of 25 to 5000, far beyond rounding)."""
+    res = _assumed(1e-3, 1, assumed, "puma560", estimate_delay=True)
+    pd = pinadapt.run(controller="pd", payload=2.3, period=1e-3, delay=1, effects="puma560", compare=False)
+    assert not res.diverged, res.reason
+    delay = np.asarray(res.diagnostics["delay"])
+    assert delay[0] == assumed and np.all(delay[20:] == 1), np.flatnonzero(np.diff(delay))
+    e, e_pd = np.abs(res.error).max(axis=0), np.abs(pd.error).max(axis=0)
+    assert np.all(e < e_pd), (np.degrees(e), np.degrees(e_pd))
+
+
+@pytest.mark.parametrize("D", [0, 1])
+def test_estimating_a_delay_that_is_right_changes_nothing(D):
+    """When the assumed delay is the loop's, no candidate explains the data better: the active delay never changes
+    and the torques are those without ``estimate_delay``, bit for bit (5 ms, D = 0: the controller without the
+    delay option; D = 1: the delay-aware one)."""
+    a, b = _assumed(5e-3, D, D), _assumed(5e-3, D, D, estimate_delay=True)
+    np.testing.assert_array_equal(b.diagnostics["delay"], D)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    assert "delay" not in a.diagnostics
+
+
+def test_estimate_delay_bad_values(loop):
+    with pytest.raises(InvalidParameterError, match="estimate_delay"):
+        AdaptiveResidual(loop.nominal, estimate_delay="yes")
+    with pytest.raises(InvalidParameterError, match="estimate_delay"):
+        AdaptiveResidual(loop.nominal, estimate_delay=True, prior="payload-mass")

@@ -85,6 +85,13 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
         default=None,
         help="the loop delay [periods] a delay-aware controller assumes (default: the plant's)",
     )
+    c.add_argument(
+        "--estimate-delay",
+        dest="estimate_delay",
+        action="store_true",
+        default=None,
+        help="adaptive-residual: correct the assumed delay online (it and its neighbours compared)",
+    )
 
 
 def add_plant_options(p: argparse.ArgumentParser) -> None:
@@ -163,6 +170,7 @@ _OPTIONS = {
     "no_cancel": "cancel",
     **{k: k for k in ("Lambda", "Kd", "gamma", "bodies", "cutoff", "aligned")},
     "assumed_delay": "delay",
+    "estimate_delay": "estimate_delay",
 }
 
 

@@ -54,7 +54,7 @@ from .analytic import Precomputed, precompute
 from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
 from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
-from .residual_delay import DelayCompensation
+from .residual_delay import DelayCompensation, DelayEstimator
 from .timing import check_delay, check_delay_fits
 
 #: Residual models: ``none`` (bias c only), ``B`` (bias and a correction of B on the normalized total torque).
@@ -170,6 +170,7 @@ class AdaptiveResidual(Controller):
         anti_windup: bool | None = None,
         return_time: float = RETURN_TIME,
         brake_time: float = BRAKE_TIME,
+        estimate_delay: bool = False,
     ):
         super().__init__(model)
         n = self.n
@@ -178,6 +179,12 @@ class AdaptiveResidual(Controller):
             raise InvalidParameterError(
                 "prior", prior, f"is not delay-aware: with delay = {self.delay} use prior='none' (or delay 0)"
             )
+        if not isinstance(estimate_delay, (bool, np.bool_)):
+            raise InvalidParameterError("estimate_delay", estimate_delay, "must be True or False")
+        self.estimate_delay = bool(estimate_delay)
+        if self.estimate_delay and prior != "none":
+            raise InvalidParameterError("estimate_delay", estimate_delay, "is not combined with prior='payload-mass'")
+        self._rank_guard_given = rank_guard
         self.rank_guard = (
             (1e-3 if self.delay else 0.0)
             if rank_guard is None
@@ -286,7 +293,10 @@ class AdaptiveResidual(Controller):
         self._aw = None  # anti-windup: the realizable reference (s = 0 until a torque is clipped)
         if self.anti_windup:
             self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
-        if self.rank_guard and self.rls.m and self.cancel:
+        self._est: DelayEstimator | None = None
+        if self.estimate_delay:
+            self._reset_estimator(N)
+        if (self.rank_guard or self.estimate_delay) and self.rls.m and self.cancel:
             self._det_n = list(np.linalg.det(np.swapaxes(self.B, 1, 2) @ self.PB))  # det(B' P(k+1) B)
         if self.payload is not None:
             Y_p, M_p = payload_regressor(self.model, reference, self.payload_frame, self.payload_offset)
@@ -294,6 +304,53 @@ class AdaptiveResidual(Controller):
             self.payload.reset(Y_p, M_p, M_n, reference.a, reference.period, self.B, self.G, self.tau_s)
             self._v_prev = np.zeros(n)
             self._m_log = np.full(N, np.nan)
+
+    def _reset_estimator(self, N: int) -> None:
+        """The online delay estimate (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`) over the
+        assumed delay and its neighbours."""
+        rls, n = self.rls, self.n
+        if self._rank_guard_given is None:
+            self.rank_guard = 1e-3 if self.delay else 0.0
+
+        def make_rls():
+            return ResidualRLS(2 * n, rls.m, P0=(rls.P0_bias, rls.P0_B), forgetting=rls.forgetting,
+                               trace_max=rls.trace_max)  # fmt: skip
+
+        candidates = [d for d in (self.delay - 1, self.delay, self.delay + 1) if 0 <= d < N]
+        self._est = DelayEstimator(self.delay, candidates, N, make_rls, self.B, self.u_n,
+                                   [s.IAB for s in self.samples], 1.0 / self.tau_s, rls.m)  # fmt: skip
+        self._xdev = np.zeros(2 * n)
+        self._delay_log = np.full(N, self.delay)
+
+    def _deviation(self, j: int, q, v) -> np.ndarray:
+        """D [q (-) q_d(j); v - v_d(j)] (2n,) controller units, in a buffer (the delayed step's arithmetic)."""
+        x, n, x_ref, ref = self._xdev, self.n, self.samples[j].x_ref, self.reference
+        if x_ref is not None:
+            np.subtract(q, x_ref[:n], out=x[:n])
+            np.subtract(v, x_ref[n:], out=x[n:])
+        else:
+            assert ref is not None
+            x[:n] = self.model.difference(ref.q[j], q)
+            np.subtract(v, ref.v[j], out=x[n:])
+        if self._scaled:
+            x *= self.scale
+        return x
+
+    def _estimate(self, k: int, q, v) -> None:
+        """Step k of the delay estimate: adopt a better-explaining delay (its RLS and history), then give the
+        measurement to every candidate."""
+        est = self._est
+        assert est is not None
+        active = est.active
+        d, self.rls = est.choose(k, self.rls)
+        if d != active:
+            N = len(self._delay_log)
+            self._dc = DelayCompensation(d, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
+            est.takeover(self._dc, d)
+            if self._rank_guard_given is None:
+                self.rank_guard = 1e-3 if d else 0.0
+        est.measure(k, lambda j: self._deviation(j, q, v))
+        self._delay_log[k] = d
 
     def replan(self, reference) -> None:
         """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
@@ -316,6 +373,8 @@ class AdaptiveResidual(Controller):
 
     # ------------------------------------------------------------------ one step
     def compute(self, k, q, v):
+        if self._est is not None:
+            self._estimate(k, q, v)
         if self._dc is not None:
             return self._compute_delayed(k, q, v)
         s = self.samples[k]
@@ -338,6 +397,8 @@ class AdaptiveResidual(Controller):
             if self._nu != 1.0:
                 y = y / self._nu  # the regressor was divided by nu in observe()
             self._err_log[k] = rls.update_inplace(self._phi, y)
+            if self._est is not None:
+                self._est.active_error(self._err_log[k])
         if payload is not None:
             self._v_prev[:] = v
             self._m_log[k] = m_hat = payload.m_hat
@@ -413,6 +474,8 @@ class AdaptiveResidual(Controller):
         if new is not None:
             y, phi = new  # the residual of period j - 1, with the torque applied then
             self._err_log[k] = rls.update_inplace(phi, y)
+            if self._est is not None:
+                self._est.active_error(self._err_log[k])
         x_hat = dc.predict(j, k, rls.Theta.T)
         s = self.samples[k]
         du = self._act(k, s, x_hat, s.u_n)
@@ -422,6 +485,8 @@ class AdaptiveResidual(Controller):
     def observe(self, k, tau):
         if self._aw is not None:
             self._aw.update(tau)  # anti-windup: the realizable reference conditioned on the applied torque
+        if self._est is not None:
+            self._est.record(k, tau)
         if self._dc is not None:
             self._dc.record(k, tau)
             return
@@ -451,6 +516,7 @@ class AdaptiveResidual(Controller):
                 "prediction_error": np.linalg.norm(self._err_log, axis=1),
                 **({"m_hat": self._m_log} if self.payload is not None else {}),
                 **({"rank_guarded": self._guarded} if self.rank_guard else {}),
+                **({"delay": self._delay_log.copy()} if self._est is not None else {}),
             },
             # an SVD per step each: computed when read, from this run's arrays (a later reset replaces them)
             lazy={
@@ -481,6 +547,7 @@ class AdaptiveResidual(Controller):
             "anti_windup": self.anti_windup,
             "return_time": self.return_time,
             "brake_time": self.brake_time,
+            **({"estimate_delay": True} if self.estimate_delay else {}),
             # the prior's keys only when it is used: a run without the prior records none of them
             **(
                 {

@@ -17,11 +17,22 @@ nominal model's A(i), B(i), u_n(i) along the reference and the identified residu
   from x_hat(j) = x(j); the control law of step k then acts on x_hat(k). Predicting with the nominal model alone
   (c = 0, dB = 0) leaves the payload's effect over D periods out of x_hat and saturates the torque for hundreds of
   steps (measured 144 and 189 saturated steps at 5 ms with D = 1 and 2, against 0 and 1).
+
+And, with ``estimate_delay=True``, what makes the assumed delay self-correcting (:class:`DelayEstimator`): the
+same aligned identification run under the assumed delay's neighbours, and the delay whose RLS predicts best
+adopted. A wrong assumed delay is not a small error for this controller: its LQ is near deadbeat, and a
+deadbeat loop closed one period late, x(k+1) = A x(k) - B K x(k-1) with B K ~ A, has its poles on the unit circle
+(the fixed TV-LQ alone with one period it does not know limit-cycles at the torque limits, 186 saturated steps
+at 5 ms), while the RLS fed mispaired data makes it diverge.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from ..exceptions import DivergenceError
 
 
 class DelayCompensation:
@@ -89,3 +100,148 @@ class DelayCompensation:
             x -= self._Bu[i]
             x += Theta_T.dot(self._phi[i, : self._d])
         return x.copy() if k == j else x
+
+
+#: How much better a candidate delay must explain the data before the controller adopts it: its forgotten sum of
+#: squared a-priori errors below this fraction of the active delay's.
+SWITCH_RATIO = 0.5
+
+#: Steps at which every candidate has had an update before the first comparison.
+WARMUP = 1
+
+#: Consecutive steps a candidate must have been the better one by that ratio before it is adopted.
+CONFIRM = 3
+
+
+class DelayEstimator:
+    """The loop's delay chosen online among candidates, by how well a time-aligned residual RLS predicts under each.
+
+    For every candidate delay d (the assumed D and its neighbours, d >= 0) the measurement received at step k is
+    read as the state of instant j_d = max(k - d, 0); the residual of the period it completes,
+
+        y_d(j_d - 1) = x_d(j_d) - A(j_d-1) x_d(j_d-1) - B(j_d-1) (tau(j_d-1) - u_n(j_d-1)),
+
+    is fed to an RLS of its own (the controller's, same settings), and its a-priori error e_d is accumulated with
+    the RLS's forgetting r:  J_d(k) = r J_d(k-1) + |e_d(k)|^2.  Under the true delay the torque is paired with the
+    motion it produced and the residual is what the nominal model gets wrong (affine in the torque, which the RLS
+    fits); under a wrong one it also holds B (tau(i) - tau(i -+ 1)), the torque change between the periods confused,
+    which no c + dB tau of a slowly varying [c dB] fits. J sums only the steps at which every candidate had an
+    update (the same periods compared). The active delay is replaced by d* = argmin_d J_d once J_d* < ``ratio``
+    J_active has held at ``confirm`` consecutive steps (past ``warmup`` compared steps); the controller then takes
+    over that candidate's RLS (already identified with its alignment) and its history. (In the first steps the
+    data barely tell the alignments apart, the arm at rest under Coulomb friction: one or two steps of a better
+    candidate are noise, as measured.)
+
+    The active candidate's RLS is the controller's own (its a-priori errors come through :meth:`active_error`):
+    while the active delay never changes, the controller's numbers are those without the estimator, bit for bit.
+
+    Parameters
+    ----------
+    active : the assumed delay D >= 0; candidates : the delays compared (D among them); steps : N;
+    make_rls : a function returning a fresh RLS like the controller's; A, B, u_n : as :class:`DelayCompensation`'s;
+    IAB : per sample [I -A(i) -B(i)] (2n, 5n); inv_tau_s : (n,); inputs : m; ratio, warmup, confirm : above
+    (default: the module's ``SWITCH_RATIO``, ``WARMUP``, ``CONFIRM``).
+    """
+
+    def __init__(self, active: int, candidates, steps: int, make_rls, B: np.ndarray, u_n: np.ndarray, IAB: list,
+                 inv_tau_s, inputs: int, *, ratio: float | None = None, warmup: int | None = None,
+                 confirm: int | None = None):  # fmt: skip
+        p, n = B.shape[1:]
+        self.active = active
+        self.candidates = tuple(sorted(set(candidates)))
+        # (the module's constants read here, not bound at definition, so that a study can vary them)
+        self.ratio = SWITCH_RATIO if ratio is None else ratio
+        self.warmup = WARMUP if warmup is None else warmup
+        self.confirm = CONFIRM if confirm is None else confirm
+        self._rls = {d: (make_rls() if d != active else None) for d in self.candidates}
+        self._x = {d: np.zeros((steps + 1, p)) for d in self.candidates}  # x_d(i): measurement read as instant i
+        self._last = dict.fromkeys(self.candidates, -1)
+        self.J = dict.fromkeys(self.candidates, 0.0)
+        self.count = 0  # steps at which every candidate's error was accumulated
+        self._pending: dict[int, float] = {}
+        self._streak = (active, 0)  # (candidate, consecutive steps it has been better by the ratio)
+        self._r = make_rls().forgetting
+        self._tau = np.zeros((steps + 1, n))
+        self._phi = np.ones((steps + 1, 1 + n))
+        self._d = 1 + inputs
+        self._inv_tau_s = np.asarray(inv_tau_s, dtype=float)
+        self._u_n = u_n
+        self._IAB = IAB
+        self._xz = np.zeros(2 * p + n)
+        self._p = p
+        self.switches: list[tuple[int, int, int]] = []  # (step, from, to)
+
+    def record(self, k: int, tau: np.ndarray) -> None:
+        """The torque applied at step k."""
+        self._tau[k] = tau
+        np.multiply(tau, self._inv_tau_s, out=self._phi[k, 1:])
+
+    def measure(self, k: int, deviation) -> None:
+        """The measurement received at step k, as ``deviation(j)`` -> x (2n,) its deviation from the reference at
+        instant j (controller units): stored under every candidate, fed to every candidate's RLS but the active's."""
+        p = self._p
+        for d in self.candidates:
+            j = k - d if k >= d else 0
+            if j == self._last[d]:
+                continue
+            self._last[d] = j
+            x = self._x[d]
+            x[j] = deviation(j)
+            rls = self._rls[d]
+            if j == 0 or rls is None:
+                continue
+            xz = self._xz
+            xz[:p] = x[j]
+            xz[p : 2 * p] = x[j - 1]
+            np.subtract(self._tau[j - 1], self._u_n[j - 1], out=xz[2 * p :])
+            try:
+                self._add(d, rls.update_inplace(self._phi[j - 1, : self._d], self._IAB[j - 1].dot(xz)))
+            except DivergenceError:  # a candidate's RLS fed data it cannot fit: start it again, not the run
+                rls.reset()
+
+    def active_error(self, err: np.ndarray) -> None:
+        """The a-priori error of the active delay's (the controller's) RLS update."""
+        self._add(self.active, err)
+
+    def _add(self, d: int, err: np.ndarray) -> None:
+        self._pending[d] = float(err.dot(err))
+
+    def _accumulate(self) -> None:
+        """Add the last step's squared errors to J, only when every candidate had one (the same periods compared)."""
+        pending = self._pending
+        if len(pending) == len(self.candidates):
+            values = list(pending.values())
+            if math.isfinite(sum(values)):
+                r, J = self._r, self.J
+                for d, e2 in pending.items():
+                    J[d] = r * J[d] + e2
+                self.count += 1
+        pending.clear()
+
+    def choose(self, k: int, rls):
+        """At the start of step k: the delay to act with, and the RLS that goes with it (``rls``, the
+        controller's, unless the delay changes; then ``rls`` is kept as the old delay's candidate)."""
+        self._accumulate()
+        if self.count < self.warmup:
+            return self.active, rls
+        best = min(self.candidates, key=self.J.__getitem__)
+        if best == self.active or not self.J[best] < self.ratio * self.J[self.active]:
+            self._streak = (self.active, 0)
+            return self.active, rls
+        self._streak = (best, self._streak[1] + 1 if self._streak[0] == best else 1)
+        if self._streak[1] < self.confirm:
+            return self.active, rls
+        new = self._rls[best]
+        self._rls[best], self._rls[self.active] = None, rls
+        self.switches.append((k, self.active, best))
+        self.active = best
+        return best, new
+
+    def takeover(self, dc: DelayCompensation, d: int) -> None:
+        """Fill ``dc`` (a fresh compensation for delay d) with the history recorded under d."""
+        last = self._last[d]
+        if last >= 0:
+            dc._x[: last + 1] = self._x[d][: last + 1]
+        dc.last_j = last
+        dc._tau[...] = self._tau
+        dc._phi[...] = self._phi
