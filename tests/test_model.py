@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -320,3 +321,14 @@ def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
         assert data.M[0, 0] != -1.0
         M = pin.crba(model, data, q)
         np.testing.assert_array_equal(robot.mass_matrix(q), np.triu(M) + np.triu(M, 1).T)  # the former expression
+
+
+def test_frame_positions_are_the_per_sample_placements_bit_for_bit(puma):
+    # read through a view of the frame's placement in data; the same bits as reading each placement returned
+    qs = np.radians([20.0, 30.0, 100.0]) + np.linspace(-1.0, 1.0, 50)[:, None] * np.array([0.7, -0.4, 0.9])
+    want = np.empty((len(qs), 3))
+    for i, q in enumerate(qs):
+        pin.forwardKinematics(puma.model, puma.data, q)
+        want[i] = pin.updateFramePlacement(puma.model, puma.data, puma.model.getFrameId("tool")).translation
+    np.testing.assert_array_equal(puma.frame_positions(qs, "tool"), want)
+    assert puma.frame_positions(qs[:0], "tool").shape == (0, 3)
