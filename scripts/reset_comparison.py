@@ -3,10 +3,10 @@
 The runs whose numbers a change of the reset's, the plant's or the loop's arithmetic may move: PD, ``adaptive`` (SI,
 degrees, the trace guard), ``onestep-analytic``, ``tvlqr-analytic`` (ZOH and Euler) and ``adaptive-residual`` (B
 correction, bias only, the payload-mass prior, degrees) on the PUMA at 0 and 2.3 kg and T = 1 and 5 ms, and PD,
-``adaptive`` and the three model-based controllers on the UR5 and the Panda with 1 kg (43 runs). For each, the closed-loop arrays and diagnostics
-of :func:`pinadapt.simulate` and the controller's precomputed A, B, K (and P(k+1)) are stored; ``compare`` prints,
-per run, the largest difference of every array relative to that array's largest magnitude, and whether it is bit
-for bit (the numbers in docs/bench.md).
+``adaptive`` and the three model-based controllers on the UR5 and the Panda with 1 kg (43 runs). For each, the
+closed-loop arrays and diagnostics of :func:`pinadapt.simulate` and the controller's precomputed A, B, K (and
+P(k+1)) are stored; ``compare`` prints, per run, the largest difference of every array relative to that array's
+largest magnitude, and whether it is bit for bit (the numbers in docs/bench.md).
 
 ``cpu`` prints the reset of each model-based controller on the PUMA, the UR5 and the Panda in CPU time
 (``time.process_time``, which a shared machine's preemption does not inflate, unlike the wall time of

@@ -306,8 +306,6 @@ def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
     """``pin.crba`` (the Python binding) returns a new array whose lower triangle is the upper one mirrored, even
     when data.M held other values before: what RobotModel.mass_matrix and the PD controller rely on. Exactly
     symmetric and equal to the upper triangle mirrored by hand, at 20 random configurations."""
-    import pinocchio as pin
-
     robot = load_robot(name)
     model, data = robot.model, robot.model.createData()
     rng = np.random.default_rng(5)
