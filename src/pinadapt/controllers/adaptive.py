@@ -25,7 +25,7 @@ from .. import validation as val
 from ..exceptions import DivergenceError
 from ..identification import perturbation_rls
 from ..model import RobotModel
-from .base import Controller, state_scale
+from .base import Controller, Diagnostics, state_scale
 from .timing import check_delay, check_delay_fits
 
 
@@ -242,32 +242,62 @@ class PaperAdaptive(Controller):
             return
         np.subtract(tau, self.u_n[k], out=self._u_prev)  # du(k) as applied, after saturation [N m]
 
-    def diagnostics(self):
+    def diagnostics(self) -> Diagnostics:
         N, n, m = len(self._W), self.n, self._steps
-        eig_P = np.full((N, 2), np.nan)  # smallest and largest eigenvalue of P
-        cond = np.full(N, np.nan)
-        knorm = np.full(N, np.nan)
-        P = self._M[:, :, 2 * n :]  # (N, 3n, 3n)
-        if m:
-            # W and P are symmetric: their eigenvalues (ascending) give cond(W) and P's spread cheaply.
-            w_P = np.linalg.eigvalsh(P[:m])  # (m, 3n)
-            eig_P[:m] = w_P[:, [0, -1]]
-            w_W = np.linalg.eigvalsh(self._W[:m])  # (m, n)
-            cond[:m] = w_W[:, -1] / w_W[:, 0]
-            K_si = self._Kn[:m] * self.scale  # (m, n, 2n) -K on the SI state (the sign cancels in K K')
-            knorm[:m] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.transpose(0, 2, 1))[:, -1])  # spectral norm |K D|
-        AB = self._M[:, :, : 2 * n].transpose(0, 2, 1)  # (N, 2n, 3n) = [A B]
-        return {
+        M, W, Kn, scale = self._M, self._W, self._Kn, self.scale  # this run's records (a reset makes new ones)
+        P = M[:, :, 2 * n :]  # (N, 3n, 3n)
+        eig: list[np.ndarray] = []
+
+        def eig_P() -> np.ndarray:  # smallest and largest eigenvalue of P, (N, 2), computed once for both entries
+            if not eig:
+                out = np.full((N, 2), np.nan)
+                if m:  # P is symmetric: eigvalsh, ascending
+                    out[:m] = np.linalg.eigvalsh(P[:m])[:, [0, -1]]
+                eig.append(out)
+            return eig[0]
+
+        def cond_W() -> np.ndarray:
+            cond = np.full(N, np.nan)
+            if m:
+                w_W = np.linalg.eigvalsh(W[:m])  # (m, n), W symmetric
+                cond[:m] = w_W[:, -1] / w_W[:, 0]
+            return cond
+
+        def K_norm() -> np.ndarray:
+            knorm = np.full(N, np.nan)
+            if m:
+                K_si = Kn[:m] * scale  # (m, n, 2n) -K on the SI state (the sign cancels in K K')
+                knorm[:m] = np.sqrt(np.linalg.eigvalsh(K_si @ K_si.transpose(0, 2, 1))[:, -1])  # spectral norm |K D|
+            return knorm
+
+        AB = M[:, :, : 2 * n].transpose(0, 2, 1)  # (N, 2n, 3n) = [A B]
+        now = {
             "trace_P": np.trace(P, axis1=1, axis2=2),
-            "P_eig_min": eig_P[:, 0],
-            "P_eig_max": eig_P[:, 1],
-            "cond_W": cond,
-            "K_norm": knorm,
             "A_hat": AB[:, :, : 2 * n].copy(),
             "B_hat": AB[:, :, 2 * n :].copy(),
             "prediction_error": self._pred_err,
             "guard_active": self._guard,
         }
+        # The eigenvalue diagnostics (an eigvalsh per step each) are computed when read (Diagnostics), the keys listed
+        # in the order they had when all were computed here
+        later = {
+            "P_eig_min": lambda: eig_P()[:, 0],
+            "P_eig_max": lambda: eig_P()[:, 1],
+            "cond_W": cond_W,
+            "K_norm": K_norm,
+        }
+        keys = (
+            "trace_P",
+            "P_eig_min",
+            "P_eig_max",
+            "cond_W",
+            "K_norm",
+            "A_hat",
+            "B_hat",
+            "prediction_error",
+            "guard_active",
+        )
+        return Diagnostics(lazy={k: later.get(k, lambda k=k: now[k]) for k in keys})
 
     def settings(self):
         return {
