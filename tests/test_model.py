@@ -305,7 +305,8 @@ def test_payload_on_a_frame_fixed_to_the_base_is_refused(puma):
 def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
     """``pin.crba`` (the Python binding) returns a new array whose lower triangle is the upper one mirrored, even
     when data.M held other values before: what RobotModel.mass_matrix and the PD controller rely on. Exactly
-    symmetric and equal to the upper triangle mirrored by hand, at 20 random configurations."""
+    symmetric and equal to the upper triangle mirrored by hand, at 20 random configurations; likewise the M^-1 of
+    ``computeABADerivatives`` that linearize_many copies."""
     robot = load_robot(name)
     model, data = robot.model, robot.model.createData()
     rng = np.random.default_rng(5)
@@ -319,6 +320,10 @@ def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
         assert data.M[0, 0] != -1.0
         M = pin.crba(model, data, q)
         np.testing.assert_array_equal(robot.mass_matrix(q), np.triu(M) + np.triu(M, 1).T)  # the former expression
+        data.Minv[:] = rng.normal(size=data.Minv.shape)  # the same of computeABADerivatives' M^-1
+        v, tau = rng.normal(size=model.nv), rng.normal(size=model.nv)
+        Minv = pin.computeABADerivatives(model, data, q, v, tau)[2]
+        np.testing.assert_array_equal(Minv, Minv.T)
 
 
 def test_frame_positions_are_the_per_sample_placements_bit_for_bit(puma):

@@ -55,10 +55,9 @@ def linearize_many(
     lower_q, lower_v, Minv = A_c[:, n:, :n], A_c[:, n:, n:], B_c[:, n:, :]
     derivatives = pin.computeABADerivatives
     for i, (q, v, tau) in enumerate(zip(qs, vs, taus, strict=True)):
-        # The arrays are views into data: copy them before the next call overwrites them.
+        # The arrays are views into data: copy them before the next call overwrites them. (The C++ algorithm fills
+        # the upper triangle of M^-1; the Python binding mirrors it into the lower one: tests/test_model.py.)
         lower_q[i], lower_v[i], Minv[i] = derivatives(model, data, q, v, tau)
-    iu, ju = np.triu_indices(n, 1)
-    Minv[:, ju, iu] = Minv[:, iu, ju]  # only the upper triangle is guaranteed: mirror it
     return A_c, B_c
 
 

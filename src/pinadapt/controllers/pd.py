@@ -51,7 +51,7 @@ class PDComputedTorque(Controller):
         # (n, n): Pinocchio's C++ CRBA fills the upper triangle; its Python ``crba`` returns the whole matrix, the
         # lower triangle mirrored from the upper one (checked in tests/test_pd.py)
         D = pin.crba(self._m, self._d, q)
-        tau_fb = D @ (self.Kv * de + self.Kp * e)
+        tau_fb = D.dot(self.Kv * de + self.Kp * e)  # (the method: a third of @'s call cost here, the same gemv)
         return tau_ff, tau_fb
 
     def settings(self) -> dict:
