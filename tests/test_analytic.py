@@ -99,6 +99,35 @@ def test_backward_riccati_is_the_textbook_recursion():
     np.testing.assert_array_equal(P1, P_next[4])
 
 
+def test_riccati_pass_carrying_2p_is_the_plain_loop_bit_for_bit():
+    """The pass carries 2 P(k) and multiplies by [A B]'/2 (exact scalings): K, P(k+1) and P(0) have the bits of the
+    plain loop M = G' (P G) + diag(Q, R), K from LAPACK's dgesv, P = M_11 - M_12 K, (D + D') * 0.5, on 300 random
+    steps of a 6-state, 3-input system."""
+    from scipy.linalg import lapack
+
+    from pinadapt.controllers.base import riccati_pass
+
+    rng = np.random.default_rng(9)
+    A = np.stack([_random_system(rng)[0] for _ in range(300)])
+    B = 0.1 * rng.standard_normal((300, 6, 3))
+    Q, R = np.diag([1e4, 1e4, 1e4, 0.1, 0.1, 0.1]), 1e-6 * np.eye(3)
+    S = scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R)
+    K, P_next, P0 = riccati_pass(A, B, Q, R, S)
+    QR = scipy.linalg.block_diag(Q, R)
+    P, Ks, Ps = S.copy(), [], [S]
+    for k in range(299, -1, -1):
+        G = np.concatenate((A[k], B[k]), axis=1)
+        M = np.dot(np.ascontiguousarray(G.T), np.dot(P, G)) + QR
+        x = lapack.dgesv(M[6:, 6:], M[6:, :6])[2]
+        D = M[:6, :6] - np.dot(M[:6, 6:], x)
+        P = (D + D.T) * 0.5
+        Ks.append(x)
+        Ps.append(P)
+    np.testing.assert_array_equal(K, np.array(Ks[::-1]))
+    np.testing.assert_array_equal(P_next, np.array(Ps[-2::-1]))
+    np.testing.assert_array_equal(P0, Ps[-1])
+
+
 def test_stacked_one_step_gain_has_each_gains_bits():
     """Eq. (23) on stacks of A, B gives every gain the bits of the call on that sample alone."""
     rng = np.random.default_rng(7)

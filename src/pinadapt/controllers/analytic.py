@@ -54,7 +54,12 @@ def reference_linearization(
 
 
 def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A, B in scaled state units x_s = D x, D = diag(scale): A_s = D A D^-1, B_s = D B (on stacks (..., 2n, .))."""
+    """A, B in scaled state units x_s = D x, D = diag(scale): A_s = D A D^-1, B_s = D B (on stacks (..., 2n, .)).
+
+    With every factor 1 (SI units) A and B themselves are returned: x * 1 / 1 is x, bit for bit.
+    """
+    if np.all(scale == 1.0):
+        return A, B
     return A * scale[:, None] / scale[None, :], B * scale[:, None]
 
 
