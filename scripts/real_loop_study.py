@@ -168,18 +168,24 @@ def known_delay_check(cases: list[rl.LoopCase], progress, confirms=(1, 2, 3)) ->
 
 
 def stiff_lq_table(cases: list[rl.LoopCase]) -> str:
-    """The fixed TV-LQ of adaptive-residual's weights on the delayed loop, the delay not known to it."""
+    """Why assuming no delay on a delayed loop fails: the fixed TV-LQ of adaptive-residual's weights, the delay not
+    known to it; adaptive-residual assuming 0 with the cancellation off (identifying, not using it); and on."""
     from pinadapt.controllers.residual import DEFAULT_Q
 
-    lines = ["| case | TV-LQ (Q = diag(1e4, 0.1), delay not known) [deg] | sat. | PD [deg] | PD sat. |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| case | TV-LQ alone (same Q) [deg] | sat. | identifying, cancellation off [deg] | sat. "
+        "| adaptive-residual [deg] | sat. | PD [deg] | PD sat. |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    Q = [DEFAULT_Q[0]] * 3 + [DEFAULT_Q[1]] * 3
     for c in cases:
         if c.delay == 0:
             continue
-        Q = [DEFAULT_Q[0]] * 3 + [DEFAULT_Q[1]] * 3
-        o, pd = rl.run_case(c, "tvlqr-analytic", {"Q": Q}), rl.run_case(c, "pd")
-        lines.append(f"| {c.label} | {'diverged' if o.diverged else fmt(o.max_error_deg)} | {o.saturated_steps} "
-                     f"| {fmt(pd.max_error_deg)} | {pd.saturated_steps} |")  # fmt: skip
+        runs = [rl.run_case(c, "tvlqr-analytic", {"Q": Q}),
+                rl.run_case(c, "adaptive-residual", {"delay": 0, "cancel": False}),
+                rl.run_case(c, "adaptive-residual", {"delay": 0}), rl.run_case(c, "pd")]  # fmt: skip
+        cells = [f"{'diverged' if o.diverged else fmt(o.max_error_deg)} | {o.saturated_steps}" for o in runs]
+        lines.append(f"| {c.label} | {' | '.join(cells)} |")
     return "\n".join(lines)
 
 
@@ -267,8 +273,8 @@ def main(argv: list[str] | None = None) -> int:
             f"fixed, {met['estimated']} of {met['runs']} self-correcting.",
             "The delay known (the 12 cases and the 10 ms ones), with the estimate on:",
             known_delay_check(known, progress),
-            "Why a fixed wrong assumption fails: the same stiff LQ without identification, on the delayed loop "
-            "(Pinocchio plant):",
+            "Why assuming no delay fails (Pinocchio plant): the same LQ without identification, the delay not known "
+            "to it; adaptive-residual assuming 0 identifying but not cancelling; and cancelling:",
             stiff_lq_table(rl.study_cases(periods=args.periods, plants=("pinocchio",))),
         ]) + "\n"  # fmt: skip
         write(args, text, start, end)

@@ -230,7 +230,7 @@ def test_delay_entry_is_a_ratio_to_the_plain_step(report):
     res = bench.result_map(report)
     plain = res["delay-step/adaptive-residual/D0/puma3"]
     assert plain["median_us"] > 0 and "ratio" not in plain
-    for D in (1, 2):
-        r = res[f"delay-step/adaptive-residual/D{D}/puma3"]
+    for key in ("D1", "D2", "D1-estimate"):
+        r = res[f"delay-step/adaptive-residual/{key}/puma3"]
         assert r["samples"] == 10 and r["floor_us"] == plain["median_us"]
         assert r["ratio"] == pytest.approx(r["median_us"] / r["floor_us"], rel=1e-12)

@@ -142,3 +142,18 @@ def test_estimate_delay_bad_values(loop):
         AdaptiveResidual(loop.nominal, estimate_delay="yes")
     with pytest.raises(InvalidParameterError, match="estimate_delay"):
         AdaptiveResidual(loop.nominal, estimate_delay=True, prior="payload-mass")
+
+
+def test_the_docs_example_of_the_self_correcting_assumption_runs():
+    """The Python block of docs/real_loop_controllers.md that uses ``estimate_delay`` runs as written; the delay it
+    adopts is the loop's and it does not diverge (5 ms, puma560: measured 0.39 0.28 0.49 deg)."""
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "real_loop_controllers.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in doc.split("```python\n")[1:]]
+    (code,) = [b for b in blocks if "estimate_delay" in b]
+    scope: dict = {}
+    exec(compile(code, "real_loop_controllers.md", "exec"), scope)
+    res = scope["res"]
+    assert not res.diverged, res.reason
+    assert res.diagnostics["delay"][-1] == 1

@@ -216,6 +216,7 @@ class RecursiveLeastSquares:
         r = self.r
         np.dot(P, phi, out=Pphi)  # (m,) P phi
         denom = float(phi.dot(Pphi)) + r  # phi' P phi + r, a scalar (shared by every row: one division)
+        self.denominator = denom  # the a-priori error's variance factor (read by a delay estimate)
         if not (denom > 0.0 and math.isfinite(denom)):  # also catches NaN
             self.updates += 1
             what = "lost positive definiteness" if math.isfinite(denom) else "overflowed"

@@ -398,7 +398,7 @@ class AdaptiveResidual(Controller):
                 y = y / self._nu  # the regressor was divided by nu in observe()
             self._err_log[k] = rls.update_inplace(self._phi, y)
             if self._est is not None:
-                self._est.active_error(self._err_log[k])
+                self._est.active_error(self._err_log[k], rls)
         if payload is not None:
             self._v_prev[:] = v
             self._m_log[k] = m_hat = payload.m_hat
@@ -475,7 +475,7 @@ class AdaptiveResidual(Controller):
             y, phi = new  # the residual of period j - 1, with the torque applied then
             self._err_log[k] = rls.update_inplace(phi, y)
             if self._est is not None:
-                self._est.active_error(self._err_log[k])
+                self._est.active_error(self._err_log[k], rls)
         x_hat = dc.predict(j, k, rls.Theta.T)
         s = self.samples[k]
         du = self._act(k, s, x_hat, s.u_n)

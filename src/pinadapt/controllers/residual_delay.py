@@ -195,16 +195,16 @@ class DelayEstimator:
             xz[p : 2 * p] = x[j - 1]
             np.subtract(self._tau[j - 1], self._u_n[j - 1], out=xz[2 * p :])
             try:
-                self._add(d, rls.update_inplace(self._phi[j - 1, : self._d], self._IAB[j - 1].dot(xz)))
+                self._add(d, rls.update_inplace(self._phi[j - 1, : self._d], self._IAB[j - 1].dot(xz)), rls)
             except DivergenceError:  # a candidate's RLS fed data it cannot fit: start it again, not the run
                 rls.reset()
 
-    def active_error(self, err: np.ndarray) -> None:
-        """The a-priori error of the active delay's (the controller's) RLS update."""
-        self._add(self.active, err)
+    def active_error(self, err: np.ndarray, rls) -> None:
+        """The a-priori error of the active delay's RLS update (``rls``, the controller's)."""
+        self._add(self.active, err, rls)
 
-    def _add(self, d: int, err: np.ndarray) -> None:
-        self._pending[d] = float(err.dot(err))
+    def _add(self, d: int, err: np.ndarray, rls) -> None:
+        self._pending[d] = float(err.dot(err)) / rls.denominator  # |e|^2 / (r + phi' P phi)
 
     def _accumulate(self) -> None:
         """Add the last step's squared errors to J, only when every candidate had one (the same periods compared)."""
