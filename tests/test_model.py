@@ -301,6 +301,26 @@ def test_payload_on_a_frame_fixed_to_the_base_is_refused(puma):
     assert np.abs(puma.with_payload(5.0, "tool").gravity(q) - puma.gravity(q)).max() > 1.0  # [N m]
 
 
+@pytest.mark.parametrize("name", ["puma3", "ur5"])
+def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
+    """``pin.crba`` (the Python binding) returns a new array whose lower triangle is the upper one mirrored, even
+    when data.M held other values before: what RobotModel.mass_matrix and the PD controller rely on. Exactly
+    symmetric and equal to the upper triangle mirrored by hand, at 20 random configurations."""
+    robot = load_robot(name)
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = pin.randomConfiguration(model)
+        data.M[:] = rng.normal(size=data.M.shape)  # poisoned: the call must not read it
+        M = pin.crba(model, data, q)
+        np.testing.assert_array_equal(M, M.T)
+        np.testing.assert_array_equal(M, np.triu(M) + np.triu(M, 1).T)
+        M[0, 0] = -1.0  # a copy: data.M is not changed through it
+        assert data.M[0, 0] != -1.0
+        M = pin.crba(model, data, q)
+        np.testing.assert_array_equal(robot.mass_matrix(q), np.triu(M) + np.triu(M, 1).T)  # the former expression
+
+
 def test_frame_positions_are_the_per_sample_placements_bit_for_bit(puma):
     # read through a view of the frame's placement in data; the same bits as reading each placement returned
     qs = np.radians([20.0, 30.0, 100.0]) + np.linspace(-1.0, 1.0, 50)[:, None] * np.array([0.7, -0.4, 0.9])
