@@ -1,47 +1,92 @@
-"""Re-planning mid-motion with pinadapt.Tracker: keep the learned residual (replan) or start afresh.
+"""Re-planning mid-motion with pinadapt.Tracker: what it keeps, what the sliced precompute's stand-in costs in error.
 
-The PUMA with 2.3 kg, adaptive-residual, the paper's motion; at 0.5 s the tracker switches to the rest of the same
-motion. Prints the max error [deg] after the switch for ``replan`` (estimate kept), for a fresh controller, and the
-uninterrupted run's max error (the numbers in docs/own_loop.md).
+The PUMA with 2.3 kg, adaptive-residual, the paper's motion; at 0.5 s the tracker switches
 
-Run: python scripts/replan_check.py
+- to the rest of the same motion: the max error [deg] after the switch for ``replan`` (estimate kept), for a fresh
+  controller, and the uninterrupted run's max error;
+- to a new 0.6 s motion from the reference's state there (position and velocity) to another goal: the max error
+  after the switch for an immediate re-plan (``budget=None``) and for the sliced one with each stand-in
+  (``iterate``, ``kept``) and budgets 1, 4, 16, with the length of the transition;
+
+with ``--controller tvlqr-analytic`` (or another) the same for that controller; with ``--bench`` also the
+``replan`` entries of ``pinadapt bench`` for the PUMA, the UR5 and the Panda (the numbers in docs/own_loop.md and
+docs/bench.md).
+
+Run: python scripts/replan_check.py [--controller NAME] [--bench]
 """
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
 import pinadapt
+from pinadapt import bench
 
 
-def after_switch(fresh: bool, settings: pinadapt.SimulationSettings) -> float:
-    setup = pinadapt.build(settings)
-    ref, plant = setup.reference, setup.plant
-    half, T = ref.steps // 2, ref.period
-    tail = pinadapt.Reference(ref.t[half:] - ref.t[half], ref.q[half:], ref.v[half:], ref.a[half:])
-    tracker = pinadapt.Tracker(setup.controller, ref)
-    plant.reset(ref.q[0], ref.v[0])
-    for k in range(half):
-        tracker.applied(plant.step(tracker.torque(k * T, plant.q, plant.v))[0])
-    if fresh:
-        controller = pinadapt.make_controller(settings.controller, setup.nominal)
-        tracker = pinadapt.Tracker(controller, tail, t0=half * T)
-    else:
-        tracker.replan(tail)
+def drive(tracker, plant, k0: int, steps: int, T: float, reference=None) -> float:
+    """``steps`` periods of the loop from sample k0; the max error [deg] against ``reference`` (sample k + 1)."""
     worst = 0.0
-    for k in range(tail.steps):
-        tracker.applied(plant.step(tracker.torque((half + k) * T, plant.q, plant.v))[0])
-        worst = max(worst, float(np.abs(plant.q - tail.q[k + 1]).max()))
+    for k in range(steps):
+        tracker.applied(plant.step(tracker.torque((k0 + k) * T, plant.q, plant.v))[0])
+        if reference is not None:
+            worst = max(worst, float(np.abs(plant.q - reference.q[k + 1]).max()))
     return float(np.degrees(worst))
 
 
+def new_motion(setup, half: int, duration: float = 0.6):
+    """From the reference's position and velocity at ``half`` to another goal, at rest after ``duration`` s."""
+    ref = setup.reference
+    goal = ref.theta[half] + np.sign(ref.v[half]) * np.array([0.5, 0.3, 0.7])
+    wp = pinadapt.Waypoints([0.0, duration], [ref.theta[half], goal], v=[ref.v[half], np.zeros(3)])
+    return pinadapt.sample_reference(wp, ref.period, robot=setup.nominal)
+
+
+def after_switch(settings, kind: str, *, fresh: bool = False, budget=4, standin="iterate") -> tuple[float, int]:
+    setup = pinadapt.build(settings)
+    ref, plant = setup.reference, setup.plant
+    half, T = ref.steps // 2, ref.period
+    if kind == "rest":
+        new = pinadapt.Reference(ref.t[half:] - ref.t[half], ref.q[half:], ref.v[half:], ref.a[half:])
+    else:
+        new = new_motion(setup, half)
+    tracker = pinadapt.Tracker(setup.controller, ref, budget=budget, standin=standin)
+    plant.reset(ref.q[0], ref.v[0])
+    drive(tracker, plant, 0, half, T)
+    if fresh:
+        controller = pinadapt.make_controller(settings.controller, setup.nominal)
+        tracker = pinadapt.Tracker(controller, new, t0=half * T)
+    else:
+        tracker.replan(new)
+    return drive(tracker, plant, half, new.steps, T, new), tracker.transition
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--controller", default="adaptive-residual")
+    parser.add_argument("--bench", action="store_true", help="also the bench's replan entries (puma3, ur5, panda)")
+    args = parser.parse_args()
     pinadapt.limit_blas_threads(1)
-    s = pinadapt.SimulationSettings(controller="adaptive-residual", payload=2.3)
+    s = pinadapt.SimulationSettings(controller=args.controller, payload=2.3)
     full = float(np.degrees(np.abs(pinadapt.run(s, compare=False).error).max()))
-    print(f"uninterrupted run, max |e|: {full:.6f} deg")
-    print(f"replan at 0.5 s (estimate kept), max |e| after: {after_switch(False, s):.6f} deg")
-    print(f"fresh controller at 0.5 s, max |e| after: {after_switch(True, s):.6f} deg")
+    print(f"{args.controller}, PUMA 2.3 kg; uninterrupted run, max |e|: {full:.6f} deg")
+    print(f"rest of the motion at 0.5 s, estimate kept: max |e| after {after_switch(s, 'rest')[0]:.6f} deg")
+    print(
+        f"rest of the motion at 0.5 s, fresh controller: max |e| after {after_switch(s, 'rest', fresh=True)[0]:.6f} deg"
+    )
+    print(f"new motion at 0.5 s, immediate re-plan: max |e| after {after_switch(s, 'new', budget=None)[0]:.6f} deg")
+    for standin in ("iterate", "kept"):
+        for budget in (1, 4, 16):
+            e, n = after_switch(s, "new", budget=budget, standin=standin)
+            print(f"new motion at 0.5 s, sliced {budget:2d}/period, {standin:7s}: max |e| after {e:.6f} deg, "
+                  f"transition {n} periods")  # fmt: skip
+    if args.bench:
+        cfg = bench.BenchConfig(controllers=bench.REPLAN_CONTROLLERS)
+        for t in bench.bench_replan(cfg, lambda line: None):
+            print(
+                f"{t.name:42s} {t.median_us:9.0f} us  normal period {t.floor_us:5.0f} us  ratio {t.ratio:6.2f} {t.note}"
+            )
 
 
 if __name__ == "__main__":

@@ -216,14 +216,16 @@ def test_plant_entry_compares_mujoco_with_pinocchio(report):
     assert mj_t["floor_us"] == pin_t["median_us"] and mj_t["ratio"] > 0
 
 
-def test_replan_entry_times_the_three_replans_against_the_reset_floor():
-    """replan/, replan-rest/ and replan-hold/ of a model-based controller, each with N_new + 1 linearization floors."""
+def test_replan_entry_times_the_calls_and_the_transition_against_a_normal_period():
+    """replan/, replan-rest/, replan-hold/ (the calls), replan-period/ (the transition's worst period) and
+    replan-terminal/ (the DARE's slice) of a model-based controller, each against the normal control period."""
     cfg = bench.BenchConfig(**{**TINY, "controllers": ("tvlqr-analytic", "pd"), "duration": 0.02})
     out = {t.name: t for t in bench.bench_replan(cfg, lambda s: None)}
-    assert set(out) == {f"{k}/tvlqr-analytic/puma3" for k in ("replan", "replan-rest", "replan-hold")}
+    kinds = ("replan", "replan-period", "replan-terminal", "replan-rest", "replan-hold")
+    assert set(out) == {f"{k}/tvlqr-analytic/puma3" for k in kinds}
     for t in out.values():
         assert t.median_us > 0 and t.floor_us > 0 and t.ratio == pytest.approx(t.median_us / t.floor_us)
-        assert t.note.endswith("steps")
+    assert "transition" in out["replan-period/tvlqr-analytic/puma3"].note
 
 
 def test_delay_entry_is_a_ratio_to_the_plain_step(report):

@@ -42,8 +42,9 @@ def test_tracker_on_pinadapts_plant_is_bit_for_bit_run(paper_case):
 
 def test_replan_mid_motion_keeps_the_error_of_an_uninterrupted_run(paper_case):
     """Re-planned at 0.5 s to the rest of the same motion (starting where the robot is), the error stays at the
-    level of the uninterrupted run: measured 0.001677 deg against 0.001675 deg (both peak just after 0.5 s, where
-    the paper's acceleration changes sign); asserted within 10%. The residual estimate is kept bit for bit."""
+    level of the uninterrupted run: measured 0.001679 deg (0.001677 deg re-planned at once) against 0.001675 deg
+    (both peak just after 0.5 s, where the paper's acceleration changes sign); asserted within 10%. The residual
+    estimate is kept bit for bit."""
     s, res = paper_case
     full = np.abs(res.error).max()
     setup = pinadapt.build(s)
@@ -142,3 +143,115 @@ def test_hold_reference_rests_at_the_last_sample(puma):
     h = hold_reference(ref, 5)
     assert h.steps == 5 and h.period == ref.period
     np.testing.assert_array_equal(h.q, np.repeat(ref.q[-1:], 6, axis=0))
+
+
+def _new_motion(setup, half, duration=0.6):
+    """A new motion from the reference's state at sample ``half`` (position and velocity; the paper's acceleration
+    changes sign there) to another goal, at rest after ``duration`` s: nothing of it equals the old reference."""
+    ref = setup.reference
+    goal = ref.theta[half] + np.sign(ref.v[half]) * np.array([0.5, 0.3, 0.7])
+    wp = pinadapt.Waypoints([0.0, duration], [ref.theta[half], goal], v=[ref.v[half], np.zeros(3)])
+    return pinadapt.sample_reference(wp, ref.period, robot=setup.nominal)
+
+
+def _plan(c):
+    """The reference-only arrays of a model-based controller's plan."""
+    names = ["u_n", "A", "B", "K", "K_si"] + (["P_next"] if hasattr(c, "P_next") else [])
+    out = [getattr(c, a) for a in names] + [x for x in c.precomputed if x is not None]
+    if hasattr(c, "samples"):
+        out += [c.PB, c.G] + [f for s in c.samples for f in s if f is not None]
+    return out
+
+
+@pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic", "adaptive-residual"])
+@pytest.mark.parametrize("kind", ["new", "rest", "hold"])
+def test_a_sliced_replan_ends_on_the_bits_of_an_immediate_one(name, kind):
+    """Re-planned mid-motion with the precompute sliced (budget 4 samples per period), then, once the slices are
+    complete, every array of the plan (u_n, A, B, K, P(k+1), the records) equals bit for bit the one an immediate
+    ``Controller.replan`` computes; the replan call itself computes nothing along the new reference."""
+    s = pinadapt.SimulationSettings(controller=name, payload=1.0, duration=0.2)
+    setups = [pinadapt.build(s) for _ in range(2)]
+    ref = setups[0].reference
+    half = ref.steps // 2
+    new = {
+        "new": _new_motion(setups[0], half, 0.1),
+        "rest": pinadapt.Reference(ref.t[half:] - ref.t[half], ref.q[half:], ref.v[half:], ref.a[half:]),
+        "hold": hold_reference(ref, 30),
+    }[kind]
+    trackers = [Tracker(setups[0].controller, ref, budget=None), Tracker(setups[1].controller, ref, budget=4)]
+    for setup, tr in zip(setups, trackers, strict=True):
+        setup.plant.reset(ref.q[0], ref.v[0])
+        drive(tr, setup.plant, half)
+        tr.replan(new)
+    sliced = trackers[1]
+    assert sliced.replanning and sliced._replanning.front == 0  # nothing done in the call
+    T, k = ref.period, half
+    while sliced.replanning:
+        sliced.applied(setups[1].plant.step(sliced.torque(k * T, setups[1].plant.q, setups[1].plant.v))[0])
+        k += 1
+    assert 0 < sliced.transition <= new.steps
+    for a, b in zip(_plan(setups[0].controller), _plan(setups[1].controller), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_sliced_replan_onto_a_new_motion_keeps_the_error(paper_case):
+    """At 0.5 s onto a new 0.6 s motion from where the robot is (PUMA, 2.3 kg, ``adaptive-residual``): with the
+    precompute sliced (4 samples per period, a transition of 529 periods) the max error after the switch is
+    0.000966 deg against 0.000965 deg for an immediate re-plan, both below the uninterrupted run's 0.001675 deg
+    over the old motion; asserted within 5% of the immediate re-plan's and below the uninterrupted run's. The
+    residual estimate is kept through the switch, bit for bit."""
+    s, res = paper_case
+    worst = []
+    for budget in (None, 4):
+        setup = pinadapt.build(s)
+        ref, plant = setup.reference, setup.plant
+        half, T = ref.steps // 2, ref.period
+        new = _new_motion(setup, half)
+        tr = Tracker(setup.controller, ref, budget=budget)
+        plant.reset(ref.q[0], ref.v[0])
+        drive(tr, plant, half)
+        kept = setup.controller.rls.Theta.copy()
+        tr.replan(new)
+        np.testing.assert_array_equal(setup.controller.rls.Theta, kept)
+        errs = []
+        for k in range(new.steps):
+            tr.applied(plant.step(tr.torque((half + k) * T, plant.q, plant.v))[0])
+            errs.append(np.abs(plant.q - new.q[k + 1]).max())
+        worst.append(max(errs))
+        assert not tr.replanning
+    immediate, sliced = worst
+    assert abs(sliced - immediate) < 0.05 * immediate, (sliced, immediate)
+    assert sliced < np.abs(res.error).max()
+
+
+def test_a_replan_during_a_transition_and_the_holds_after_it_complete():
+    """A second re-plan while the first is still sliced, then past the end the holds (themselves sliced re-plans):
+    the tracker finishes every transition and keeps holding, 1.1e-3 rad from the last sample at the end (after
+    5 periods on a much faster motion: asserted below 1e-2 rad)."""
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="adaptive-residual", payload=1.0, duration=0.1))
+    ref, plant = setup.reference, setup.plant
+    tr = Tracker(setup.controller, ref, hold=0.02, budget=2)
+    plant.reset(ref.q[0], ref.v[0])
+    drive(tr, plant, 50)
+    tr.replan(_new_motion(setup, 50, 0.05))
+    drive(tr, plant, 5, t0=50 * ref.period)
+    assert tr.replanning
+    tr.replan(pinadapt.Reference(ref.t[55:] - ref.t[55], ref.q[55:], ref.v[55:], ref.a[55:]))
+    drive(tr, plant, 150, t0=55 * ref.period)
+    assert tr.holding and tr.replans >= 4
+    assert np.abs(plant.q - ref.q[-1]).max() < 1e-2
+
+
+@pytest.mark.parametrize(
+    "option, value, fragment",
+    [
+        ("budget", 0, "budget: must be >= 1, got 0"),
+        ("budget", -3, "budget: must be >= 1, got -3"),
+        ("budget", 2.5, "budget: expected an integer"),
+        ("standin", "old", "iterate"),
+    ],
+)
+def test_bad_replan_options_are_named(option, value, fragment):
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="pd", duration=0.01))
+    with pytest.raises((InvalidParameterError, pinadapt.UnknownNameError), match=fragment):
+        Tracker(setup.controller, setup.reference, **{option: value})

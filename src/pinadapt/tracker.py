@@ -16,7 +16,11 @@ that has a clock instead of a step counter, and checks what it is handed:
   controller has learned. ``tracker.holding`` says whether it is holding.
 - ``tracker.replan(reference, t)`` switches to a new reference whose sample 0 is at time t (default: the next
   period), keeping what the controller has learned (:meth:`pinadapt.Controller.replan`: the residual estimate and
-  its covariance for ``adaptive-residual``, the identified A, B for ``adaptive``).
+  its covariance for ``adaptive-residual``, the identified A, B for ``adaptive``). For the model-based controllers
+  the call does no work along the new reference: its precompute runs ``budget`` samples per period inside
+  ``torque()`` and ``applied()``, on a stand-in gain until it is complete
+  (:class:`~pinadapt.controllers.replanning.SlicedReplan`; ``tracker.replanning`` is True meanwhile).
+  ``budget=None`` re-plans at once (the whole precompute in the call).
 
 Inputs are validated at the boundary: q must have nq entries, v and tau nv, all finite; otherwise an
 :class:`~pinadapt.InvalidParameterError` names the argument and the problem. A non-finite torque from the
@@ -31,6 +35,7 @@ import numpy as np
 
 from . import validation as val
 from .controllers import Controller
+from .controllers.replanning import DEFAULT_BUDGET, STANDINS, SlicedReplan, sliceable
 from .exceptions import DivergenceError, InvalidParameterError
 from .trajectory import Reference, check_reference
 
@@ -65,6 +70,11 @@ class Tracker:
         How far t may be from the nearest sample, in periods, in [0, 0.5) (default 0.25).
     hold : float
         Length [s] of each hold segment after the end (default 1 s).
+    budget : int or None
+        Samples of a re-plan's precompute per control period (default 4, >= 1), or None: re-plan at once.
+    standin : str
+        The gain used until a re-plan's precompute is complete: ``iterate`` (default) or ``kept``
+        (:mod:`~pinadapt.controllers.replanning`).
 
     Attributes
     ----------
@@ -76,10 +86,12 @@ class Tracker:
         Whether the reference has ended and the tracker holds its last position.
     replans : int
         Number of re-plannings (including the holds).
+    transition : int
+        Periods of the last re-plan run while its precompute was in progress (0 when re-planned at once).
     """
 
     def __init__(self, controller: Controller, reference: Reference, *, t0: float = 0.0, tolerance: float = 0.25,
-                 hold: float = 1.0):  # fmt: skip
+                 hold: float = 1.0, budget: int | None = DEFAULT_BUDGET, standin: str = "iterate"):  # fmt: skip
         if not isinstance(controller, Controller):
             raise InvalidParameterError("controller", type(controller).__name__, "expected a pinadapt Controller")
         if not isinstance(reference, Reference):
@@ -88,6 +100,11 @@ class Tracker:
         self.model = controller.model
         self.tolerance = val.scalar("tolerance", tolerance, low=0.0, high=0.5, high_open=True)
         self.hold = val.positive("hold", hold)
+        self.budget = None if budget is None else val.integer("budget", budget, low=1)
+        self.standin = val.choice("standin", standin, STANDINS)
+        self._replanning: SlicedReplan | None = None
+        self.transition = 0
+        self.k = -1
         self.unreported = 0
         self.replans = 0
         self.holding = False
@@ -95,10 +112,15 @@ class Tracker:
 
     def _start(self, reference: Reference, t0: float, *, fresh: bool) -> None:
         check_reference(reference, self.model)
+        running, self._replanning = self._replanning, None
         if fresh:
             self.controller.reset(reference)
-        else:
+        elif self.budget is None or not sliceable(self.controller):
             self.controller.replan(reference)
+        else:
+            self._replanning = SlicedReplan(self.controller, reference, budget=self.budget, standin=self.standin,
+                                            at=self.k + 1, running=running)  # fmt: skip
+        self.transition = 0
         self.reference, self.t0, self.period = reference, t0, reference.period
         self.k = -1
         self._pending: np.ndarray | None = None  # the command of step k while its applied torque is not reported
@@ -140,6 +162,10 @@ class Tracker:
             else:
                 problem = f"skips samples {self.k + 1}..{k - 1}: call torque() once every period T = {self.period:g} s"
             raise InvalidParameterError("t", t, problem)
+        job = self._replanning
+        if job is not None:
+            job.prepare(k)  # sample k's share of a re-plan in progress (normally done already) and its stand-in gain
+            self.transition += 1
         ff, fb = self.controller.compute(k, q, v)
         tau = np.add(ff, fb)
         if not np.all(np.isfinite(tau)):
@@ -155,6 +181,16 @@ class Tracker:
         tau = val.vector("tau", tau, self.model.nv)
         self.controller.observe(self.k, tau)
         self._pending = None
+        job = self._replanning
+        if job is not None:  # a slice of the re-plan in progress, after the command has gone out
+            job.advance(self.k)
+            if job.done:
+                self._replanning = None
+
+    @property
+    def replanning(self) -> bool:
+        """Whether a re-plan's precompute is still in progress (the controller runs on the stand-in gain)."""
+        return self._replanning is not None
 
     def replan(self, reference: Reference, t: float | None = None) -> None:
         """Follow ``reference`` from time t [s] (its sample 0; default the next period), keeping what was learned."""

@@ -13,9 +13,10 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     one RK4 period of the true plant, replaying the recorded torques.
 ``sim/<controller>/<robot>``
     the wall time of :func:`pinadapt.simulate` over the whole run (1 s at 1 kHz), reset included.
-``replan/<controller>/<robot>``, ``replan-rest/...``, ``replan-hold/...``
-    ``Tracker.replan`` mid-motion onto a new motion, the rest of the same motion, the same hold
-    (:mod:`~pinadapt.bench.replan`), against N + 1 times the per-sample floor like a reset.
+``replan/<controller>/<robot>``, ``replan-rest/...``, ``replan-hold/...``, ``replan-period/...``,
+``replan-terminal/...``
+    the ``Tracker.replan`` call mid-motion onto a new motion, the rest of the same motion, the same hold, and the
+    worst period of the new motion's sliced precompute (:mod:`~pinadapt.bench.replan`), against the normal period.
 ``paper``
     the wall time of the ``pinadapt paper`` command, in a subprocess.
 ``campaign/<how>``

@@ -1,19 +1,25 @@
 """The re-plan benchmark: :meth:`pinadapt.Tracker.replan` of the model-based controllers mid-motion.
 
-Per robot and model-based controller, on the default motion, each figure the time of one ``Tracker.replan`` (the
-tracker built, and the controller reset on the motion, untimed before each repetition):
+Per robot and model-based controller, on the default motion, the tracker driving pinadapt's plant (stepped
+untimed) through half the motion, then re-planned; each figure against ``floor_us`` = the median control period
+(``torque()`` + ``applied()``) of the same tracker over the periods before the re-plan:
 
 ``replan/<controller>/<robot>``
-    onto a new motion that starts where the reference is at mid-motion (at rest there) and goes back to the start
-    in half the motion's time: nothing of it coincides with the old reference, so it costs a reset of its length.
-``replan-rest/<controller>/<robot>``
-    onto the rest of the same motion from mid-motion: every sample coincides with the end of the old reference,
-    so its linearization, gains and cost-to-go are reused (the same bits as a reset).
-``replan-hold/<controller>/<robot>``
-    onto the hold after the motion's end, the tracker holding already (what it does every ``hold`` seconds after
-    the end): the same samples again.
+    the ``Tracker.replan`` call onto a new motion from the reference's state at mid-motion (position and
+    velocity) to the old goal in the old remaining time, by the quintic Hermite spline: nothing of it equals the
+    old reference. The call only records the new reference; its precompute runs in the periods after.
+``replan-period/<controller>/<robot>``
+    the worst period (``torque()`` + ``applied()``) of that re-plan's transition (the periods while its
+    precompute is sliced, 4 samples per slice), the terminal-weight slice excepted; the note gives the
+    transition's length and the worst period per phase.
+``replan-terminal/<controller>/<robot>``
+    the period of that transition that solves S of Eq. (20) (one scipy DARE, indivisible; TV-LQ controllers).
+``replan-rest/<controller>/<robot>``, ``replan-hold/<controller>/<robot>``
+    the call onto the rest of the same motion from mid-motion, and onto the hold after the end again (the
+    tracker holding already, as every ``hold`` seconds after the end): the shared end is reused.
 
-Each carries ``floor_us`` = (N_new + 1) times ``floor/linearize`` of the robot timed beside it, as a reset does.
+Each figure is the median over ``resets`` repetitions (a fresh tracker each), the worst periods one per
+repetition.
 """
 
 from __future__ import annotations
@@ -27,10 +33,10 @@ import numpy as np
 from ..exceptions import PinadaptError
 from ..runs import SimulationSettings, build
 from ..tracker import Tracker, hold_reference
-from ..trajectory import Reference, make_trajectory, sample_reference
+from ..trajectory import Reference, sample_reference
+from ..waypoints import Waypoints
 from .entries import entry
-from .floors import floor_functions
-from .harness import BenchConfig, Timing, missing, summarize, time_calls
+from .harness import BenchConfig, Timing, missing, summarize
 
 #: Controllers whose re-plan is benchmarked (those with a precomputation along the reference).
 REPLAN_CONTROLLERS = ("onestep-analytic", "tvlqr-analytic", "adaptive-residual")
@@ -41,10 +47,11 @@ def replan_references(reference: Reference, robot) -> dict[str, Reference]:
     ``replan-rest``, ``replan-hold``."""
     half = reference.steps // 2
     T = reference.period
-    back = make_trajectory("quintic", reference.theta[half], reference.theta[0], half * T / 2)
+    rest = reference.steps - half
+    new = Waypoints([0.0, rest * T], reference.theta[[half, -1]], v=[reference.v[half], np.zeros(robot.nv)])
     tail = slice(half, None)
     return {
-        "replan": sample_reference(back, T, half * T / 2, robot=robot),
+        "replan": sample_reference(new, T, rest * T, robot=robot),
         "replan-rest": Reference(
             reference.t[tail] - reference.t[half],
             reference.q[tail],
@@ -57,28 +64,45 @@ def replan_references(reference: Reference, robot) -> dict[str, Reference]:
     }
 
 
-def time_replans(controller, old: Reference, new: Reference, repeat: int) -> np.ndarray:
-    """Times [s] of ``Tracker.replan(new)``, each on a tracker freshly built on ``old`` (untimed)."""
-    out = np.empty(repeat)
-    perf = time.perf_counter
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for i in range(repeat + 1):  # the first is a warm-up
-            tracker = Tracker(controller, old)
-            t0 = perf()
-            tracker.replan(new)
-            if i:
-                out[i - 1] = perf() - t0
-    finally:
-        if enabled:
-            gc.enable()
-    return out
+def time_replan(setup, old: Reference, new: Reference, *, hold: bool) -> tuple[float, np.ndarray, dict[str, list]]:
+    """One re-plan at mid-motion: the call [s]; the median normal period (``torque()`` + ``applied()``) before it,
+    (wall, CPU) [s]; and the transition's periods, (wall, CPU) each [s], by what their slice did
+    (:attr:`SlicedReplan.last`). CPU is the thread's time (``time.thread_time``), which preemption does not inflate."""
+    plant, T = setup.plant, old.period
+    tracker = Tracker(setup.controller, old, hold=(old.steps + 1) * T if hold else 1.0)
+    plant.reset(old.q[0], old.v[0])
+    wall, cpu = time.perf_counter, time.thread_time
+    half = old.steps if hold else old.steps // 2
+
+    def period(k: int) -> tuple[float, float]:
+        w0, c0 = wall(), cpu()
+        tau = tracker.torque(k * T, plant.q, plant.v)
+        w1, c1 = wall(), cpu()
+        applied, _ = plant.step(tau)
+        w2, c2 = wall(), cpu()
+        tracker.applied(applied)
+        return (w1 - w0) + (wall() - w2), (c1 - c0) + (cpu() - c2)
+
+    normal = np.array([period(k) for k in range(half)])
+    k = half - 1
+    while hold and (k < old.steps or tracker.replanning):  # holding past the end, its own transition done
+        k += 1
+        period(k)
+    t0 = wall()
+    tracker.replan(new)
+    call = wall() - t0
+    phases: dict[str, list] = {}
+    while (job := tracker._replanning) is not None:
+        k += 1
+        times = period(k)
+        phases.setdefault(job.last, []).append(times)
+    return call, np.median(normal[len(normal) // 2 :], axis=0), phases
 
 
 @entry("replan")
 def bench_replan(cfg: BenchConfig, log: Callable[[str], None]) -> list[Timing]:
-    """``replan/...``, ``replan-rest/...`` and ``replan-hold/...`` for the model-based controllers of ``cfg``."""
+    """``replan/...``, ``replan-period/...``, ``replan-terminal/...``, ``replan-rest/...`` and ``replan-hold/...``
+    for the model-based controllers of ``cfg``."""
     out: list[Timing] = []
     for robot in cfg.robots:
         for name in (c for c in cfg.controllers if c in REPLAN_CONTROLLERS):
@@ -93,11 +117,48 @@ def bench_replan(cfg: BenchConfig, log: Callable[[str], None]) -> list[Timing]:
             except PinadaptError as exc:
                 out.append(missing(f"replan/{name}/{robot}", f"could not run: {exc}"))
                 continue
-            linearize = floor_functions(setup)["linearize"]
-            floor = float(np.median(time_calls(linearize, cfg.floor_reps, max(1, cfg.floor_reps // 10)))) * 1e6
             for kind, new in news.items():
-                old = new if kind == "replan-hold" else setup.reference
-                times = time_replans(setup.controller, old, new, cfg.resets)
-                t = summarize(f"{kind}/{name}/{robot}", times, n=setup.nominal.nv, note=f"{new.steps} steps")
-                out.append(t.with_floor((new.steps + 1) * floor))
+                out += replan_figures(setup, kind, new, cfg.resets, f"{name}/{robot}")
+    return out
+
+
+def replan_figures(setup, kind: str, new: Reference, repeat: int, label: str) -> list[Timing]:
+    """The figures of one kind of re-plan (``replan``, ``replan-rest``, ``replan-hold``), ``repeat`` times after a
+    warm-up; per repetition the call, the normal period and (``replan``) the transition's worst periods."""
+    old = new if kind == "replan-hold" else setup.reference
+    calls, normals, worst, worst_wall, terminal = [], [], [], [], []
+    per_phase: dict[str, list[float]] = {}
+    length = 0
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for i in range(repeat + 1):  # the first is a warm-up
+            call, normal, phases = time_replan(setup, old, new, hold=kind == "replan-hold")
+            if not i:
+                continue
+            calls.append(call)
+            normals.append(normal)
+            rest = np.array([t for p, ts in phases.items() if p != "terminal" for t in ts]).reshape(-1, 2)
+            worst_wall.append(rest[:, 0].max(initial=0.0))
+            worst.append(rest[:, 1].max(initial=0.0))
+            terminal += [t[1] for t in phases.get("terminal", [])]
+            for p, ts in phases.items():
+                per_phase.setdefault(p, []).append(max(t[1] for t in ts))
+            length = sum(map(len, phases.values()))
+    finally:
+        if enabled:
+            gc.enable()
+    floor_wall, floor_cpu = np.median(normals, axis=0) * 1e6
+    n, steps = setup.nominal.nv, f"{new.steps} steps"
+    out = [summarize(f"{kind}/{label}", calls, n=n, note=steps).with_floor(float(floor_wall))]
+    if kind == "replan":
+        kinds = ", ".join(f"{p} {np.median(ts) * 1e6:.0f}" for p, ts in per_phase.items())
+        note = (
+            f"CPU time; {steps}, transition {length} periods; worst per slice kind [us]: {kinds}; "
+            f"wall time: worst {np.median(worst_wall) * 1e6:.0f} us, normal {floor_wall:.0f} us"
+        )
+        out.append(summarize(f"replan-period/{label}", worst, n=n, note=note).with_floor(float(floor_cpu)))
+        if terminal:
+            note = "CPU time of the slice of one scipy solve_discrete_are"
+            out.append(summarize(f"replan-terminal/{label}", terminal, n=n, note=note).with_floor(float(floor_cpu)))
     return out

@@ -64,6 +64,12 @@ def point_bits(reference, u_n: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points).view(np.uint64)
 
 
+def motion_bits(reference) -> np.ndarray:
+    """(N+1, nq + 2 nv) the bits of each reference sample [q_d(k) v_d(k) a_d(k)]: equal rows have equal u_n (RNEA)."""
+    points = np.concatenate((reference.q, reference.v, reference.a), axis=1)
+    return np.ascontiguousarray(points).view(np.uint64)
+
+
 def common_suffix(a: np.ndarray, b: np.ndarray) -> int:
     """How many last rows of ``a`` and ``b`` (point bits) are equal bit for bit."""
     m = min(len(a), len(b))
@@ -81,6 +87,7 @@ class Precomputed(NamedTuple):
     K: np.ndarray  #: (N+1, n, 2n) the gains
     P_next: np.ndarray | None  #: (N+1, 2n, 2n) P(k+1) of the TV-LQ (None for the one-step gain)
     P0: np.ndarray | None  #: (2n, 2n) P(0)
+    motion: np.ndarray | None = None  #: (N+1, w) :func:`motion_bits` of the reference
 
 
 def precompute(
@@ -126,17 +133,18 @@ def precompute(
         K = one_step_gain(A[: N1 - L], B[: N1 - L], Q, R)  # all samples at once (stacked A, B)
         if prev is not None and L:
             K = np.concatenate((K, prev.K[M - L :]))
-        return Precomputed(points, reference.period, A, B, K, None, None)
+        return Precomputed(points, reference.period, A, B, K, None, None, motion_bits(reference))
     if prev is None or prev.P_next is None or prev.P0 is None or not L:
         K, P_next, P0 = riccati_pass(A, B, Q, R, solve_dare(A[-1], B[-1], Q, R))  # S of Eq. (20)
-        return Precomputed(points, reference.period, A, B, K, P_next, P0)
+        return Precomputed(points, reference.period, A, B, K, P_next, P0, motion_bits(reference))
     P_at = prev.P_next[M - L - 1] if L < M else prev.P0  # P(N + 1 - L): the kept pass's P there
     K_end, P_end = prev.K[M - L :], prev.P_next[M - L :]
     if L == N1:
-        return Precomputed(points, reference.period, A, B, K_end, P_end, P_at)
+        return Precomputed(points, reference.period, A, B, K_end, P_end, P_at, motion_bits(reference))
     K, P_next, P0 = riccati_pass(A[: N1 - L], B[: N1 - L], Q, R, P_at)
     # P_next[-1] of the pass is P_at, P(k+1) of its last sample; the kept P_end are P(k+1) of the shared samples
-    return Precomputed(points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next, P_end)), P0)
+    return Precomputed(points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next, P_end)), P0,
+                       motion_bits(reference))  # fmt: skip
 
 
 class _AnalyticBase(Controller):
@@ -175,10 +183,13 @@ class _AnalyticBase(Controller):
 
     def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)
-        pre = precompute(
+        self.use_plan(precompute(
             self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
             riccati=self.riccati, previous=previous,
-        )  # fmt: skip
+        ))  # fmt: skip
+
+    def use_plan(self, pre: Precomputed) -> None:
+        """Install the arrays of a precompute (A, B, the gains, P(k+1)) as the controller's plan."""
         self.precomputed = pre
         self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         self.K = pre.K  # (N+1, n, 2n) in controller units

@@ -42,6 +42,8 @@ for bit.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..blas import scipy_linalg
@@ -52,10 +54,20 @@ RETURN_TIME, BRAKE_TIME = 0.05, 0.005
 
 def return_matrix(period: float, return_time: float = RETURN_TIME, brake_time: float = BRAKE_TIME) -> np.ndarray:
     """Phi (2, 2): the ZOH over ``period`` [s] of s_q'' = -w_q w_v s_q - (w_q + w_v) s_q', the overdamped return
-    with poles -w_q = -1 / ``return_time`` and -w_v = -1 / ``brake_time`` [s] (critically damped when equal)."""
+    with poles -w_q = -1 / ``return_time`` and -w_v = -1 / ``brake_time`` [s] (critically damped when equal).
+
+    Computed once per (period, return_time, brake_time) and returned read-only (a re-plan builds a new
+    :class:`RealizableReference` without a new ``expm``)."""
+    return _return_matrix(float(period), float(return_time), float(brake_time))
+
+
+@lru_cache(maxsize=16)
+def _return_matrix(period: float, return_time: float, brake_time: float) -> np.ndarray:
     wq, wv = 1.0 / return_time, 1.0 / brake_time
     # scipy on first use (its BLAS threads capped): importing the controllers must not load it
-    return scipy_linalg().expm(period * np.array([[0.0, 1.0], [-wq * wv, -(wq + wv)]]))
+    Phi = scipy_linalg().expm(period * np.array([[0.0, 1.0], [-wq * wv, -(wq + wv)]]))
+    Phi.setflags(write=False)
+    return Phi
 
 
 class RealizableReference:

@@ -41,7 +41,6 @@ at most 10 x 4, small enough that the call, not the arithmetic, is the cost, so 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 
@@ -55,6 +54,7 @@ from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
 from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
+from .residual_plan import PlanRows, Sample, plan_rows
 from .timing import check_delay, check_delay_fits
 
 #: Residual models: ``none`` (bias c only), ``B`` (bias and a correction of B on the normalized total torque).
@@ -72,18 +72,6 @@ PHI_MAX = 10.0
 
 #: Default LQ state weight per joint, (position, velocity), in the units of ``units`` (SI: rad^-2, (rad/s)^-2).
 DEFAULT_Q = (1.0e4, 0.1)
-
-
-class Sample(NamedTuple):
-    """What a step of :class:`AdaptiveResidual` needs at reference sample k (controller units)."""
-
-    u_n: np.ndarray  #: (n,) nominal torque [N m]
-    x_ref: np.ndarray | None  #: (2n,) [q_d(k); v_d(k)] (None on a model whose q and v differ in size)
-    minus_K: np.ndarray  #: (n, 2n) -K(k), the LQ gain negated
-    minus_G: np.ndarray  #: (n, 2n) -G(k), the cancellation gain negated (bias-only model)
-    B0: np.ndarray  #: (2n, n+1) [B(k) 0]
-    P_next: np.ndarray  #: (2n, 2n) P(k+1), the cost-to-go after step k
-    IAB: np.ndarray  #: (2n, 5n) [I -A(k) -B(k)]: the residual y(k) = IAB(k) [x(k+1); x(k); du(k)]
 
 
 class AdaptiveResidual(Controller):
@@ -222,17 +210,44 @@ class AdaptiveResidual(Controller):
 
     def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
-        n, p = self.n, 2 * self.n
-        self.precomputed = pre = precompute(
+        pre = precompute(
             self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R, riccati=True,
             previous=previous)  # fmt: skip
-        self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
-        N1 = len(self.A)
         assert pre.P_next is not None  # (the TV-LQ's)
+        rows = plan_rows(reference, self.u_n, pre.A, pre.B, pre.K, pre.P_next, self.scale,
+                         same_space=self._same_space, dets=self.guards_rank)  # fmt: skip
+        self.use_plan(pre, rows)
+        self.start_run(reference)
+        N = reference.steps
+        if self.delay:
+            check_delay_fits(self.delay, N)
+            self._dc: DelayCompensation | None = DelayCompensation(
+                self.delay, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m
+            )
+        if self.payload is not None:
+            Y_p, M_p = payload_regressor(self.model, reference, self.payload_frame, self.payload_offset)
+            M_n = np.array([self.model.mass_matrix(q) for q in reference.q])  # (N+1, n, n)
+            self.payload.reset(Y_p, M_p, M_n, reference.a, reference.period, self.B, self.G, self.tau_s)
+            self._v_prev = np.zeros(self.n)
+            self._m_log = np.full(N, np.nan)
+
+    @property
+    def guards_rank(self) -> bool:
+        """Whether the rank guard is active (it needs det(B' P(k+1) B) per sample)."""
+        return bool(self.rank_guard and self.rls.m and self.cancel)
+
+    def use_plan(self, pre: Precomputed, rows: PlanRows) -> None:
+        """Install the reference-only arrays of a precompute and the per-sample plan built from them."""
+        self.precomputed = pre
+        self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         self.K, self.P_next = pre.K, pre.P_next  # K(k), P(k+1)
-        self.PB = self.P_next @ self.B  # (N+1, 2n, n)
-        self.G = np.linalg.solve(np.swapaxes(self.B, 1, 2) @ self.PB, np.swapaxes(self.PB, 1, 2))  # (N+1, n, 2n)
-        self.K_si = self.K * self.scale[None, None, :]  # du_fb = -K_si dx with dx in SI
+        self.PB, self.G, self.K_si = rows.PB, rows.G, rows.K_si  # K_si: du_fb = -K_si dx with dx in SI
+        self.samples = rows.samples  # what a step needs at sample k (indexing a list is cheaper than an array)
+        self._det_n = rows.det_n  # det(B' P(k+1) B) for the rank guard
+
+    def start_run(self, reference) -> None:
+        """The run's state on ``reference`` (torque scales, RLS, buffers, logs), none of it from the plan."""
+        n, p = self.n, 2 * self.n
         if self._tau_scale is not None:
             self.tau_s = self._tau_scale.copy()
         else:
@@ -242,19 +257,6 @@ class AdaptiveResidual(Controller):
         self.rls.reset()
         self._nu = 1.0  # the divisor of the last regressor (PHI_MAX)
         self.singular_steps = 0  # steps whose cancellation fell back to the nominal B (singular B_e' P B_e)
-        # What a step needs at sample k, one record per sample (indexing a list is cheaper than an array).
-        x_ref = list(np.concatenate((reference.q, reference.v), axis=1)) if self._same_space else [None] * N1
-        eye = np.broadcast_to(np.eye(p), self.A.shape)
-        columns = (
-            self.u_n,
-            x_ref,
-            -self.K,
-            -self.G,
-            np.concatenate((self.B, np.zeros((N1, p, 1))), axis=2),
-            self.P_next,
-            np.concatenate((eye, -self.A, -self.B), axis=2),
-        )
-        self.samples = list(map(Sample._make, zip(*(list(c) for c in columns), strict=True)))
         self._minus_tau_s = -self.tau_s
         self._scaled = bool(np.any(self.scale != 1.0))
         # xz = [x(k); x(k-1); du(k-1)], (5n,): the residual y(k-1) is [I -A(k-1) -B(k-1)] xz.
@@ -279,21 +281,10 @@ class AdaptiveResidual(Controller):
         self._E_log = np.full((N, p, n + 1), np.nan)  # [B_e -c_e] (B correction only)
         self._comp = np.full((N, n), np.nan)
         self._dc = None
-        if self.delay:
-            check_delay_fits(self.delay, N)
-            self._dc = DelayCompensation(self.delay, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
         self._guarded = np.zeros(N, dtype=bool)
         self._aw = None  # anti-windup: the realizable reference (s = 0 until a torque is clipped)
         if self.anti_windup:
             self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
-        if self.rank_guard and self.rls.m and self.cancel:
-            self._det_n = list(np.linalg.det(np.swapaxes(self.B, 1, 2) @ self.PB))  # det(B' P(k+1) B)
-        if self.payload is not None:
-            Y_p, M_p = payload_regressor(self.model, reference, self.payload_frame, self.payload_offset)
-            M_n = np.array([self.model.mass_matrix(q) for q in reference.q])  # (N+1, n, n)
-            self.payload.reset(Y_p, M_p, M_n, reference.a, reference.period, self.B, self.G, self.tau_s)
-            self._v_prev = np.zeros(n)
-            self._m_log = np.full(N, np.nan)
 
     def replan(self, reference) -> None:
         """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
@@ -301,12 +292,16 @@ class AdaptiveResidual(Controller):
         The torque scales tau_s are kept too (dB is identified per unit of tau / tau_s): the new reference's own
         largest torques would change what the kept dB means.
         """
+        self.keeping(lambda: self._reset(reference, getattr(self, "precomputed", None)))  # the shared end reused
+
+    def keeping(self, start) -> None:
+        """Call ``start()`` (a reset onto a new reference) keeping what was learned: [c dB], P, tau_s, m_hat."""
         rls = self.rls
         kept = (rls.Theta.copy(), rls.P.copy(), rls.updates, rls.guard_count)
         mass = (self.payload.m_hat, self.payload.P) if self.payload is not None else None
         own, self._tau_scale = self._tau_scale, getattr(self, "tau_s", self._tau_scale)
         try:
-            self._reset(reference, getattr(self, "precomputed", None))  # what the new end shares is reused
+            start()
         finally:
             self._tau_scale = own
         rls.Theta[...], rls.P[...] = kept[0], kept[1]
