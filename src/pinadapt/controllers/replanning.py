@@ -76,10 +76,11 @@ ZOH_BATCH = 2
 
 
 def sliceable(controller: Controller) -> bool:
-    """Whether ``controller``'s re-plan can be sliced (the model-based ones; ``adaptive-residual`` without a delay
-    or the payload-mass prior, whose precomputes need the whole reference: those re-plan at once)."""
+    """Whether ``controller``'s re-plan can be sliced (the model-based ones; ``adaptive-residual`` without a delay,
+    the delay estimate or the payload-mass prior, whose precomputes need the whole reference: those re-plan at
+    once)."""
     if isinstance(controller, AdaptiveResidual):
-        return controller.delay == 0 and controller.payload is None
+        return controller.delay == 0 and not controller.estimate_delay and controller.payload is None
     return isinstance(controller, _AnalyticBase)
 
 
