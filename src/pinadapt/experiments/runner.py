@@ -12,6 +12,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
+from typing import TypeVar
 
 import numpy as np
 
@@ -21,6 +22,8 @@ from ..metrics import compute_metrics
 from ..progress import Progress
 from ..result import SimulationResult
 from ..runs import Setup, SimulationSettings, build, run_setup
+
+_T = TypeVar("_T")
 
 
 # ---------------------------------------------------------------------------------------------------- controllers
@@ -323,7 +326,7 @@ class WorkerPool:
             ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
             self.executor = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx, initializer=limit_blas_threads)
 
-    def submit(self, fn: Callable, *args) -> Callable[[], object]:
+    def submit(self, fn: Callable[..., _T], *args) -> Callable[[], _T]:
         """Start ``fn(*args)`` in a worker (here, when called, with one job); returns a function giving its value."""
         if self.executor is None:
             return lambda: fn(*args)
