@@ -4,7 +4,10 @@ Oracles: the conditioning's defining equation (after a clipped step the command 
 reference equals the applied torque on the clipped joints, to 1e-9 N m); the return's ZOH against its ODE's
 closed form (1e-12); without clipping the controller equals the one without anti-windup bit for bit; on the
 saturation-bound case (1 ms, PUMA 560 friction and armature) it saturates fewer steps than without (a margin of
-a quarter of the ~55 steps it removes, so that a few steps of rounding either way cannot flip it).
+a quarter of the ~55 steps it removes, so that a few steps of rounding either way cannot flip it). The observed
+limits: exactly the applied torques of the clipped joints and sides, nothing else. A run never clipped is the same
+bit for bit without the anti-windup, the bounded residual and the rank guard; a campaign case that diverged before
+them (5 ms, friction x 1.47) ends below PD / 2 on every joint (measured 0.21, 0.008 and 0.004 of PD).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import pytest
 
 from pinadapt import SimulationSettings, build, run_setup
 from pinadapt.controllers import make_controller
-from pinadapt.controllers.anti_windup import RealizableReference, return_matrix
+from pinadapt.controllers.anti_windup import ObservedLimits, RealizableReference, return_matrix
 from pinadapt.exceptions import InvalidParameterError
 from pinadapt.metrics import compute_metrics
 
@@ -65,8 +68,42 @@ def _run(effects, options, duration, period=1e-3):
 def test_without_clipping_it_is_the_controller_without_anti_windup_bit_for_bit():
     a = _run(None, {}, 0.3, period=5e-3)
     b = _run(None, {"anti_windup": False}, 0.3, period=5e-3)
+    c = _run(None, {"anti_windup": False, "bounded_residual": False, "rank_guard": 0.0}, 0.3, period=5e-3)
     assert not a.saturated.any()
     assert np.array_equal(a.tau, b.tau) and np.array_equal(a.error, b.error)
+    assert np.array_equal(a.tau, c.tau) and np.array_equal(a.error, c.error)
+    assert "rank_guarded" not in a.diagnostics  # the guard is armed by the first clipped torque only
+
+
+def test_observed_limits_are_the_applied_torques_of_the_clipped_joints():
+    lim = ObservedLimits(3)
+    u = np.array([1.0, -2.0, 3.0])
+    assert lim.clip(u) is u and not lim.known  # nothing known: the same array
+    lim.record(np.array([100.0, -100.0, 0.0]), np.array([20.0, -20.0, 5.0]))
+    lim.update(np.array([97.6, -110.0, 5.0]))  # joint 1 clipped from above, joint 2 from below, joint 3 applied
+    assert lim.known
+    np.testing.assert_array_equal(lim.high, [97.6, np.inf, np.inf])
+    np.testing.assert_array_equal(lim.low, [-np.inf, -110.0, -np.inf])
+    np.testing.assert_array_equal(lim.clip(np.array([200.0, -200.0, 1e6])), [97.6, -110.0, 1e6])
+
+
+def test_a_campaign_case_that_diverged_now_ends_below_pd_over_2():
+    """Case 50 of examples/campaign_puma.toml (5 ms, no delay, friction x 1.47, 2.4 kg): PD saturates 61 of 200
+    periods; before the bounded residual and the rank guard armed by clipping, ours diverged at 0.73 s."""
+    from pathlib import Path
+
+    from pinadapt.campaign import draw_case, load, settings_for
+
+    spec = load(Path(__file__).resolve().parents[1] / "examples" / "campaign_puma.toml")
+    params = draw_case(spec, 50)
+    runs = {}
+    for entry in spec.controllers:
+        if entry.label in ("pd", "adaptive-residual"):
+            s = settings_for(spec, 50, entry, params)
+            runs[entry.label] = compute_metrics(run_setup(build(s), compare=False))
+    ours, pd = runs["adaptive-residual"], runs["pd"]
+    assert not ours.diverged, ours.reason
+    assert all(e < p / 2 for e, p in zip(ours.max_error_deg, pd.max_error_deg, strict=True))
 
 
 def test_it_saturates_fewer_steps_out_of_the_infeasible_window():

@@ -10,7 +10,7 @@ import pytest
 from pinadapt.closed_loop import simulate
 from pinadapt.controllers import CONTROLLERS, make_controller
 from pinadapt.controllers.analytic import stationary_gain
-from pinadapt.controllers.cancellation import cancellation_gain, cancelling_input
+from pinadapt.controllers.cancellation import cancellation_gain, cancelling_input, stacked_cancellation
 from pinadapt.controllers.residual import AdaptiveResidual, ResidualRLS, payload_regressor
 from pinadapt.exceptions import DivergenceError, InvalidParameterError, UnknownNameError
 from pinadapt.identification import RecursiveLeastSquares
@@ -145,6 +145,28 @@ def test_cancelling_input_cancels_a_bias_in_range_B_exactly():
     d = rng.standard_normal(3)
     np.testing.assert_allclose(cancelling_input(B, P, B @ d), -d, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(cancellation_gain(B, P) @ B, np.eye(3), atol=1e-10)
+
+
+def test_stacked_cancellation_is_the_one_sample_input_and_guards_a_lost_rank():
+    """From E = [B -c] it is cancelling_input(B, P, c) (1e-12); with B_e of rank 2 of 3 the guard (any positive
+    floor) and, without one, the singular fallback both give -G c through the nominal input matrix (1e-12)."""
+    rng = np.random.default_rng(4)
+    B = rng.standard_normal((6, 3))
+    P = _spd(rng, 6)
+    c = rng.standard_normal(6)
+    du, how = stacked_cancellation(np.column_stack((B, -c)), P, -cancellation_gain(B, P))
+    np.testing.assert_allclose(du, cancelling_input(B, P, c), atol=1e-12)
+    assert how == "solved"
+    B_lost = B.copy()
+    B_lost[:, 2] = 0.0  # no authority left on one input
+    minus_G = -cancellation_gain(B, P)
+    guarded, how = stacked_cancellation(np.column_stack((B_lost, -c)), P, minus_G, det_floor=1e-9)
+    assert how == "guarded"
+    np.testing.assert_allclose(guarded, minus_G @ c, atol=1e-12)
+    with np.errstate(all="ignore"):
+        singular, how = stacked_cancellation(np.column_stack((B_lost, -c)), P, minus_G)
+    assert how == "singular"
+    np.testing.assert_allclose(singular, minus_G @ c, atol=1e-12)
 
 
 def test_controller_cancellation_with_B_correction_is_P_orthogonal(puma):

@@ -124,4 +124,43 @@ class RealizableReference:
         return gamma
 
 
-__all__ = ["BRAKE_TIME", "RETURN_TIME", "RealizableReference", "return_matrix"]
+class ObservedLimits:
+    """The actuator's torque limits as the applied torques reveal them, and the realizable part of a torque.
+
+    The controller does not see the plant; what it learns of the limits is what ``observe`` reports: where the
+    applied torque of joint j differs from the command, the applied one is the limit on that side. Until then a
+    side's limit is unknown (infinite) and :meth:`clip` returns its argument unchanged (the same array).
+
+    ``adaptive-residual`` evaluates its identified residual c + dB tau / tau_s at the realizable part of the
+    torque it is about to command: the model is affine in the torque and identified from applied (hence
+    realizable) torques only, so evaluating it at an unclipped command of thousands of N m extrapolates dB far
+    beyond its data, and the cancellation of that extrapolation raises the command further (measured on the PUMA
+    with 1.3-1.5 x its friction at 5 ms: cancelling torques of 100 N m growing to 10^4-10^5 N m within 20 steps).
+    """
+
+    def __init__(self, n: int):
+        self.low = np.full(n, -np.inf)  # [N m]
+        self.high = np.full(n, np.inf)
+        self.known = False  # False until a torque was clipped
+        self._cmd = np.zeros(n)
+
+    def record(self, u: np.ndarray, du: np.ndarray) -> None:
+        """The command u + du (n,) [N m] of the step, summed as the loop sums it."""
+        np.add(u, du, out=self._cmd)
+
+    def update(self, tau: np.ndarray) -> None:
+        """After the step: the applied torque ``tau`` (n,) [N m]; a clipped joint's applied torque is its limit."""
+        cmd = self._cmd
+        if not (tau != cmd).any():
+            return
+        above, below = tau < cmd, tau > cmd
+        self.high[above] = tau[above]
+        self.low[below] = tau[below]
+        self.known = True
+
+    def clip(self, u: np.ndarray) -> np.ndarray:
+        """u (n,) [N m] clipped to the limits known so far (u itself while none is)."""
+        return np.clip(u, self.low, self.high) if self.known else u
+
+
+__all__ = ["BRAKE_TIME", "RETURN_TIME", "ObservedLimits", "RealizableReference", "return_matrix"]

@@ -1,7 +1,10 @@
-"""The cancelling input of ``adaptive-residual``'s step 4, for one sample: the input that cancels a bias in the
-cost-to-go metric P (the controller itself uses a stacked form of the same least-squares problem)."""
+"""The cancelling input of ``adaptive-residual``'s step 4: for one sample, the input that cancels a bias in the
+cost-to-go metric P, and the stacked form the controller uses, with its guard where the identified input matrix
+loses rank."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -20,4 +23,29 @@ def cancelling_input(B: np.ndarray, P: np.ndarray, c: np.ndarray) -> np.ndarray:
     return -cancellation_gain(B, P) @ c
 
 
-__all__ = ["cancellation_gain", "cancelling_input"]
+def stacked_cancellation(
+    E: np.ndarray, P_next: np.ndarray, minus_G: np.ndarray, det_floor: float | None = None
+) -> tuple[np.ndarray, str]:
+    """du_c = -(B_e' P B_e)^-1 B_e' P c_e from E = [B_e -c_e] (2n, n+1) and P = P(k+1): (du_c (n,), how).
+
+    ``E' P E`` holds both B_e' P B_e and B_e' P c_e (one product pair and one n x n solve); ``how`` is
+    ``"solved"``. With ``det_floor`` (rho det(B' P B) of the nominal B) the rank guard: where
+    det(B_e' P B_e) < det_floor, B_e has (nearly) lost rank in the metric P, and c_e is cancelled through the
+    nominal B instead, du_c = -G c_e with ``minus_G`` = -G (n, 2n) (``"guarded"``). Where B_e' P B_e is singular
+    (an identified input gain of ~0: the arm does not respond to its torque, as when it is held) and c_e is finite,
+    the same fallback (``"singular"``).
+    """
+    n = E.shape[1] - 1
+    M = E.T.dot(P_next.dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
+    if det_floor is not None and np.linalg.det(M[:n, :n]) < det_floor:
+        return minus_G.dot(-E[:, n]), "guarded"
+    try:
+        du_c = np.linalg.solve(M[:n, :n], M[:n, n])
+    except np.linalg.LinAlgError:
+        du_c = np.full(n, np.nan)
+    if not math.isfinite(sum(du_c.tolist())) and math.isfinite(sum(E[:, n].tolist())):
+        return minus_G.dot(-E[:, n]), "singular"
+    return du_c, "solved"
+
+
+__all__ = ["cancellation_gain", "cancelling_input", "stacked_cancellation"]

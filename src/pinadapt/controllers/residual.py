@@ -16,7 +16,8 @@ errors). So, every sampling period k:
    torque tau = u_n + du normalized by tau_s, the largest |u_n| of each joint along the reference (so every entry
    of phi is O(1)); forgetting r ~ 0.99, trace guard;
 4. cancellation through the input: with the corrected input matrix B_e = B + dB / tau_s and the effective bias at
-   this torque, c_e = c + (dB / tau_s)(u_n + du_fb), the input du_c minimizing the cost-to-go of what is left,
+   this torque, c_e = c + (dB / tau_s) sat(u_n + du_fb) (sat: clipped to the torque limits once observed), the
+   input du_c minimizing the cost-to-go of what is left,
    ||B_e du_c + c_e||^2 weighted by P(k+1), is du_c = -(B_e' P(k+1) B_e)^-1 B_e' P(k+1) c_e, which makes
    B_e du_c + c_e P(k+1)-orthogonal to range(B_e) and cancels c_e exactly when it lies in range(B_e) (a constant
    torque disturbance does: its ZOH effect is B d). Bias only: du_c = -G(k) c, G(k) = (B' P B)^-1 B' P precomputed;
@@ -51,8 +52,9 @@ from ..identification import ResidualRLS
 from ..linearization import DISCRETIZATIONS
 from ..model import RobotModel
 from .analytic import Precomputed, precompute
-from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
+from .anti_windup import BRAKE_TIME, RETURN_TIME, ObservedLimits, RealizableReference
 from .base import Controller, Diagnostics, state_scale
+from .cancellation import stacked_cancellation
 from .payload import PayloadMassEstimator, payload_regressor
 from .residual_delay import DelayCompensation
 from .timing import check_delay, check_delay_fits
@@ -118,13 +120,17 @@ class AdaptiveResidual(Controller):
         state predicted over the delay through the committed torques with the identified model. D = 0 is the
         controller without the option, bit for bit. Not combined with ``prior="payload-mass"``.
     rank_guard : rho in [0, 1], the guard of the cancellation where the identified input matrix loses rank: when
-        det(B_e' P(k+1) B_e) < rho det(B' P(k+1) B), du_c = -G(k) c_e through the nominal B instead. Default 1e-3
-        with a delay, 0 (off) without.
+        det(B_e' P(k+1) B_e) < rho det(B' P(k+1) B), du_c = -G(k) c_e through the nominal B instead. Default 1e-3,
+        with a delay from the start, without one from the first clipped torque (a clipped torque is the same from
+        step to step, and dB drifts along that unexcited direction until B_e loses rank). 0: off.
     anti_windup : the LQ feedback acts on the deviation from a realizable reference conditioned on the applied
         (clipped) torque (:mod:`~pinadapt.controllers.anti_windup`); default on (off with the payload prior).
         Without clipping the controller is the one without it, bit for bit.
     return_time, brake_time : tau_q, tau_v [s], the time constants of the realizable reference's position and
         velocity returning to the reference's (default 0.05 and 0.005).
+    bounded_residual : evaluate the identified residual at the torque the actuator can apply, u_n + du_fb clipped
+        to the limits the applied torques have revealed (:class:`~pinadapt.controllers.anti_windup.ObservedLimits`),
+        not at an unclipped command (default True; not with the payload prior). Without clipping: no change.
 
     With ``prior="payload-mass"`` the payload's mass is identified first, by a scalar RLS on the nominal model's
     one-step error mapped to torque (:mod:`~pinadapt.controllers.payload`; one sample fixes m, where two different
@@ -170,6 +176,7 @@ class AdaptiveResidual(Controller):
         anti_windup: bool | None = None,
         return_time: float = RETURN_TIME,
         brake_time: float = BRAKE_TIME,
+        bounded_residual: bool = True,
     ):
         super().__init__(model)
         n = self.n
@@ -178,16 +185,14 @@ class AdaptiveResidual(Controller):
             raise InvalidParameterError(
                 "prior", prior, f"is not delay-aware: with delay = {self.delay} use prior='none' (or delay 0)"
             )
-        self.rank_guard = (
-            (1e-3 if self.delay else 0.0)
-            if rank_guard is None
-            else val.scalar("rank_guard", rank_guard, low=0.0, high=1.0)
-        )
+        self.rank_guard = 1e-3 if rank_guard is None else val.scalar("rank_guard", rank_guard, low=0.0, high=1.0)
+        self._guard_always = rank_guard is not None or self.delay > 0  # (else armed by the first clipped torque)
         self.anti_windup = (prior == "none") if anti_windup is None else bool(anti_windup)
         if self.anti_windup and prior != "none":
             raise InvalidParameterError("anti_windup", anti_windup, "is not combined with prior='payload-mass'")
         self.return_time = val.positive("return_time", return_time)
         self.brake_time = val.positive("brake_time", brake_time)
+        self.bounded_residual = bool(bounded_residual)
         if Q is None:
             Q = np.concatenate((np.full(n, DEFAULT_Q[0]), np.full(n, DEFAULT_Q[1])))
         self.Q = val.weight("Q", Q, 2 * n)
@@ -286,6 +291,7 @@ class AdaptiveResidual(Controller):
         self._aw = None  # anti-windup: the realizable reference (s = 0 until a torque is clipped)
         if self.anti_windup:
             self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
+        self._limits = ObservedLimits(n) if self.payload is None else None  # the torque limits seen so far
         if self.rank_guard and self.rls.m and self.cancel:
             self._det_n = list(np.linalg.det(np.swapaxes(self.B, 1, 2) @ self.PB))  # det(B' P(k+1) B)
         if self.payload is not None:
@@ -355,28 +361,17 @@ class AdaptiveResidual(Controller):
         rls, aw = self.rls, self._aw
         e = x if aw is None else aw.deviation(x)  # x - s: the deviation from the realizable reference
         du_fb = s.minus_K.dot(e)  # Eq. (17): -K(k) x(k) [N m]
-        n = self.n
         if rls.m:
-            # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) (u_n + du_fb)
-            np.divide(u_n + du_fb, self._minus_tau_s, out=self._Phi_u)
+            # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) sat(u_n + du_fb)
+            u = self._limits.clip(u_n + du_fb) if self.bounded_residual and self._limits else u_n + du_fb
+            np.divide(u, self._minus_tau_s, out=self._Phi_u)
             E = rls.Theta.T.dot(self._Phi_T.T)  # (2n, n+1)
             E += s.B0
             if self.cancel:
-                M = E.T.dot(s.P_next.dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
-                if self.rank_guard and np.linalg.det(M[:n, :n]) < self.rank_guard * self._det_n[k]:
-                    # B_e has (nearly) lost rank in the metric P(k+1): cancel c_e through the nominal B instead
-                    du_c = s.minus_G.dot(-E[:, n])
-                    self._guarded[k] = True
-                else:
-                    try:
-                        du_c = np.linalg.solve(M[:n, :n], M[:n, n])  # du_c = -(B_e' P B_e)^-1 B_e' P c_e
-                    except np.linalg.LinAlgError:  # singular B_e' P B_e: see the fallback below
-                        du_c = np.full(n, np.nan)
-                if not math.isfinite(sum(du_c.tolist())) and math.isfinite(sum(du_fb.tolist())):
-                    # B_e' P B_e is singular (an identified input gain of ~0: the arm does not respond to its
-                    # torque, as when it is held): cancel c_e through the nominal B instead, -G(k) c_e, and count it.
-                    self.singular_steps += 1
-                    du_c = s.minus_G.dot(-E[:, n])
+                floor = self.rank_guard * self._det_n[k] if self._guard_armed() else None
+                du_c, how = stacked_cancellation(E, s.P_next, s.minus_G, floor)
+                self._guarded[k] = how == "guarded"
+                self.singular_steps += how == "singular"
             else:
                 du_c = self._zero
             self._E_log[k] = E
@@ -386,7 +381,13 @@ class AdaptiveResidual(Controller):
         du = du_fb + du_c
         if aw is not None:
             aw.record(e, s.minus_K, du_fb, u_n, du)
+        if self._limits is not None:
+            self._limits.record(u_n, du)
         return du
+
+    def _guard_armed(self) -> bool:
+        lim = self._limits
+        return bool(self.rank_guard) and (self._guard_always or (lim is not None and lim.known))
 
     def _check(self, k: int, du: np.ndarray) -> None:
         """Stop on a non-finite torque; record the RLS state of step k."""
@@ -422,6 +423,8 @@ class AdaptiveResidual(Controller):
     def observe(self, k, tau):
         if self._aw is not None:
             self._aw.update(tau)  # anti-windup: the realizable reference conditioned on the applied torque
+        if self._limits is not None:
+            self._limits.update(tau)
         if self._dc is not None:
             self._dc.record(k, tau)
             return
@@ -450,7 +453,7 @@ class AdaptiveResidual(Controller):
                 "tau_comp": self._comp,
                 "prediction_error": np.linalg.norm(self._err_log, axis=1),
                 **({"m_hat": self._m_log} if self.payload is not None else {}),
-                **({"rank_guarded": self._guarded} if self.rank_guard else {}),
+                **({"rank_guarded": self._guarded} if self._guard_armed() else {}),
             },
             # an SVD per step each: computed when read, from this run's arrays (a later reset replaces them)
             lazy={
@@ -481,6 +484,7 @@ class AdaptiveResidual(Controller):
             "anti_windup": self.anti_windup,
             "return_time": self.return_time,
             "brake_time": self.brake_time,
+            "bounded_residual": self.bounded_residual,
             # the prior's keys only when it is used: a run without the prior records none of them
             **(
                 {
