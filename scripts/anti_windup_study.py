@@ -155,6 +155,15 @@ def mechanism(case: int = 50) -> str:
         peak = np.nanmax(np.abs(res.diagnostics["tau_comp"]), axis=0)
         end = m.reason if m.diverged else " ".join(f"{e:.3g}" for e in m.max_error_deg) + " deg"
         lines.append(f"- {entry.label[:-2]}: {' '.join(f'{p:.3g}' for p in peak)}; {end}")
+    # the nominal model's torque along the reference, against the limits: the window is not in it
+    from pinadapt.runs import SimulationSettings
+
+    setup = build(SimulationSettings(controller="adaptive-residual", payload=2.3, period=1e-3, effects="puma560"))
+    setup.controller.reset(setup.reference)
+    peak_un = np.abs(setup.controller.u_n).max(axis=0)
+    un = " ".join(f"{x:.1f}" for x in peak_un)
+    lim = " ".join(f"{x:.1f}" for x in setup.nominal.effort_limit)
+    lines += ["", f"The 12 cases' reference (1 ms): peak |u_n| of the nominal model {un} N m, limits {lim} N m"]
     return "\n".join(lines)
 
 
