@@ -79,31 +79,40 @@ def off_by_one(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOut
     return "\n".join(lines), out
 
 
-def estimated_run(case: rl.LoopCase, assumed: int):
-    """adaptive-residual assuming ``assumed`` with the online delay estimate: (outcome, [(step, adopted delay)])."""
+def estimated_run(case: rl.LoopCase, assumed: int, replicas: int = 3):
+    """adaptive-residual assuming ``assumed`` with the online delay estimate, on ``replicas`` starts (joints 2 and 3
+    moved by 0, +1, -1 ulp, as another machine's rounding would): (the worst replica's outcome, per joint the
+    largest error over them; the steps at which the delay was adopted, over the replicas)."""
     import numpy as np
 
+    from pinadapt.experiments.replicas import replica_start_deg, ulp_offsets
     from pinadapt.metrics import compute_metrics
     from pinadapt.runs import SimulationSettings, build, run_setup
 
-    s = SimulationSettings(
-        controller="adaptive-residual", payload=case.payload, period=case.period, delay=case.delay,
-        effects=case.effects, plant=case.plant, options={"delay": assumed, "estimate_delay": True},
-    )  # fmt: skip
-    res = run_setup(build(s), compare=False)
-    m = compute_metrics(res)
-    d = np.asarray(res.diagnostics["delay"])
-    changes = [(int(i), int(d[i])) for i in np.flatnonzero(np.diff(d)) + 1]
-    out = rl.CaseOutcome(case, "adaptive-residual (estimated)", dict(s.options), list(m.max_error_deg),
-                         list(m.peak_torque_nm), int(m.saturated_steps), bool(res.diverged), res.reason)  # fmt: skip
-    return out, changes
+    errors, sats, diverged, reasons, steps = [], [], False, "", set()
+    for k in ulp_offsets(replicas):
+        s = SimulationSettings(
+            controller="adaptive-residual", payload=case.payload, period=case.period, delay=case.delay,
+            effects=case.effects, plant=case.plant, options={"delay": assumed, "estimate_delay": True},
+            q0_deg=replica_start_deg(k),
+        )  # fmt: skip
+        res = run_setup(build(s), compare=False)
+        m = compute_metrics(res)
+        errors.append(m.max_error_deg)
+        sats.append(int(m.saturated_steps))
+        diverged, reasons = diverged or bool(res.diverged), reasons or res.reason
+        d = np.asarray(res.diagnostics["delay"])
+        steps.add(tuple((int(i), int(d[i])) for i in np.flatnonzero(np.diff(d)) + 1))
+    out = rl.CaseOutcome(case, "adaptive-residual (estimated)", {"delay": assumed, "estimate_delay": True},
+                         list(np.max(errors, axis=0)), [], max(sats), diverged, reasons)  # fmt: skip
+    return out, sorted(steps)
 
 
 def mismatch_matrix(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOutcome], dict]:
     """Per case and assumed delay D -+ 1: the fixed assumption and the self-correcting one, against PD."""
     lines = [
-        "| case | assumed | fixed: max error [deg] | below PD | sat. | self-correcting: max error [deg] | below PD "
-        "| sat. | delay adopted at step | PD [deg] | PD sat. |",
+        "| case | assumed | fixed: max error [deg] | below PD | sat. | self-correcting, worst of 3 replicas: max error "
+        "[deg] | below PD | sat. | delay adopted at step | PD [deg] | PD sat. |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     out: list[rl.CaseOutcome] = []
@@ -124,7 +133,7 @@ def mismatch_matrix(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.Ca
                 cells.append(f"{'diverged' if o.diverged else fmt(o.max_error_deg)} | {'yes' if below else '**no**'} "
                              f"| {o.saturated_steps}")  # fmt: skip
             met["runs"] += 1
-            adopted = ", ".join(f"{k} (D={d})" for k, d in changes) or "never"
+            adopted = "; ".join(", ".join(f"{k} (D={d})" for k, d in ch) or "never" for ch in changes)
             lines.append(f"| {c.label} | {assumed} | {cells[0]} | {cells[1]} | {adopted} | {fmt(pd.max_error_deg)} "
                          f"| {pd.saturated_steps} |")  # fmt: skip
     return "\n".join(lines), out, met

@@ -114,9 +114,10 @@ def _assumed(T, D, assumed, effects=None, **options):
 @pytest.mark.parametrize("assumed", [0, 2])
 def test_a_delay_assumed_one_period_off_corrects_itself(assumed):
     """1 ms, D = 1, PUMA 560 friction and armature: assuming 0 diverges at 0.44 s with the assumption fixed; with
-    ``estimate_delay`` the true delay is adopted within the first 20 steps (measured: step 12 for 0, 8 for 2), the
-    run does not diverge and stays below PD on every joint (measured 0.415 0.006 0.006 and 0.416 0.051 0.041 deg
-    against PD's 11.6 15.9 34.6: a factor of 25 to 5000, far beyond rounding)."""
+    ``estimate_delay`` the true delay is adopted within the first 20 steps (measured: step 5 for 0, 8 for 2; the
+    step moves by one with a 1-ulp start, hence the bound), the run does not diverge and stays below PD on every
+    joint (measured 0.414 0.005 0.006 and 0.416 0.053 0.018 deg against PD's 11.6 15.9 34.6: a factor of 25 to
+    5000, far beyond rounding; also with the start nudged by 1-3 ulp)."""
     res = _assumed(1e-3, 1, assumed, "puma560", estimate_delay=True)
     pd = pinadapt.run(controller="pd", payload=2.3, period=1e-3, delay=1, effects="puma560", compare=False)
     assert not res.diverged, res.reason
@@ -146,7 +147,7 @@ def test_estimate_delay_bad_values(loop):
 
 def test_the_docs_example_of_the_self_correcting_assumption_runs():
     """The Python block of docs/real_loop_controllers.md that uses ``estimate_delay`` runs as written; the delay it
-    adopts is the loop's and it does not diverge (5 ms, puma560: measured 0.39 0.28 0.49 deg)."""
+    adopts is the loop's and it does not diverge (1 ms, D = 1 assumed 0, puma560: measured 0.414 0.005 0.006 deg)."""
     from pathlib import Path
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "real_loop_controllers.md").read_text()
@@ -157,3 +158,60 @@ def test_the_docs_example_of_the_self_correcting_assumption_runs():
     res = scope["res"]
     assert not res.diverged, res.reason
     assert res.diagnostics["delay"][-1] == 1
+
+
+def test_delay_estimator_adopts_the_true_delay_on_a_known_system():
+    """x(i+1) = A x + B (tau - u_n) + c + dB tau / tau_s exactly, measured one period late, the controller assuming
+    none: the candidate d = 1 explains the data (its a-priori errors vanish as its RLS identifies [c dB] exactly)
+    and is adopted within the first 10 steps, once, and the RLS handed over (identified with that alignment, then
+    fed by the adopted delay) ends at the true [c dB] (to 1e-8, entries ~1e-2; noise-free data, P0 = 1e6)."""
+    from pinadapt.controllers.residual_delay import DelayEstimator
+    from pinadapt.identification import ResidualRLS
+
+    rng = np.random.default_rng(1)
+    n, p, N = 2, 4, 60
+    A = np.eye(p) + 0.05 * rng.standard_normal((N + 1, p, p))
+    B = 0.1 * rng.standard_normal((N + 1, p, n))
+    u_n = rng.standard_normal((N + 1, n))
+    tau_s = np.array([2.0, 3.0])
+    Theta_T = 0.01 * rng.standard_normal((p, 1 + n))  # [c dB]
+    tau = rng.standard_normal((N + 1, n))  # a rich input: every alignment but the true one is told apart
+    x = np.zeros((N + 1, p))
+    for i in range(N):
+        x[i + 1] = A[i] @ x[i] + B[i] @ (tau[i] - u_n[i]) + Theta_T @ np.concatenate(([1.0], tau[i] / tau_s))
+    IAB = [np.concatenate((np.eye(p), -A[i], -B[i]), axis=1) for i in range(N + 1)]
+
+    def make_rls():
+        return ResidualRLS(p, n, P0=(1e6, 1e6))  # a prior that weighs nothing after a few samples
+
+    est = DelayEstimator(0, (0, 1), N, make_rls, B, u_n, IAB, 1.0 / tau_s, n)
+    rls, adopted = make_rls(), None
+    for k in range(N):
+        d, rls = est.choose(k, rls)
+        if d == 1 and adopted is None:
+            adopted = k
+        measured = x[max(k - 1, 0)]  # the loop's delay: one period
+        est.measure(k, lambda j, m=measured: m)
+        # the active delay's own identification: d = 0 pairs the latest two measurements with tau(k - 1), d = 1
+        # (once adopted) with tau(k - 2), the torque of the period they describe
+        i = k - 1 - d
+        if i >= 0 and k >= 1 + d:
+            phi = np.concatenate(([1.0], tau[i] / tau_s))
+            y = IAB[i] @ np.concatenate((measured, x[max(k - 2, 0)], tau[i] - u_n[i]))
+            est.active_error(rls.update_inplace(phi, y), rls)
+        est.record(k, tau[k])
+    assert adopted is not None and adopted <= 10, est.J
+    assert est.switches == [(adopted, 0, 1)]
+    np.testing.assert_allclose(rls.Theta.T, Theta_T, atol=1e-8)
+
+
+def test_a_replan_keeps_the_adopted_delay(loop):
+    """Assuming 0 on a loop of 1 (5 ms, 0.6 s): the estimate adopts 1; a replan then assumes 1 (its candidates 0
+    and 2), with the delay-aware prediction of one period."""
+    ctrl = AdaptiveResidual(loop.nominal, delay=0, estimate_delay=True)
+    res = pinadapt.simulate(Delayed(ctrl, 1), loop.plant, loop.reference)
+    assert not res.diverged, res.reason
+    assert res.diagnostics["delay"][-1] == 1
+    ctrl.replan(loop.reference)
+    assert ctrl.delay == 1 and ctrl._dc is not None and ctrl._dc.delay == 1
+    assert ctrl._est is not None and ctrl._est.candidates == (0, 1, 2) and ctrl._est.active == 1

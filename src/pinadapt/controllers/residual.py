@@ -356,8 +356,12 @@ class AdaptiveResidual(Controller):
         """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
 
         The torque scales tau_s are kept too (dB is identified per unit of tau / tau_s): the new reference's own
-        largest torques would change what the kept dB means.
+        largest torques would change what the kept dB means. With ``estimate_delay`` the delay adopted so far
+        becomes the assumed one (the estimate goes on around it, with fresh candidates).
         """
+        est = getattr(self, "_est", None)
+        if est is not None:
+            self.delay = est.active
         rls = self.rls
         kept = (rls.Theta.copy(), rls.P.copy(), rls.updates, rls.guard_count)
         mass = (self.payload.m_hat, self.payload.P) if self.payload is not None else None
