@@ -54,13 +54,24 @@ def reference_linearization(
 
 
 def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A, B in scaled state units x_s = D x, D = diag(scale): A_s = D A D^-1, B_s = D B (on stacks (..., 2n, .))."""
+    """A, B in scaled state units x_s = D x, D = diag(scale): A_s = D A D^-1, B_s = D B (on stacks (..., 2n, .)).
+
+    With every factor 1 (SI units) A and B themselves are returned: x * 1 / 1 is x, bit for bit.
+    """
+    if np.all(scale == 1.0):
+        return A, B
     return A * scale[:, None] / scale[None, :], B * scale[:, None]
 
 
 def point_bits(reference, u_n: np.ndarray) -> np.ndarray:
     """(N+1, nq + 2 nv) the bits of each linearization point [q_d(k) v_d(k) u_n(k)], as unsigned integers."""
     points = np.concatenate((reference.q, reference.v, u_n), axis=1)
+    return np.ascontiguousarray(points).view(np.uint64)
+
+
+def motion_bits(reference) -> np.ndarray:
+    """(N+1, nq + 2 nv) the bits of each reference sample [q_d(k) v_d(k) a_d(k)]: equal rows have equal u_n (RNEA)."""
+    points = np.concatenate((reference.q, reference.v, reference.a), axis=1)
     return np.ascontiguousarray(points).view(np.uint64)
 
 
@@ -81,6 +92,7 @@ class Precomputed(NamedTuple):
     K: np.ndarray  #: (N+1, n, 2n) the gains
     P_next: np.ndarray | None  #: (N+1, 2n, 2n) P(k+1) of the TV-LQ (None for the one-step gain)
     P0: np.ndarray | None  #: (2n, 2n) P(0)
+    motion: np.ndarray | None = None  #: (N+1, w) :func:`motion_bits` of the reference
 
 
 def precompute(
@@ -126,17 +138,18 @@ def precompute(
         K = one_step_gain(A[: N1 - L], B[: N1 - L], Q, R)  # all samples at once (stacked A, B)
         if prev is not None and L:
             K = np.concatenate((K, prev.K[M - L :]))
-        return Precomputed(points, reference.period, A, B, K, None, None)
+        return Precomputed(points, reference.period, A, B, K, None, None, motion_bits(reference))
     if prev is None or prev.P_next is None or prev.P0 is None or not L:
         K, P_next, P0 = riccati_pass(A, B, Q, R, solve_dare(A[-1], B[-1], Q, R))  # S of Eq. (20)
-        return Precomputed(points, reference.period, A, B, K, P_next, P0)
+        return Precomputed(points, reference.period, A, B, K, P_next, P0, motion_bits(reference))
     P_at = prev.P_next[M - L - 1] if L < M else prev.P0  # P(N + 1 - L): the kept pass's P there
     K_end, P_end = prev.K[M - L :], prev.P_next[M - L :]
     if L == N1:
-        return Precomputed(points, reference.period, A, B, K_end, P_end, P_at)
+        return Precomputed(points, reference.period, A, B, K_end, P_end, P_at, motion_bits(reference))
     K, P_next, P0 = riccati_pass(A[: N1 - L], B[: N1 - L], Q, R, P_at)
     # P_next[-1] of the pass is P_at, P(k+1) of its last sample; the kept P_end are P(k+1) of the shared samples
-    return Precomputed(points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next, P_end)), P0)
+    return Precomputed(points, reference.period, A, B, np.concatenate((K, K_end)), np.concatenate((P_next, P_end)), P0,
+                       motion_bits(reference))  # fmt: skip
 
 
 class _AnalyticBase(Controller):
@@ -175,10 +188,13 @@ class _AnalyticBase(Controller):
 
     def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)
-        pre = precompute(
+        self.use_plan(precompute(
             self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R,
             riccati=self.riccati, previous=previous,
-        )  # fmt: skip
+        ))  # fmt: skip
+
+    def use_plan(self, pre: Precomputed) -> None:
+        """Install the arrays of a precompute (A, B, the gains, P(k+1)) as the controller's plan."""
         self.precomputed = pre
         self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         self.K = pre.K  # (N+1, n, 2n) in controller units
@@ -186,6 +202,7 @@ class _AnalyticBase(Controller):
             self.P_next = pre.P_next
             self.P_final = pre.P_next[-1]  # S of Eq. (20)
         self.K_si = self.K * self.scale[None, None, :]  # du = -K_si dx with dx in SI
+        self._K_neg = -self.K_si  # negated once here rather than at every step (exact)
 
     def _inverted(self, B: np.ndarray, P_next: np.ndarray | None) -> np.ndarray:
         """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic), from B(k) and P(k+1)."""
@@ -193,7 +210,7 @@ class _AnalyticBase(Controller):
 
     def compute(self, k, q, v):
         dx = self.deviation(k, q, v)  # (2n,) SI
-        return self.u_n[k].copy(), -self.K_si[k] @ dx  # Eq. (17) / (22)
+        return self.u_n[k].copy(), self._K_neg[k].dot(dx)  # Eq. (17) / (22): (-K) dx, the bits of -K @ dx
 
     def diagnostics(self) -> Diagnostics:
         N = self.reference.steps if self.reference is not None else 0
