@@ -202,7 +202,6 @@ class _AnalyticBase(Controller):
             self.P_next = pre.P_next
             self.P_final = pre.P_next[-1]  # S of Eq. (20)
         self.K_si = self.K * self.scale[None, None, :]  # du = -K_si dx with dx in SI
-        self._K_neg = -self.K_si  # negated once here rather than at every step (exact)
 
     def _inverted(self, B: np.ndarray, P_next: np.ndarray | None) -> np.ndarray:
         """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic), from B(k) and P(k+1)."""
@@ -210,7 +209,7 @@ class _AnalyticBase(Controller):
 
     def compute(self, k, q, v):
         dx = self.deviation(k, q, v)  # (2n,) SI
-        return self.u_n[k].copy(), self._K_neg[k].dot(dx)  # Eq. (17) / (22): (-K) dx, the bits of -K @ dx
+        return self.u_n[k].copy(), -self.K_si[k].dot(dx)  # Eq. (17) / (22); -(K dx) has the bits of (-K) @ dx
 
     def diagnostics(self) -> Diagnostics:
         N = self.reference.steps if self.reference is not None else 0
