@@ -1,0 +1,217 @@
+"""CPU time of the closed loop, the plant period and the reset against an older tree, alternated in one process.
+
+The older tree's ``plant``, ``closed_loop``, ``linearization``, ``model`` (its ``mass_matrix`` and
+``linearize_many``), ``controllers.base`` (its Riccati pass), ``controllers.analytic``, ``controllers.pd`` and
+``controllers.adaptive`` are loaded beside this tree's from ``OLD/pinadapt`` (the rest of pinadapt is shared), and
+every figure of ``pinadapt bench`` that they make (``sim/...``, ``reset/...``, ``plant-step/...``) is timed for both,
+alternately, with ``time.process_time`` (which a shared machine's preemption does not inflate), against the floors
+of ``pinadapt.bench.floor_functions`` timed in the same rounds; each figure is the least of its rounds' samples
+(the one least disturbed by the other processes), and both trees' runs are checked equal bit for bit. ``--drake``
+times instead the PD loop of ``peer/drake/pd/puma3`` in Drake and in both trees (CPU and wall time).
+
+Run: git archive <old commit> src | tar -x -C /tmp/old
+     python scripts/speed_ab.py /tmp/old/src [--robots puma3,ur5,panda] [--controllers pd,...] [--rounds 7]
+     python scripts/speed_ab.py /tmp/old/src --drake [--rounds 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import pinadapt
+import pinadapt.closed_loop as new_cl
+import pinadapt.controllers.analytic as an
+from pinadapt.bench import floor_functions
+from pinadapt.bench.floors import RESET_FLOOR, STEP_FLOOR
+from pinadapt.runs import SimulationSettings, build
+
+MODULES = ("linearization", "plant", "model", "closed_loop", "controllers.base", "controllers.pd")
+MODULES += ("controllers.adaptive", "controllers.analytic")
+
+
+def load_old(src: Path) -> dict:
+    """The older tree's modules, each as ``pinadapt._old_<name>`` in pinadapt's packages (relative imports shared)."""
+    old = {}
+    for name in MODULES:
+        package = "pinadapt.controllers" if name.startswith("controllers.") else "pinadapt"
+        short = name.split(".")[-1]
+        spec = importlib.util.spec_from_file_location(
+            f"{package}._old_{short}", src / "pinadapt" / (name.replace(".", "/") + ".py")
+        )
+        mod = importlib.util.module_from_spec(spec)
+        mod.__package__ = package
+        sys.modules[spec.name] = mod
+        spec.loader.exec_module(mod)
+        old[short] = mod
+    old["closed_loop"].Plant = old["plant"].Plant
+    old["analytic"].riccati_pass, old["analytic"].discretize = old["base"].riccati_pass, old["linearization"].discretize
+    return old
+
+
+def cpu(fn, number: int) -> float:
+    """CPU seconds per call of ``fn`` over ``number`` calls (after one untimed call), the collector off."""
+    fn()
+    gc.disable()
+    t0 = time.process_time()
+    for _ in range(number):
+        fn()
+    gc.enable()
+    return (time.process_time() - t0) / number
+
+
+class OldWorld:
+    """While active, the shared modules call the older tree's Riccati pass, ZOH, mass matrix and linearization."""
+
+    def __init__(self, old: dict):
+        R = pinadapt.RobotModel
+        lin = old["linearization"]
+        self.swaps = [
+            (an, "riccati_pass", old["base"].riccati_pass),
+            (an, "discretize", lin.discretize),
+            (R, "mass_matrix", old["model"].RobotModel.mass_matrix),
+            (R, "linearize_many", lambda self, qs, vs, taus: lin.linearize_many(self.model, self.data, qs, vs, taus)),
+        ]
+
+    def run(self, fn):
+        def wrapped():
+            kept = [(obj, name, getattr(obj, name)) for obj, name, _ in self.swaps]
+            for obj, name, value in self.swaps:
+                setattr(obj, name, value)
+            try:
+                return fn()
+            finally:
+                for obj, name, value in kept:
+                    setattr(obj, name, value)
+
+        return wrapped
+
+
+def old_plant(old: dict, plant):
+    p = old["plant"].Plant.__new__(old["plant"].Plant)
+    p.__dict__.update(plant.__getstate__())
+    p.reset(plant.q, plant.v)
+    return p
+
+
+def figures(old: dict, robots, controllers, rounds: int) -> None:
+    classes = {
+        "pd": old["pd"].PDComputedTorque,
+        "adaptive": old["adaptive"].PaperAdaptive,
+        "onestep-analytic": old["analytic"].OneStepAnalytic,
+        "tvlqr-analytic": old["analytic"].TVLQRAnalytic,
+    }
+    world = OldWorld(old)
+    for robot in robots:
+        plant_done = False
+        for name in controllers:
+            settings = SimulationSettings(robot=robot, controller=name, payload=2.3 if robot == "puma3" else 0.0)
+            s, s_old = build(settings), build(settings)
+            ref, N = s.reference, s.reference.steps
+            c_old = s_old.controller
+            if name in classes:
+                c_old.__class__ = classes[name]
+            p_old = old_plant(old, s_old.plant)
+            sim_old = world.run(lambda c=c_old, p=p_old, ref=ref: old["closed_loop"].simulate(c, p, ref))
+            sim_new = lambda s=s: new_cl.simulate(s.controller, s.plant, s.reference)  # noqa: E731
+            reset_old = world.run(lambda c=c_old, ref=ref: c.reset(ref))
+            reset_new = lambda s=s: s.controller.reset(s.reference)  # noqa: E731
+            a, b = sim_old(), sim_new()
+            same = all(
+                np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True)
+                for k in ("q_true", "v_true", "tau", "tau_cmd", "tau_ff", "tau_fb", "saturated", "error")
+            )
+            taus = list(b.tau_cmd[:N])
+
+            def replay(p, taus=taus, ref=ref):
+                def run():
+                    p.reset(ref.q[0], ref.v[0])
+                    for t in taus:
+                        p.step(t)
+
+                return run
+
+            ff = floor_functions(s)
+            sf, rf = STEP_FLOOR[name], RESET_FLOOR.get(name)
+            T: dict[str, list[float]] = {k: [] for k in ("step", "rk4", "lin", "so", "sn", "ro", "rn", "po", "pn")}
+            for _ in range(rounds):
+                T["step"].append(cpu(ff[sf], 2000))
+                T["rk4"].append(cpu(ff["rk4"], 2000))
+                T["lin"].append(cpu(ff[rf], 500) * (N + 1) if rf else 0.0)
+                T["so"].append(cpu(sim_old, 1))
+                T["sn"].append(cpu(sim_new, 1))
+                if rf:
+                    T["ro"].append(cpu(reset_old, 2))
+                    T["rn"].append(cpu(reset_new, 2))
+                if not plant_done:
+                    T["po"].append(cpu(replay(p_old), 1) / N)
+                    T["pn"].append(cpu(replay(s.plant), 1) / N)
+            m = {k: min(v) if v else float("nan") for k, v in T.items()}
+            floor = m["lin"] + N * (m["step"] + m["rk4"])
+            ms = f"{m['so'] * 1e3:.1f} -> {m['sn'] * 1e3:.1f} ms, floor {floor * 1e3:.1f}"
+            print(f"sim/{name}/{robot}: {m['so'] / floor:.2f} -> {m['sn'] / floor:.2f} x floor ({ms}); same: {same}")
+            if rf:
+                print(f"reset/{name}/{robot}: {m['ro'] / m['lin']:.2f} -> {m['rn'] / m['lin']:.2f} x floor "
+                      f"({m['ro'] * 1e3:.1f} -> {m['rn'] * 1e3:.1f} ms, floor {m['lin'] * 1e3:.1f})")  # fmt: skip
+            if not plant_done:
+                print(f"plant-step/{robot}: {m['po'] / m['rk4']:.2f} -> {m['pn'] / m['rk4']:.2f} x floor "
+                      f"({m['po'] * 1e6:.1f} -> {m['pn'] * 1e6:.1f} us, floor {m['rk4'] * 1e6:.1f})")  # fmt: skip
+                plant_done = True
+            sys.stdout.flush()
+
+
+def drake(old: dict, rounds: int) -> None:
+    from pinadapt.bench.peers import drake_pd_loop, pd_setup
+
+    s, s_old = pd_setup("puma3", 2.3, None), pd_setup("puma3", 2.3, None)
+    c_old = s_old.controller
+    c_old.__class__ = old["pd"].PDComputedTorque
+    p_old = old_plant(old, s_old.plant)
+    runs = {
+        "drake": drake_pd_loop(s),
+        "old": lambda: old["closed_loop"].simulate(c_old, p_old, s.reference),
+        "new": lambda: new_cl.simulate(s.controller, s.plant, s.reference),
+    }
+    cpu_s: dict[str, list[float]] = {k: [] for k in runs}
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    for fn in runs.values():
+        fn()
+    for _ in range(rounds):
+        for k, fn in runs.items():
+            gc.disable()
+            t0, w0 = time.process_time(), time.perf_counter()
+            fn()
+            cpu_s[k].append(time.process_time() - t0)
+            wall[k].append(time.perf_counter() - w0)
+            gc.enable()
+    for what, T in (("CPU", cpu_s), ("wall", wall)):
+        m = {k: float(np.median(v)) for k, v in T.items()}
+        old_t, new_t = f"{m['old'] * 1e3:.1f} ms", f"{m['new'] * 1e3:.1f} ms"
+        print(f"{what} (median of {rounds}): Drake {m['drake'] * 1e3:.1f} ms; pinadapt before {old_t} "
+              f"(ratio {m['old'] / m['drake']:.2f}), after {new_t} (ratio {m['new'] / m['drake']:.2f})")  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("old", type=Path, help="the older tree's src folder")
+    ap.add_argument("--robots", default="puma3,ur5,panda")
+    ap.add_argument("--controllers", default="pd,adaptive,onestep-analytic,tvlqr-analytic,adaptive-residual")
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--drake", action="store_true")
+    a = ap.parse_args()
+    pinadapt.limit_blas_threads(1)
+    old = load_old(a.old)
+    if a.drake:
+        drake(old, a.rounds)
+    else:
+        figures(old, a.robots.split(","), a.controllers.split(","), a.rounds)
+
+
+if __name__ == "__main__":
+    main()
