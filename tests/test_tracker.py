@@ -176,7 +176,7 @@ def test_a_sliced_replan_ends_on_the_bits_of_an_immediate_one(name, kind):
     new = {
         "new": _new_motion(setups[0], half, 0.1),
         "rest": pinadapt.Reference(ref.t[half:] - ref.t[half], ref.q[half:], ref.v[half:], ref.a[half:]),
-        "hold": hold_reference(ref, 30),
+        "hold": hold_reference(ref, 60),
     }[kind]
     trackers = [Tracker(setups[0].controller, ref, budget=None), Tracker(setups[1].controller, ref, budget=4)]
     for setup, tr in zip(setups, trackers, strict=True):
@@ -196,7 +196,7 @@ def test_a_sliced_replan_ends_on_the_bits_of_an_immediate_one(name, kind):
 
 def test_a_sliced_replan_onto_a_new_motion_keeps_the_error(paper_case):
     """At 0.5 s onto a new 0.6 s motion from where the robot is (PUMA, 2.3 kg, ``adaptive-residual``): with the
-    precompute sliced (4 samples per period, a transition of 529 periods) the max error after the switch is
+    precompute sliced (4 samples per period, a transition of 532 periods) the max error after the switch is
     0.000966 deg against 0.000965 deg for an immediate re-plan, both below the uninterrupted run's 0.001675 deg
     over the old motion; asserted within 5% of the immediate re-plan's and below the uninterrupted run's. The
     residual estimate is kept through the switch, bit for bit."""

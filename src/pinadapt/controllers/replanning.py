@@ -127,12 +127,14 @@ class SlicedReplan:
         self.N1 = N1
         self.shared: int | None = None  # samples at the end equal to the last plan's (set by the first slice)
         self.linearized = 0  # samples [0, linearized) have u_n and A_c, B_c
-        self.front = 0  # ... and A, B and their (stand-in or exact) gains and records: ready for compute()
+        self.discretized = 0  # ... and A, B
+        self.front = 0  # ... and their (stand-in or exact) gains and records: ready for compute()
         self.back: int | None = None  # samples [back, N1 - shared) are through the backward pass
         self.rows = 0  # samples [0, rows) have their final records (``adaptive-residual``)
         self.slices = self.on_demand = 0
-        #: What the last slice did: ``linearize``, ``discretize`` (with the gains and records), ``copy`` (the
-        #: shared end), ``terminal`` (S of Eq. (20), one scipy DARE), ``backward``, ``finish`` or ``install``.
+        #: What the last slice did: ``first`` (the gains of the samples the first step discretized),
+        #: ``linearize`` (and the gains of discretized samples), ``gains`` (those alone), ``discretize``, ``copy``,
+        #: ``terminal`` (S of Eq. (20), one scipy DARE), ``backward``, ``finish`` or ``install``.
         self.last = ""
         self.u_n, self.A, self.B = np.empty((N1, n)), np.empty((N1, p, p)), np.empty((N1, p, n))
         self.A_c, self.B_c = np.empty((N1, p, p)), np.empty((N1, p, n))  # continuous time, SI
@@ -173,9 +175,11 @@ class SlicedReplan:
             if self.front >= self._own:
                 self._copy(k + 1 - self.front)
                 continue
-            if self.linearized <= k:
-                self._linearize(k + 1 - self.linearized)
-            self._discretize()
+            if self.linearized <= k:  # a slice ahead, so that the next step needs no second ZOH call
+                self._linearize(k + 1 + self.budget - self.linearized)
+            if self.discretized <= k:
+                self._discretize()
+            self._gains(k + 1)
 
     def advance(self, k: int) -> None:
         """After ``observe(k)``: one slice of the current phase; installs the plan after the last."""
@@ -211,21 +215,30 @@ class SlicedReplan:
         self.shared = L
 
     def _forward(self, k: int) -> None:
-        """One forward slice after step k: linearize ``budget`` samples; or discretize those linearized (a batch
-        of up to ZOH_BATCH slices' worth, earlier when step k + 2 needs them); or copy the shared end. The first
-        slice linearizes and discretizes, so that step 1 finds its sample ready."""
+        """One forward slice after step k: discretize the linearized samples (one ZOH call on a batch of up to
+        ZOH_BATCH slices' worth, earlier when step k + 2 + budget would need them); or linearize ``budget`` more
+        and give ``budget`` discretized ones their gains; or copy the shared end. The first slice gives the samples
+        the first step discretized their gains, so that step 1 finds its sample ready."""
         own, budget = self._own, self.budget
-        pending = self.linearized - self.front
+        pending = self.linearized - self.discretized
         if self.front >= own:
             self._copy(budget if self.residual else COPY_WEIGHT * budget)
-        elif self.front <= k + 1:
+        elif self.front <= k + 1:  # (after the first step: its sample and the next were discretized before it)
             if self.linearized <= k + 1:
                 self._linearize(budget)
-            self._discretize()
-        elif pending and (self.linearized == own or pending >= ZOH_BATCH * budget or self.front <= k + 2):
+            if self.discretized <= k + 1:
+                self._discretize()
+            self._gains(self.discretized)
+            self.last = "first"
+        elif pending and (
+            self.linearized == own or pending >= ZOH_BATCH * budget or self.discretized <= k + 2 + budget
+        ):
             self._discretize()
         else:
-            self._linearize(budget)
+            self.last = "gains"
+            if self.linearized < own:
+                self._linearize(budget)
+            self._gains(min(self.discretized, self.front + budget))
 
     def _linearize(self, count: int) -> None:
         """u_n(k) (RNEA) and the continuous-time A_c(k), B_c(k) of the next ``count`` samples (a run of equal points
@@ -251,19 +264,26 @@ class SlicedReplan:
         self.linearized = hi
 
     def _discretize(self) -> None:
-        """A(k), B(k) (ZOH or Euler, controller units) of the samples linearized since the last call (one call:
-        its cost hardly depends on the number of matrices), and their gains: the one-step gain (Eq. 23), or the
-        TV-LQ's stand-in (and ``adaptive-residual``'s records with it)."""
+        """A(k), B(k) (ZOH or Euler, controller units) of the samples linearized since the last call: one call,
+        whose cost hardly depends on the number of matrices."""
         self.last = "discretize"
-        c, rows = self.controller, slice(self.front, self.linearized)
+        c, rows = self.controller, slice(self.discretized, self.linearized)
         A, B = discretize(self.A_c[rows], self.B_c[rows], self.reference.period, c.discretization)  # own bits each
         self.A[rows], self.B[rows] = scale_model(A, B, c.scale)
+        self.discretized = self.linearized
+
+    def _gains(self, hi: int) -> None:
+        """The gains of the discretized samples front..hi-1: the one-step gain (Eq. 23), exact; or the TV-LQ's
+        stand-in (and ``adaptive-residual``'s records with it)."""
+        c, rows = self.controller, slice(self.front, hi)
+        if hi <= self.front:
+            return
         if not self.riccati:
             self.K[rows] = one_step_gain(self.A[rows], self.B[rows], c.Q, c.R)  # stacked, each gain's own bits
             c.K_si[rows] = self.K[rows] * c.scale[None, None, :]
         else:
             self._stand_in(rows)
-        self.front = self.linearized
+        self.front = hi
 
     def _stand_in(self, rows: slice) -> None:
         """The stand-in gains (and ``adaptive-residual``'s records with them) of the samples ``rows``."""
@@ -304,7 +324,7 @@ class SlicedReplan:
             self._records(rows)
         else:
             c.K_si[rows] = self.K[rows] * c.scale[None, None, :]
-        self.front = self.linearized = hi
+        self.front = self.linearized = self.discretized = hi
 
     def _records(self, rows: slice) -> None:
         """``adaptive-residual``'s final records of ``rows`` (exact gains), in place of any stand-in ones."""
