@@ -127,7 +127,6 @@ def simulate(
     bound2 = error_bound * error_bound * (1.0 - 1e-10) if 1e-100 <= error_bound <= 1e100 else -math.inf
     isfinite = math.isfinite
     compute, observe, step, measure = controller.compute, controller.observe, plant.step, plant.measure
-    step_into = plant.step_into if into else None
     add = np.add
     perf = time.perf_counter
     t_start = perf()
@@ -183,7 +182,7 @@ def simulate(
                 raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
             if into:
                 applied = tau[k]
-                step_into(cmd, applied, sat[k], X_true[k + 1])
+                plant.step_into(cmd, applied, sat[k], X_true[k + 1])
                 observe(k, applied)
                 tau_ff[k], tau_fb[k] = ff, fb
             else:

@@ -18,6 +18,7 @@ plant starting on the reference, x(0) = 0 gives du(0) = 0.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -297,7 +298,11 @@ class PaperAdaptive(Controller):
             "prediction_error",
             "guard_active",
         )
-        return Diagnostics(lazy={k: later.get(k, lambda k=k: now[k]) for k in keys})
+
+        def value(key: str) -> Callable[[], np.ndarray]:
+            return lambda: now[key]
+
+        return Diagnostics(lazy={k: later[k] if k in later else value(k) for k in keys})
 
     def settings(self):
         return {
