@@ -53,7 +53,7 @@ from .analytic import Precomputed, precompute
 from .anti_windup import BRAKE_TIME, RETURN_TIME, RealizableReference
 from .base import Controller, Diagnostics, state_scale
 from .payload import PayloadMassEstimator, payload_regressor
-from .residual_delay import DelayCompensation, DelayEstimator
+from .residual_delay import DelayCompensation, DelayedSteps, DelayEstimator
 from .residual_plan import PlanRows, Sample, plan_rows
 from .timing import check_delay, check_delay_fits
 
@@ -74,7 +74,7 @@ PHI_MAX = 10.0
 DEFAULT_Q = (1.0e4, 0.1)
 
 
-class AdaptiveResidual(Controller):
+class AdaptiveResidual(DelayedSteps, Controller):
     """TV-LQ on the nominal model's analytic ZOH linearization, plus an RLS-identified residual cancelled at the input.
 
     Parameters
@@ -105,6 +105,10 @@ class AdaptiveResidual(Controller):
         data (the period the measurement completes, with the torque applied then) and the control law acts on the
         state predicted over the delay through the committed torques with the identified model. D = 0 is the
         controller without the option, bit for bit. Not combined with ``prior="payload-mass"``.
+    estimate_delay : correct the assumed delay online (default False): the time-aligned identification also runs
+        under D - 1 and D + 1 and the delay whose RLS predicts clearly better is adopted
+        (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`); while it is never adopted the controller
+        is the one without the option, bit for bit. Diagnostic ``delay`` (N,): the delay acted on at step k.
     rank_guard : rho in [0, 1], the guard of the cancellation where the identified input matrix loses rank: when
         det(B_e' P(k+1) B_e) < rho det(B' P(k+1) B), du_c = -G(k) c_e through the nominal B instead. Default 1e-3
         with a delay, 0 (off) without.
@@ -296,53 +300,6 @@ class AdaptiveResidual(Controller):
         if self.anti_windup:
             self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
 
-    def _reset_estimator(self, N: int) -> None:
-        """The online delay estimate (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`) over the
-        assumed delay and its neighbours."""
-        rls, n = self.rls, self.n
-        if self._rank_guard_given is None:
-            self.rank_guard = 1e-3 if self.delay else 0.0
-
-        def make_rls():
-            return ResidualRLS(2 * n, rls.m, P0=(rls.P0_bias, rls.P0_B), forgetting=rls.forgetting,
-                               trace_max=rls.trace_max)  # fmt: skip
-
-        candidates = [d for d in (self.delay - 1, self.delay, self.delay + 1) if 0 <= d < N]
-        self._est = DelayEstimator(self.delay, candidates, N, make_rls, self.B, self.u_n,
-                                   [s.IAB for s in self.samples], 1.0 / self.tau_s, rls.m)  # fmt: skip
-        self._xdev = np.zeros(2 * n)
-        self._delay_log = np.full(N, self.delay)
-
-    def _deviation(self, j: int, q, v) -> np.ndarray:
-        """D [q (-) q_d(j); v - v_d(j)] (2n,) controller units, in a buffer (the delayed step's arithmetic)."""
-        x, n, x_ref, ref = self._xdev, self.n, self.samples[j].x_ref, self.reference
-        if x_ref is not None:
-            np.subtract(q, x_ref[:n], out=x[:n])
-            np.subtract(v, x_ref[n:], out=x[n:])
-        else:
-            assert ref is not None
-            x[:n] = self.model.difference(ref.q[j], q)
-            np.subtract(v, ref.v[j], out=x[n:])
-        if self._scaled:
-            x *= self.scale
-        return x
-
-    def _estimate(self, k: int, q, v) -> None:
-        """Step k of the delay estimate: adopt a better-explaining delay (its RLS and history), then give the
-        measurement to every candidate."""
-        est = self._est
-        assert est is not None
-        active = est.active
-        d, self.rls = est.choose(k, self.rls)
-        if d != active:
-            N = len(self._delay_log)
-            self._dc = DelayCompensation(d, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
-            est.takeover(self._dc, d)
-            if self._rank_guard_given is None:
-                self.rank_guard = 1e-3 if d else 0.0
-        est.measure(k, lambda j: self._deviation(j, q, v))
-        self._delay_log[k] = d
-
     def replan(self, reference) -> None:
         """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
 
@@ -454,33 +411,6 @@ class AdaptiveResidual(Controller):
         if not math.isfinite(sum(du.tolist())):  # a sum of finite numbers is finite (short of 1e308)
             raise DivergenceError(k, f"non-finite residual compensation (trace(P) = {self.rls.trace:.3g})")
         self._state_log[k] = self.rls.state
-
-    def _compute_delayed(self, k, q, v):
-        """A step of the delay-aware controller (:mod:`~pinadapt.controllers.residual_delay`): identify the
-        period the new measurement completes, predict the state at k through the committed torques with the
-        identified model, act on the prediction."""
-        dc, rls = self._dc, self.rls
-        j = dc.instant(k)
-        x = self._x  # x(j) = D [q (-) q_d(j); v - v_d(j)]: the deviation at the instant the measurement describes
-        if self._same_space:
-            np.subtract(q, self.samples[j].x_ref[: self.n], out=self._x_q)
-            np.subtract(v, self.samples[j].x_ref[self.n :], out=self._x_v)
-        else:
-            self._x_q[:] = self.model.difference(self.reference.q[j], q)
-            np.subtract(v, self.reference.v[j], out=self._x_v)
-        if self._scaled:
-            x *= self.scale
-        new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
-        if new is not None:
-            y, phi = new  # the residual of period j - 1, with the torque applied then
-            self._err_log[k] = rls.update_inplace(phi, y)
-            if self._est is not None:
-                self._est.active_error(self._err_log[k], rls)
-        x_hat = dc.predict(j, k, rls.Theta.T)
-        s = self.samples[k]
-        du = self._act(k, s, x_hat, s.u_n)
-        self._check(k, du)
-        return s.u_n.copy(), du
 
     def observe(self, k, tau):
         if self._aw is not None:

@@ -29,10 +29,13 @@ at 5 ms), while the RLS fed mispaired data makes it diverge.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from ..exceptions import DivergenceError
+from ..identification import ResidualRLS
 
 
 class DelayCompensation:
@@ -245,3 +248,96 @@ class DelayEstimator:
         dc.last_j = last
         dc._tau[...] = self._tau
         dc._phi[...] = self._phi
+
+
+class DelayedSteps:
+    """The delay-aware steps of :class:`~pinadapt.controllers.residual.AdaptiveResidual` (a mixin: they use its
+    plan, RLS and control law): the delayed step, the deviation at an instant, the online delay estimate."""
+
+    # what the steps read and set on the controller (declared for the type checker)
+    n: int
+    delay: int
+    rank_guard: float
+    _rank_guard_given: float | None
+    rls: ResidualRLS
+    samples: list
+    reference: Any
+    model: Any
+    scale: np.ndarray
+    _scaled: bool
+    A: np.ndarray
+    B: np.ndarray
+    u_n: np.ndarray
+    tau_s: np.ndarray
+    _x: np.ndarray
+    _err_log: np.ndarray
+    _dc: DelayCompensation | None
+    _est: DelayEstimator | None
+    _act: Callable[..., np.ndarray]
+    _check: Callable[..., None]
+
+    def _reset_estimator(self, N: int) -> None:
+        """The online delay estimate (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`) over the
+        assumed delay and its neighbours."""
+        rls, n = self.rls, self.n
+        if self._rank_guard_given is None:
+            self.rank_guard = 1e-3 if self.delay else 0.0
+
+        def make_rls():
+            return ResidualRLS(2 * n, rls.m, P0=(rls.P0_bias, rls.P0_B), forgetting=rls.forgetting,
+                               trace_max=rls.trace_max)  # fmt: skip
+
+        candidates = [d for d in (self.delay - 1, self.delay, self.delay + 1) if 0 <= d < N]
+        self._est = DelayEstimator(self.delay, candidates, N, make_rls, self.B, self.u_n,
+                                   [s.IAB for s in self.samples], 1.0 / self.tau_s, rls.m)  # fmt: skip
+        self._xdev = np.zeros(2 * n)
+        self._delay_log = np.full(N, self.delay)
+
+    def _deviation(self, j: int, q, v, x: np.ndarray) -> np.ndarray:
+        """x = D [q (-) q_d(j); v - v_d(j)] (2n,) controller units, written into ``x``."""
+        n, x_ref, ref = self.n, self.samples[j].x_ref, self.reference
+        if x_ref is not None:
+            np.subtract(q, x_ref[:n], out=x[:n])
+            np.subtract(v, x_ref[n:], out=x[n:])
+        else:
+            assert ref is not None
+            x[:n] = self.model.difference(ref.q[j], q)
+            np.subtract(v, ref.v[j], out=x[n:])
+        if self._scaled:
+            x *= self.scale
+        return x
+
+    def _estimate(self, k: int, q, v) -> None:
+        """Step k of the delay estimate: adopt a better-explaining delay (its RLS and history), then give the
+        measurement to every candidate."""
+        est = self._est
+        assert est is not None
+        active = est.active
+        d, self.rls = est.choose(k, self.rls)
+        if d != active:
+            N = len(self._delay_log)
+            self._dc = DelayCompensation(d, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
+            est.takeover(self._dc, d)
+            if self._rank_guard_given is None:
+                self.rank_guard = 1e-3 if d else 0.0
+        est.measure(k, lambda j: self._deviation(j, q, v, self._xdev))
+        self._delay_log[k] = d
+
+    def _compute_delayed(self, k, q, v):
+        """A step of the delay-aware controller (:mod:`~pinadapt.controllers.residual_delay`): identify the
+        period the new measurement completes, predict the state at k through the committed torques with the
+        identified model, act on the prediction."""
+        dc, rls = self._dc, self.rls
+        j = dc.instant(k)
+        x = self._deviation(j, q, v, self._x)  # the deviation at the instant the measurement describes
+        new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
+        if new is not None:
+            y, phi = new  # the residual of period j - 1, with the torque applied then
+            self._err_log[k] = rls.update_inplace(phi, y)
+            if self._est is not None:
+                self._est.active_error(self._err_log[k], rls)
+        x_hat = dc.predict(j, k, rls.Theta.T)
+        s = self.samples[k]
+        du = self._act(k, s, x_hat, s.u_n)
+        self._check(k, du)
+        return s.u_n.copy(), du
