@@ -257,7 +257,7 @@ class DelayedSteps:
     # what the steps read and set on the controller (declared for the type checker)
     n: int
     delay: int
-    rank_guard: float
+    _guard_always: bool
     _rank_guard_given: float | None
     rls: ResidualRLS
     samples: list
@@ -281,7 +281,7 @@ class DelayedSteps:
         assumed delay and its neighbours."""
         rls, n = self.rls, self.n
         if self._rank_guard_given is None:
-            self.rank_guard = 1e-3 if self.delay else 0.0
+            self._guard_always = self.delay > 0
 
         def make_rls():
             return ResidualRLS(2 * n, rls.m, P0=(rls.P0_bias, rls.P0_B), forgetting=rls.forgetting,
@@ -319,7 +319,7 @@ class DelayedSteps:
             self._dc = DelayCompensation(d, N, self.A, self.B, self.u_n, 1.0 / self.tau_s, self.rls.m)
             est.takeover(self._dc, d)
             if self._rank_guard_given is None:
-                self.rank_guard = 1e-3 if d else 0.0
+                self._guard_always = d > 0
         est.measure(k, lambda j: self._deviation(j, q, v, self._xdev))
         self._delay_log[k] = d
 
