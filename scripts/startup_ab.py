@@ -13,7 +13,7 @@ with ``--quick``) into a scratch folder per tree and round; then every table, JS
 last outputs is compared byte for byte and every figure pixel for pixel.
 
 Run: git archive <old commit> | tar -x -C /tmp/old       (the whole tree: the robots/ folder is read too)
-     python scripts/startup_ab.py /tmp/old processes|metrics|paper [--rounds N] [--quick]
+     python scripts/startup_ab.py /tmp/old processes|metrics|paper [--rounds N] [--quick] [--cached-bytecode]
 """
 
 from __future__ import annotations
@@ -47,9 +47,15 @@ for robot in ("puma3", "ur5", "panda"):
 """
 
 
+#: Extra environment of the timed processes (``--cached-bytecode`` sets it).
+ENV: dict[str, str] = {}
+
+
 def run(tree: Path, args: list[str], cwd: str) -> tuple[float, float, str]:
     """Wall and CPU time [s] of ``python *args`` on ``tree``, and its stdout."""
-    env = dict(os.environ, PYTHONPATH=str(tree / "src"))
+    env = dict(os.environ, PYTHONPATH=str(tree / "src"), **ENV)
+    if ENV:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, *args], env=env, cwd=cwd, capture_output=True, text=True)
@@ -111,10 +117,18 @@ def main() -> None:
     ap.add_argument("what", choices=("processes", "metrics", "paper"))
     ap.add_argument("--rounds", type=int, default=None, help="rounds (default 15 processes, 2 metrics, 2 paper)")
     ap.add_argument("--quick", action="store_true", help="paper: --quick runs")
+    ap.add_argument(
+        "--cached-bytecode",
+        action="store_true",
+        help="processes: PYTHONDONTWRITEBYTECODE unset and bytecode kept in a scratch PYTHONPYCACHEPREFIX (the "
+        "warm-up round writes it), as an installed package has it",
+    )
     a = ap.parse_args()
     rounds = a.rounds or {"processes": 15, "metrics": 2, "paper": 2}[a.what]
     print(f"load {os.getloadavg()[0]:.1f}, {time.strftime('%H:%M UTC', time.gmtime())}")
     with tempfile.TemporaryDirectory(prefix="pinadapt-ab-") as tmp:
+        if a.cached_bytecode:
+            ENV["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")
         if a.what == "processes":
             processes(a.old, rounds, tmp)
         elif a.what == "metrics":
