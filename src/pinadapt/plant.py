@@ -134,7 +134,8 @@ class Plant:
         """Set the true state and restart the noise generator."""
         self.q = val.vector("q0", q0, self.robot.nq).copy()
         self.v = val.vector("v0", v0, self.robot.nv).copy()
-        self.rng = np.random.default_rng(self.seed)
+        # the generator (and numpy.random, ~20 ms to import) only where there is noise to draw
+        self.rng = np.random.default_rng(self.seed) if self.noise_std is not None else None
         self.saturated_steps = 0
         self.tau_actuator = None  # the lagged actuator torque [N m] (set by the first step)
 
@@ -339,7 +340,7 @@ class Plant:
             return q, v
         robot = self.robot
         theta = robot.to_angles(q) if robot.nq != robot.nv else q
-        if self.noise_std is not None:
+        if self.noise_std is not None and self.rng is not None:
             theta = theta + self.rng.normal(0.0, self.noise_std[0], robot.nv)
             v = v + self.rng.normal(0.0, self.noise_std[1], robot.nv)
         if self.quantization is not None:
