@@ -177,14 +177,15 @@ def known_delay_check(cases: list[rl.LoopCase], progress, confirms=(1, 2, 3)) ->
 
 
 def stiff_lq_table(cases: list[rl.LoopCase]) -> str:
-    """Why assuming no delay on a delayed loop fails: the fixed TV-LQ of adaptive-residual's weights, the delay not
-    known to it; adaptive-residual assuming 0 with the cancellation off (identifying, not using it); and on."""
+    """What assuming no delay on a delayed loop does: the fixed TV-LQ of adaptive-residual's weights, the delay not
+    known to it; adaptive-residual assuming 0 with the cancellation off (identifying, not using it), with it on but
+    the rank guard off, and as it is."""
     from pinadapt.controllers.residual import DEFAULT_Q
 
     lines = [
         "| case | TV-LQ alone (same Q) [deg] | sat. | identifying, cancellation off [deg] | sat. "
-        "| adaptive-residual [deg] | sat. | PD [deg] | PD sat. |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| cancelling, rank guard off [deg] | sat. | adaptive-residual [deg] | sat. | PD [deg] | PD sat. |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     Q = [DEFAULT_Q[0]] * 3 + [DEFAULT_Q[1]] * 3
     for c in cases:
@@ -192,6 +193,7 @@ def stiff_lq_table(cases: list[rl.LoopCase]) -> str:
             continue
         runs = [rl.run_case(c, "tvlqr-analytic", {"Q": Q}),
                 rl.run_case(c, "adaptive-residual", {"delay": 0, "cancel": False}),
+                rl.run_case(c, "adaptive-residual", {"delay": 0, "rank_guard": 0.0}),
                 rl.run_case(c, "adaptive-residual", {"delay": 0}), rl.run_case(c, "pd")]  # fmt: skip
         cells = [f"{'diverged' if o.diverged else fmt(o.max_error_deg)} | {o.saturated_steps}" for o in runs]
         lines.append(f"| {c.label} | {' | '.join(cells)} |")
@@ -282,8 +284,9 @@ def main(argv: list[str] | None = None) -> int:
             f"fixed, {met['estimated']} of {met['runs']} self-correcting.",
             "The delay known (the 12 cases and the 10 ms ones), with the estimate on:",
             known_delay_check(known, progress),
-            "Why assuming no delay fails (Pinocchio plant): the same LQ without identification, the delay not known "
-            "to it; adaptive-residual assuming 0 identifying but not cancelling; and cancelling:",
+            "What assuming no delay does (Pinocchio plant): the same LQ without identification, the delay not known "
+            "to it; adaptive-residual assuming 0 identifying but not cancelling, cancelling without the rank guard, "
+            "and as it is:",
             stiff_lq_table(rl.study_cases(periods=args.periods, plants=("pinocchio",))),
         ]) + "\n"  # fmt: skip
         write(args, text, start, end)

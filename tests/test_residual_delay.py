@@ -113,7 +113,8 @@ def _assumed(T, D, assumed, effects=None, **options):
 
 @pytest.mark.parametrize("assumed", [0, 2])
 def test_a_delay_assumed_one_period_off_corrects_itself(assumed):
-    """1 ms, D = 1, PUMA 560 friction and armature: assuming 0 diverges at 0.44 s with the assumption fixed; with
+    """1 ms, D = 1, PUMA 560 friction and armature: assuming 0 with the assumption fixed limit-cycles at the torque
+    limits (185 saturated steps; 12-84 deg without the rank guard); with
     ``estimate_delay`` the true delay is adopted within the first 20 steps (measured: step 5 for 0, 8 for 2; the
     step moves by one with a 1-ulp start, hence the bound), the run does not diverge and stays below PD on every
     joint (measured 0.414 0.005 0.006 and 0.416 0.053 0.018 deg against PD's 11.6 15.9 34.6: a factor of 25 to

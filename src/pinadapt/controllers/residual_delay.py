@@ -20,10 +20,10 @@ nominal model's A(i), B(i), u_n(i) along the reference and the identified residu
 
 And, with ``estimate_delay=True``, what makes the assumed delay self-correcting (:class:`DelayEstimator`): the
 same aligned identification run under the assumed delay's neighbours, and the delay whose RLS predicts best
-adopted. A wrong assumed delay is not a small error for this controller: its LQ is near deadbeat, and a
-deadbeat loop closed one period late, x(k+1) = A x(k) - B K x(k-1) with B K ~ A, has its poles on the unit circle
-(the fixed TV-LQ alone with one period it does not know limit-cycles at the torque limits, 186 saturated steps
-at 5 ms), while the RLS fed mispaired data makes it diverge.
+adopted. A wrong assumed delay is not a small error for this controller: the RLS fed mispaired data reads the
+torque change between the periods confused, B (tau(i) - tau(i -+ 1)), as an input-gain error, and the
+cancellation through that B_e feeds the oscillation (12-84 deg with the rank guard off; with it, limit cycles at
+the torque limits: docs/real_loop_controllers.md).
 """
 
 from __future__ import annotations
