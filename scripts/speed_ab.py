@@ -32,6 +32,9 @@ from pinadapt.bench import floor_functions
 from pinadapt.bench.floors import RESET_FLOOR, STEP_FLOOR
 from pinadapt.runs import SimulationSettings, build
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reset_comparison import cpu_seconds as cpu  # noqa: E402  (the scripts' one CPU-time helper)
+
 MODULES = ("linearization", "plant", "model", "closed_loop", "controllers.base", "controllers.pd")
 MODULES += ("controllers.adaptive", "controllers.analytic")
 
@@ -53,17 +56,6 @@ def load_old(src: Path) -> dict:
     old["closed_loop"].Plant = old["plant"].Plant
     old["analytic"].riccati_pass, old["analytic"].discretize = old["base"].riccati_pass, old["linearization"].discretize
     return old
-
-
-def cpu(fn, number: int) -> float:
-    """CPU seconds per call of ``fn`` over ``number`` calls (after one untimed call), the collector off."""
-    fn()
-    gc.disable()
-    t0 = time.process_time()
-    for _ in range(number):
-        fn()
-    gc.enable()
-    return (time.process_time() - t0) / number
 
 
 class OldWorld:
