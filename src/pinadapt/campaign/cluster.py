@@ -63,8 +63,8 @@ def dask_cluster(workers: int = 2, *, timeout: float = 120.0) -> Iterator[DaskCl
     sched_file = tmp / "scheduler.json"
     out = subprocess.DEVNULL
     env = dict(os.environ)
-    # Dask's statistical profiler samples a worker's task thread every 10 ms: on the campaign benchmark's runs it
-    # made them 20-40% slower on a 2-core machine (docs/campaigns.md). Off unless the caller's environment says.
+    # Dask's statistical profiler samples a worker's task thread every 10 ms: on the campaign benchmark it cost up
+    # to a quarter of 2 workers' throughput on a 2-core machine (docs/campaigns.md). Off unless the environment says.
     env.setdefault("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
     procs: list[subprocess.Popen] = []
     try:
