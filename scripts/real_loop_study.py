@@ -56,6 +56,22 @@ def targets_table(outcomes: list[rl.CaseOutcome], cases: list[rl.LoopCase]) -> s
     return "\n".join(lines)
 
 
+def below_pd(o: rl.CaseOutcome, pd: rl.CaseOutcome) -> bool:
+    """Below PD on every joint, and not diverged."""
+    return not o.diverged and all(a < p for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
+
+
+def wrong_delay_runs(cases: list[rl.LoopCase]):
+    """Per case, PD once and adaptive-residual assuming the delay one period off (both directions, >= 0):
+    (case, PD's outcome, the assumed delay, the fixed assumption's outcome)."""
+    for c in cases:
+        pd = rl.run_case(c, "pd")
+        for assumed in (c.delay - 1, c.delay + 1):
+            if assumed >= 0:
+                label = f"adaptive-residual (D={assumed})"
+                yield c, pd, assumed, rl.run_case(c, "adaptive-residual", {"delay": assumed}, label=label)
+
+
 def off_by_one(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOutcome]]:
     """adaptive-residual with the assumed delay one period off the actual one (both directions)."""
     lines = [
@@ -63,19 +79,14 @@ def off_by_one(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOut
         "|---|---|---|---|---|---|",
     ]
     out = []
-    for c in cases:
-        pd = rl.run_case(c, "pd")
-        for assumed in (c.delay - 1, c.delay + 1):
-            if assumed < 0:
-                continue
-            o = rl.run_case(c, "adaptive-residual", {"delay": assumed}, label=f"adaptive-residual (D={assumed})")
-            out.append(o)
-            progress(o)
-            below = not o.diverged and all(a < p for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
-            lines.append(
-                f"| {c.label} | {assumed} | {'diverged' if o.diverged else fmt(o.max_error_deg)} | "
-                f"{fmt(pd.max_error_deg)} | {'yes' if below else '**no**'} | {o.saturated_steps} |"
-            )
+    for c, pd, assumed, o in wrong_delay_runs(cases):
+        out.append(o)
+        progress(o)
+        below = below_pd(o, pd)
+        lines.append(
+            f"| {c.label} | {assumed} | {'diverged' if o.diverged else fmt(o.max_error_deg)} | "
+            f"{fmt(pd.max_error_deg)} | {'yes' if below else '**no**'} | {o.saturated_steps} |"
+        )
     return "\n".join(lines), out
 
 
@@ -117,25 +128,20 @@ def mismatch_matrix(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.Ca
     ]
     out: list[rl.CaseOutcome] = []
     met = {"fixed": 0, "estimated": 0, "runs": 0}
-    for c in cases:
-        pd = rl.run_case(c, "pd")
-        for assumed in (c.delay - 1, c.delay + 1):
-            if assumed < 0:
-                continue
-            fixed = rl.run_case(c, "adaptive-residual", {"delay": assumed}, label=f"adaptive-residual (D={assumed})")
-            est, changes = estimated_run(c, assumed)
-            out += [fixed, est]
-            progress(est)
-            cells = []
-            for key, o in (("fixed", fixed), ("estimated", est)):
-                below = not o.diverged and all(a < p for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
-                met[key] += below
-                cells.append(f"{'diverged' if o.diverged else fmt(o.max_error_deg)} | {'yes' if below else '**no**'} "
-                             f"| {o.saturated_steps}")  # fmt: skip
-            met["runs"] += 1
-            adopted = "; ".join(", ".join(f"{k} (D={d})" for k, d in ch) or "never" for ch in changes)
-            lines.append(f"| {c.label} | {assumed} | {cells[0]} | {cells[1]} | {adopted} | {fmt(pd.max_error_deg)} "
-                         f"| {pd.saturated_steps} |")  # fmt: skip
+    for c, pd, assumed, fixed in wrong_delay_runs(cases):
+        est, changes = estimated_run(c, assumed)
+        out += [fixed, est]
+        progress(est)
+        cells = []
+        for key, o in (("fixed", fixed), ("estimated", est)):
+            below = below_pd(o, pd)
+            met[key] += below
+            cells.append(f"{'diverged' if o.diverged else fmt(o.max_error_deg)} | {'yes' if below else '**no**'} "
+                         f"| {o.saturated_steps}")  # fmt: skip
+        met["runs"] += 1
+        adopted = "; ".join(", ".join(f"{k} (D={d})" for k, d in ch) or "never" for ch in changes)
+        lines.append(f"| {c.label} | {assumed} | {cells[0]} | {cells[1]} | {adopted} | {fmt(pd.max_error_deg)} "
+                     f"| {pd.saturated_steps} |")  # fmt: skip
     return "\n".join(lines), out, met
 
 
