@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 import pinadapt
 from pinadapt import puma_params as P  # noqa: N812
-from pinadapt.linearization import UNIT_ROUNDOFF, discretize, series_terms, zoh_series
+from pinadapt.linearization import UNIT_ROUNDOFF, _norm_1, discretize, series_terms, zoh_series
 
 #: Central finite differences of ABA: step (in q, v and tau) and tolerance relative to the largest entry.
 FD_EPS = 1e-6
@@ -138,6 +138,15 @@ def test_zoh_series_of_a_subset_has_the_same_bits_and_stacks_keep_their_shape():
     for i in range(24):  # and every one of them against expm, most of them scaled and squared
         A0, B0 = _expm_zoh(A_c[i], B_c[i], 0.01)
         np.testing.assert_allclose(np.hstack((A[i], B[i])), np.hstack((A0, B0)), rtol=0, atol=1e-12 * np.abs(A0).max())
+
+
+def test_the_norm_of_a_long_stack_has_the_bits_of_numpys_reduction():
+    """The 1-norms that choose the terms and the scaling: a long stack adds its rows one call per row, in the order
+    of numpy's reduction over that axis (the same bits, hence the same terms and scalings)."""
+    rng = np.random.default_rng(2)
+    for K, p, w in ((17, 6, 9), (200, 14, 21), (1001, 12, 18), (40, 1, 2)):
+        X = rng.standard_normal((K, p, w)) * 10.0 ** rng.uniform(-6, 6, (K, p, w))
+        assert _norm_1(X).tobytes() == np.abs(X).sum(axis=1).max(axis=1).tobytes()
 
 
 def test_series_terms_meet_their_bound():

@@ -108,14 +108,19 @@ def series_terms(theta: np.ndarray) -> np.ndarray:
     theta^(m+1) / (m+1)! / (1 - theta / (m+2)) * exp(theta) <= 2^-53 (SERIES_TERMS when none below it is).
     """
     theta = np.asarray(theta, dtype=float)
-    j = np.arange(1, SERIES_TERMS)[(slice(None),) + (None,) * theta.ndim]  # candidate m = 1..SERIES_TERMS - 1
+    shape = (slice(None),) + (None,) * theta.ndim
+    j = _CANDIDATES[shape]  # candidate m = 1..SERIES_TERMS - 1
     power = np.power(theta, j + 1)  # theta^(m+1) for all m at once (pow, as theta ** (m+1) is for m + 1 > 2)
     if SERIES_TERMS > 1:
         power[0] = theta**2  # (numpy squares for the exponent 2)
-    factorial = np.array([float(math.factorial(k + 1)) for k in range(1, SERIES_TERMS)])
-    bound = power / factorial[(slice(None),) + (None,) * theta.ndim] / (1.0 - theta / (j + 2)) * np.exp(theta)
+    bound = power / _FACTORIALS[shape] / (1.0 - theta / (j + 2)) * np.exp(theta)
     ok = bound <= UNIT_ROUNDOFF
     return np.where(ok.any(axis=0), np.argmax(ok, axis=0) + 1, SERIES_TERMS)
+
+
+#: The candidate numbers of terms of :func:`series_terms` and the factorials (m + 1)! of its bound (exact floats).
+_CANDIDATES = np.arange(1, SERIES_TERMS)
+_FACTORIALS = np.array([float(math.factorial(k + 1)) for k in range(1, SERIES_TERMS)])
 
 
 def zoh_series(A_c: np.ndarray, B_c: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -141,36 +146,80 @@ def zoh_series(A_c: np.ndarray, B_c: np.ndarray, T: float) -> tuple[np.ndarray, 
     p, n = B_c.shape[-2:]
     lead = A_c.shape[:-2]
     X = np.concatenate((A_c, B_c), axis=-1).reshape((-1, p, p + n)) * T  # (K, p, p + n)
-    norm = np.abs(X).sum(axis=1).max(axis=1) if len(X) else np.zeros(0)  # ||X||_1 of [[X], [0]]
-    if not np.all(np.isfinite(norm)):
+    norm = _norm_1(X)  # ||X||_1 of [[X], [0]]
+    if not np.isfinite(norm).all():
         raise InvalidParameterError("A_c, B_c", "non-finite", "the matrices to discretize must be finite")
-    with np.errstate(divide="ignore"):
-        s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / SERIES_NORM))).astype(int)
-    m = series_terms(norm / 2.0**s)
-    W = np.zeros_like(X)
-    eye = np.zeros((p, p + n))
-    eye[:, :p] = np.eye(p)
-    keys = np.unique(m * 4096 + s)
+    if len(X) and norm.max() > SERIES_NORM:
+        with np.errstate(divide="ignore"):
+            s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / SERIES_NORM))).astype(int)
+        m = series_terms(norm / 2.0**s)
+        keys = np.unique(m * 4096 + s)
+    else:  # no scaling (s = 0 and norm / 2^0 is norm): the common case, a few calls fewer
+        s, m = None, series_terms(norm)
+        keys = np.unique(m)
+    XB0 = X.copy()  # [0 X_B]: added whole, a contiguous sum (0 + w is w; the zeros' signs are reset by + [I 0])
+    XB0[:, :, :p] = 0.0
+    if len(keys) == 1:  # one group: every matrix in place, no gathering
+        mj, sj = divmod(int(keys[0]), 4096) if s is not None else (int(keys[0]), 0)
+        return _split(_series_group(X, XB0, mj, sj, p), lead, p)
+    W = np.empty_like(X)
     for key in keys:
-        idx = np.flatnonzero(m * 4096 + s == key) if len(keys) > 1 else slice(None)
-        mj, sj = divmod(int(key), 4096)
-        Xg = X[idx] / 2.0**sj
-        XA = Xg[:, :, :p]
-        XB0 = Xg.copy()  # [0 X_B]: added whole, a contiguous sum (0 + w is w; the zeros' signs are reset by + [I 0])
-        XB0[:, :, :p] = 0.0
-        Wg = Xg / mj + eye  # j = m: [I 0] + X / m
-        spare = np.empty_like(Wg)  # the products alternate between two buffers: no new array per term
-        for j in range(mj - 1, 0, -1):
-            Wg, spare = np.matmul(XA, Wg, out=spare), Wg
-            Wg += XB0
-            Wg /= j
-            Wg += eye
-        for _ in range(sj):  # exp(X) = exp(X / 2^s)^(2^s): [A B]^2 = [A^2, A B + B]
-            sq = np.matmul(Wg[:, :, :p], Wg)
-            sq[:, :, p:] += Wg[:, :, p:]
-            Wg = sq
-        W[idx] = Wg
-    W = W.reshape(lead + (p, p + n))
+        mj, sj = divmod(int(key), 4096) if s is not None else (int(key), 0)
+        idx = np.flatnonzero((m * 4096 + s if s is not None else m) == key)
+        W[idx] = _series_group(X[idx], XB0[idx], mj, sj, p)
+    return _split(W, lead, p)
+
+
+def _norm_1(X: np.ndarray) -> np.ndarray:
+    """(K,) the largest column sum of |X| of each (p, w) matrix of the stack X (K, p, w).
+
+    The rows are added in order, as numpy's reduction over that axis adds them (the same bits); a long stack adds
+    them row by row, one call per row instead of one inner loop per column of each matrix."""
+    if not len(X):
+        return np.zeros(0)
+    a = np.abs(X)
+    if len(X) <= 16:
+        return a.sum(axis=1).max(axis=1)
+    col = a[:, 0].copy()
+    for i in range(1, X.shape[1]):
+        col += a[:, i]
+    return col.max(axis=1)
+
+
+def _series_group(X: np.ndarray, XB0: np.ndarray, m: int, s: int, p: int) -> np.ndarray:
+    """The top rows [A B] of exp of the (K, p, p + n) stack X, each with m terms and s squarings (Horner's rule on
+    X / 2^s; XB0 is X with its first p columns zeroed). Every matrix gets the bits it gets alone."""
+    if s:
+        X, XB0 = X / 2.0**s, XB0 / 2.0**s  # (exact: a power of two; 0 / 2^s is 0)
+    XA = X[:, :, :p]
+    eye = _eye(p, X.shape[2])
+    W = X / m
+    W += eye  # j = m: [I 0] + X / m
+    spare = np.empty_like(W)  # the products alternate between two buffers: no new array per term
+    for j in range(m - 1, 0, -1):
+        W, spare = np.matmul(XA, W, out=spare), W
+        W += XB0
+        W /= j
+        W += eye
+    for _ in range(s):  # exp(X) = exp(X / 2^s)^(2^s): [A B]^2 = [A^2, A B + B]
+        sq = np.matmul(W[:, :, :p], W)
+        sq[:, :, p:] += W[:, :, p:]
+        W = sq
+    return W
+
+
+def _eye(p: int, w: int, _cache: dict = {}) -> np.ndarray:  # noqa: B006 - a cache of read-only constants
+    """[I 0], (p, w), read-only."""
+    eye = _cache.get((p, w))
+    if eye is None:
+        eye = np.eye(p, w)
+        eye.flags.writeable = False
+        _cache[(p, w)] = eye
+    return eye
+
+
+def _split(W: np.ndarray, lead: tuple, p: int) -> tuple[np.ndarray, np.ndarray]:
+    W = W.reshape(lead + W.shape[1:])
     return W[..., :p].copy(), W[..., p:].copy()
 
 

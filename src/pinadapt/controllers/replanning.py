@@ -52,7 +52,6 @@ from ..linearization import discretize
 from .analytic import (
     Precomputed,
     _AnalyticBase,
-    common_suffix,
     motion_bits,
     point_bits,
     scale_model,
@@ -73,6 +72,23 @@ COPY_WEIGHT = 8
 #: The discretization (one ``zoh_series`` call, whose cost hardly depends on the number of matrices) runs on the
 #: samples of up to this many linearization slices at once.
 ZOH_BATCH = 2
+
+
+def suffix_on(motion: np.ndarray, reference) -> int:
+    """:func:`~pinadapt.controllers.analytic.common_suffix` of ``motion`` (a plan's :func:`motion_bits`) and the
+    motion bits of ``reference``, compared from the end in blocks of 1, 2, 4, ... rows (only those rows gathered)."""
+    N1, M = len(reference.t), len(motion)
+    L, step = 0, 1
+    while L < min(N1, M):
+        lo = max(N1 - L - step, 0, N1 - M)
+        rows = slice(lo, N1 - L)
+        part = np.concatenate((reference.q[rows], reference.v[rows], reference.a[rows]), axis=1)
+        same = np.all(np.ascontiguousarray(part).view(np.uint64) == motion[M - N1 + lo : M - L], axis=1)
+        if not same.all():
+            return L + len(same) - 1 - int(np.flatnonzero(~same)[-1])
+        L += len(same)
+        step *= 2
+    return L
 
 
 def sliceable(controller: Controller) -> bool:
@@ -143,6 +159,7 @@ class SlicedReplan:
         self.P0: np.ndarray | None = None
         self._P_chunk: np.ndarray | None = None  # P at the start of the backward pass's next chunk (its end)
         self._release: list = []  # the last plan's records, released a few per slice (at once: milliseconds)
+        self._bits: tuple | None = None  # point_bits and motion_bits of the reference (the slice before install)
         if self.residual:
             assert isinstance(c, AdaptiveResidual)
             c.keeping(self._begin_residual)
@@ -196,6 +213,8 @@ class SlicedReplan:
             self._backward()
         elif self.residual and self.rows < self._own:
             self._finish()
+        elif self._bits is None:
+            self._point_bits()
         else:
             self._install()
 
@@ -206,12 +225,14 @@ class SlicedReplan:
         return self.N1 - (self.shared or 0)
 
     def _share(self) -> None:
+        """How many samples at the end equal the last plan's (:func:`common_suffix` of the motion bits), compared
+        from the end in blocks of 1, 2, 4, ... rows: a new motion, which differs at its last sample, costs a few
+        calls, not a pass over the reference."""
         prev, ref = self.previous, self.reference
         L = 0
         if prev is not None and prev.motion is not None and prev.period == ref.period:
-            L = common_suffix(prev.motion, motion_bits(ref))
-            if self.riccati and prev.P_next is None:
-                L = 0
+            if not (self.riccati and prev.P_next is None):
+                L = suffix_on(prev.motion, ref)
         self.shared = L
 
     def _forward(self, k: int) -> None:
@@ -375,12 +396,18 @@ class SlicedReplan:
         self._records(slice(lo, hi))
         self.rows = hi
 
+    def _point_bits(self) -> None:
+        """The bits of the reference's points and motion, which the plan keeps (for a later re-plan)."""
+        self.last = "bits"
+        self._bits = (point_bits(self.reference, self.u_n), motion_bits(self.reference))
+
     def _install(self) -> None:
         """The plan, installed at once as the controller's (the arrays a :meth:`Controller.replan` would install)."""
         self.last = "install"
         c, ref = self.controller, self.reference
-        pre = Precomputed(point_bits(ref, self.u_n), ref.period, self.A, self.B, self.K, self.P_next,
-                          self.P0, motion_bits(ref))  # fmt: skip
+        assert self._bits is not None
+        points, motion = self._bits
+        pre = Precomputed(points, ref.period, self.A, self.B, self.K, self.P_next, self.P0, motion)
         if self.residual:
             c.use_plan(pre, PlanRows(self.PB, self.G, self.K_si, self.dets, c.samples))
         else:
