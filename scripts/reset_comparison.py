@@ -12,6 +12,13 @@ largest magnitude, and whether it is bit for bit (the numbers in docs/bench.md).
 (``time.process_time``, which a shared machine's preemption does not inflate, unlike the wall time of
 ``pinadapt bench``) against N + 1 times the linearization floor, timed in alternation in the same process.
 
+``parts`` splits each of those resets into its parts, timed alone in CPU time on the same reference: the nominal
+torques (one RNEA per sample), the linearization (one ``computeABADerivatives`` per sample), the ZOH
+(``zoh_series`` on the whole stack), the one-step gains or the Riccati pass (:func:`riccati_pass`, seven calls per
+sample) and its terminal DARE, ``adaptive-residual``'s records (``plan_rows``), and what is left of the reset; each
+as a ratio to N + 1 linearization floors and per sample, with the cost of each call of a Riccati step timed alone
+(the numbers of docs/bench.md's account of the reset).
+
 ``nudge`` compares with the same runs whose start configuration is moved by 1 ulp per nonzero entry: how
 rounding-sensitive each run is in the tree it is run on, whatever the change.
 
@@ -19,6 +26,7 @@ Run: python scripts/reset_comparison.py record before.npz   (on the tree before 
      python scripts/reset_comparison.py compare before.npz  (on the tree after it)
      python scripts/reset_comparison.py nudge before.npz    (on the tree before it: the runs' own sensitivity)
      python scripts/reset_comparison.py cpu                 (on either tree)
+     python scripts/reset_comparison.py parts               (on either tree)
 """
 
 from __future__ import annotations
@@ -144,10 +152,99 @@ def cpu() -> None:
             print(f"reset/{name}/{robot}: {r * 1e3:.1f} ms CPU, floor {f * 1e3:.1f} ms, ratio {r / f:.2f}", flush=True)
 
 
+def riccati_calls(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> dict[str, float]:
+    """CPU time [s] of each of the seven calls of a Riccati step (:func:`riccati_pass`'s loop) timed alone."""
+    from pinadapt.blas import scipy_linalg
+
+    gesv = scipy_linalg().lapack.dgesv
+    p, n = B.shape
+    G = np.concatenate((A, B), axis=1)
+    Gt = np.ascontiguousarray(G.T) * 0.5
+    P1 = 2.0 * scipy_linalg().solve_discrete_are(A, B, Q, R)
+    QR = np.zeros((p + n, p + n))
+    QR[:p, :p], QR[p:, p:] = Q, R
+    PG, M = np.empty((p, p + n)), np.empty((p + n, p + n))
+    MK, D, P = np.empty((p, p)), np.empty((p, p)), np.empty((p, p))
+    np.dot(Gt, np.dot(P1, G), out=M)
+    M += QR
+    M11, M12, M21, M22 = M[:p, :p], M[:p, p:], M[p:, :p], M[p:, p:]
+    x = gesv(M22, M21)[2]
+    Dt = D.T
+    number = 20000
+    return {
+        "dot P G": cpu_seconds(lambda: np.dot(P1, G, out=PG), number),
+        "dot G' (P G)": cpu_seconds(lambda: np.dot(Gt, PG, out=M), number),
+        "M += diag(Q, R)": cpu_seconds(lambda: np.add(M, QR, out=np.empty_like(M)), number),
+        "dgesv": cpu_seconds(lambda: gesv(M22, M21), number),
+        "dot M12 K": cpu_seconds(lambda: np.dot(M12, x, out=MK), number),
+        "subtract": cpu_seconds(lambda: np.subtract(M11, MK, out=D), number),
+        "add D + D'": cpu_seconds(lambda: np.add(D, Dt, out=P), number),
+    }
+
+
+def parts() -> None:
+    """The reset of each model-based controller split into its parts (CPU time, ratio to N + 1 linearization
+    floors, per sample)."""
+    from pinadapt.bench import floor_functions
+    from pinadapt.controllers.analytic import reference_linearization
+    from pinadapt.controllers.base import one_step_gain, riccati_pass, solve_dare
+    from pinadapt.controllers.residual_plan import plan_rows
+    from pinadapt.linearization import zoh_series
+
+    for robot in ("puma3", "ur5", "panda"):
+        for name in ("onestep-analytic", "tvlqr-analytic", "adaptive-residual"):
+            s = pinadapt.SimulationSettings(robot=robot, controller=name, payload=2.3 if robot == "puma3" else 0.0)
+            setup = pinadapt.build(s)
+            c, ref, m = setup.controller, setup.reference, setup.nominal
+            c.reset(ref)
+            N1, T = len(ref.t), ref.period
+            floor = floor_functions(setup)["linearize"]
+            A_c, B_c = m.linearize_many(ref.q, ref.v, c.u_n)
+            timed = {
+                "reset": lambda c=c, ref=ref: c.reset(ref),
+                "RNEA (u_n)": lambda c=c, ref=ref: pinadapt.Controller.reset(c, ref),
+                "ABA derivatives": lambda m=m, ref=ref, c=c: m.linearize_many(ref.q, ref.v, c.u_n),
+                "ZOH": lambda A_c=A_c, B_c=B_c, T=T: zoh_series(A_c, B_c, T),
+                "linearization (with the ZOH)": lambda m=m, ref=ref, c=c: reference_linearization(m, ref, c.u_n),
+            }
+            if name == "onestep-analytic":
+                timed["one-step gains"] = lambda c=c: one_step_gain(c.A, c.B, c.Q, c.R)
+            else:
+                timed["Riccati pass"] = lambda c=c: riccati_pass(c.A, c.B, c.Q, c.R, c.P_next[-1])
+                timed["terminal DARE"] = lambda c=c: solve_dare(c.A[-1], c.B[-1], c.Q, c.R)
+            if name == "adaptive-residual":
+                timed["records (plan_rows)"] = lambda c=c, ref=ref: plan_rows(
+                    ref, c.u_n, c.A, c.B, c.K, c.P_next, c.scale, same_space=c._same_space, dets=c.guards_rank
+                )
+            rounds: dict[str, list[float]] = {"floor": []}
+            for _ in range(3):  # alternated
+                rounds["floor"].append(cpu_seconds(floor, 2000) * N1)
+                for key, fn in timed.items():
+                    rounds.setdefault(key, []).append(cpu_seconds(fn, 3))
+            t = {key: float(np.median(v)) for key, v in rounds.items()}
+            f = t["floor"]
+            own = ("RNEA (u_n)", "linearization (with the ZOH)", "one-step gains", "Riccati pass", "terminal DARE",
+                   "records (plan_rows)")  # fmt: skip
+            t["rest"] = t["reset"] - sum(t[key] for key in own if key in t)
+            print(f"reset/{name}/{robot}: N + 1 = {N1}, floor {f * 1e3:.2f} ms CPU ({f / N1 * 1e6:.2f} us a sample)")
+            for key, value in t.items():
+                if key != "floor":
+                    per = value / N1 * 1e6
+                    print(f"  {key:30s} {value * 1e3:7.2f} ms  {value / f:5.2f} floors  {per:6.2f} us/sample")
+            if name == "tvlqr-analytic":
+                calls = riccati_calls(c.A[-1], c.B[-1], c.Q, c.R)
+                total = sum(calls.values())
+                listed = ", ".join(f"{key} {v * 1e6:.2f}" for key, v in calls.items())
+                print(f"  a Riccati step's seven calls alone [us]: {listed}; sum {total * 1e6:.2f}", flush=True)
+
+
 def main() -> None:
     pinadapt.limit_blas_threads(1)
     if sys.argv[1] == "cpu":
         cpu()
+        return
+    if sys.argv[1] == "parts":
+        parts()
         return
     what, path = sys.argv[1], sys.argv[2]
     if what == "record":
