@@ -1,11 +1,22 @@
-"""Repeated, alternated measurements of the campaign benchmark's throughput (``pinadapt.campaign.scaling``).
+"""Repeated, alternated measurements of the campaign benchmark's throughput (``pinadapt.campaign.scaling``), with
+the machine's ceiling and A/B comparisons of the machinery's choices in the same rounds.
 
-The numbers of docs/campaigns.md's scaling table beyond the bench run: per round, one worker in this process, two
-local workers, and a 2-worker Dask cluster on 127.0.0.1 with its workers' statistical profiler on and off (and,
-with ``--batches``, off with other task sizes). Speed-up = one worker's wall time / the run's; "inside" = the run's
-seconds inside the simulations / one worker's (above 1 where the runs themselves are slower side by side).
+The numbers of docs/campaigns.md's scaling tables beyond the bench run. Per round, in this order: the machine's
+ceiling (the same work in 1 and 2 plain processes, ``pinadapt.campaign.ceiling``; unpinned, and pinned to one CPU
+each), one worker in this process, and then each variant:
 
-    python scripts/campaign_scaling.py --rounds 3 [--batches 6 2]
+- ``2 local``: two local workers, the batches shrinking to one case at the end (the default); ``2 local, equal
+  batches``: the former equal batches (``batch = batch_size``);
+- ``dask``: a 2-worker Dask cluster on 127.0.0.1 as ``dask_cluster`` starts it (profiler off, timers slowed);
+  ``dask, default timers``: the same with Dask's default periodic timers; ``dask, profiler on``;
+  ``dask, equal batches`` (and, with ``--batches``, other task sizes).
+
+Speed-up = one worker's wall time / the variant's, in the same round; "inside" = the variant's seconds inside the
+runs / one worker's (above 1 where the runs are slower side by side); CPU by process from getrusage / psutil; the
+share of the cores other processes took meanwhile (``/proc/stat``).
+
+    python scripts/campaign_scaling.py --rounds 3 [--no-dask] [--batches 6 2]
+    python scripts/campaign_scaling.py --idle-cpu 10     # the idle clusters' CPU, default timers against slowed
 """
 
 from __future__ import annotations
@@ -13,48 +24,115 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import tempfile
-import time
+import statistics
 
-from pinadapt.campaign import scaling
-from pinadapt.campaign.cluster import dask_cluster
-from pinadapt.campaign.execute import run
+from pinadapt.campaign import batch_size, ceiling, scaling
+from pinadapt.campaign.cluster import config_env, dask_cluster
 
 PROFILE = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"
+SPEC = scaling.BENCH_SPEC
+#: Dask's own values of the timers that ``dask_cluster`` slows (distributed 2026.11).
+DASK_DEFAULT_TIMERS = {
+    "distributed.admin.tick.interval": "20ms",
+    "distributed.worker.memory.monitor-interval": "100ms",
+    "distributed.admin.system-monitor.interval": "500ms",
+}
 
 
-def timed(**kw) -> tuple[float, float]:
-    """Wall time and seconds inside the runs of the benchmark spec run once with ``kw`` [s]."""
-    with tempfile.TemporaryDirectory(prefix="pinadapt-scaling-") as tmp:
-        t0 = time.perf_counter()
-        res = run(scaling.BENCH_SPEC, tmp, progress=False, figures=False, **kw)
-        return time.perf_counter() - t0, res.sim_time_s
+def _cluster(stack: contextlib.ExitStack, env: dict[str, str]):
+    """A 2-worker cluster started with ``env`` set (what ``dask_cluster`` does not find set, it sets itself)."""
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        return stack.enter_context(dask_cluster(2))
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k)
+            else:
+                os.environ[k] = v
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--no-dask", action="store_true", help="local pool only")
     ap.add_argument("--batches", type=int, nargs="*", default=[], help="extra Dask task sizes [cases], profiler off")
+    ap.add_argument("--idle-cpu", type=float, default=None, metavar="S", help="only the idle clusters' CPU over S s")
     args = ap.parse_args(argv)
-    timed(workers=1, cases=2)  # warm-up: imports, caches
+    if args.idle_cpu is not None:
+        return idle_cpu(args.idle_cpu)
+    equal = batch_size(SPEC["cases"], 2)
+    speed: dict[str, list[float]] = {}
     with contextlib.ExitStack() as stack:
-        addr = {}
-        for profile in ("True", "False"):
-            os.environ[PROFILE] = profile  # read when the cluster starts; dask_cluster keeps what it says
-            addr[profile] = stack.enter_context(dask_cluster(2)).address
-        os.environ.pop(PROFILE)
-        for a in addr.values():
-            timed(scheduler=a, cases=4)  # warm-up of the workers
+        plain = stack.enter_context(ceiling.Workers(2))
+        pinned = stack.enter_context(ceiling.Workers(2, pin=True))
+        clusters = {}
+        if not args.no_dask:
+            clusters["dask"] = _cluster(stack, {})
+            clusters["dask, default timers"] = _cluster(stack, config_env(DASK_DEFAULT_TIMERS))
+            clusters["dask, profiler on"] = _cluster(stack, {PROFILE: "True"})
+        scaling.throughput(SPEC, workers=1, cases=2)  # warm-up: imports, caches
+        for c in clusters.values():
+            scaling.throughput(SPEC, scheduler=c.address, cases=4)
         for r in range(args.rounds):
-            one, one_in = timed(workers=1)
-            runs = {"2 local workers": timed(workers=2)}
-            runs["dask, profiler on"] = timed(scheduler=addr["True"])
-            runs["dask, profiler off"] = timed(scheduler=addr["False"])
-            for b in args.batches:
-                runs[f"dask, profiler off, {b} cases a task"] = timed(scheduler=addr["False"], batch=b)
-            load = os.getloadavg()[0]
-            for name, (wall, inside) in runs.items():
-                print(f"round {r} (load {load:.1f}): {name}: speed-up {one / wall:.2f}x, inside {inside / one_in:.2f}")
+            for name, w in (("ceiling", plain), ("ceiling, pinned", pinned)):
+                got = ceiling.machine_ceiling(1, workers=w, first_round=r)
+                for kind, c in got.items():
+                    x = c["rounds"][0]
+                    print(f"round {r}: {name}, {kind}: {x['ratio']:.2f}x (CPU side by side x{x['cpu_slowdown']:.3f}, "
+                          f"other processes {x['other_cpu_share']:.0%})", flush=True)  # fmt: skip
+                    speed.setdefault(f"{name}, {kind}", []).append(x["ratio"])
+            one = scaling.throughput(SPEC, workers=1)
+            runs = {
+                "2 local": lambda: scaling.throughput(SPEC, workers=2),
+                "2 local, equal batches": lambda: scaling.throughput(SPEC, workers=2, batch=equal),
+            }
+            for name, c in clusters.items():
+                pids = {"scheduler": [c.scheduler.pid], "workers": [w.pid for w in c.workers]}
+                runs[name] = lambda c=c, pids=pids: scaling.throughput(SPEC, scheduler=c.address, processes=pids)
+            if "dask" in clusters:
+                c = clusters["dask"]
+                pids = {"scheduler": [c.scheduler.pid], "workers": [w.pid for w in c.workers]}
+                runs["dask, equal batches"] = lambda c=c, pids=pids: scaling.throughput(
+                    SPEC, scheduler=c.address, processes=pids, batch=equal
+                )
+                for b in args.batches:
+                    runs[f"dask, {b} cases a task"] = lambda c=c, pids=pids, b=b: scaling.throughput(
+                        SPEC, scheduler=c.address, processes=pids, batch=b
+                    )
+            for name, fn in runs.items():
+                t = fn()
+                cpu = ", ".join(f"{k} {v:.2f}" for k, v in t["cpu_s"].items())
+                print(f"round {r}: {name}: speed-up {one['wall_s'] / t['wall_s']:.2f}x, inside "
+                      f"{t['sim_s'] / one['sim_s']:.2f}, workers busy {t['utilization']:.0%}, CPU [s] {cpu} "
+                      f"(1 worker {one['cpu_s']['this process']:.2f}), other processes {t['other_cpu_share']:.0%}",
+                      flush=True)  # fmt: skip
+                speed.setdefault(name, []).append(one["wall_s"] / t["wall_s"])
+    print("\nmedian (range) over the rounds:")
+    for name, v in speed.items():
+        print(f"  {name}: {statistics.median(v):.2f}x ({min(v):.2f}-{max(v):.2f})")
+
+
+def idle_cpu(seconds: float) -> None:
+    """CPU share of one core taken by each process of an idle 2-worker cluster, Dask's timers against slowed."""
+    import time
+
+    import psutil
+
+    def cpu(procs):
+        return [sum(p.cpu_times()[:2]) for p in procs]
+
+    with contextlib.ExitStack() as stack:
+        clusters = {"default timers": _cluster(stack, config_env(DASK_DEFAULT_TIMERS)), "slowed": _cluster(stack, {})}
+        procs = {k: [psutil.Process(p.pid) for p in (c.scheduler, *c.workers)] for k, c in clusters.items()}
+        time.sleep(2)
+        before = {k: cpu(v) for k, v in procs.items()}
+        time.sleep(seconds)
+        for k, v in procs.items():
+            shares = [(b - a) / seconds for a, b in zip(before[k], cpu(v), strict=True)]
+            print(f"{k}: idle CPU of scheduler, worker, worker: {', '.join(f'{x:.1%}' for x in shares)} of a core "
+                  f"(total {sum(shares):.1%})")  # fmt: skip
 
 
 if __name__ == "__main__":

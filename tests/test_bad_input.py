@@ -457,6 +457,7 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("bench --quick --duration 0", ("duration", "(0, inf)")),
     (f"bench --quick --duration {NAN}", ("duration", "finite")),
     ("bench --quick --threads 0", ("threads", ">= 1")),
+    ("bench --quick --campaign-rounds 0", ("campaign rounds", ">= 1")),
     ("bench --quick --controllers", ("--controllers", "expected at least one argument")),
     # arms
     ("arms --arms nope", ("unknown robot 'nope'", "puma3")),

@@ -29,6 +29,7 @@ TINY = dict(
     duration=0.01,  # 10 steps of 1 ms
     skip=("processes",),  # timed below with stand-in commands
     peers=False,  # tests/test_bench_peers.py
+    campaign=False,  # tests/test_campaign_ceiling.py
 )
 
 

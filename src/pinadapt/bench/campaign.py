@@ -1,8 +1,10 @@
-"""``campaign/<how>``: the wall time per case of a small campaign with 1 worker, 2 local workers and 2 Dask workers.
+"""``campaign/<how>``: the wall time per case of a small campaign with 1 worker, 2 local workers and 2 Dask workers,
+and ``campaign/machine-ceiling/<kind>``: what the machine gives two plain processes doing the same work at once.
 
-:mod:`pinadapt.campaign.scaling` runs its benchmark spec with each; ``floor_us`` is the seconds inside the runs per
-case and worker, the notes give the speed-ups over 1 worker and the machinery's overhead (drawing, scheduling,
-recording).
+:mod:`pinadapt.campaign.scaling` runs its benchmark spec with each, alternated over rounds that each begin with
+the machine's ceiling (:mod:`pinadapt.campaign.ceiling`); ``floor_us`` is the seconds inside the runs per case and
+worker, the notes give the speed-ups over 1 worker (median and range over the rounds), the ceiling of the same
+rounds beside them, and the machinery's overhead (drawing, scheduling, recording).
 """
 
 from __future__ import annotations
@@ -10,15 +12,42 @@ from __future__ import annotations
 from .entries import Log, entry
 from .harness import BenchConfig, Timing
 
+#: The targets of the speed-ups over 1 worker.
+TARGETS = {"2-workers": 1.8, "dask-2-workers": 1.7}
 
-def bench_campaign(*, dask: bool = True, log: Log = lambda s: None) -> list[Timing]:
+
+def _range(s: dict, fmt: str = ".2f") -> str:
+    if s["n"] == 1:
+        return f"{s['median']:{fmt}}"
+    return f"{s['median']:{fmt}} (median; {s['min']:{fmt}}-{s['max']:{fmt}} over {s['n']} rounds)"
+
+
+def _cpu_note(r: dict) -> str:
+    parts = [f"{role} {sec:.2f} s" for role, sec in r["cpu_s"].items()]
+    share = r.get("other_cpu_share")
+    other = f"; other processes {share:.0%} of the cores" if share is not None else ""
+    return f"CPU: {', '.join(parts)}; workers busy in runs {r['utilization']:.0%} of the wall time{other}"
+
+
+def bench_campaign(
+    *,
+    dask: bool = True,
+    rounds: int = 3,
+    spec: dict | None = None,
+    ceiling_amount: dict | None = None,
+    log: Log = lambda s: None,
+) -> list[Timing]:
     """``campaign/<how>``: wall time per case of :data:`pinadapt.campaign.scaling.BENCH_SPEC` with 1 worker,
-    2 local workers and a 2-worker Dask cluster, against the seconds inside the runs (``floor_us``); the notes give
-    the speed-ups over 1 worker and the machinery's overhead per case."""
+    2 local workers and a 2-worker Dask cluster, against the seconds inside the runs (``floor_us``), the median
+    round of ``rounds``; the notes give the speed-ups over 1 worker, the machinery's overhead per case and the CPU
+    time of each process. ``campaign/machine-ceiling/<kind>``: the ceiling's work of two processes done by one
+    process after the other (``median_us``: 2 t1) against both at once (``floor_us``: t2), so that ``ratio`` is the
+    throughput of 2 processes over 1 (:mod:`pinadapt.campaign.ceiling`), the median round's. ``spec`` and
+    ``ceiling_amount``: other work than the benchmark's (for tests)."""
     from ..campaign.scaling import measure
 
-    got = measure(dask=dask, log=log)
-    one = got["1-worker"]
+    got = measure(spec, dask=dask, rounds=rounds, ceiling_amount=ceiling_amount, log=log)
+    ceiling = got.pop("machine-ceiling", {})
     out = []
     for key, r in got.items():
         per_case = r["wall_s"] / r["cases"] * 1e6
@@ -26,11 +55,29 @@ def bench_campaign(*, dask: bool = True, log: Log = lambda s: None) -> list[Timi
         if key == "1-worker":
             note += f"; machinery overhead {r['overhead_fraction']:.1%} of the simulation time (target < 5%)"
         else:
-            target = 1.8 if key == "2-workers" else 1.7
-            note += f"; speed-up {one['wall_s'] / r['wall_s']:.2f}x over 1 worker (target >= {target:g}x)"
+            note += f"; speed-up {_range(r['speedup'])}x over 1 worker (target >= {TARGETS[key]:g}x)"
+            if "case" in ceiling:
+                note += f"; machine ceiling on the same cases {_range(ceiling['case']['ratio'])}x"
+        note += f"; {_cpu_note(r)}"
         out.append(
-            Timing(f"campaign/{key}", per_case, per_case, 1, note=note).with_floor(
+            Timing(f"campaign/{key}", per_case, per_case, len(r["rounds"]), note=note).with_floor(
                 r["sim_s"] / r["cases"] * 1e6 / (1 if key == "1-worker" else 2)
+            )
+        )
+    for kind, c in ceiling.items():
+        rs = sorted(c["rounds"], key=lambda x: x["ratio"])
+        mid = rs[(len(rs) - 1) // 2]
+        note = (
+            f"throughput of 2 processes over 1 on the same work (2 t1 / t2): {_range(c['ratio'])}x; side by side "
+            f"each process's CPU time x{_range(c['cpu_slowdown'], '.3f')} and wall time x{_range(c['wall_slowdown'])}"
+            " of alone"
+        )
+        if c["other_cpu_share"] is not None:
+            note += f"; other processes {_range(c['other_cpu_share'], '.0%')} of the cores"
+        serial = 2 * mid["one_s"] * 1e6
+        out.append(
+            Timing(f"campaign/machine-ceiling/{kind}", serial, serial, len(rs), note=note).with_floor(
+                mid["two_s"] * 1e6
             )
         )
     return out
@@ -41,7 +88,7 @@ def bench_campaign_entry(cfg: BenchConfig, log: Log) -> list[Timing]:
     """:func:`bench_campaign` when ``cfg.campaign`` (with Dask when ``cfg.campaign_dask``)."""
     if not cfg.campaign:
         return []
-    return bench_campaign(dask=cfg.campaign_dask, log=log)
+    return bench_campaign(dask=cfg.campaign_dask, rounds=cfg.campaign_rounds, log=log)
 
 
-__all__ = ["bench_campaign"]
+__all__ = ["TARGETS", "bench_campaign"]

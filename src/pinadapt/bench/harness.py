@@ -100,7 +100,8 @@ class BenchConfig:
     scaling_n : joint counts of the synthetic chains (empty: no scaling benchmark).
     paper : time ``pinadapt paper``; ``paper_timeout`` [s].
     duration : length of a run [s] (None: the motion's 1 s; shorter only for smoke tests).
-    campaign, campaign_dask : time the campaign benchmark (with its Dask cluster).
+    campaign, campaign_dask : time the campaign benchmark (with its Dask cluster); ``campaign_rounds``: rounds
+        alternating its set-ups and the machine's ceiling.
     peers : time the PD loop in the installed peers (Drake, Robotics Toolbox; :mod:`~pinadapt.bench.peers`).
     skip : names of entries of :data:`~pinadapt.bench.entries.ENTRIES` not to run.
     """
@@ -121,6 +122,7 @@ class BenchConfig:
     skip: tuple[str, ...] = ()
     campaign: bool = True
     campaign_dask: bool = True
+    campaign_rounds: int = 3
     peers: bool = True
 
     def __post_init__(self) -> None:
@@ -131,6 +133,7 @@ class BenchConfig:
             if r not in available_robots() and not (Path(r).suffix or "/" in r):
                 raise UnknownNameError("robot", r, available_robots())
         self.replays = val.integer("replays", self.replays, low=1)
+        self.campaign_rounds = val.integer("campaign rounds", self.campaign_rounds, low=1)
         self.scaling_n = tuple(val.integer("scaling n", n, low=1) for n in self.scaling_n)
         if self.duration is not None:
             self.duration = val.positive("duration", self.duration)
@@ -139,5 +142,5 @@ class BenchConfig:
     def quick(cls, **overrides) -> BenchConfig:
         """Few repetitions (a rough look in well under a minute, without ``pinadapt paper``, campaigns or peers)."""
         base = {"replays": 1, "resets": 1, "sims": 1, "floor_reps": 500, "paper": False, "campaign": False,
-                "peers": False}  # fmt: skip
+                "campaign_rounds": 1, "peers": False}  # fmt: skip
         return cls(**{**base, **overrides})

@@ -10,7 +10,7 @@ the CSV and the figures (:mod:`pinadapt.campaign.report`).
 """
 
 from .cases import run_batch, run_case
-from .execute import SCHEDULER_TIMEOUT, CampaignResult, batch_size, check, default_workers, read_rows, run
+from .execute import SCHEDULER_TIMEOUT, CampaignResult, batch_size, batch_sizes, check, default_workers, read_rows, run
 from .report import importance, summarize, write_reports
 from .spec import Distribution, Spec, SpecError, case_seed, case_stream, draw_case, load, parse, settings_for
 
@@ -21,6 +21,7 @@ __all__ = [
     "Spec",
     "SpecError",
     "batch_size",
+    "batch_sizes",
     "case_seed",
     "case_stream",
     "check",

@@ -3,7 +3,8 @@
 What a user runs on a cluster by hand (see ``docs/campaigns.md``), started as subprocesses for the tests and the
 benchmark. Every process binds to the loopback address only: the scheduler on a free port written to a scheduler
 file; no dashboards, and their HTTP servers (which serve health routes even then) on loopback too. The workers
-have one thread each and no nanny (a killed worker stays dead, as a lost machine would). :func:`dask_cluster`
+have one thread each, no nanny (a killed worker stays dead, as a lost machine would), Dask's profiler off and its
+periodic timers slowed (:data:`QUIET_CONFIG`). :func:`dask_cluster`
 stops every process it started, also on errors.
 """
 
@@ -31,6 +32,25 @@ class DaskCluster:
     address: str
     scheduler: subprocess.Popen
     workers: list[subprocess.Popen] = field(default_factory=list)
+
+
+#: Dask's periodic timers, slowed for campaigns of CPU-bound tasks (seconds, not milliseconds): the event loop's
+#: tick (default 20 ms, which only times the loop for its "unresponsive" warning), the worker's memory monitor
+#: (100 ms; a campaign's tasks hold a few MB) and the system monitor (500 ms, for the dashboard). An idle 2-worker
+#: cluster on the 2-core machine took 8.8% of a core with the defaults and 1.7% with these (scheduler and each
+#: worker 2.9-3.0% -> 0.5-0.7%; psutil CPU times over 10 s, docs/campaigns.md); every process of the cluster
+#: competes with the workers for the same cores.
+QUIET_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
+def config_env(config: dict[str, str]) -> dict[str, str]:
+    """Dask configuration keys as the environment variables that set them in a new process
+    (``distributed.admin.tick.interval`` -> ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL``)."""
+    return {"DASK_" + "__".join(k.split(".")).replace("-", "_").upper(): v for k, v in config.items()}
 
 
 def _dask() -> list[str]:
@@ -66,6 +86,8 @@ def dask_cluster(workers: int = 2, *, timeout: float = 120.0) -> Iterator[DaskCl
     # Dask's statistical profiler samples a worker's task thread every 10 ms: on the campaign benchmark it cost up
     # to a quarter of 2 workers' throughput on a 2-core machine (docs/campaigns.md). Off unless the environment says.
     env.setdefault("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
+    for k, v in config_env(QUIET_CONFIG).items():  # and the timers (above)
+        env.setdefault(k, v)
     procs: list[subprocess.Popen] = []
     try:
         sched = subprocess.Popen(
@@ -105,4 +127,4 @@ def dask_cluster(workers: int = 2, *, timeout: float = 120.0) -> Iterator[DaskCl
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-__all__ = ["DaskCluster", "dask_cluster"]
+__all__ = ["QUIET_CONFIG", "DaskCluster", "config_env", "dask_cluster"]

@@ -90,6 +90,21 @@ def batch_size(todo: int, workers: int) -> int:
     return max(1, min(MAX_BATCH, math.ceil(todo / max(workers * BATCHES_PER_WORKER, 1))))
 
 
+def batch_sizes(todo: int, workers: int) -> list[int]:
+    """Cases per task, in submission order: :func:`batch_size` each, and with several workers shrinking over the
+    last tasks to one case (each at most the cases left / (2 workers)), so that the workers run out of work
+    together: with equal batches, one worker waited for the other's last batch, on average half a batch (the
+    benchmark's 96 cases on 2 workers: 0.2 s of a 3.4 s campaign)."""
+    first = batch_size(todo, workers)
+    if workers <= 1:
+        return [first] * math.ceil(todo / first) if todo else []
+    sizes, left = [], todo
+    while left > 0:
+        sizes.append(max(1, min(first, math.ceil(left / (2 * workers)))))
+        left -= sizes[-1]
+    return sizes
+
+
 def read_rows(path: Path) -> tuple[list[dict], int]:
     """The complete rows of ``results.jsonl`` and the byte length they span (a truncated or unreadable tail,
     the mark of an interrupted write, is left out)."""
@@ -152,8 +167,12 @@ def _todo(spec: Spec, done: set) -> list[tuple[int, list[str]]]:
     return todo
 
 
-def _batches(todo: list, size: int) -> list[list]:
-    return [todo[i : i + size] for i in range(0, len(todo), size)]
+def _batches(todo: list, sizes: list[int]) -> list[list]:
+    out, i = [], 0
+    for n in sizes:
+        out.append(todo[i : i + n])
+        i += n
+    return out
 
 
 def run(
@@ -183,7 +202,7 @@ def run(
     progress : a progress line on ``stream`` (default stderr).
     scheduler_timeout : seconds to wait for the scheduler [s].
     figures : draw ``cdf.png`` and ``scatter.png``.
-    batch : cases per task (default :func:`batch_size`).
+    batch : cases per task (default :func:`batch_sizes`).
 
     Examples
     --------
@@ -229,11 +248,11 @@ def run(
             done=resumed,
             unit="cases",
         )
-        size = batch or batch_size(len(todo), pool.workers)
+        sizes = [batch] * math.ceil(len(todo) / batch) if batch else batch_sizes(len(todo), pool.workers)
         bar.message(
             f"campaign {spec.name}: {len(todo)} of {spec.cases} cases to run x {len(spec.controllers)} controllers, "
             f"at least {per_case * len(todo):.3g} s of simulation (case 0's estimate), {pool.describe()}, "
-            f"batches of {size}"
+            f"batches of {_describe_sizes(sizes)}"
         )
         journals = (
             (JournalFile(outp / "results.jsonl", keep=good), JournalFile(outp / "timing.jsonl", sync=False))
@@ -242,7 +261,7 @@ def run(
         )
         sim = 0.0
         try:
-            for batch_rows in pool.map(spec.raw, _batches(todo, size)):
+            for batch_rows in pool.map(spec.raw, _batches(todo, sizes)):
                 new = [(r, s) for r, s in batch_rows if (r["case"], r["controller"]) not in done]
                 for r, s in new:
                     done.add((r["case"], r["controller"]))
@@ -277,6 +296,12 @@ def run(
     return result
 
 
+def _describe_sizes(sizes: list[int]) -> str:
+    if not sizes:
+        return "0"
+    return f"{sizes[0]}" if min(sizes) == sizes[0] else f"{sizes[0]} down to {sizes[-1]}"
+
+
 def _read_timing(out: Path) -> dict:
     """Seconds per (case, controller) recorded in ``timing.jsonl`` (the last record of each)."""
     path = out / "timing.jsonl"
@@ -307,14 +332,19 @@ class _Executor:
         from distributed import Client, LocalCluster
 
         if scheduler == "local":
-            self.cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address="127.0.0.1:0",
-                silence_logs=40,
-            )
+            import dask
+
+            from .cluster import QUIET_CONFIG
+
+            with dask.config.set(QUIET_CONFIG):  # the workers get the configuration they start with
+                self.cluster = LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address="127.0.0.1:0",
+                    silence_logs=40,
+                )
             self.client = Client(self.cluster, timeout=timeout)
         elif scheduler.startswith(("tcp://", "tls://")):
             try:
@@ -383,4 +413,4 @@ class _Executor:
             self.cluster.close()
 
 
-__all__ = ["CampaignResult", "batch_size", "check", "default_workers", "read_rows", "run"]
+__all__ = ["CampaignResult", "batch_size", "batch_sizes", "check", "default_workers", "read_rows", "run"]

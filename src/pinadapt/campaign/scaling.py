@@ -4,16 +4,24 @@ overhead of drawing, scheduling and recording against the simulation time (``pin
 The overhead of a run with one worker (in this process) is its wall time minus the seconds of the runs themselves
 (set-up, simulation and metrics, timed inside :func:`pinadapt.campaign.run_case`), per case, relative to those
 seconds: what drawing the cases, batching them, writing ``results.jsonl`` and the reports (figures off) cost.
+
+:func:`measure` alternates the set-ups over rounds, each round beginning with the machine's own ceiling
+(:func:`pinadapt.campaign.ceiling.machine_ceiling`: the same work in 1 and 2 plain processes), and accounts for
+the CPU time of every process involved (this one, the pool's workers, the Dask scheduler and workers), so that a
+speed-up can be read against what the machine gave two processes in the same minute and against where the CPU
+went.
 """
 
 from __future__ import annotations
 
+import os
+import resource
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 
 #: The benchmark's campaign: the PUMA, 1 s runs at 5 ms, PD and the paper's adaptive controller (deg, trace).
-#: 96 cases (about 10 s with one worker on a 2-core Xeon): long enough that the start of the worker processes
+#: 96 cases (about 7 s with one worker on a 2-core Xeon): long enough that the start of the worker processes
 #: (each imports pinadapt and Pinocchio, about 0.5 s) weighs little in the throughput.
 BENCH_SPEC = {
     "name": "bench",
@@ -30,51 +38,161 @@ BENCH_SPEC = {
     ],
 }
 
+#: The set-ups :func:`measure` times, in the order of a round.
+SETUPS = ("1-worker", "2-workers", "dask-2-workers")
 
-def throughput(spec: dict, *, workers: int = 1, scheduler: str | None = None, cases: int | None = None) -> dict:
-    """Run ``spec`` once into a scratch folder (no figures): wall time, seconds inside the runs, cases/s."""
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cpu_of(pids: Sequence[int]) -> list[float]:
+    """User + system CPU seconds of the processes ``pids`` (psutil, which Dask installs)."""
+    import psutil
+
+    out = []
+    for pid in pids:
+        try:
+            t = psutil.Process(pid).cpu_times()
+            out.append(t.user + t.system)
+        except psutil.Error:
+            out.append(float("nan"))
+    return out
+
+
+def throughput(
+    spec: dict,
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    cases: int | None = None,
+    batch: int | None = None,
+    processes: Mapping[str, Sequence[int]] | None = None,
+) -> dict:
+    """Run ``spec`` once into a scratch folder (no figures): wall time, seconds inside the runs, cases/s, and CPU.
+
+    Parameters
+    ----------
+    processes : other processes whose CPU time to account, by role (e.g. the Dask ``scheduler`` and ``workers``).
+
+    Returns
+    -------
+    dict : ``cases``, ``wall_s``, ``sim_s`` (inside the runs, summed over the workers), ``cases_per_s``,
+        ``overhead_per_case_s``, ``overhead_fraction``, ``utilization`` (``sim_s`` / (workers x wall): the share
+        of the workers' time spent in runs), ``cpu_s`` by role (``this process``, ``pool workers`` when local,
+        and the roles of ``processes``) and ``other_cpu_share`` (of the machine's cores, other processes').
+    """
+    from .ceiling import busy_seconds
     from .execute import run
 
+    processes = processes or {}
     with tempfile.TemporaryDirectory(prefix="pinadapt-bench-campaign-") as tmp:
+        before = {role: _cpu_of(p) for role, p in processes.items()}
+        c0, ch0, busy0 = time.process_time(), _children_cpu(), busy_seconds()
         t0 = time.perf_counter()
-        res = run(spec, tmp, workers=workers, scheduler=scheduler, cases=cases, progress=False, figures=False)
+        res = run(
+            spec, tmp, workers=workers, scheduler=scheduler, cases=cases, progress=False, figures=False, batch=batch
+        )
         wall = time.perf_counter() - t0
+        cpu = {"this process": time.process_time() - c0}
+        busy1 = busy_seconds()
+        if scheduler is None and workers > 1:
+            cpu["pool workers"] = _children_cpu() - ch0  # the pool's processes are reaped when it shuts down
+        for role, p in processes.items():
+            cpu[role] = sum(a - b for a, b in zip(_cpu_of(p), before[role], strict=True))
     n = res.spec.cases
+    n_workers = workers if scheduler is None else max(len(processes.get("workers", ())), 1)
+    other = None
+    if busy0 is not None and busy1 is not None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        other = max(busy1 - busy0 - sum(cpu.values()), 0.0) / (cores * wall)
     return {
         "cases": n,
-        "workers": workers,
+        "workers": n_workers,
         "scheduler": scheduler,
         "wall_s": wall,
         "sim_s": res.sim_time_s,
         "cases_per_s": n / wall,
         "overhead_per_case_s": (wall - res.sim_time_s) / n,
         "overhead_fraction": (wall - res.sim_time_s) / res.sim_time_s if res.sim_time_s > 0 else float("nan"),
+        "utilization": res.sim_time_s / (n_workers * wall),
+        "cpu_s": cpu,
+        "other_cpu_share": other,
     }
 
 
+def _median_round(rounds: list[dict]) -> dict:
+    """The round whose wall time is the median (the lower one of an even count), with the spread over all."""
+    order = sorted(range(len(rounds)), key=lambda i: rounds[i]["wall_s"])
+    return dict(rounds[order[(len(order) - 1) // 2]])
+
+
 def measure(
-    spec: dict | None = None, *, dask: bool = True, log: Callable[[str], None] = lambda s: None
+    spec: dict | None = None,
+    *,
+    dask: bool = True,
+    rounds: int = 1,
+    ceiling: bool = True,
+    ceiling_amount: dict[str, int] | None = None,
+    log: Callable[[str], None] = lambda s: None,
 ) -> dict[str, dict]:
-    """Throughput with 1 worker, 2 local workers and (``dask``) a 2-worker Dask cluster on 127.0.0.1.
+    """Throughput with 1 worker, 2 local workers and (``dask``) a 2-worker Dask cluster on 127.0.0.1, alternated
+    over ``rounds``, each round after the machine's ceiling (``ceiling``).
 
     A first short campaign warms each set-up (imports, caches; for Dask the workers' imports); the cluster's
-    start-up is not timed. Returns the :func:`throughput` dicts by ``1-worker``, ``2-workers``, ``dask-2-workers``.
-    """
-    spec = spec or BENCH_SPEC
-    out: dict[str, dict] = {}
-    throughput(spec, workers=1, cases=2)
-    log("campaign: 1 worker")
-    out["1-worker"] = throughput(spec, workers=1)
-    log("campaign: 2 local workers")
-    out["2-workers"] = throughput(spec, workers=2)
-    if dask:
-        from .cluster import dask_cluster
+    start-up is not timed. ``ceiling_amount``: the ceiling's work per process (default
+    :data:`pinadapt.campaign.ceiling.AMOUNT`).
 
-        log("campaign: Dask cluster of 2 workers on 127.0.0.1")
-        with dask_cluster(2) as cluster:
+    Returns
+    -------
+    dict : by set-up (``1-worker``, ``2-workers``, ``dask-2-workers``) the :func:`throughput` dict of the median
+        round plus ``rounds`` (every round's) and, but for one worker, ``speedup`` (one worker's wall time over
+        this one's in the same round, a :func:`pinadapt.campaign.ceiling.spread` over the rounds); with
+        ``ceiling``, ``machine-ceiling``: :func:`pinadapt.campaign.ceiling.machine_ceiling`'s dict by kind over
+        the same rounds.
+    """
+    import contextlib
+
+    from .ceiling import KINDS, Workers, machine_ceiling, spread, summary
+
+    spec = spec or BENCH_SPEC
+    per: dict[str, list[dict]] = {k: [] for k in SETUPS if dask or not k.startswith("dask")}
+    ceil_rounds: dict[str, list[dict]] = {k: [] for k in KINDS}
+    with contextlib.ExitStack() as stack:
+        plain = stack.enter_context(Workers(2)) if ceiling else None  # forked before any Dask thread
+        cluster = None
+        if dask:
+            from .cluster import dask_cluster
+
+            log("campaign: starting a Dask cluster of 2 workers on 127.0.0.1")
+            cluster = stack.enter_context(dask_cluster(2))
+        throughput(spec, workers=1, cases=2)
+        if cluster is not None:
             throughput(spec, scheduler=cluster.address, cases=4)
-            out["dask-2-workers"] = throughput(spec, scheduler=cluster.address)
+        for r in range(rounds):
+            if plain is not None:
+                got = machine_ceiling(1, workers=plain, first_round=r, amount=ceiling_amount, log=log)
+                for k in KINDS:
+                    ceil_rounds[k] += got[k]["rounds"]
+            log(f"campaign, round {r}: 1 worker")
+            per["1-worker"].append(throughput(spec, workers=1))
+            log(f"campaign, round {r}: 2 local workers")
+            per["2-workers"].append(throughput(spec, workers=2))
+            if cluster is not None:
+                log(f"campaign, round {r}: Dask cluster of 2 workers")
+                pids = {"scheduler": [cluster.scheduler.pid], "workers": [w.pid for w in cluster.workers]}
+                per["dask-2-workers"].append(throughput(spec, scheduler=cluster.address, processes=pids))
+    out: dict[str, dict] = {}
+    for key, rs in per.items():
+        out[key] = _median_round(rs) | {"rounds": rs}
+        if key != "1-worker":
+            out[key]["speedup"] = spread(
+                [one["wall_s"] / x["wall_s"] for one, x in zip(per["1-worker"], rs, strict=True)]
+            )
+    if ceiling:
+        out["machine-ceiling"] = {k: summary(rs) for k, rs in ceil_rounds.items()}
     return out
 
 
-__all__ = ["BENCH_SPEC", "measure", "throughput"]
+__all__ = ["BENCH_SPEC", "SETUPS", "measure", "throughput"]

@@ -23,6 +23,9 @@ def add_parser(sub) -> None:
     p.add_argument("--campaign", dest="campaign", action="store_true", default=None, help="time campaigns")
     p.add_argument("--no-campaign", dest="campaign", action="store_false", help="do not time campaigns")
     p.add_argument("--no-dask", action="store_true", help="time campaigns without the Dask cluster")
+    p.add_argument(
+        "--campaign-rounds", type=int, default=None, help="rounds of the campaign set-ups and the machine's ceiling"
+    )
     p.add_argument("--duration", type=float, default=None, help="length of each run [s] (default 1; for smoke tests)")
     p.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1: faster on tiny matrices)")
     p.set_defaults(func=run)
@@ -60,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["campaign"] = args.campaign
     if args.no_dask:
         overrides["campaign_dask"] = False
+    if args.campaign_rounds is not None:
+        overrides["campaign_rounds"] = args.campaign_rounds
     cfg = bench.BenchConfig.quick(**overrides) if args.quick else bench.BenchConfig(**overrides)
 
     bar = Progress(len(bench.entries_to_run(cfg)), unit="entries")
