@@ -156,6 +156,10 @@ def test_report_links_every_figure_and_every_claim(paper_out):
     for heading in ("## Verdicts", "## Settings and the choices the paper leaves open", "## Table 1",
                     "## Why our magnitudes differ", "## Sensitivity", "## Figures"):  # fmt: skip
         assert heading in text
+    # the CPU accounting of the runs and the figures (what scripts/paper_floor.py reads), no figure asserted
+    times = dict(re.findall(r"(runs CPU \(sum over the workers\)|figures CPU \(sum over the workers\)|cpu of every "
+                            r"process) (\d+\.\d)", text))  # fmt: skip
+    assert len(times) == 3 and all(float(v) >= 0 for v in times.values())
 
 
 def test_paper_refuses_bad_arguments(tmp_path, capsys):

@@ -324,7 +324,9 @@ def render(pr) -> str:
         "`sensitivity.md|csv|json`, `claims.json`, `figures/*.png`, this report.",
         "",
         "Time [s] (wall, from the start until each is done; the runs and the figures overlap in the worker "
-        "processes): " + ", ".join(f"{k} {t:.1f}" for k, t in pr.timings.items()) + ".",
+        "processes; the sums and CPU times as named): "
+        + ", ".join(f"{k} {t:.1f}" for k, t in pr.timings.items())
+        + ".",
         "",
     ]
     return "\n".join(md)

@@ -141,6 +141,7 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
 
     t_start = time.perf_counter()
     cpu_start = time.process_time()
+    children_start = _children_cpu()
     limit_blas_threads(1)
     out = Path(out)
     timings: dict[str, float] = {}
@@ -197,7 +198,7 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
         timings["analyses"] = time.perf_counter() - t_start
 
         figures = _table1_figures(t1_res, validity, comparisons, settings, plots)
-        pending = [(name, caption, pool.submit(plots.render_png, draw)) for name, caption, draw in figures]
+        pending = [(name, caption, pool.submit(_render, draw)) for name, caption, draw in figures]
 
         s_res = batch.results()[len(t1_cases) :]
         timings["sweep runs"] = time.perf_counter() - t_start
@@ -210,15 +211,20 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
 
         # ---- figures, written from this process in report order
         figures = _sensitivity_figures(sens, plots)
-        pending += [(name, caption, pool.submit(plots.render_png, draw)) for name, caption, draw in figures]
+        pending += [(name, caption, pool.submit(_render, draw)) for name, caption, draw in figures]
         figs = []
-        for name, caption, png in pending:
-            atomic_write_bytes(out / "figures" / name, png())
+        figures_cpu = 0.0
+        for name, caption, rendered in pending:
+            png, cpu = rendered()
+            atomic_write_bytes(out / "figures" / name, png)
+            figures_cpu += cpu
             figs.append((f"figures/{name}", caption))
             bar.step(f"figure {name}")
         bar.total = bar.done  # the figure count was an estimate
     timings["figures"] = time.perf_counter() - t_start
     timings["runs (sum over the workers)"] = sum(cr.seconds for cr in batch.runs.values())
+    timings["runs CPU (sum over the workers)"] = sum(cr.cpu_s for cr in batch.runs.values())
+    timings["figures CPU (sum over the workers)"] = figures_cpu
 
     # ---- files
     files = [
@@ -233,11 +239,32 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
     ]
     runtime = time.perf_counter() - t_start
     timings["cpu of this process"] = time.process_time() - cpu_start
+    timings["cpu of every process"] = timings["cpu of this process"] + _children_cpu() - children_start
     pr = PaperRun(final, quick, t1, sens, _jsonable(validity), ident, expl, claims, figs, files, timings, runtime,
                   missing)  # fmt: skip
     files.append(atomic_write_text(out / "report.md", report.render(pr)))
     pr.runtime_s = time.perf_counter() - t_start
     return pr
+
+
+def _children_cpu() -> float:
+    """CPU seconds of this process's finished child processes (the worker pool's, once it has shut down; 0 where
+    the platform does not count them)."""
+    try:
+        import resource
+    except ImportError:  # not POSIX
+        return 0.0
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _render(draw) -> tuple[bytes, float]:
+    """:func:`pinadapt.plots.render_png` of ``draw`` in a worker: the PNG bytes and the CPU seconds it took."""
+    from .. import plots
+
+    c0 = time.process_time()
+    png = plots.render_png(draw)
+    return png, time.process_time() - c0
 
 
 def _jsonable(validity: dict | None) -> dict | None:

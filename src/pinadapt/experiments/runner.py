@@ -164,6 +164,7 @@ class CaseResult:
     settings: dict
     result: SimulationResult | None = None
     seconds: float = 0.0
+    cpu_s: float = 0.0  # CPU time of the run in its process [s]
 
 
 def velocity_error_deg_s(result: SimulationResult) -> list[float]:
@@ -200,14 +201,16 @@ def _setup_for(case: Case) -> Setup:
 
 def run_case(case: Case) -> CaseResult:
     """Simulate one case on the cached plant of its kind; the result's settings are those of ``pinadapt.run``."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     setup = _setup_for(case)
     s = case.settings()
     controller = make_controller(s.controller, setup.nominal, **s.options)
     res = run_setup(setup, controller, settings=s, compare=False)  # the settings pinadapt.run records
     m = compute_metrics(res).to_dict()
     m["max_velocity_error_deg_s"] = velocity_error_deg_s(res)
-    return CaseResult(case, m, res.settings, res if case.keep else None, time.perf_counter() - t0)
+    return CaseResult(
+        case, m, res.settings, res if case.keep else None, time.perf_counter() - t0, time.process_time() - c0
+    )
 
 
 def run_key(case: Case) -> tuple:
@@ -255,7 +258,7 @@ def _derived(case: Case, done: CaseResult) -> CaseResult:
     recorded with ``case``'s own options (as its own run records them: the defaults it names stay named) and, when
     ``case`` keeps it, the run itself."""
     settings = {**done.settings, "options": case.settings().to_dict()["options"]}
-    return CaseResult(case, dict(done.metrics), settings, done.result if case.keep else None, done.seconds)
+    return CaseResult(case, dict(done.metrics), settings, done.result if case.keep else None, done.seconds, done.cpu_s)
 
 
 class CaseBatch:
