@@ -104,6 +104,8 @@ def main(argv: list[str] | None = None) -> None:
             for name, fn in runs.items():
                 t = fn()
                 cpu = ", ".join(f"{k} {v:.2f}" for k, v in t["cpu_s"].items())
+                if pool := t["pool_workers"]:
+                    cpu += f" (system {pool['system_s']:.2f}, {pool['minor_faults']} page faults)"
                 print(f"round {r}: {name}: speed-up {one['wall_s'] / t['wall_s']:.2f}x, inside "
                       f"{t['sim_s'] / one['sim_s']:.2f}, workers busy {t['utilization']:.0%}, CPU [s] {cpu} "
                       f"(1 worker {one['cpu_s']['this process']:.2f}), other processes {t['other_cpu_share']:.0%}",

@@ -63,6 +63,9 @@ def test_measure_alternates_rounds_with_the_ceiling_and_accounts_the_cpu():
     assert len(one["rounds"]) == len(two["rounds"]) == 2
     assert two["speedup"]["n"] == 2 and math.isfinite(two["speedup"]["median"])
     assert set(two["cpu_s"]) == {"this process", "pool workers"} and two["cpu_s"]["pool workers"] > 0
+    pool = two["pool_workers"]
+    assert pool["user_s"] + pool["system_s"] == pytest.approx(two["cpu_s"]["pool workers"], rel=1e-12)
+    assert one["pool_workers"] is None
     assert 0 < one["utilization"] <= 1.0 + 1e-9
     assert len(got["machine-ceiling"]["case"]["rounds"]) == 2
 

@@ -24,6 +24,8 @@ def _range(s: dict, fmt: str = ".2f") -> str:
 
 def _cpu_note(r: dict) -> str:
     parts = [f"{role} {sec:.2f} s" for role, sec in r["cpu_s"].items()]
+    if pool := r.get("pool_workers"):
+        parts[-1] += f" (system {pool['system_s']:.2f} s, {pool['minor_faults']} page faults)"
     share = r.get("other_cpu_share")
     other = f"; other processes {share:.0%} of the cores" if share is not None else ""
     return f"CPU: {', '.join(parts)}; workers busy in runs {r['utilization']:.0%} of the wall time{other}"

@@ -42,9 +42,10 @@ BENCH_SPEC = {
 SETUPS = ("1-worker", "2-workers", "dask-2-workers")
 
 
-def _children_cpu() -> float:
+def _children_cpu() -> tuple[float, float, int]:
+    """User and system CPU seconds and minor page faults of this process's finished children."""
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
+    return r.ru_utime, r.ru_stime, r.ru_minflt
 
 
 def _cpu_of(pids: Sequence[int]) -> list[float]:
@@ -81,7 +82,9 @@ def throughput(
     dict : ``cases``, ``wall_s``, ``sim_s`` (inside the runs, summed over the workers), ``cases_per_s``,
         ``overhead_per_case_s``, ``overhead_fraction``, ``utilization`` (``sim_s`` / (workers x wall): the share
         of the workers' time spent in runs), ``cpu_s`` by role (``this process``, ``pool workers`` when local,
-        and the roles of ``processes``) and ``other_cpu_share`` (of the machine's cores, other processes').
+        and the roles of ``processes``), ``pool_workers`` (local pool only: their user and system CPU seconds and
+        minor page faults, the marks of copy-on-write and allocation costs) and ``other_cpu_share`` (of the
+        machine's cores, other processes').
     """
     from .ceiling import busy_seconds
     from .execute import run
@@ -97,8 +100,11 @@ def throughput(
         wall = time.perf_counter() - t0
         cpu = {"this process": time.process_time() - c0}
         busy1 = busy_seconds()
-        if scheduler is None and workers > 1:
-            cpu["pool workers"] = _children_cpu() - ch0  # the pool's processes are reaped when it shuts down
+        pool = None
+        if scheduler is None and workers > 1:  # the pool's processes are reaped when it shuts down
+            user, system, faults = (b - a for a, b in zip(ch0, _children_cpu(), strict=True))
+            cpu["pool workers"] = user + system
+            pool = {"user_s": user, "system_s": system, "minor_faults": int(faults)}
         for role, p in processes.items():
             cpu[role] = sum(a - b for a, b in zip(_cpu_of(p), before[role], strict=True))
     n = res.spec.cases
@@ -118,6 +124,7 @@ def throughput(
         "overhead_fraction": (wall - res.sim_time_s) / res.sim_time_s if res.sim_time_s > 0 else float("nan"),
         "utilization": res.sim_time_s / (n_workers * wall),
         "cpu_s": cpu,
+        "pool_workers": pool,
         "other_cpu_share": other,
     }
 
