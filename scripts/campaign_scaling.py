@@ -17,6 +17,7 @@ share of the cores other processes took meanwhile (``/proc/stat``).
 
     python scripts/campaign_scaling.py --rounds 3 [--no-dask] [--batches 6 2]
     python scripts/campaign_scaling.py --idle-cpu 10     # the idle clusters' CPU, default timers against slowed
+    python scripts/campaign_scaling.py --task-cpu 3      # a Dask task's CPU against the same work in this process
 """
 
 from __future__ import annotations
@@ -59,9 +60,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-dask", action="store_true", help="local pool only")
     ap.add_argument("--batches", type=int, nargs="*", default=[], help="extra Dask task sizes [cases], profiler off")
     ap.add_argument("--idle-cpu", type=float, default=None, metavar="S", help="only the idle clusters' CPU over S s")
+    ap.add_argument("--task-cpu", type=int, default=None, metavar="N", help="only N rounds of a task's CPU")
     args = ap.parse_args(argv)
     if args.idle_cpu is not None:
         return idle_cpu(args.idle_cpu)
+    if args.task_cpu is not None:
+        return task_cpu(args.task_cpu)
     equal = batch_size(SPEC["cases"], 2)
     speed: dict[str, list[float]] = {}
     with contextlib.ExitStack() as stack:
@@ -135,6 +139,38 @@ def idle_cpu(seconds: float) -> None:
             shares = [(b - a) / seconds for a, b in zip(before[k], cpu(v), strict=True)]
             print(f"{k}: idle CPU of scheduler, worker, worker: {', '.join(f'{x:.1%}' for x in shares)} of a core "
                   f"(total {sum(shares):.1%})")  # fmt: skip
+
+
+def _timed_cases(n: int) -> tuple[float, float, float]:
+    """The ceiling's ``case`` work of ``n`` cases: (wall, process CPU, this thread's CPU) [s]."""
+    import time
+
+    from pinadapt.campaign.cases import limit_threads_once
+
+    limit_threads_once()
+    t0, c0, th0 = time.perf_counter(), time.process_time(), time.thread_time()
+    ceiling.case_work(n)
+    return time.perf_counter() - t0, time.process_time() - c0, time.thread_time() - th0
+
+
+def task_cpu(rounds: int, n: int = 8) -> None:
+    """The same cases in this process and as a task of a 1-worker Dask cluster, alternated: the task thread's CPU,
+    its worker process's CPU meanwhile (the event loop and the other threads) and this process's."""
+    import psutil
+    from distributed import Client
+
+    with dask_cluster(1) as c, Client(c.address) as client:
+        worker = psutil.Process(c.workers[0].pid)
+        client.submit(_timed_cases, 1, pure=False).result()  # warm-up: imports, caches
+        _timed_cases(1)
+        for r in range(rounds):
+            here = _timed_cases(n)[1]
+            a = sum(worker.cpu_times()[:2])
+            wall, _, thread = client.submit(_timed_cases, n, pure=False).result()
+            total = sum(worker.cpu_times()[:2]) - a
+            extra = total / thread - 1
+            print(f"round {r}: {n} cases in this process {here:.3f} s CPU; as a Dask task: its thread {thread:.3f} s, "
+                  f"the worker process {total:.3f} s ({extra:+.1%} beyond the task), wall {wall:.3f} s")  # fmt: skip
 
 
 if __name__ == "__main__":
