@@ -68,6 +68,7 @@ def test_measure_alternates_rounds_with_the_ceiling_and_accounts_the_cpu():
     assert one["pool_workers"] is None
     assert 0 < one["utilization"] <= 1.0 + 1e-9
     assert len(got["machine-ceiling"]["case"]["rounds"]) == 2
+    assert two["of_ceiling"]["n"] == 2 and two["of_ceiling"]["min"] > 0
 
 
 def test_bench_entries_carry_the_speedups_and_the_ceiling_as_ratios():

@@ -16,10 +16,11 @@ from .harness import BenchConfig, Timing
 TARGETS = {"2-workers": 1.8, "dask-2-workers": 1.7}
 
 
-def _range(s: dict, fmt: str = ".2f") -> str:
+def _range(s: dict, fmt: str = ".2f", unit: str = "x") -> str:
+    """``1.80x`` or ``1.80x (median; 1.70-1.90x over 3 rounds)``."""
     if s["n"] == 1:
-        return f"{s['median']:{fmt}}"
-    return f"{s['median']:{fmt}} (median; {s['min']:{fmt}}-{s['max']:{fmt}} over {s['n']} rounds)"
+        return f"{s['median']:{fmt}}{unit}"
+    return f"{s['median']:{fmt}}{unit} (median; {s['min']:{fmt}}-{s['max']:{fmt}}{unit} over {s['n']} rounds)"
 
 
 def _cpu_note(r: dict) -> str:
@@ -57,9 +58,10 @@ def bench_campaign(
         if key == "1-worker":
             note += f"; machinery overhead {r['overhead_fraction']:.1%} of the simulation time (target < 5%)"
         else:
-            note += f"; speed-up {_range(r['speedup'])}x over 1 worker (target >= {TARGETS[key]:g}x)"
+            note += f"; speed-up {_range(r['speedup'])} over 1 worker (target >= {TARGETS[key]:g}x)"
             if "case" in ceiling:
-                note += f"; machine ceiling on the same cases {_range(ceiling['case']['ratio'])}x"
+                note += f"; machine ceiling on the same cases {_range(ceiling['case']['ratio'])}"
+                note += f", the speed-up over it {_range(r['of_ceiling'], unit='')}"
         note += f"; {_cpu_note(r)}"
         out.append(
             Timing(f"campaign/{key}", per_case, per_case, len(r["rounds"]), note=note).with_floor(
@@ -70,12 +72,12 @@ def bench_campaign(
         rs = sorted(c["rounds"], key=lambda x: x["ratio"])
         mid = rs[(len(rs) - 1) // 2]
         note = (
-            f"throughput of 2 processes over 1 on the same work (2 t1 / t2): {_range(c['ratio'])}x; side by side "
-            f"each process's CPU time x{_range(c['cpu_slowdown'], '.3f')} and wall time x{_range(c['wall_slowdown'])}"
-            " of alone"
+            f"throughput of 2 processes over 1 on the same work (2 t1 / t2): {_range(c['ratio'])}; side by side "
+            f"each process's CPU time {_range(c['cpu_slowdown'], '.3f')} and wall time {_range(c['wall_slowdown'])}"
+            " that of alone"
         )
         if c["other_cpu_share"] is not None:
-            note += f"; other processes {_range(c['other_cpu_share'], '.0%')} of the cores"
+            note += f"; other processes {_range(c['other_cpu_share'], '.0%', '')} of the cores"
         serial = 2 * mid["one_s"] * 1e6
         out.append(
             Timing(f"campaign/machine-ceiling/{kind}", serial, serial, len(rs), note=note).with_floor(

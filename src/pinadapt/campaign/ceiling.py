@@ -169,8 +169,8 @@ def ratio(one: Measurement, two: Measurement) -> dict:
 
 
 def spread(values: list[float]) -> dict:
-    """Median, least and largest of ``values``."""
-    return {"median": statistics.median(values), "min": min(values), "max": max(values), "n": len(values)}
+    """Median (of an even count the lower middle value: one of the values), least and largest of ``values``."""
+    return {"median": statistics.median_low(values), "min": min(values), "max": max(values), "n": len(values)}
 
 
 def summary(rounds: list[dict]) -> dict:

@@ -157,7 +157,8 @@ def measure(
         round plus ``rounds`` (every round's) and, but for one worker, ``speedup`` (one worker's wall time over
         this one's in the same round, a :func:`pinadapt.campaign.ceiling.spread` over the rounds); with
         ``ceiling``, ``machine-ceiling``: :func:`pinadapt.campaign.ceiling.machine_ceiling`'s dict by kind over
-        the same rounds.
+        the same rounds, and for the set-ups but one worker ``of_ceiling``: each round's speed-up over that
+        round's ``case`` ceiling (1.0: the campaign as fast as two plain processes on the same cases).
     """
     import contextlib
 
@@ -199,6 +200,10 @@ def measure(
             )
     if ceiling:
         out["machine-ceiling"] = {k: summary(rs) for k, rs in ceil_rounds.items()}
+        for key in per:  # each round's speed-up over the ceiling of the same cases in the same round
+            if key != "1-worker":
+                sp = [one["wall_s"] / x["wall_s"] for one, x in zip(per["1-worker"], per[key], strict=True)]
+                out[key]["of_ceiling"] = spread([a / c["ratio"] for a, c in zip(sp, ceil_rounds["case"], strict=True)])
     return out
 
 
