@@ -307,21 +307,24 @@ def test_noise_statistics(puma):
 
 @pytest.mark.parametrize("kind", ["clipped", "friction"])
 def test_step_into_is_step_bit_for_bit(puma, kind):
-    """``step_into`` (the closed loop's form: applied torque, clipped-joint mask and new state written into given
+    """``step_into`` (the closed loop's form: clipped torque, clipped-joint mask and new state written into given
     rows) gives the bits of ``step`` over 60 periods of random torques, some beyond the effort limits, with the
-    stacked RK4 and with friction (the other RK4); the saturation count is the same, and q, v are views of the
-    state row written last."""
+    stacked RK4 and with friction (the other RK4): the returned applied torque is the command itself where
+    nothing is clipped and its row of the torques otherwise, the mask is written into its zeroed row only when a
+    joint is clipped; the saturation count is the same, and q, v are views of the state row written last."""
     rng = np.random.default_rng(8)
     options = {"clipped": {"substeps": 2}, "friction": {"viscous": [1.0, 2.0, 0.5], "coulomb": [2.0, 1.0, 1.0]}}[kind]
     a, b = Plant(puma, 1e-3, **options), Plant(puma, 1e-3, **options)
     a.reset(Q0, V0)
     b.reset(Q0, V0)
     taus = rng.uniform(-150.0, 150.0, (60, 3))
-    rows_tau, rows_sat, rows_x = np.empty((60, 3)), np.empty((60, 3), dtype=bool), np.empty((61, 6))
+    rows_tau, rows_sat, rows_x = np.full((60, 3), np.nan), np.zeros((60, 3), dtype=bool), np.empty((61, 6))
     for k, tau in enumerate(taus):
         applied, sat = a.step(tau)
-        b.step_into(tau, rows_tau[k], rows_sat[k], rows_x[k + 1])
-        np.testing.assert_array_equal(rows_tau[k], applied)
+        out = b.step_into(tau, rows_x[k + 1], rows_tau, rows_sat, k)
+        assert np.shares_memory(out, rows_tau[k]) if sat.any() else out is tau
+        np.testing.assert_array_equal(out, applied)
+        assert np.isnan(rows_tau[k]).all() != sat.any()
         np.testing.assert_array_equal(rows_sat[k], sat)
         np.testing.assert_array_equal(rows_x[k + 1], np.concatenate((a.q, a.v)))
     assert a.saturated_steps == b.saturated_steps > 0

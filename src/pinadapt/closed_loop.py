@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 
 import numpy as np
 
 from . import validation as val
 from .controllers import Controller
+from .controllers.base import fills_into
 from .exceptions import DivergenceError, InvalidParameterError
 from .plant import Plant
 from .result import SimulationResult
@@ -99,35 +101,53 @@ def simulate(
     step_time = np.full(N, np.nan)
     err = np.full((N + 1, nv), np.nan)  # of the true state
     # Without noise or quantization the measurement is the true state: the controller is handed read-only views of
-    # the rows of q_true, v_true (instead of plant.measure()'s copies), and q, v are their copies at the end.
+    # the rows of X_true, and q, v are their copies at the end; otherwise a copy of the measurement recorded.
     exact = type(plant).measure is Plant.measure and plant.quantization is None and plant.noise_std is None
     rows = 0 if exact else N + 1  # the measured arrays are filled in the loop only when they differ from the truth
-    q = np.full((rows, nq), np.nan)
-    v = np.full((rows, nv), np.nan)
+    X_meas = np.full((rows, nq + nv), np.nan)  # [q | v] measured
     err_m = np.full((rows, nv), np.nan)  # of the measurement (the true state's when exact)
     X_seen = X_true.view()
     X_seen.flags.writeable = False
-    q_seen, v_seen = X_seen[:, :nq], X_seen[:, nq:]
     stacked = isinstance(plant, Plant)  # Plant.state; any other plant is read through q and v
     # Plant.step itself (not a subclass's): the plant writes the applied torque, the mask and the new state straight
     # into their records (Plant.step_into, the same numbers), so that row k of X_true is the state at step k
     into = stacked and type(plant).step is Plant.step
+    # the controller writes its two torques into their rows (Controller.compute_into), unless a subclass overrides
+    # only compute
+    fill = controller.compute_into if fills_into(controller) else partial(Controller.compute_into, controller)
 
     plant.reset(reference.q[0], reference.v[0])
     controller.reset(reference)
     if into:
         X_true[0] = plant.state
-    diverged, reason, k = False, "", 0
+    diverged, reason, k, stepped = False, "", 0, 0
     same = nq == nv
     q_ref = reference.q
-    # Checks without reductions: x . 0 is NaN iff an entry of x is not finite (0 otherwise, never overflowing);
-    # max_j |e_j| > bound only if e . e > bound^2 (1 - 1e-10) (the dot's rounding is ~n 1e-16 relative), so the
-    # exact max is taken only then (and for bounds outside [1e-100, 1e100], whose square could under/overflow).
+    # Checks without reductions: with d = x - [q_d; v_d], d . d = |e|^2 + |de|^2 is NaN or inf if an entry of x is
+    # not finite, and max_j |e_j| > bound only if d . d > bound^2 (1 - 1e-10) (the dot's rounding is ~n 1e-16
+    # relative): the exact checks (check_state) run only then (and for bounds outside [1e-100, 1e100], whose square
+    # could under/overflow). x . 0 is NaN iff an entry of x is not finite.
+    X_ref = np.hstack((q_ref, reference.v)) if same else q_ref  # (the latter unused)
+    d = np.empty(nq + nv)
     zx, zv = np.zeros(nq + nv), np.zeros(nv)
     bound2 = error_bound * error_bound * (1.0 - 1e-10) if 1e-100 <= error_bound <= 1e100 else -math.inf
+
+    def check_state(k: int, x: np.ndarray, e: np.ndarray) -> None:
+        if not math.isfinite(x.dot(zx)):
+            raise DivergenceError(k, "the plant's state is not finite")
+        if not e.dot(e) <= bound2:
+            worst = float(np.abs(e).max())
+            if worst > error_bound:
+                j = int(np.argmax(np.abs(e)))
+                raise DivergenceError(
+                    k,
+                    f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
+                    f"{math.degrees(error_bound):.1f} deg",
+                )
+
     isfinite = math.isfinite
-    compute, observe, step, measure = controller.compute, controller.observe, plant.step, plant.measure
-    add = np.add
+    observe, step, measure, step_into = controller.observe, plant.step, plant.measure, plant.step_into
+    add, subtract = np.add, np.subtract
     perf = time.perf_counter
     t_start = perf()
     try:
@@ -140,66 +160,57 @@ def simulate(
             else:
                 x = X_true[k]
                 x[:nq], x[nq:] = plant.q, plant.v
-            j = k - delay if k > delay else 0  # the step whose measurement the controller gets
-            if exact:
-                qt = qm = q_seen[k]
-                vm = v_seen[k]
-                if delay:
-                    qm, vm = q_seen[j], v_seen[j]
-            else:
-                qt = x[:nq]
-                qm, vm = measure()
-                q[k], v[k] = qm, vm
+            if not exact:
+                m = X_meas[k]
+                m[:nq], m[nq:] = measure()
                 if same:
-                    np.subtract(qm, q_ref[k], out=err_m[k])
+                    np.subtract(m[:nq], q_ref[k], out=err_m[k])
                 else:
-                    err_m[k] = robot.difference(q_ref[k], qm)
-                if delay:
-                    qm, vm = q[j], v[j]
-            e = err[k]
-            if same:
-                np.subtract(qt, q_ref[k], out=e)
+                    err_m[k] = robot.difference(q_ref[k], m[:nq])
+            if same:  # the error rows are written after the loop: err = q_true - q_d
+                subtract(x, X_ref[k], out=d)
+                if not d.dot(d) <= bound2:
+                    check_state(k, x, d[:nq])
             else:
-                e[...] = robot.difference(q_ref[k], qt)
-            if not isfinite(x.dot(zx)):
-                raise DivergenceError(k, "the plant's state is not finite")
-            if not e.dot(e) <= bound2:
-                worst = float(np.abs(e).max())
-                if worst > error_bound:
-                    j = int(np.argmax(np.abs(e)))
-                    raise DivergenceError(
-                        k,
-                        f"joint {robot.joint_names[j]!r} error {math.degrees(worst):.1f} deg exceeds the bound "
-                        f"{math.degrees(error_bound):.1f} deg",
-                    )
+                e = err[k]
+                e[...] = robot.difference(q_ref[k], x[:nq])
+                check_state(k, x, e)
             if k == N:
                 break
+            j = k - delay if k > delay else 0  # the step whose measurement the controller gets
+            xm = X_seen[j] if exact else X_meas[j].copy()
+            ff, fb = tau_ff[k], tau_fb[k]
             t0 = perf()
-            ff, fb = compute(k, qm, vm)
+            fill(k, xm, ff, fb)
             step_time[k] = perf() - t0
             cmd = add(ff, fb, out=tau_cmd[k])
             if not isfinite(cmd.dot(zv)):
                 raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
             if into:
-                applied = tau[k]
-                plant.step_into(cmd, applied, sat[k], X_true[k + 1])
-                observe(k, applied)
-                tau_ff[k], tau_fb[k] = ff, fb
+                applied = step_into(cmd, X_true[k + 1], tau, sat, k)  # tau[k], sat[k] written only if clipped
             else:
                 applied, s = step(cmd)
-                observe(k, applied)
-                tau_ff[k], tau_fb[k], tau[k], sat[k] = ff, fb, applied, s
+                tau[k], sat[k] = applied, s
+            stepped = k + 1
+            observe(k, applied)
     except DivergenceError as exc:
         diverged, reason = True, f"step {exc.step} (t = {exc.step * reference.period:.4f} s): {exc.reason}"
     except np.linalg.LinAlgError as exc:
         diverged, reason = True, f"step {k} (t = {k * reference.period:.4f} s): linear algebra failed: {exc}"
-    if diverged and k < N:
-        tau_cmd[k] = np.nan  # step k did not complete: nothing of it is recorded
+    if into:  # the rows the plant did not clip: the applied torque is the command
+        kept = ~sat[:stepped].any(axis=1)
+        tau[:stepped][kept] = tau_cmd[:stepped][kept]
+    if diverged and k < N:  # step k did not complete: nothing of it is recorded
+        tau_cmd[k] = tau_ff[k] = tau_fb[k] = np.nan
+    if same:  # the rows of the states the loop checked, k included
+        np.subtract(X_true[: k + 1, :nq], q_ref[: k + 1], out=err[: k + 1])
     wall = perf() - t_start
     steps = k if diverged else N
     q_true, v_true = X_true[:, :nq].copy(), X_true[:, nq:].copy()
     if exact:
         q, v, err_m = q_true.copy(), v_true.copy(), err.copy()
+    else:
+        q, v = X_meas[:, :nq].copy(), X_meas[:, nq:].copy()
     diag = controller.diagnostics()
     recorded = {"controller": controller.name, **controller.settings(), **(settings or {})}
     res = SimulationResult(

@@ -13,7 +13,6 @@ the friction at every stage and takes the lagged torque from its exact solution 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -25,6 +24,10 @@ from .model import RobotModel
 
 #: Finest encoder step accepted [rad]: 1e3 rad / 1e-12 rad = 1e15 stays below 2^53 = 9.0e15.
 MIN_QUANTIZATION = 1e-12
+
+
+#: What copies and pickles of a plant leave out: the stacked RK4 (its buffers) and the stacked state's bookkeeping.
+_REMADE = ("_rk4", "_z", "_zq", "_zv", "_shape_of", "_data_of")
 
 
 class Plant:
@@ -141,7 +144,7 @@ class Plant:
 
     def __getstate__(self) -> dict:
         # copies and pickles keep q and v only: the stage buffer's views and the stacked state are remade from them
-        return {k: v for k, v in self.__dict__.items() if k not in ("_views", "_z", "_zq", "_zv", "_shape_of")}
+        return {k: v for k, v in self.__dict__.items() if k not in _REMADE}
 
     @property
     def state(self) -> np.ndarray:
@@ -162,11 +165,11 @@ class Plant:
         sat = np.abs(tau) > lim
         if not np.count_nonzero(sat):  # |tau| <= lim (or NaN) everywhere: clipping would return tau's values
             return tau.copy(), sat, False
-        if lim is not self._lim:  # -lim, kept while the limits stay the same array
-            self._lim, self._neg_lim = lim, -lim
+        if lim is not self._lim:
+            self._limits(lim)
         return tau.clip(self._neg_lim, lim), sat, True  # the method: a third of np.clip's call overhead, same values
 
-    _lim = None  # the torque_limit array whose negation is _neg_lim
+    _lim = None  # the torque_limit array whose negation and inverse are _neg_lim and _inv_lim
 
     def _f(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.aba(self._model, self._data, q, v, tau)
@@ -185,95 +188,79 @@ class Plant:
         self._advance(tau, None)
         return tau, sat
 
-    def step_into(self, tau_cmd: np.ndarray, tau_out: np.ndarray, sat_out: np.ndarray, state_out: np.ndarray) -> None:
-        """:meth:`step`, writing the applied torque, the clipped-joint mask and the new state [q; v] into the given
-        arrays (e.g. the rows of a run's records) instead of new ones: the same numbers, fewer calls per period.
+    def step_into(
+        self, tau_cmd: np.ndarray, state_out: np.ndarray, tau_rows: np.ndarray, sat_rows: np.ndarray, k: int
+    ) -> np.ndarray:
+        """:meth:`step`, writing the new state [q; v] into ``state_out`` and, when a joint is clipped, the clipped
+        torque and the clipped-joint mask into row ``k`` of ``tau_rows`` and ``sat_rows`` (e.g. a run's records):
+        the same numbers, fewer calls per period.
 
-        The plant's state is then ``state_out`` itself (q and v are views of it): write it only through the plant.
+        ``sat_rows[k]`` must hold zeros (it is written only when a joint is clipped, and so is ``tau_rows[k]``).
+        Returns the applied torque: ``tau_rows[k]`` when a joint was clipped, else ``tau_cmd`` itself (whose values
+        the clipping would return). The plant's state is then ``state_out`` itself (q and v are views of it): write
+        it only through the plant.
         """
         lim = self.torque_limit
-        np.greater(np.abs(tau_cmd), lim, out=sat_out)
-        if np.count_nonzero(sat_out):
-            if lim is not self._lim:
-                self._lim, self._neg_lim = lim, -lim
-            tau_cmd.clip(self._neg_lim, lim, out=tau_out)
-            self.saturated_steps += 1
-        else:
-            tau_out[...] = tau_cmd
-        self._advance(tau_out, state_out)
+        if lim is not self._lim:  # -lim and 1 / lim, kept while the limits stay the same array
+            self._limits(lim)
+        w = self._w
+        np.multiply(tau_cmd, self._inv_lim, out=w)
+        # sum_j (tau_j / lim_j)^2 <= 1 - 1e-10 (its rounding is ~n 1e-16 relative) only if |tau_j| < lim_j for every
+        # j: nothing is clipped; otherwise (and for a NaN) the exact test
+        applied = tau_cmd
+        if not w.dot(w) <= 0.9999999999:
+            sat = sat_rows[k]
+            np.greater(np.abs(tau_cmd), lim, out=sat)
+            if np.count_nonzero(sat):
+                applied = tau_cmd.clip(self._neg_lim, lim, out=tau_rows[k])
+                self.saturated_steps += 1
+        self._advance(applied, state_out)
+        return applied
+
+    def _limits(self, lim: np.ndarray) -> None:
+        self._lim, self._neg_lim = lim, -lim
+        with np.errstate(divide="ignore"):
+            self._inv_lim = 1.0 / lim  # 0 for an infinite limit
+        self._w = np.empty(lim.shape)
 
     def _advance(self, tau: np.ndarray, state_out: np.ndarray | None) -> None:
         """Integrate one period with the applied torque ``tau`` held; the new state into ``state_out`` if given."""
+        model = self._model
+        if model is not self._shape_of or self._data is not self._data_of:  # nv and the RK4 of this model and data
+            self._configure(model)
+        rk4 = self._rk4
+        if rk4 is not None:
+            z = self._z
+            if z is None or self.q is not self._zq or self.v is not self._zv:  # the state was set from outside
+                z = np.concatenate((self.q, self.v))
+            z = rk4(z, tau, state_out)
+            nq = self._nv
+            self._z, self.q, self.v = z, z[:nq], z[nq:]
+            self._zq, self._zv = self.q, self.v
+            return
         h = self.period / self.substeps  # [s]
         h2, h6 = 0.5 * h, h / 6.0
-        model, data = self._model, self._data
-        if model is not self._shape_of:  # nq, nv: a Pinocchio attribute costs as much as a small numpy call
-            self._shape_of, self._nv, self._vector_space = model, model.nv, model.nq == model.nv
-        if self._vector_space and not self._dynamic:
-            self._step_vector(model, data, tau, h, h2, h6, state_out)
-            return
         if self._dynamic:
-            self._step_effects(model, data, tau, h, h2, h6)
+            self._step_effects(model, self._data, tau, h, h2, h6)
         else:
-            self._step_manifold(model, data, tau, h, h2, h6)
-        if state_out is not None:  # the state held stacked in state_out, as _step_vector holds it
+            self._step_manifold(model, self._data, tau, h, h2, h6)
+        if state_out is not None:  # the state held stacked in state_out, as the stacked RK4 holds it
             nq = self.q.shape[0]
             state_out[:nq], state_out[nq:] = self.q, self.v
             self._z, self.q, self.v = state_out, state_out[:nq], state_out[nq:]
             self._zq, self._zv = self.q, self.v
 
-    _shape_of = None  # the model whose nv and (nq == nv) are _nv and _vector_space
-    _nv, _vector_space = 0, True
+    def _configure(self, model) -> None:
+        """Keep nv (a Pinocchio attribute costs as much as a small numpy call) and the stacked RK4 of ``model`` (with
+        the period and the substeps, which are set at construction)."""
+        self._shape_of, self._data_of, self._nv = model, self._data, model.nv
+        stacked = model.nq == model.nv and not self._dynamic
+        self._rk4 = stacked_rk4(model, self._data, self.period / self.substeps, self.substeps) if stacked else None
 
-    def _step_vector(self, model, data, tau, h, h2, h6, state_out=None) -> None:
-        """RK4 on the stacked state z = [q; v] (2n,) when q is a vector (nq == nv, as in Controller.deviation).
-
-        The stage states z_i and derivatives [v_i; a_i] are rows [q_i, v_i, a_i] of one (4, 3n) buffer, so each
-        stage is one product and one sum on 2n entries; the operations, and their order, are those of RK4 on q
-        and v separately (q_i = q + c v_(i-1) is what ``pin.integrate`` computes on a vector space), bit for bit:
-        z_(i+1) = z + c_i [v_i; a_i], z' = z + h/6 (d_1 + 2 d_2 + 2 d_3 + d_4), summed left to right (one
-        reduction over the four rows d_i, which numpy adds in row order). The last substep's z' goes into
-        ``state_out`` when given.
-        """
-        n = self._nv
-        views = self._views
-        if views is None or views[0].shape[1] != 3 * n or views[-1] != h:
-            S = np.empty((4, 3 * n))
-            rows = [(S[i, :n], S[i, n : 2 * n], S[i, 2 * n :], S[i, : 2 * n], S[i, n:]) for i in range(4)]
-            # the step sizes as (2n,) arrays and 2 as a 0-d array: a ufunc call with an array operand costs a
-            # third less than with a Python float, for the same products
-            c = (np.full(2 * n, h2), np.full(2 * n, h), np.full(2 * n, h6), np.array(2.0))
-            views = self._views = (S, rows, S[1:3, n:], S[:, n:], np.empty(2 * n), c, h)
-        S, rows, D23, D, t, (h2v, hv, h6v, two), _ = views
-        (_, v1, a1, _, d1), (q2, v2, a2, z2, d2), (q3, v3, a3, z3, d3), (q4, v4, a4, z4, d4) = rows
-        z = self._z
-        if z is None or self.q is not self._zq or self.v is not self._zv:  # the state was set from outside
-            z = np.concatenate((self.q, self.v))
-        aba, add, total = pin.aba, np.add, np.add.reduce
-        last = self.substeps - 1
-        for i in range(self.substeps):
-            # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's buffer (data.ddq); d_i = [v_i; a_i].
-            q, v = z[:n], z[n:]
-            v1[...] = v
-            a1[...] = aba(model, data, q, v, tau)
-            add(z, d1 * h2v, out=z2)  # z_2 = z + h/2 d_1
-            a2[...] = aba(model, data, q2, v2, tau)
-            add(z, d2 * h2v, out=z3)  # z_3 = z + h/2 d_2
-            a3[...] = aba(model, data, q3, v3, tau)
-            add(z, d3 * hv, out=z4)  # z_4 = z + h d_3
-            a4[...] = aba(model, data, q4, v4, tau)
-            D23 *= two  # 2 d_2, 2 d_3 (exact)
-            total(D, axis=0, out=t)  # d_1 + 2 d_2 + 2 d_3 + d_4, left to right
-            t *= h6v
-            if i == last and state_out is not None:
-                z = add(z, t, out=state_out)
-            else:
-                z = z + t  # a new array: the states handed out earlier stay as they were
-        self._z, self.q, self.v = z, z[:n], z[n:]
-        self._zq, self._zv = self.q, self.v
-
-    #: The (4, 3n) RK4 stage buffer, views of its rows and of (2, 2n) of it, the step constants and h.
-    _views: tuple[Any, ...] | None = None
+    #: The model and data whose nv and stacked RK4 are _nv and _rk4.
+    _shape_of = _data_of = None
+    _nv = 0
+    _rk4 = None
     #: The stacked state [q; v], and the views of it that q and v are.
     _z: np.ndarray | None = None
     _zq: np.ndarray | None = None
@@ -354,3 +341,56 @@ class Plant:
         return float(pin.computeKineticEnergy(self._model, self._data, self.q, self.v)) + float(
             pin.computePotentialEnergy(self._model, self._data, self.q)
         )
+
+
+def stacked_rk4(model, data, h: float, substeps: int):
+    """RK4 on the stacked state z = [q; v] (2n,) when q is a vector (nq == nv, as in Controller.deviation).
+
+    Returns ``rk4(z, tau, out) -> z'``: ``substeps`` RK4 steps of size ``h`` [s] from z with the torque ``tau``
+    held, the last one written into ``out`` (a new array when ``out`` is None; z itself is not written). The stage
+    states z_i and derivatives [v_i; a_i] are rows [q_i, v_i, a_i] of one (4, 3n) buffer allocated here, so each
+    stage is one product and one sum on 2n entries; the operations, and their order, are those of RK4 on q and v
+    separately (q_i = q + c v_(i-1) is what ``pin.integrate`` computes on a vector space), bit for bit:
+    z_(i+1) = z + c_i [v_i; a_i], z' = z + h/6 (d_1 + 2 d_2 + 2 d_3 + d_4), summed left to right (one reduction
+    over the four rows d_i, which numpy adds in row order).
+    """
+    n = model.nv
+    S = np.empty((4, 3 * n))
+    v1, a1, d1 = S[0, n : 2 * n], S[0, 2 * n :], S[0, n:]
+    (q2, v2, a2, z2, d2), (q3, v3, a3, z3, d3), (q4, v4, a4, z4, d4) = [
+        (S[i, :n], S[i, n : 2 * n], S[i, 2 * n :], S[i, : 2 * n], S[i, n:]) for i in (1, 2, 3)
+    ]
+    D = S[:, n:]
+    # the step sizes as (2n,) arrays and 2 as a 0-d array: a ufunc call with an array operand costs a third less
+    # than with a Python float, for the same products
+    h2v, hv, h6v, two = np.full(2 * n, 0.5 * h), np.full(2 * n, h), np.full(2 * n, h / 6.0), np.array(2.0)
+    t = np.empty(2 * n)
+    aba, add, mul, total = pin.aba, np.add, np.multiply, np.add.reduce
+
+    def period(z: np.ndarray, tau: np.ndarray, out: np.ndarray | None) -> np.ndarray:
+        # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's buffer (data.ddq); d_i = [v_i; a_i].
+        q, v = z[:n], z[n:]
+        v1[...] = v
+        a1[...] = aba(model, data, q, v, tau)
+        add(z, d1 * h2v, out=z2)  # z_2 = z + h/2 d_1
+        a2[...] = aba(model, data, q2, v2, tau)
+        add(z, d2 * h2v, out=z3)  # z_3 = z + h/2 d_2
+        a3[...] = aba(model, data, q3, v3, tau)
+        add(z, d3 * hv, out=z4)  # z_4 = z + h d_3
+        a4[...] = aba(model, data, q4, v4, tau)
+        mul(d2, two, out=d2)  # 2 d_2 (exact; two 1-D products cost less than one on the strided (2, 2n) rows)
+        mul(d3, two, out=d3)  # 2 d_3
+        total(D, axis=0, out=t)  # d_1 + 2 d_2 + 2 d_3 + d_4, left to right
+        mul(t, h6v, out=t)
+        # a new array unless written into out: the states handed out earlier stay as they were
+        return z + t if out is None else add(z, t, out=out)
+
+    if substeps == 1:
+        return period
+
+    def rk4(z: np.ndarray, tau: np.ndarray, out: np.ndarray | None) -> np.ndarray:
+        for _ in range(substeps - 1):
+            z = period(z, tau, None)
+        return period(z, tau, out)
+
+    return rk4

@@ -22,7 +22,8 @@ import numpy as np
 
 from .. import validation as val
 from ..closed_loop import simulate
-from ..controllers import CONTROLLERS
+from ..controllers import CONTROLLERS, Controller
+from ..controllers.base import fills_into
 from ..exceptions import PinadaptError
 from ..progress import Progress
 from ..runs import Setup, SimulationSettings, build
@@ -98,15 +99,20 @@ def closed_loop(robot: str, controller: str, *, payload: float = 0.0, duration: 
 
 
 def replay_steps(setup: Setup, result, delay: int = 0) -> np.ndarray:
-    """Times [s] of ``compute`` + ``observe`` at every step of ``result``, fed the states and torques it recorded.
+    """Times [s] of one control period at every step of ``result``, fed the states and torques it recorded: the
+    controller's part of :func:`pinadapt.simulate`'s period, ``compute_into(k, x, ff, fb)`` (its form of
+    ``compute(k, q, v)``) then ``observe(k, tau)``.
 
     With ``delay`` = D the controller at step k gets the state recorded at step k - D (step 0's for k < D), as in a
     run with that delay (:func:`pinadapt.simulate`).
     """
     c, ref = setup.controller, setup.reference
-    q, v, tau = result.q, result.v, result.tau
+    X, tau = np.hstack((result.q, result.v)), result.tau
+    X.flags.writeable = False  # as the loop hands it
     steps = result.steps
     c.reset(ref)
+    fill = c.compute_into if fills_into(c) else partial(Controller.compute_into, c)
+    ff, fb = np.empty((2, steps, tau.shape[1]))
     out = np.full(steps, np.nan)
     perf = time.perf_counter
     enabled = gc.isenabled()
@@ -114,9 +120,9 @@ def replay_steps(setup: Setup, result, delay: int = 0) -> np.ndarray:
     try:
         for k in range(steps):
             j = k - delay if k > delay else 0
-            qk, vk, tk = q[j], v[j], tau[k]
+            xk, tk, fk, bk = X[j], tau[k], ff[k], fb[k]
             t0 = perf()
-            c.compute(k, qk, vk)
+            fill(k, xk, fk, bk)
             c.observe(k, tk)
             out[k] = perf() - t0
     except (PinadaptError, np.linalg.LinAlgError):
@@ -128,19 +134,25 @@ def replay_steps(setup: Setup, result, delay: int = 0) -> np.ndarray:
 
 
 def replay_plant(setup: Setup, result) -> np.ndarray:
-    """Times [s] of one plant period at every step of ``result``, fed the torques it commanded."""
+    """Times [s] of one plant period at every step of ``result``, fed the torques it commanded, in the closed loop's
+    form (:meth:`pinadapt.Plant.step_into`, writing into rows of records like the run's)."""
     plant, ref = setup.plant, setup.reference
     plant.reset(ref.q[0], ref.v[0])
     cmd = result.tau_cmd
-    out = np.empty(result.steps)
+    steps = result.steps
+    X = np.empty((steps + 1, plant.state.shape[0]))
+    X[0] = plant.state
+    tau, sat = np.empty((steps, cmd.shape[1])), np.zeros((steps, cmd.shape[1]), dtype=bool)
+    out = np.empty(steps)
     perf = time.perf_counter
+    step_into = plant.step_into
     enabled = gc.isenabled()
     gc.disable()
     try:
-        for k in range(result.steps):
-            tk = cmd[k]
+        for k in range(steps):
+            tk, xk = cmd[k], X[k + 1]
             t0 = perf()
-            plant.step(tk)
+            step_into(tk, xk, tau, sat, k)
             out[k] = perf() - t0
     finally:
         if enabled:

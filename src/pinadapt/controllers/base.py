@@ -85,6 +85,15 @@ class Controller(ABC):
         tau_fb : (n,) variational (feedback) part [N m]; the command is their sum.
         """
 
+    def compute_into(self, k: int, x: np.ndarray, ff_out: np.ndarray, fb_out: np.ndarray) -> None:
+        """:meth:`compute` from the stacked measured state x = [q; v] (nq + nv,), its two parts written into
+        ``ff_out`` and ``fb_out`` (n,) (the closed loop's records). The default calls :meth:`compute` on views of x;
+        a controller whose torques it can write straight into the outputs overrides both (see
+        :func:`fills_into`): the same numbers, fewer calls.
+        """
+        nq = x.shape[0] - self.n
+        ff_out[...], fb_out[...] = self.compute(k, x[:nq], x[nq:])
+
     def observe(self, k: int, tau: np.ndarray) -> None:  # noqa: B027 - optional hook
         """The torque actually applied at step k (after saturation). Default: ignored."""
 
@@ -116,6 +125,15 @@ class Controller(ABC):
         else:
             dq = self.model.difference(ref.q[k], q)
         return np.concatenate((dq, v - ref.v[k]))
+
+
+def fills_into(controller: Controller) -> bool:
+    """Whether ``controller.compute_into`` is its own form of ``compute``: the class in its MRO that defines
+    ``compute`` defines ``compute_into`` too (so a subclass that overrides only ``compute`` is not bypassed)."""
+    for cls in type(controller).__mro__:
+        if "compute" in vars(cls):
+            return "compute_into" in vars(cls)
+    return False
 
 
 class Diagnostics(dict):

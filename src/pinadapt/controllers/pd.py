@@ -37,22 +37,38 @@ class PDComputedTorque(Controller):
         # No nominal torques along the reference needed: the computed torque is evaluated at the measured state.
         self.reference = reference
         self.period = reference.period
-        self._same_space = self.model.nq == self.model.nv
+        n, nq = self.n, self.model.nq
+        self._same_space = nq == n
         self._m, self._d = self.model.model, self.model.data
+        self._a = reference.a
+        # [q_d | qd_d] (N+1, 2n) and [Kp; Kv] (2n,) to form [Kp e; Kv de] with two calls, into e (2n,)
+        self._xd: np.ndarray | None = np.hstack((reference.q, reference.v)) if self._same_space else None
+        self._gains = np.concatenate((self.Kp, self.Kv))
+        self._e = np.empty(2 * n)
+        self._ep, self._ev, self._w = self._e[:n], self._e[n:], np.empty(n)
+        self._nq = nq
 
     def compute(self, k, q, v):
-        ref = self.reference
-        if self._same_space:
-            e = ref.q[k] - q  # e = q_d - q [rad] (exactly -(q - q_d))
-        else:
-            e = -self.model.difference(ref.q[k], q)
-        de = ref.v[k] - v  # de = qd_d - qd [rad/s]
-        tau_ff = pin.rnea(self._m, self._d, q, v, ref.a[k]).copy()  # D(q) qdd_d + h(q, qd) [N m]
-        # (n, n): Pinocchio's C++ CRBA fills the upper triangle; its Python ``crba`` returns the whole matrix, the
-        # lower triangle mirrored from the upper one (checked in tests/test_pd.py)
-        D = pin.crba(self._m, self._d, q)
-        tau_fb = D.dot(self.Kv * de + self.Kp * e)  # (the method: a third of @'s call cost here, the same gemv)
+        tau_ff, tau_fb = np.empty(self.n), np.empty(self.n)
+        self.compute_into(k, np.concatenate((q, v)), tau_ff, tau_fb)
         return tau_ff, tau_fb
+
+    def compute_into(self, k, x, ff_out, fb_out) -> None:
+        nq = self._nq
+        q, v = x[:nq], x[nq:]
+        if self._xd is not None:  # q is a vector
+            e = np.subtract(self._xd[k], x, out=self._e)  # [e; de] = [q_d - q; qd_d - qd] [rad, rad/s]
+            np.multiply(e, self._gains, out=e)  # [Kp e; Kv de]
+            w = np.add(self._ev, self._ep, out=self._w)  # Kv de + Kp e (the sum is commutative, bit for bit)
+        else:
+            ref = self.reference
+            assert ref is not None  # compute_into() runs after reset()
+            e = -self.model.difference(ref.q[k], q)  # e = q_d (-) q
+            w = self.Kv * (ref.v[k] - v) + self.Kp * e
+        ff_out[...] = pin.rnea(self._m, self._d, q, v, self._a[k])  # D(q) qdd_d + h(q, qd) [N m]
+        # (n, n): Pinocchio's C++ CRBA fills the upper triangle; its Python ``crba`` returns a new matrix, the lower
+        # triangle mirrored from the upper one (checked in tests/test_pd.py)
+        pin.crba(self._m, self._d, q).dot(w, out=fb_out)  # D (Kv de + Kp e): the method, a third of @'s call cost
 
     def settings(self) -> dict:
         return {"controller": self.name, "Kp": self.Kp.tolist(), "Kv": self.Kv.tolist()}
