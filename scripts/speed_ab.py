@@ -3,11 +3,12 @@
 The older tree's ``plant``, ``closed_loop``, ``linearization``, ``model`` (its ``mass_matrix`` and
 ``linearize_many``), ``controllers.base`` (its Riccati pass), ``controllers.analytic``, ``controllers.pd`` and
 ``controllers.adaptive`` are loaded beside this tree's from ``OLD/pinadapt`` (the rest of pinadapt is shared), and
-every figure of ``pinadapt bench`` that they make (``sim/...``, ``reset/...``, ``plant-step/...``) is timed for both,
-alternately, with ``time.process_time`` (which a shared machine's preemption does not inflate), against the floors
-of ``pinadapt.bench.floor_functions`` timed in the same rounds; each figure is the least of its rounds' samples
-(the one least disturbed by the other processes), and both trees' runs are checked equal bit for bit. ``--drake``
-times instead the PD loop of ``peer/drake/pd/puma3`` in Drake and in both trees (CPU and wall time).
+every figure of ``pinadapt bench`` that they make (``sim/...``, ``reset/...``, ``plant-step/...`` as ``Plant.step``)
+is timed for both, alternately, with ``time.process_time`` (which a shared machine's preemption does not inflate),
+against the floors of ``pinadapt.bench.floor_functions`` timed in the same rounds; each figure is the least of its
+rounds' samples (the one least disturbed by the other processes), and both trees' runs are checked equal bit for
+bit. For this tree also ``bare/pd/...`` (the barest PD loop, :func:`pinadapt.bench.bare_pd_loop`) and the loop's
+form of the plant period (``Plant.step_into``, as ``plant-step`` replays it now). ``--drake`` times instead the PD loop of ``peer/drake/pd/puma3`` in Drake and in both trees (CPU and wall time).
 
 Run: git archive <old commit> src | tar -x -C /tmp/old
      python scripts/speed_ab.py /tmp/old/src [--robots puma3,ur5,panda] [--controllers pd,...] [--rounds 7]
@@ -28,7 +29,7 @@ import numpy as np
 import pinadapt
 import pinadapt.closed_loop as new_cl
 import pinadapt.controllers.analytic as an
-from pinadapt.bench import floor_functions
+from pinadapt.bench import bare_pd_loop, floor_functions, replay_plant
 from pinadapt.bench.floors import RESET_FLOOR, STEP_FLOOR
 from pinadapt.runs import SimulationSettings, build
 
@@ -131,7 +132,10 @@ def figures(old: dict, robots, controllers, rounds: int) -> None:
 
             ff = floor_functions(s)
             sf, rf = STEP_FLOOR[name], RESET_FLOOR.get(name)
-            T: dict[str, list[float]] = {k: [] for k in ("step", "rk4", "lin", "so", "sn", "ro", "rn", "po", "pn")}
+            bare = bare_pd_loop(s) if name == "pd" else None
+            into = replay_into(s, b)
+            keys = ("step", "rk4", "lin", "so", "sn", "ro", "rn", "po", "pn", "pi", "bare")
+            T: dict[str, list[float]] = {k: [] for k in keys}
             for _ in range(rounds):
                 T["step"].append(cpu(ff[sf], 2000))
                 T["rk4"].append(cpu(ff["rk4"], 2000))
@@ -141,21 +145,36 @@ def figures(old: dict, robots, controllers, rounds: int) -> None:
                 if rf:
                     T["ro"].append(cpu(reset_old, 2))
                     T["rn"].append(cpu(reset_new, 2))
+                if bare is not None:
+                    T["bare"].append(cpu(bare, 1))
                 if not plant_done:
                     T["po"].append(cpu(replay(p_old), 1) / N)
                     T["pn"].append(cpu(replay(s.plant), 1) / N)
+                    T["pi"].append(cpu(into, 1) / N)
             m = {k: min(v) if v else float("nan") for k, v in T.items()}
             floor = m["lin"] + N * (m["step"] + m["rk4"])
             ms = f"{m['so'] * 1e3:.1f} -> {m['sn'] * 1e3:.1f} ms, floor {floor * 1e3:.1f}"
             print(f"sim/{name}/{robot}: {m['so'] / floor:.2f} -> {m['sn'] / floor:.2f} x floor ({ms}); same: {same}")
+            if bare is not None:
+                print(f"bare/{name}/{robot}: {m['bare'] / floor:.2f} x floor ({m['bare'] * 1e3:.1f} ms)")
             if rf:
                 print(f"reset/{name}/{robot}: {m['ro'] / m['lin']:.2f} -> {m['rn'] / m['lin']:.2f} x floor "
                       f"({m['ro'] * 1e3:.1f} -> {m['rn'] * 1e3:.1f} ms, floor {m['lin'] * 1e3:.1f})")  # fmt: skip
             if not plant_done:
                 print(f"plant-step/{robot}: {m['po'] / m['rk4']:.2f} -> {m['pn'] / m['rk4']:.2f} x floor "
-                      f"({m['po'] * 1e6:.1f} -> {m['pn'] * 1e6:.1f} us, floor {m['rk4'] * 1e6:.1f})")  # fmt: skip
+                      f"({m['po'] * 1e6:.1f} -> {m['pn'] * 1e6:.1f} us, floor {m['rk4'] * 1e6:.1f}); the loop's "
+                      f"Plant.step_into {m['pi'] / m['rk4']:.2f} x floor ({m['pi'] * 1e6:.1f} us)")  # fmt: skip
                 plant_done = True
             sys.stdout.flush()
+
+
+def replay_into(setup, result):
+    """The new tree's plant period in the loop's form (``Plant.step_into`` into rows), as ``plant-step`` times it."""
+
+    def run():
+        replay_plant(setup, result)
+
+    return run
 
 
 def drake(old: dict, rounds: int) -> None:

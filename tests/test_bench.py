@@ -98,10 +98,18 @@ def test_replay_reproduces_the_run():
     np.testing.assert_array_equal(setup.plant.q, q_end)
 
 
+def test_bare_loop_is_the_pd_run_bit_for_bit():
+    """The bench's barest PD loop (the floor's calls and the arithmetic between them) is the closed loop of
+    ``pinadapt.simulate``: the same states, bit for bit, over 50 periods."""
+    setup, result = bench.closed_loop("puma3", "pd", payload=2.3, duration=0.05)
+    X = bench.bare_pd_loop(setup)()
+    np.testing.assert_array_equal(X, np.hstack((result.q_true, result.v_true)))
+
+
 def test_floor_functions_compute_the_same_maths():
     setup, _ = bench.closed_loop("puma3", "pd", duration=0.01)
     f = bench.floor_functions(setup)
-    assert set(f) >= {"rnea", "aba", "rk4", "rls", "gain", "adaptive", "linearize", "feedback", "residual"}
+    assert set(f) >= {"rnea", "aba", "pd", "rk4", "rls", "gain", "adaptive", "linearize", "feedback", "residual"}
     ref = setup.reference
     k = len(ref.t) // 2
     np.testing.assert_allclose(f["rnea"](), setup.nominal.rnea(ref.q[k], ref.v[k], ref.a[k]), rtol=1e-12)

@@ -147,6 +147,8 @@ def simulate(
 
     isfinite = math.isfinite
     observe, step, measure, step_into = controller.observe, plant.step, plant.measure, plant.step_into
+    if type(controller).observe is Controller.observe:  # the default, which ignores the torque
+        observe = None
     add, subtract = np.add, np.subtract
     perf = time.perf_counter
     t_start = perf()
@@ -184,15 +186,18 @@ def simulate(
             fill(k, xm, ff, fb)
             step_time[k] = perf() - t0
             cmd = add(ff, fb, out=tau_cmd[k])
-            if not isfinite(cmd.dot(zv)):
-                raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
-            if into:
-                applied = step_into(cmd, X_true[k + 1], tau, sat, k)  # tau[k], sat[k] written only if clipped
+            if into:  # tau[k], sat[k] written only if clipped; None (nothing done) for a non-finite torque
+                applied = step_into(cmd, X_true[k + 1], tau, sat, k)
+                if applied is None:
+                    raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
             else:
+                if not isfinite(cmd.dot(zv)):
+                    raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
                 applied, s = step(cmd)
                 tau[k], sat[k] = applied, s
             stepped = k + 1
-            observe(k, applied)
+            if observe is not None:
+                observe(k, applied)
     except DivergenceError as exc:
         diverged, reason = True, f"step {exc.step} (t = {exc.step * reference.period:.4f} s): {exc.reason}"
     except np.linalg.LinAlgError as exc:

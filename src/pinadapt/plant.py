@@ -190,38 +190,50 @@ class Plant:
 
     def step_into(
         self, tau_cmd: np.ndarray, state_out: np.ndarray, tau_rows: np.ndarray, sat_rows: np.ndarray, k: int
-    ) -> np.ndarray:
+    ) -> np.ndarray | None:
         """:meth:`step`, writing the new state [q; v] into ``state_out`` and, when a joint is clipped, the clipped
         torque and the clipped-joint mask into row ``k`` of ``tau_rows`` and ``sat_rows`` (e.g. a run's records):
         the same numbers, fewer calls per period.
 
         ``sat_rows[k]`` must hold zeros (it is written only when a joint is clipped, and so is ``tau_rows[k]``).
         Returns the applied torque: ``tau_rows[k]`` when a joint was clipped, else ``tau_cmd`` itself (whose values
-        the clipping would return). The plant's state is then ``state_out`` itself (q and v are views of it): write
-        it only through the plant.
+        the clipping would return); or None, doing nothing, when ``tau_cmd`` is not finite. The plant's state is then
+        ``state_out`` itself (q and v are views of it): write it only through the plant.
         """
         lim = self.torque_limit
         if lim is not self._lim:  # -lim and 1 / lim, kept while the limits stay the same array
             self._limits(lim)
         w = self._w
         np.multiply(tau_cmd, self._inv_lim, out=w)
-        # sum_j (tau_j / lim_j)^2 <= 1 - 1e-10 (its rounding is ~n 1e-16 relative) only if |tau_j| < lim_j for every
-        # j: nothing is clipped; otherwise (and for a NaN) the exact test
+        # sum_j (tau_j / lim_j)^2 <= 1 - 1e-10 (its rounding is ~n 1e-16 relative) only if every tau_j is finite and
+        # |tau_j| < lim_j: nothing is clipped; otherwise (NaN, inf, beyond a limit) the exact tests
         applied = tau_cmd
         if not w.dot(w) <= 0.9999999999:
+            if not math.isfinite(tau_cmd.dot(self._zero)):  # NaN iff an entry is not finite
+                return None
             sat = sat_rows[k]
             np.greater(np.abs(tau_cmd), lim, out=sat)
             if np.count_nonzero(sat):
                 applied = tau_cmd.clip(self._neg_lim, lim, out=tau_rows[k])
                 self.saturated_steps += 1
-        self._advance(applied, state_out)
+        rk4 = self._rk4
+        if rk4 is None or self._model is not self._shape_of or self._data is not self._data_of:
+            self._advance(applied, state_out)
+            return applied
+        z = self._z
+        if z is None or self.q is not self._zq or self.v is not self._zv:  # the state was set from outside
+            z = np.concatenate((self.q, self.v))
+        rk4(z, applied, state_out)  # the stacked RK4 of _advance, inline: one call fewer per period
+        nq = self._nv
+        self._z, self.q, self.v = state_out, state_out[:nq], state_out[nq:]
+        self._zq, self._zv = self.q, self.v
         return applied
 
     def _limits(self, lim: np.ndarray) -> None:
         self._lim, self._neg_lim = lim, -lim
         with np.errstate(divide="ignore"):
             self._inv_lim = 1.0 / lim  # 0 for an infinite limit
-        self._w = np.empty(lim.shape)
+        self._w, self._zero = np.empty(lim.shape), np.zeros(lim.shape)
 
     def _advance(self, tau: np.ndarray, state_out: np.ndarray | None) -> None:
         """Integrate one period with the applied torque ``tau`` held; the new state into ``state_out`` if given."""

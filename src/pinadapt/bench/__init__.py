@@ -4,15 +4,20 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
 90th percentile) over repetitions after a warm-up, in microseconds, with the garbage collector off while timing:
 
 ``step/<controller>/<robot>``
-    one control step, ``compute(k, q, v)`` then ``observe(k, tau)``, replayed along a recorded closed-loop run (the
-    same inputs the controller saw in the simulation, so the RLS evolves exactly as it did there).
+    one control step as the loop makes it, ``compute_into(k, x, ff, fb)`` (the controller's form of
+    ``compute(k, q, v)``) then ``observe(k, tau)``, replayed along a recorded closed-loop run (the same inputs the
+    controller saw in the simulation, so the RLS evolves exactly as it did there).
 ``reset/<controller>/<robot>``
     ``reset(reference)``: everything precomputed from the reference (nominal torques, linearization, the backward
     Riccati pass of Eqs. (18)-(19)).
 ``plant-step/<robot>``
-    one RK4 period of the true plant, replaying the recorded torques.
+    one RK4 period of the true plant as the loop makes it (``Plant.step_into``), replaying the recorded torques.
 ``sim/<controller>/<robot>``
     the wall time of :func:`pinadapt.simulate` over the whole run (1 s at 1 kHz), reset included.
+``bare/pd/<robot>``
+    the barest Python form of the PD run (:func:`~pinadapt.bench.floors.bare_pd_loop`: the floor's calls and the
+    arithmetic between them, no records, checks or clipping), against the floor of ``sim/pd``: what no Python loop
+    can do without.
 ``replan/<controller>/<robot>``, ``replan-rest/...``, ``replan-hold/...``, ``replan-period/``, ``-terminal/``
     the ``Tracker.replan`` call mid-motion onto a new motion, the rest of the same motion, the same hold, and the
     worst period of the new motion's sliced precompute (:mod:`~pinadapt.bench.replan`), against the normal period.
@@ -30,7 +35,8 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     users would, when installed (``pinadapt[peers]``); max errors checked equal to pinadapt's; ratio = the time of
     :func:`pinadapt.simulate` / the peer's (:mod:`~pinadapt.bench.peers`).
 ``floor/<what>/<robot>``
-    the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, the four ABA of an RK4 period,
+    the bare calls a step cannot avoid, timed in the same run: one RNEA, one ABA, RNEA and CRBA (the PD step's two
+    torques), the four ABA of an RK4 period,
     the RLS update (Eqs. 14-15) and the gain (Eq. 23) each written as the obvious numpy expressions, one
     linearization (RNEA + ``computeABADerivatives``). A result with a floor carries ``floor_us`` and
     ``ratio = median_us / floor_us``.
@@ -63,7 +69,7 @@ from .entries import (
     run_benchmarks,
     write_chain,
 )
-from .floors import RESET_FLOOR, STEP_FLOOR, floor_functions
+from .floors import RESET_FLOOR, STEP_FLOOR, bare_pd_loop, floor_functions
 from .harness import (
     CONTROLLER_NAMES,
     ROBOTS,
@@ -103,6 +109,7 @@ __all__ = [
     "closed_loop",
     "entries_to_run",
     "entry",
+    "bare_pd_loop",
     "floor_functions",
     "format_table",
     "growth_exponent",

@@ -27,7 +27,7 @@ from ..controllers.base import fills_into
 from ..exceptions import PinadaptError
 from ..progress import Progress
 from ..runs import Setup, SimulationSettings, build
-from .floors import RESET_FLOOR, STEP_FLOOR, floor_functions
+from .floors import RESET_FLOOR, STEP_FLOOR, bare_pd_loop, floor_functions
 from .harness import BenchConfig, Timing, missing, summarize, time_calls
 from .machine import limit_blas_threads, machine_info
 
@@ -247,6 +247,14 @@ def bench_robot(
             return ((N + 1) * f[rf] if rf else 0.0) + N * (f[sf] + f["rk4"])
 
         measured.append((t, sim_floor))
+        if name == "pd":  # the same loop with nothing but the floor's calls and the arithmetic between them
+            try:
+                bare = bare_pd_loop(setup)
+            except ValueError as exc:
+                out.append(missing(f"bare/pd/{label}", str(exc)))
+            else:
+                note = "the floor's calls, the PD arithmetic and the RK4 kernel; no records, checks or clipping"
+                measured.append((summarize(f"bare/pd/{label}", time_calls(bare, cfg.sims), n=n, note=note), sim_floor))
     if floor_fns:
         sample_floors()
     floors: dict[str, float] = {}

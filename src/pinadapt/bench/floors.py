@@ -13,7 +13,8 @@ from ..runs import Setup
 def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], object]]:
     """The bare calls of one step, each a closure over realistic arguments (a mid-run reference sample).
 
-    ``rnea``, ``aba``: one Pinocchio call; ``rk4``: the four ABA of an RK4 period; ``linearize``: RNEA and
+    ``rnea``, ``aba``: one Pinocchio call; ``pd``: RNEA and CRBA, the calls of the PD step's two torques (the
+    feed-forward RNEA(q, v, qdd_d) and the feedback D(q) w); ``rk4``: the four ABA of an RK4 period; ``linearize``: RNEA and
     ``computeABADerivatives``; ``rls``: Eqs. (14)-(15) as numpy expressions; ``gain``: Eq. (23) and Eq. (22);
     ``adaptive``: ``rls`` then ``gain``; ``feedback``: dx and -K dx (the analytic controllers' step);
     ``residual``: the adaptive-residual step (residual, its RLS update, -K x and the cancelling n x n solve).
@@ -37,13 +38,17 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
     Q, R, x = 0.1 * np.eye(2 * n), 1e-6 * np.eye(n), rng.normal(size=2 * n)
     K = rng.normal(size=(n, 2 * n))
     qd, vd = ref.q[k], ref.v[k]
-    aba, rnea = pin.aba, pin.rnea
+    aba, rnea, crba = pin.aba, pin.rnea, pin.crba
 
     def f_rnea():
         return rnea(model, data, q, v, a)
 
     def f_aba():
         return aba(model, data, q, v, tau)
+
+    def f_pd():
+        rnea(model, data, q, v, a)
+        return crba(model, data, q)
 
     def f_rk4():
         aba(model, data, q, v, tau)
@@ -100,6 +105,7 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
     return {
         "rnea": f_rnea,
         "aba": f_aba,
+        "pd": f_pd,
         "rk4": f_rk4,
         "linearize": f_linearize,
         "rls": f_rls,
@@ -112,7 +118,7 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
 
 #: Which floor a controller's step and reset are measured against (per sample for the reset).
 STEP_FLOOR = {
-    "pd": "rnea",
+    "pd": "pd",
     "adaptive": "adaptive",
     "onestep-analytic": "feedback",
     "tvlqr-analytic": "feedback",
@@ -124,3 +130,47 @@ RESET_FLOOR = {
     "tvlqr-analytic": "linearize",
     "adaptive-residual": "linearize",
 }
+
+
+def bare_pd_loop(setup: Setup) -> Callable[[], np.ndarray]:
+    """The barest Python form of ``setup``'s PD closed loop: ``run() -> X`` (N + 1, 2n), the states [q | v].
+
+    Per period only the floor's Pinocchio calls (RNEA and CRBA of the PD step, the four ABA of the plant's RK4
+    period) and the arithmetic between them: [Kp e; Kv de] = [Kp; Kv] ([q_d; v_d] - [q; v]) and w = Kv de + Kp e
+    (three numpy calls), tau = RNEA(q, v, qdd_d) + D(q) w (two), and the plant's stacked RK4 kernel
+    (:func:`pinadapt.plant.stacked_rk4`) with tau held, into the row of the next state. No records of the
+    torques or the errors, no checks, no clipping (the run must not saturate), no timing: what a Python loop
+    cannot do without. Its states are :func:`pinadapt.simulate`'s bit for bit (tests/test_bench.py).
+    """
+    from ..controllers.pd import PDComputedTorque
+    from ..plant import stacked_rk4
+
+    ctrl, plant, ref = setup.controller, setup.plant, setup.reference
+    if not isinstance(ctrl, PDComputedTorque) or ctrl.model.nq != ctrl.n or plant.substeps != 1:
+        raise ValueError("the bare loop is the PD on an arm whose q is a vector, one RK4 step per period")
+    nominal, true = ctrl.model.model, plant.robot.model
+    nd, td = nominal.createData(), true.createData()
+    n, N = ctrl.n, ref.steps
+    rk4 = stacked_rk4(true, td, ref.period, 1)
+    Xd, acc = np.hstack((ref.q, ref.v)), ref.a
+    gains = np.concatenate((ctrl.Kp, ctrl.Kv))
+    e, w, fb, tau = np.empty(2 * n), np.empty(n), np.empty(n), np.empty(n)
+    ep, ev = e[:n], e[n:]
+    x0 = np.concatenate((ref.q[0], ref.v[0]))
+
+    def run() -> np.ndarray:
+        X = np.empty((N + 1, 2 * n))
+        X[0] = x0
+        rnea, crba, add, sub, mul = pin.rnea, pin.crba, np.add, np.subtract, np.multiply
+        x = X[0]
+        for k in range(N):
+            q, v = x[:n], x[n:]
+            sub(Xd[k], x, out=e)
+            mul(e, gains, out=e)
+            add(ev, ep, out=w)
+            crba(nominal, nd, q).dot(w, out=fb)
+            add(rnea(nominal, nd, q, v, acc[k]), fb, out=tau)
+            x = rk4(x, tau, X[k + 1])
+        return X
+
+    return run
