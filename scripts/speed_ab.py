@@ -8,7 +8,8 @@ is timed for both, alternately, with ``time.process_time`` (which a shared machi
 against the floors of ``pinadapt.bench.floor_functions`` timed in the same rounds; each figure is the least of its
 rounds' samples (the one least disturbed by the other processes), and both trees' runs are checked equal bit for
 bit. For this tree also ``bare/pd/...`` (the barest PD loop, :func:`pinadapt.bench.bare_pd_loop`) and the loop's
-form of the plant period (``Plant.step_into``, as ``plant-step`` replays it now). ``--drake`` times instead the PD loop of ``peer/drake/pd/puma3`` in Drake and in both trees (CPU and wall time).
+form of the plant period (``Plant.step_into``, as ``plant-step`` replays it now). ``--drake`` times instead the PD
+loop of ``peer/drake/pd/puma3`` in Drake and in both trees (CPU and wall time).
 
 Run: git archive <old commit> src | tar -x -C /tmp/old
      python scripts/speed_ab.py /tmp/old/src [--robots puma3,ur5,panda] [--controllers pd,...] [--rounds 7]

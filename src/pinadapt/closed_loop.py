@@ -146,9 +146,9 @@ def simulate(
                 )
 
     isfinite = math.isfinite
-    observe, step, measure, step_into = controller.observe, plant.step, plant.measure, plant.step_into
-    if type(controller).observe is Controller.observe:  # the default, which ignores the torque
-        observe = None
+    step, measure, step_into = plant.step, plant.measure, plant.step_into
+    # the default observe ignores the torque: not called
+    observe = None if type(controller).observe is Controller.observe else controller.observe
     add, subtract = np.add, np.subtract
     perf = time.perf_counter
     t_start = perf()

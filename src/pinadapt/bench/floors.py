@@ -14,10 +14,11 @@ def floor_functions(setup: Setup, seed: int = 0) -> dict[str, Callable[[], objec
     """The bare calls of one step, each a closure over realistic arguments (a mid-run reference sample).
 
     ``rnea``, ``aba``: one Pinocchio call; ``pd``: RNEA and CRBA, the calls of the PD step's two torques (the
-    feed-forward RNEA(q, v, qdd_d) and the feedback D(q) w); ``rk4``: the four ABA of an RK4 period; ``linearize``: RNEA and
-    ``computeABADerivatives``; ``rls``: Eqs. (14)-(15) as numpy expressions; ``gain``: Eq. (23) and Eq. (22);
-    ``adaptive``: ``rls`` then ``gain``; ``feedback``: dx and -K dx (the analytic controllers' step);
-    ``residual``: the adaptive-residual step (residual, its RLS update, -K x and the cancelling n x n solve).
+    feed-forward RNEA(q, v, qdd_d) and the feedback D(q) w); ``rk4``: the four ABA of an RK4 period;
+    ``linearize``: RNEA and ``computeABADerivatives``; ``rls``: Eqs. (14)-(15) as numpy expressions; ``gain``:
+    Eq. (23) and Eq. (22); ``adaptive``: ``rls`` then ``gain``; ``feedback``: dx and -K dx (the analytic
+    controllers' step); ``residual``: the adaptive-residual step (residual, its RLS update, -K x and the cancelling
+    n x n solve).
     """
     robot = setup.nominal
     model, data = robot.model, robot.model.createData()
