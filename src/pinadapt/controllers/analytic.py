@@ -69,9 +69,10 @@ def point_bits(reference, u_n: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points).view(np.uint64)
 
 
-def motion_bits(reference) -> np.ndarray:
-    """(N+1, nq + 2 nv) the bits of each reference sample [q_d(k) v_d(k) a_d(k)]: equal rows have equal u_n (RNEA)."""
-    points = np.concatenate((reference.q, reference.v, reference.a), axis=1)
+def motion_bits(reference, rows: slice = slice(None)) -> np.ndarray:
+    """(N+1, nq + 2 nv) the bits of each reference sample [q_d(k) v_d(k) a_d(k)]: equal rows have equal u_n (RNEA).
+    (``rows``: those rows only.)"""
+    points = np.concatenate((reference.q[rows], reference.v[rows], reference.a[rows]), axis=1)
     return np.ascontiguousarray(points).view(np.uint64)
 
 

@@ -53,7 +53,6 @@ from .analytic import (
     Precomputed,
     _AnalyticBase,
     motion_bits,
-    point_bits,
     scale_model,
 )
 from .base import Controller, one_step_gain, riccati_pass, solve_dare
@@ -159,7 +158,9 @@ class SlicedReplan:
         self.P0: np.ndarray | None = None
         self._P_chunk: np.ndarray | None = None  # P at the start of the backward pass's next chunk (its end)
         self._release: list = []  # the last plan's records, released a few per slice (at once: milliseconds)
-        self._bits: tuple | None = None  # point_bits and motion_bits of the reference (the slice before install)
+        w = reference.q.shape[1] + 2 * n
+        self._points = np.empty((N1, w), np.uint64)  # point_bits and motion_bits of the reference, row by row
+        self._motion = np.empty((N1, w), np.uint64)
         if self.residual:
             assert isinstance(c, AdaptiveResidual)
             c.keeping(self._begin_residual)
@@ -213,8 +214,6 @@ class SlicedReplan:
             self._backward()
         elif self.residual and self.rows < self._own:
             self._finish()
-        elif self._bits is None:
-            self._point_bits()
         else:
             self._install()
 
@@ -272,6 +271,8 @@ class SlicedReplan:
             self.u_n[k] = rnea(model, data, ref.q[k], ref.v[k], ref.a[k])
         first = max(lo - 1, 0)  # compared with the sample before the slice
         bits = np.concatenate((ref.q[first:hi], ref.v[first:hi], self.u_n[first:hi]), axis=1).view(np.uint64)
+        self._points[lo:hi] = bits[lo - first :]  # (the rows of point_bits)
+        self._motion[lo:hi] = motion_bits(ref, slice(lo, hi))
         new = np.any(bits[1:] != bits[:-1], axis=1)
         if not lo:
             new = np.concatenate(([True], new))
@@ -339,6 +340,8 @@ class SlicedReplan:
         w = ref.q.shape[1] + ref.v.shape[1]
         self.u_n[rows] = prev.points[src, w:].view(np.float64)
         self.A[rows], self.B[rows], self.K[rows] = prev.A[src], prev.B[src], prev.K[src]
+        assert prev.motion is not None  # (a shared end was found on it)
+        self._points[rows], self._motion[rows] = prev.points[src], prev.motion[src]
         if self.P_next is not None and prev.P_next is not None:
             self.P_next[rows] = prev.P_next[src]
         if self.residual:
@@ -396,18 +399,11 @@ class SlicedReplan:
         self._records(slice(lo, hi))
         self.rows = hi
 
-    def _point_bits(self) -> None:
-        """The bits of the reference's points and motion, which the plan keeps (for a later re-plan)."""
-        self.last = "bits"
-        self._bits = (point_bits(self.reference, self.u_n), motion_bits(self.reference))
-
     def _install(self) -> None:
         """The plan, installed at once as the controller's (the arrays a :meth:`Controller.replan` would install)."""
         self.last = "install"
         c, ref = self.controller, self.reference
-        assert self._bits is not None
-        points, motion = self._bits
-        pre = Precomputed(points, ref.period, self.A, self.B, self.K, self.P_next, self.P0, motion)
+        pre = Precomputed(self._points, ref.period, self.A, self.B, self.K, self.P_next, self.P0, self._motion)
         if self.residual:
             c.use_plan(pre, PlanRows(self.PB, self.G, self.K_si, self.dets, c.samples))
         else:
