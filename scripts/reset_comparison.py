@@ -189,7 +189,7 @@ def parts() -> None:
     from pinadapt.controllers.analytic import reference_linearization
     from pinadapt.controllers.base import one_step_gain, riccati_pass, solve_dare
     from pinadapt.controllers.residual_plan import plan_rows
-    from pinadapt.linearization import zoh_series
+    from pinadapt.linearization import series_terms, zoh_series
 
     for robot in ("puma3", "ur5", "panda"):
         for name in ("onestep-analytic", "tvlqr-analytic", "adaptive-residual"):
@@ -232,6 +232,13 @@ def parts() -> None:
                     per = value / N1 * 1e6
                     print(f"  {key:30s} {value * 1e3:7.2f} ms  {value / f:5.2f} floors  {per:6.2f} us/sample")
             if name == "tvlqr-analytic":
+                X = np.concatenate((A_c, B_c), axis=2) * T
+                norm = np.abs(X).sum(axis=1).max(axis=1)
+                terms = series_terms(norm)
+                small = [cpu_seconds(lambda a=A_c[:K], b=B_c[:K], T=T: zoh_series(a, b, T), 300) for K in (1, 8)]
+                print(f"  ZOH: 1-norms of T [A_c B_c] {norm.min():.3f}-{norm.max():.3f} (none scaled above 1), "
+                      f"{terms.min()}-{terms.max()} terms; one call on 1 / 8 matrices {small[0] * 1e6:.0f} / "
+                      f"{small[1] * 1e6:.0f} us")  # fmt: skip
                 calls = riccati_calls(c.A[-1], c.B[-1], c.Q, c.R)
                 total = sum(calls.values())
                 listed = ", ".join(f"{key} {v * 1e6:.2f}" for key, v in calls.items())
