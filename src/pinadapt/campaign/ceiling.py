@@ -16,8 +16,9 @@ time. Two kinds of work:
 The throughput ratio is ``2 t_1 / t_2`` (2.0: two processes run as fast as one). Beside it: each process's wall and
 CPU time side by side relative to alone (a CPU-time ratio above 1 is a core that runs slower when the other is
 busy: shared caches, memory, or the hypervisor), and the share of the two cores that other processes took during
-the measurement (from ``/proc/stat``: the machine's busy time minus this measurement's own CPU time), which says
-whether the measurement was disturbed.
+the measurement (from ``/proc/stat``: the machine's busy time minus this measurement's own CPU time; its clock
+ticks are 10 ms, so the share means something for measurements of a second or more), which says whether the
+measurement was disturbed.
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ class Workers:
         other = None
         if busy0 is not None and busy1 is not None:
             cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-            other = max(busy1 - busy0 - own, 0.0) / (cores * wall)
+            other = min(max(busy1 - busy0 - own, 0.0) / (cores * wall), 1.0)  # /proc/stat counts 10 ms ticks
         return Measurement(kind, processes, wall, [w for w, _ in got], [c for _, c in got], other)
 
     def close(self) -> None:

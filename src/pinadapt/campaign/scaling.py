@@ -112,7 +112,7 @@ def throughput(
     other = None
     if busy0 is not None and busy1 is not None:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        other = max(busy1 - busy0 - sum(cpu.values()), 0.0) / (cores * wall)
+        other = min(max(busy1 - busy0 - sum(cpu.values()), 0.0) / (cores * wall), 1.0)  # 10 ms ticks
     return {
         "cases": n,
         "workers": n_workers,
