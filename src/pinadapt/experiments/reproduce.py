@@ -210,8 +210,11 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
         bar.step("claims")
 
         # ---- figures, written from this process in report order
+        # The sweep's figures are drawn here, while the workers render Table 1's (queued behind the runs, they are
+        # the workers' last tasks now): queued after those, the heaviest figure (the tuning sweep's three log axes)
+        # came last, and one worker waited for the other to draw it.
         figures = _sensitivity_figures(sens, plots)
-        pending += [(name, caption, pool.submit(_render, draw)) for name, caption, draw in figures]
+        pending += [(name, caption, functools.partial(_value, _render(draw))) for name, caption, draw in figures]
         figs = []
         figures_cpu = 0.0
         for name, caption, rendered in pending:
@@ -256,6 +259,10 @@ def _children_cpu() -> float:
         return 0.0
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return r.ru_utime + r.ru_stime
+
+
+def _value(v):
+    return v
 
 
 def _render(draw) -> tuple[bytes, float]:
