@@ -13,7 +13,7 @@ import pytest
 import pinadapt
 from delayed import Delayed
 from pinadapt.controllers import AdaptiveResidual, make_controller
-from pinadapt.controllers.residual_delay import DelayCompensation
+from pinadapt.controllers.residual_delay import DelayCompensation, delay_input_weight
 from pinadapt.exceptions import InvalidParameterError
 
 
@@ -52,10 +52,18 @@ def loop():
     return pinadapt.build(pinadapt.SimulationSettings(payload=2.3, period=5e-3, duration=0.6))
 
 
+@pytest.fixture(scope="module")
+def whole():
+    """The paper's case at 5 ms, the whole motion."""
+    return pinadapt.build(pinadapt.SimulationSettings(payload=2.3, period=5e-3))
+
+
 @pytest.mark.parametrize("delay", [1, 2])
-def test_knowing_the_delay_keeps_the_loop_below_pd_over_5(loop, delay):
-    """With D = 1, 2 the controller that knows its delay stays below PD / 5 on every joint (measured over the
-    whole motion: 0.024 0.027 0.086 deg and 0.036 0.043 0.206 deg against PD's 1.9 2.1 25 deg and 2.1 2.8 26)."""
+def test_knowing_the_delay_keeps_the_loop_below_pd_over_5(whole, delay):
+    """With D = 1, 2 the controller that knows its delay stays below PD / 5 on every joint over the whole motion
+    (measured: 0.067 0.042 0.094 deg and 0.16 0.091 0.215 deg, the LQ's bandwidth set by the dead time, against
+    PD's 1.9 2.1 25 deg and 2.1 2.8 26: at most 0.38 of PD / 5)."""
+    loop = whole
     ctrl = Delayed(AdaptiveResidual(loop.nominal, delay=delay), delay)
     res = pinadapt.simulate(ctrl, loop.plant, loop.reference)
     pd = pinadapt.simulate(Delayed(make_controller("pd", loop.nominal), delay), loop.plant, loop.reference)
@@ -216,3 +224,42 @@ def test_a_replan_keeps_the_adopted_delay(loop):
     ctrl.replan(loop.reference)
     assert ctrl.delay == 1 and ctrl._dc is not None and ctrl._dc.delay == 1
     assert ctrl._est is not None and ctrl._est.candidates == (0, 1, 2) and ctrl._est.active == 1
+
+
+def test_the_input_weight_follows_the_dead_time():
+    """R x max(1, ((D + 1/2) T / tau_0)^4), exactly; R itself (the same array) where the factor is 1 or D = 0."""
+    R = np.diag([1e-6, 2e-6, 3e-6])
+    assert delay_input_weight(R, 0, 1e-2) is R
+    assert delay_input_weight(R, 2, 1e-3) is R  # dead time 2.5 ms = tau_0
+    assert delay_input_weight(R, 1, 5e-3, None) is R
+    np.testing.assert_allclose(delay_input_weight(R, 1, 5e-3), R * 81.0, rtol=1e-14)  # (7.5 / 2.5)^4
+    np.testing.assert_allclose(delay_input_weight(R, 2, 1e-2, 5e-3), R * 625.0, rtol=1e-14)  # (25 / 5)^4
+
+
+@pytest.mark.rounding
+@pytest.mark.parametrize("D", [1, 2])
+def test_a_bandwidth_that_follows_the_dead_time_keeps_the_saturation_to_pd_s(D):
+    """5 ms, PUMA 560 friction and armature, Pinocchio plant: the infeasible window alone costs ~31 periods; with
+    the LQ designed for no delay the identified input gain drifts (to 0.2-0.5 of the true one on joint 3) and the
+    loop oscillates at the torque limits (measured 48 and 71 saturated steps for D = 1 and 2, 0.829 deg on joint
+    3 with D = 2); with R scaled by the dead time 32 and 33, within PD's allowance 1.1 x 33 + 2 = 38.3 and
+    1.1 x 34 + 2 = 39.4 by 6 steps, worst joint 0.36 deg. Asserted on 3 replicas (start nudged by 0, +-1 ulp):
+    within the allowance, no joint at 0.5 deg or more, and with ``dead_time=None`` more saturated steps."""
+    from replicas import replicas
+
+    def make(options):
+        return lambda: pinadapt.compute_metrics(pinadapt.run(controller="adaptive-residual", payload=2.3,
+            period=5e-3, delay=D, effects="puma560", options=options, compare=False))  # fmt: skip
+
+    pd = pinadapt.compute_metrics(pinadapt.run(controller="pd", payload=2.3, period=5e-3, delay=D, effects="puma560",
+                                               compare=False))  # fmt: skip
+    allowance = 1.1 * pd.saturated_steps + 2
+    for m, before in zip(replicas(make({}), count=3), replicas(make({"dead_time": None}), count=3), strict=True):
+        assert not m.diverged
+        assert m.saturated_steps <= allowance < before.saturated_steps, (m.saturated_steps, before.saturated_steps)
+        assert max(m.max_error_deg) < 0.5, m.max_error_deg
+
+
+def test_dead_time_is_checked(puma):
+    with pytest.raises(InvalidParameterError, match="dead_time"):
+        AdaptiveResidual(puma, delay=1, dead_time=-1e-3)

@@ -55,7 +55,7 @@ from .anti_windup import BRAKE_TIME, RETURN_TIME, ObservedLimits, RealizableRefe
 from .base import Controller, Diagnostics, state_scale
 from .cancellation import stacked_cancellation
 from .payload import PayloadMassEstimator, payload_regressor
-from .residual_delay import DelayCompensation, DelayedSteps, DelayEstimator
+from .residual_delay import DEAD_TIME, DelayCompensation, DelayedSteps, DelayEstimator, delay_input_weight
 from .residual_plan import PlanRows, Sample, plan_rows
 from .timing import check_delay, check_delay_fits
 
@@ -123,6 +123,10 @@ class AdaptiveResidual(DelayedSteps, Controller):
     bounded_residual : evaluate the identified residual at the torque the actuator can apply, u_n + du_fb clipped
         to the limits the applied torques have revealed (:class:`~pinadapt.controllers.anti_windup.ObservedLimits`),
         not at an unclipped command (default True; not with the payload prior). Without clipping: no change.
+    dead_time : tau_0 [s] (default 2.5e-3), with a delay D >= 1: the LQ is designed with R scaled by
+        max(1, ((D + 1/2) T / tau_0)^4), which keeps its bandwidth times the loop's dead time at most what it is at
+        tau_0 (:func:`~pinadapt.controllers.residual_delay.delay_input_weight`; measured at 5 ms with ``puma560``:
+        48 and 71 saturated steps with D = 1 and 2 become 32 and 33). None or 0: R as given. No effect with D = 0.
 
     With ``prior="payload-mass"`` the payload's mass is identified first, by a scalar RLS on the nominal model's
     one-step error mapped to torque (:mod:`~pinadapt.controllers.payload`; one sample fixes m, where two different
@@ -170,6 +174,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
         brake_time: float = BRAKE_TIME,
         estimate_delay: bool = False,
         bounded_residual: bool = True,
+        dead_time: float | None = DEAD_TIME,
     ):
         super().__init__(model)
         n = self.n
@@ -192,6 +197,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
         self.return_time = val.positive("return_time", return_time)
         self.brake_time = val.positive("brake_time", brake_time)
         self.bounded_residual = bool(bounded_residual)
+        self.dead_time = None if dead_time is None else val.scalar("dead_time", dead_time, low=0.0)
         if Q is None:
             Q = np.concatenate((np.full(n, DEFAULT_Q[0]), np.full(n, DEFAULT_Q[1])))
         self.Q = val.weight("Q", Q, 2 * n)
@@ -226,8 +232,13 @@ class AdaptiveResidual(DelayedSteps, Controller):
 
     def _reset(self, reference, previous: Precomputed | None) -> None:
         super().reset(reference)  # u_n (N+1, n) [N m]
+        R = delay_input_weight(self.R, self.delay, reference.period, self.dead_time)  # the delay's bandwidth
+        planned: np.ndarray | None = getattr(self, "_R_plan", None)
+        if previous is not None and planned is not None and not np.array_equal(R, planned):
+            previous = None  # (a re-plan after the delay estimate adopted another delay: other weights)
+        self._R_plan = R
         pre = precompute(
-            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, self.R, riccati=True,
+            self.model, reference, self.u_n, self.discretization, self.scale, self.Q, R, riccati=True,
             previous=previous)  # fmt: skip
         assert pre.P_next is not None  # (the TV-LQ's)
         rows = plan_rows(reference, self.u_n, pre.A, pre.B, pre.K, pre.P_next, self.scale,
@@ -482,6 +493,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
             "brake_time": self.brake_time,
             "bounded_residual": self.bounded_residual,
             **({"estimate_delay": True} if self.estimate_delay else {}),
+            **({"dead_time": self.dead_time} if self.delay or self.estimate_delay else {}),
             # the prior's keys only when it is used: a run without the prior records none of them
             **(
                 {

@@ -37,6 +37,30 @@ import numpy as np
 from ..exceptions import DivergenceError
 from ..identification import ResidualRLS
 
+#: The loop's dead time [s] up to which ``adaptive-residual`` designs its LQ with the input weight R as given: the
+#: dead times at which the default weights are measured to work (1 ms with D <= 2: 1.5-2.5 ms; 5 ms without a
+#: delay: 2.5 ms, the zero-order hold's half period). See :func:`delay_input_weight`.
+DEAD_TIME = 2.5e-3
+
+
+def delay_input_weight(R: np.ndarray, delay: int, period: float, dead_time: float | None = DEAD_TIME) -> np.ndarray:
+    """The LQ's input weight for a loop of ``delay`` D periods of ``period`` T [s]: R (n, n) [(N m)^-2] scaled by
+    max(1, (tau_d / tau_0)^4), tau_d = (D + 1/2) T the loop's dead time (the delay and the zero-order hold's half
+    period), tau_0 = ``dead_time`` [s].
+
+    The LQ of a double integrator m e'' = u with weights q (position) and r (torque) has its closed-loop poles at a
+    bandwidth omega = (q / (r m^2))^(1/4) (times a constant): scaling r by (tau_d / tau_0)^4 divides omega by
+    tau_d / tau_0, so that omega tau_d, the phase the dead time costs at the bandwidth, stays at most what it is at
+    tau_0. The prediction over the delay removes the dead time only as far as the identified model is right; the
+    identified input gain is not (it drifts by a factor of ~2 in the motion's second half, closed-loop data), and a
+    loop whose bandwidth ignores its dead time then oscillates (docs/real_loop_controllers.md, design 6.).
+    D = 0 (or ``dead_time`` None or 0): R itself.
+    """
+    if not delay or not dead_time:
+        return R
+    factor = ((delay + 0.5) * period / dead_time) ** 4
+    return R * factor if factor > 1.0 else R
+
 
 class DelayCompensation:
     """Measurement and torque history of a delayed loop, the aligned residual and the prediction.

@@ -1,0 +1,94 @@
+"""Why and how ``adaptive-residual``'s LQ bandwidth follows the loop's dead time with a delay: the identified input
+gain's drift, and the sensitivity of the 5 and 10 ms delayed cases to tau_0 (``dead_time``).
+
+    PYTHONPATH=src python scripts/dead_time_study.py [--drift-only]
+
+Prints two markdown tables. The drift: with ``puma560`` at 5 ms on the Pinocchio plant, the LQ's input weight as
+given (``dead_time=None``), the identified input gain of each joint over the true one (the diagonal of
+B_e = B + dB / tau_s in the velocity rows against T M_true(q)^-1 of the plant's model, armature included, at the
+reference's q), smallest over the motion's second half, and the nominal model's over the true one (mean). The
+sensitivity: per delayed case (5 and 10 ms, D = 1, 2, both effects, both plants) PD's saturation allowance
+(1.1 x PD's saturated steps + 2), then per tau_0 the saturated steps (a case over the allowance marked) and the
+max error per joint [deg] (a joint at or above PD / 5 marked).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from pinadapt.experiments import real_loop as rl
+
+#: tau_0 [s] compared (None: R as given, the controller before the rule; 2.5e-3 the default).
+DEAD_TIMES = (None, 5e-3, 2.5e-3, 1.25e-3)
+
+
+def fmt(xs) -> str:
+    return " ".join(f"{x:.3g}" for x in xs)
+
+
+def label(tau0) -> str:
+    return "R as given" if tau0 is None else f"tau_0 {tau0 * 1e3:g} ms" + (" (default)" if tau0 == 2.5e-3 else "")
+
+
+def drift_table(period: float = 5e-3, delays=(0, 1, 2)) -> str:
+    import pinocchio as pin
+
+    from pinadapt.runs import SimulationSettings, build, run_setup
+
+    lines = [
+        "| delay | identified / true input gain, smallest over the second half (joints 1 2 3) | nominal / true, mean |",
+        "|---|---|---|",
+    ]
+    for D in delays:
+        setup = build(SimulationSettings(controller="adaptive-residual", payload=2.3, period=period, delay=D,
+                                         effects="puma560", options={"dead_time": None}))  # fmt: skip
+        run_setup(setup, compare=False)
+        c, n = setup.controller, setup.controller.n
+        state = c._state_log  # [Theta | P] after each step's update: Theta = [c'; dB']
+        dB = state[:, 1:, : 2 * n].transpose(0, 2, 1) / c.tau_s  # (N, 2n, n) per N m
+        model = setup.plant.robot.model
+        data = model.createData()
+        ratios, nominal = [], []
+        for k in range(len(state) // 2, len(state)):
+            M = pin.crba(model, data, setup.reference.q[k])
+            M = np.triu(M) + np.triu(M, 1).T
+            true = period * np.diag(np.linalg.inv(M))
+            ratios.append(np.diag((c.B[k] + dB[k])[n:]) / true)
+            nominal.append(np.diag(c.B[k][n:]) / true)
+        lines.append(f"| {D} | {fmt(np.min(ratios, axis=0))} | {fmt(np.mean(nominal, axis=0))} |")
+    return "\n".join(lines)
+
+
+def sensitivity_table(periods=(5e-3, 1e-2)) -> str:
+    head = "| case | PD allowance | " + " | ".join(label(t) for t in DEAD_TIMES) + " |"
+    lines = [head, "|---|---|" + "---|" * len(DEAD_TIMES)]
+    for c in rl.study_cases(periods=periods, delays=(1, 2), plants=rl.PLANTS):
+        pd = rl.run_case(c, "pd")
+        allow = 1.1 * pd.saturated_steps + 2
+        cells = []
+        for tau0 in DEAD_TIMES:
+            o = rl.run_case(c, "adaptive-residual", {"dead_time": tau0})
+            over = " **over**" if o.saturated_steps > allow else ""
+            if o.diverged:
+                cells.append(f"{o.saturated_steps}{over}; diverged")
+                continue
+            errs = " ".join(f"{e:.3g}" + ("**!**" if e >= p / 5 else "")
+                            for e, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))  # fmt: skip
+            cells.append(f"{o.saturated_steps}{over}; {errs}")
+        lines.append(f"| {c.label} | {allow:.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--drift-only", action="store_true", help="only the identified input gain's drift")
+    a = ap.parse_args(argv)
+    print(drift_table(), "\n", flush=True)
+    if not a.drift_only:
+        print(sensitivity_table())
+
+
+if __name__ == "__main__":
+    main()
