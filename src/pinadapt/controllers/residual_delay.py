@@ -16,7 +16,12 @@ nominal model's A(i), B(i), u_n(i) along the reference and the identified residu
 
   from x_hat(j) = x(j); the control law of step k then acts on x_hat(k). Predicting with the nominal model alone
   (c = 0, dB = 0) leaves the payload's effect over D periods out of x_hat and saturates the torque for hundreds of
-  steps (measured 144 and 189 saturated steps at 5 ms with D = 1 and 2, against 0 and 1).
+  steps (measured 144 and 189 saturated steps at 5 ms with D = 1 and 2, against 0 and 1, with the LQ of the
+  delay-free loop).
+
+- **a bandwidth for the dead time** (:func:`delay_input_weight`): the LQ is designed with its input weight scaled so
+  that its bandwidth times the loop's dead time (D + 1/2) T does not grow with the delay; the prediction removes
+  the delay only as far as the identified model is right, and the identified input gain drifts on closed-loop data.
 
 And, with ``estimate_delay=True``, what makes the assumed delay self-correcting (:class:`DelayEstimator`): the
 same aligned identification run under the assumed delay's neighbours, and the delay whose RLS predicts best
