@@ -127,6 +127,8 @@ class AdaptiveResidual(DelayedSteps, Controller):
         max(1, ((D + 1/2) T / tau_0)^4), which keeps its bandwidth times the loop's dead time at most what it is at
         tau_0 (:func:`~pinadapt.controllers.residual_delay.delay_input_weight`; measured at 5 ms with ``puma560``:
         48 and 71 saturated steps with D = 1 and 2 become 32 and 33). None or 0: R as given. No effect with D = 0.
+        D is the assumed delay; with ``estimate_delay`` the LQ keeps the assumed delay's design until a re-plan,
+        which takes the adopted one.
 
     With ``prior="payload-mass"`` the payload's mass is identified first, by a scalar RLS on the nominal model's
     one-step error mapped to torque (:mod:`~pinadapt.controllers.payload`; one sample fixes m, where two different
