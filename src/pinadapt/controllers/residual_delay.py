@@ -43,7 +43,7 @@ from ..exceptions import DivergenceError
 from ..identification import ResidualRLS
 
 #: The loop's dead time [s] up to which ``adaptive-residual`` designs its LQ with the input weight R as given: the
-#: dead times at which the default weights are measured to work (1 ms with D <= 2: 1.5-2.5 ms; 5 ms without a
+#: dead times at which the default weights are measured to work (1 ms with D <= 2: 0.5-2.5 ms; 5 ms without a
 #: delay: 2.5 ms, the zero-order hold's half period). See :func:`delay_input_weight`.
 DEAD_TIME = 2.5e-3
 
