@@ -93,8 +93,9 @@ def batch_size(todo: int, workers: int) -> int:
 def batch_sizes(todo: int, workers: int) -> list[int]:
     """Cases per task, in submission order: :func:`batch_size` each, and with several workers shrinking over the
     last tasks to one case (each at most the cases left / (2 workers)), so that the workers run out of work
-    together: with equal batches, one worker waited for the other's last batch, on average half a batch (the
-    benchmark's 96 cases on 2 workers: 0.2 s of a 3.4 s campaign)."""
+    together: with equal batches, one worker waited for the other's last batch, on average half a batch, which
+    lengthened the campaign by a quarter of a batch (the benchmark's 96 cases on 2 workers: 0.2 s idle, about 0.1 s
+    of a 3.4 s campaign)."""
     first = batch_size(todo, workers)
     if workers <= 1:
         return [first] * math.ceil(todo / first) if todo else []
