@@ -82,3 +82,13 @@ def test_bench_entries_carry_the_speedups_and_the_ceiling_as_ratios():
     assert "speed-up" in got["campaign/2-workers"].note and "machine ceiling" in got["campaign/2-workers"].note
     for t in got.values():
         assert t.ratio == pytest.approx(t.median_us / t.floor_us, rel=1e-12)
+
+
+def test_the_docs_ceiling_example_runs(monkeypatch, capsys):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "campaigns.md").read_text()
+    code = text.split("### The machine's own ceiling", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.setitem(ceiling.AMOUNT, "python", TINY["python"])  # the example's work, made small
+    exec(compile(code, "docs/campaigns.md", "exec"), {})
+    assert "'median'" in capsys.readouterr().out
