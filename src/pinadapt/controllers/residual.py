@@ -55,6 +55,7 @@ from .anti_windup import BRAKE_TIME, RETURN_TIME, ObservedLimits, RealizableRefe
 from .base import Controller, Diagnostics, state_scale
 from .cancellation import stacked_cancellation
 from .payload import PayloadMassEstimator, payload_regressor
+from .preview import HORIZON, MAX_DEVIATION, SaturationPreview
 from .residual_delay import DelayCompensation, DelayedSteps, DelayEstimator
 from .residual_plan import PlanRows, Sample, plan_rows
 from .timing import check_delay, check_delay_fits
@@ -170,6 +171,8 @@ class AdaptiveResidual(DelayedSteps, Controller):
         brake_time: float = BRAKE_TIME,
         estimate_delay: bool = False,
         bounded_residual: bool = True,
+        preview: bool = False,
+        preview_horizon: float = HORIZON,
     ):
         super().__init__(model)
         n = self.n
@@ -192,6 +195,10 @@ class AdaptiveResidual(DelayedSteps, Controller):
         self.return_time = val.positive("return_time", return_time)
         self.brake_time = val.positive("brake_time", brake_time)
         self.bounded_residual = bool(bounded_residual)
+        self.preview = bool(preview)
+        if self.preview and prior != "none":
+            raise InvalidParameterError("preview", preview, "is not combined with prior='payload-mass'")
+        self.preview_horizon = val.positive("preview_horizon", preview_horizon)
         if Q is None:
             Q = np.concatenate((np.full(n, DEFAULT_Q[0]), np.full(n, DEFAULT_Q[1])))
         self.Q = val.weight("Q", Q, 2 * n)
@@ -305,6 +312,11 @@ class AdaptiveResidual(DelayedSteps, Controller):
         if self.anti_windup:
             self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
         self._limits = ObservedLimits(n) if self.payload is None else None  # the torque limits seen so far
+        self._preview = None  # saturation preview: the deviation planned where the forecast torque exceeds them
+        if self.preview and self.rls.m and self.cancel and self._limits is not None:
+            self._preview = SaturationPreview(reference.period, self.A, self.B, self.P_next, self.Q, self.R,
+                                              self.u_n, reference.v, horizon=self.preview_horizon,
+                                              max_deviation=MAX_DEVIATION * self.scale[0])  # fmt: skip
 
     def replan(self, reference) -> None:
         """A new reference, keeping the residual estimate [c dB], its covariance P and the payload mass m_hat.
@@ -378,6 +390,9 @@ class AdaptiveResidual(DelayedSteps, Controller):
         """du(k) = du_fb + du_c: the LQ feedback on the state x and the cancellation of the identified residual."""
         rls, aw = self.rls, self._aw
         e = x if aw is None else aw.deviation(x)  # x - s: the deviation from the realizable reference
+        pv, lim, w = self._preview, self._limits, None
+        if pv is not None and lim is not None and lim.known:  # (the deviation from a planned one, and its torque)
+            e, w = pv.shape(k, e, lim, rls.Theta, self.tau_s)
         du_fb = s.minus_K.dot(e)  # Eq. (17): -K(k) x(k) [N m]
         if rls.m:
             # E = [B_e -c_e] = [B 0] + [c dB] Phi: B_e = B + dB / tau_s, c_e = c + (dB / tau_s) sat(u_n + du_fb)
@@ -397,6 +412,8 @@ class AdaptiveResidual(DelayedSteps, Controller):
             du_c = s.minus_G.dot(rls.bias) if self.cancel else self._zero  # -G(k) c
         self._comp[k] = du_c
         du = du_fb + du_c
+        if w is not None:
+            du += w  # the planned torque beyond the required one, past the cancellation
         if aw is not None:
             aw.record(e, s.minus_K, du_fb, u_n, du)
         if self._limits is not None:
@@ -418,6 +435,8 @@ class AdaptiveResidual(DelayedSteps, Controller):
             self._aw.update(tau)  # anti-windup: the realizable reference conditioned on the applied torque
         if self._limits is not None:
             self._limits.update(tau)
+            if self._preview is not None and self._limits.known:
+                self._preview.observe(k, tau, self._limits)
         if self._est is not None:
             self._est.record(k, tau)
         if self._dc is not None:
@@ -481,6 +500,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
             "return_time": self.return_time,
             "brake_time": self.brake_time,
             "bounded_residual": self.bounded_residual,
+            **({"preview": True, "preview_horizon": self.preview_horizon} if self.preview else {}),
             **({"estimate_delay": True} if self.estimate_delay else {}),
             # the prior's keys only when it is used: a run without the prior records none of them
             **(
