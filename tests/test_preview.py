@@ -117,8 +117,9 @@ def _run(options, **kw):
 
 
 def test_a_run_where_no_clipping_is_forecast_is_the_controller_without_the_preview_bit_for_bit():
-    """5 ms, D = 2, no effects: a torque is clipped once (the limits become known), no clipping forecast."""
-    kw = dict(period=5e-3, delay=2)
+    """5 ms, puma560, the motion over 2 s: torques are clipped at the identification's start (the limits become
+    known), the motion itself never needs more than the limits (no clipping forecast)."""
+    kw = dict(period=5e-3, effects="puma560", motion_duration=2.0)
     plain, _ = _run({}, **kw)
     with_preview, ctrl = _run({"preview": True}, **kw)
     assert ctrl._limits.known and ctrl._preview.solves == 0  # the forecast ran and found nothing to plan

@@ -5,7 +5,7 @@ When the reference needs more torque than the actuator has for a while (the PUMA
 on joint 1 for 153 steps against a limit of 97.6), a controller that tracks the reference enters that window on
 it and leaves it behind by all the lag the window builds (0.42 deg). Seen in advance, the same lag can be spread
 on both sides of the window: ahead of the reference before it, behind after it. Every ``block`` [s] once a torque
-limit is known (docs/real_loop_controllers.md, design 6., has the equations):
+limit is known (docs/real_loop_controllers.md, design 7., has the equations):
 
 1. **Forecast of the required torque** u_req(i) = u_n(i) + d_hat(i). The identified residual c + dB tau / tau_s is
    a local fit with forgetting; evaluated at the torques of the coming periods it extrapolates dB far beyond its
