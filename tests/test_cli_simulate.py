@@ -223,6 +223,7 @@ def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas():
     assert "pinadapt.controllers.pd" in loaded
     assert not loaded & {
         "pinadapt.analysis", "pinadapt.identification", "pinadapt.controllers.adaptive",
-        "pinadapt.controllers.analytic", "pinadapt.controllers.residual",
+        "pinadapt.controllers.analytic", "pinadapt.controllers.residual", "pinadapt.waypoints",
+        "pinadapt.linearization",
     }  # fmt: skip
     assert threads == "[1]"  # numpy's OpenBLAS loaded before the limit is set

@@ -20,7 +20,6 @@ import pinocchio as pin
 from . import puma_params
 from . import validation as val
 from .exceptions import InvalidParameterError, ModelError, UnknownNameError
-from .linearization import DISCRETIZATIONS, discretize, linearize_many
 from .payload import Payload, frame_index, payload_inertia
 
 
@@ -410,12 +409,16 @@ class RobotModel:
 
     def linearize_many(self, qs: np.ndarray, vs: np.ndarray, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`linearize` at K points at once: A_c (K, 2 nv, 2 nv), B_c (K, 2 nv, nv)."""
+        from .linearization import linearize_many  # imported by the runs that linearize (not a PD run)
+
         return linearize_many(self.model, self.data, qs, vs, taus)
 
     def linearize_discrete(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, period: float, method: str = "zoh"
     ) -> tuple[np.ndarray, np.ndarray]:
         """Discrete-time perturbation model ``dx(k+1) = A dx(k) + B du(k)`` over one period T [s]."""
+        from .linearization import discretize
+
         return discretize(*self.linearize(q, v, tau), period, method)
 
     # ------------------------------------------------------------------ helpers
@@ -463,13 +466,21 @@ class RobotModel:
 # stay importable from here.
 from .loading import ERD_ARMS, available_robots, load_robot, puma3_urdf_path  # noqa: E402
 
+
+def __getattr__(name: str):
+    # DISCRETIZATIONS and discretize from .linearization, imported on first use (a PD run never needs them)
+    if name in ("DISCRETIZATIONS", "discretize"):
+        from . import linearization
+
+        return getattr(linearization, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
-    "DISCRETIZATIONS",
     "ERD_ARMS",
     "Payload",
     "RobotModel",
     "available_robots",
-    "discretize",
     "frame_index",
     "load_robot",
     "puma3_urdf_path",

@@ -8,15 +8,11 @@ from __future__ import annotations
 
 import json
 import math
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from .io import _json_default, atomic_write_bytes
 
 
 @dataclass
@@ -110,6 +106,8 @@ class SimulationResult:
         """Write the run to ``path`` (``.npz``), atomically (temporary file, then rename)."""
         import io
 
+        from .io import _json_default, atomic_write_bytes  # (pinadapt.io, imported by the runs that save)
+
         arrays = {k: getattr(self, k) for k in self._ARRAYS}
         arrays.update({k: getattr(self, k) for k in self._OPTIONAL if getattr(self, k) is not None})
         arrays.update({f"diag__{k}": np.asarray(v) for k, v in self.diagnostics.items()})
@@ -142,6 +140,9 @@ class SimulationResult:
         PinadaptError
             ``'<path>' is not a pinadapt run (.npz): <the first problem found>``.
         """
+        import zipfile
+        import zlib
+
         from .exceptions import PinadaptError
 
         path = Path(path)
@@ -177,6 +178,8 @@ _MAX_MEMBERS = 512
 
 def _read_npz(path: Path, names: tuple[str, ...]) -> tuple[dict[str, np.ndarray], dict]:
     """The arrays and the metadata of a saved run, each member's size and header checked before its data is read."""
+    import zipfile
+
     from . import budget
 
     limit = budget.memory_budget()

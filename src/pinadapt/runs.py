@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,10 +36,19 @@ from .trajectory import (
     make_trajectory,
     sample_reference,
 )
-from .waypoints import Samples, Waypoints, array_hash, read_samples, read_waypoints, samples_reference
+
+if TYPE_CHECKING:  # the waypoints module (and hashlib) is imported only by the runs that read one
+    from .waypoints import Samples, Waypoints
 
 #: Plants of :class:`SimulationSettings` (``mujoco`` needs the ``mujoco`` extra).
 PLANTS = ("pinocchio", "mujoco")
+
+
+def _waypoints() -> ModuleType:
+    """:mod:`pinadapt.waypoints`, imported on first use (a run on a built-in trajectory never needs it)."""
+    from . import waypoints
+
+    return waypoints
 
 
 @dataclass
@@ -251,7 +261,7 @@ def build(settings: SimulationSettings, robot: RobotModel | None = None) -> Setu
                 "this run's trajectory was given as arrays and cannot be rebuilt from its settings; pass it again",
             )
         val.choice("trajectory", s.trajectory, TRAJECTORIES)
-    elif not isinstance(s.trajectory, (str, Trajectory, Samples, Reference)):
+    elif not isinstance(s.trajectory, (str, Trajectory, Reference, _waypoints().Samples)):
         raise InvalidParameterError(
             "trajectory",
             type(s.trajectory).__name__,
@@ -322,10 +332,11 @@ def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dic
     if s.waypoints or s.trajectory_file:
         if not (isinstance(traj, str) and traj in ("paper", *_OWN)):
             raise InvalidParameterError("trajectory", _kind(traj), "give a trajectory or a file, not both")
+        wp = _waypoints()
         loaded: Waypoints | Samples = (
-            read_waypoints(s.waypoints, robot)
+            wp.read_waypoints(s.waypoints, robot)
             if s.waypoints
-            else read_samples(str(s.trajectory_file), robot, resample=s.resample)
+            else wp.read_samples(str(s.trajectory_file), robot, resample=s.resample)
         )
         path = s.waypoints or s.trajectory_file
         if s.trajectory_sha256 is not None and loaded.sha256 != s.trajectory_sha256:
@@ -344,13 +355,17 @@ def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dic
         if s.cycles or s.duration is not None:
             raise InvalidParameterError("trajectory", "a Reference", "is used as sampled: no cycles or duration")
         check_reference(traj, robot, s.period)
-        return traj, {"kind": "reference", "source": "array", "sha256": array_hash(traj.t, traj.q, traj.v, traj.a)}
-    if isinstance(traj, Samples):
-        if s.cycles:
-            raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
-        if s.resample:
-            traj.resample = True
-        return samples_reference(traj, s.period, robot, s.duration), traj.record()
+        sha = _waypoints().array_hash(traj.t, traj.q, traj.v, traj.a)
+        return traj, {"kind": "reference", "source": "array", "sha256": sha}
+    if not isinstance(traj, str):
+        from .waypoints import Samples, samples_reference  # (a run on a built-in trajectory does not import them)
+
+        if isinstance(traj, Samples):
+            if s.cycles:
+                raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
+            if s.resample:
+                traj.resample = True
+            return samples_reference(traj, s.period, robot, s.duration), traj.record()
     if isinstance(traj, str):
         q0, qf = default_motion(robot)
         if s.q0_deg is not None:

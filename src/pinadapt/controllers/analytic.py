@@ -20,7 +20,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import validation as val
-from ..model import DISCRETIZATIONS, RobotModel, discretize
+from ..linearization import DISCRETIZATIONS, discretize
+from ..model import RobotModel
 from .base import Controller, Diagnostics, one_step_gain, riccati_pass, solve_dare, state_scale
 
 
