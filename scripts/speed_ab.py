@@ -14,6 +14,7 @@ loop of ``peer/drake/pd/puma3`` in Drake and in both trees (CPU and wall time).
 Run: git archive <old commit> src | tar -x -C /tmp/old
      python scripts/speed_ab.py /tmp/old/src [--robots puma3,ur5,panda] [--controllers pd,...] [--rounds 7]
      python scripts/speed_ab.py /tmp/old/src --drake [--rounds 7]
+     python scripts/speed_ab.py /tmp/old/src --cases       (the runs of CASES, every array compared)
 """
 
 from __future__ import annotations
@@ -209,6 +210,62 @@ def drake(old: dict, rounds: int) -> None:
               f"(ratio {m['old'] / m['drake']:.2f}), after {new_t} (ratio {m['new'] / m['drake']:.2f})")  # fmt: skip
 
 
+#: Runs beyond the comparison runs of reset_comparison.py: noise, quantization, delays, saturation, friction,
+#: continuous joints (kinova, nq = 9, nv = 6), MuJoCo, diverging runs, the other controllers.
+CASES = [
+    dict(robot="puma3", controller="pd", noise_std=(1e-4, 1e-3)),
+    dict(robot="puma3", controller="adaptive", quantization=1e-4),
+    dict(robot="puma3", controller="pd", delay=2),
+    dict(robot="puma3", controller="adaptive", delay=1),
+    dict(robot="puma3", controller="pd", options={"Kp": 1e8, "Kv": 1e4}, saturate=False),
+    dict(robot="puma3", controller="pd", payload=2.3, viscous=[1.0, 2.0, 0.5], coulomb=[2.0, 1.0, 1.0]),
+    dict(robot="kinova", controller="pd"),
+    dict(robot="kinova", controller="adaptive"),
+    dict(robot="panda", controller="onestep-analytic", payload=1.0),
+    dict(robot="puma3", controller="pd", payload=12.0),
+    dict(robot="puma3", controller="adaptive-residual", delay=1),
+    dict(robot="puma3", controller="dob"),
+    dict(robot="puma3", controller="slotine-li"),
+    dict(robot="puma3", controller="pd", plant="mujoco"),
+    dict(robot="puma3", controller="adaptive", plant="mujoco", payload=2.3),
+]
+FIELDS = ("q", "v", "q_true", "v_true", "tau", "tau_cmd", "tau_ff", "tau_fb", "saturated", "error", "error_measured")
+
+
+def cases(old: dict) -> None:
+    """Each run of CASES in both trees: whether every array, diagnostic, the reason and the saturation count agree."""
+    classes = {
+        "pd": old["pd"].PDComputedTorque,
+        "adaptive": old["adaptive"].PaperAdaptive,
+        "onestep-analytic": old["analytic"].OneStepAnalytic,
+        "tvlqr-analytic": old["analytic"].TVLQRAnalytic,
+    }
+    world = OldWorld(old)
+    for case in CASES:
+        settings = SimulationSettings(**case)
+        s, s_old = build(settings), build(settings)
+        if settings.controller in classes:
+            s_old.controller.__class__ = classes[settings.controller]
+        p_old = old_plant(old, s_old.plant) if type(s_old.plant) is pinadapt.Plant else s_old.plant
+        d = settings.delay
+        a = world.run(
+            lambda c=s_old.controller, p=p_old, r=s_old.reference, d=d: old["closed_loop"].simulate(c, p, r, delay=d)
+        )()
+        b = new_cl.simulate(s.controller, s.plant, s.reference, delay=d)
+        differ = [f for f in FIELDS if not np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True)]
+        differ += [
+            f"diag:{k}"
+            for k in a.diagnostics
+            if not np.array_equal(
+                np.asarray(a.diagnostics[k], float), np.asarray(b.diagnostics[k], float), equal_nan=True
+            )
+        ]
+        if a.reason != b.reason or p_old.saturated_steps != s.plant.saturated_steps:
+            differ.append("reason or saturation count")
+        what = f"diverged at step {b.steps}" if b.diverged else f"{int(b.saturated.any(axis=1).sum())} saturated steps"
+        print(f"{case}: {what}; " + ("bit for bit" if not differ else f"DIFFER: {differ}"))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("old", type=Path, help="the older tree's src folder")
@@ -216,10 +273,13 @@ def main() -> None:
     ap.add_argument("--controllers", default="pd,adaptive,onestep-analytic,tvlqr-analytic,adaptive-residual")
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--drake", action="store_true")
+    ap.add_argument("--cases", action="store_true", help="compare the runs of CASES in both trees")
     a = ap.parse_args()
     pinadapt.limit_blas_threads(1)
     old = load_old(a.old)
-    if a.drake:
+    if a.cases:
+        cases(old)
+    elif a.drake:
         drake(old, a.rounds)
     else:
         figures(old, a.robots.split(","), a.controllers.split(","), a.rounds)
