@@ -212,6 +212,21 @@ class _AnalyticBase(Controller):
         dx = self.deviation(k, q, v)  # (2n,) SI
         return self.u_n[k].copy(), -self.K_si[k].dot(dx)  # Eq. (17) / (22); -(K dx) has the bits of (-K) @ dx
 
+    def compute_into(self, k, x, ff_out, fb_out) -> None:
+        ref = self.reference
+        if ref is not self._stacked_of:  # [q_d | v_d] of this reference, stacked once (None: q is not a vector)
+            self._stacked_of = ref
+            self._x_ref = np.hstack((ref.q, ref.v)) if self._same_space else None
+            self._dx = np.empty(2 * self.n)
+        if self._x_ref is None:
+            Controller.compute_into(self, k, x, ff_out, fb_out)
+            return
+        dx = np.subtract(x, self._x_ref[k], out=self._dx)  # (2n,) SI, the bits of deviation()
+        ff_out[...] = self.u_n[k]
+        np.negative(self.K_si[k].dot(dx, out=fb_out), out=fb_out)  # Eq. (17) / (22): -(K dx), as compute
+
+    _stacked_of = None  # the reference whose stacked samples are _x_ref
+
     def diagnostics(self) -> Diagnostics:
         N = self.reference.steps if self.reference is not None else 0
         # An SVD per step each: computed when read, from this run's arrays (a later reset replaces them).
