@@ -225,7 +225,7 @@ class _AnalyticBase(Controller):
         ff_out[...] = self.u_n[k]
         np.negative(self.K_si[k].dot(dx, out=fb_out), out=fb_out)  # Eq. (17) / (22): -(K dx), as compute
 
-    _stacked_of = None  # the reference whose stacked samples are _x_ref
+    _stacked_of: object = None  # the reference whose stacked samples are _x_ref
 
     def diagnostics(self) -> Diagnostics:
         N = self.reference.steps if self.reference is not None else 0
