@@ -215,6 +215,7 @@ class _AnalyticBase(Controller):
     def compute_into(self, k, x, ff_out, fb_out) -> None:
         ref = self.reference
         if ref is not self._stacked_of:  # [q_d | v_d] of this reference, stacked once (None: q is not a vector)
+            assert ref is not None  # compute_into() runs after reset()
             self._stacked_of = ref
             self._x_ref = np.hstack((ref.q, ref.v)) if self._same_space else None
             self._dx = np.empty(2 * self.n)
