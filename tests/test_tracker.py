@@ -249,9 +249,35 @@ def test_a_replan_during_a_transition_and_the_holds_after_it_complete():
         ("budget", -3, "budget: must be >= 1, got -3"),
         ("budget", 2.5, "budget: expected an integer"),
         ("standin", "old", "iterate"),
+        ("planner", "thread", "process"),
     ],
 )
 def test_bad_replan_options_are_named(option, value, fragment):
     setup = pinadapt.build(pinadapt.SimulationSettings(controller="pd", duration=0.01))
     with pytest.raises((InvalidParameterError, pinadapt.UnknownNameError), match=fragment):
         Tracker(setup.controller, setup.reference, **{option: value})
+
+
+def test_a_replan_with_the_planner_process_ends_on_the_bits_of_an_immediate_one():
+    """``planner="process"``: the terminal DARE of a sliced re-plan onto a new motion (``tvlqr-analytic``) solved
+    by the planner process; once complete, every array of the plan equals bit for bit an immediate re-plan's, and
+    ``close()`` stops the process."""
+    s = pinadapt.SimulationSettings(controller="tvlqr-analytic", payload=1.0, duration=0.2)
+    setups = [pinadapt.build(s) for _ in range(2)]
+    ref = setups[0].reference
+    half = ref.steps // 2
+    new = _new_motion(setups[0], half, 0.1)
+    immediate = Tracker(setups[0].controller, ref, budget=None)
+    with Tracker(setups[1].controller, ref, planner="process") as sliced:
+        for setup, tr in zip(setups, (immediate, sliced), strict=True):
+            setup.plant.reset(ref.q[0], ref.v[0])
+            drive(tr, setup.plant, half)
+            tr.replan(new)
+        job, k, T = sliced._replanning, half, ref.period
+        while sliced.replanning:
+            sliced.applied(setups[1].plant.step(sliced.torque(k * T, setups[1].plant.q, setups[1].plant.v))[0])
+            k += 1
+        assert job.planner is sliced.planner and job.planner.answered == 1  # (waited or not: a matter of timing)
+    assert not sliced.planner.alive
+    for a, b in zip(_plan(setups[0].controller), _plan(setups[1].controller), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -37,7 +37,11 @@ from . import validation as val
 from .controllers import Controller
 from .controllers.replanning import DEFAULT_BUDGET, STANDINS, SlicedReplan, sliceable
 from .exceptions import DivergenceError, InvalidParameterError
+from .planner import Planner
 from .trajectory import Reference, check_reference
+
+#: Where a sliced re-plan's indivisible call runs (:class:`Tracker`'s ``planner``).
+PLANNERS = ("loop", "process")
 
 
 def hold_reference(reference: Reference, samples: int) -> Reference:
@@ -75,6 +79,10 @@ class Tracker:
     standin : str
         The gain used until a re-plan's precompute is complete: ``iterate`` (default) or ``kept``
         (:mod:`~pinadapt.controllers.replanning`).
+    planner : str
+        Where a sliced re-plan's indivisible call (S of Eq. (20), one scipy DARE) runs: ``loop`` (default: in
+        a slice of its own) or ``process``: a :class:`~pinadapt.planner.Planner` process beside the loop, started
+        here and stopped by :meth:`close` (or a ``with`` block, or at exit); the loop asks it without blocking.
 
     Attributes
     ----------
@@ -91,7 +99,8 @@ class Tracker:
     """
 
     def __init__(self, controller: Controller, reference: Reference, *, t0: float = 0.0, tolerance: float = 0.25,
-                 hold: float = 1.0, budget: int | None = DEFAULT_BUDGET, standin: str = "iterate"):  # fmt: skip
+                 hold: float = 1.0, budget: int | None = DEFAULT_BUDGET, standin: str = "iterate",
+                 planner: str = "loop"):  # fmt: skip
         if not isinstance(controller, Controller):
             raise InvalidParameterError("controller", type(controller).__name__, "expected a pinadapt Controller")
         if not isinstance(reference, Reference):
@@ -102,6 +111,9 @@ class Tracker:
         self.hold = val.positive("hold", hold)
         self.budget = None if budget is None else val.integer("budget", budget, low=1)
         self.standin = val.choice("standin", standin, STANDINS)
+        self.planner: Planner | None = None
+        if val.choice("planner", planner, PLANNERS) == "process" and self.budget is not None:
+            self.planner = Planner()  # its start-up (an interpreter, numpy, scipy) paid here, not in a period
         self._replanning: SlicedReplan | None = None
         self.transition = 0
         self.k = -1
@@ -119,7 +131,7 @@ class Tracker:
             self.controller.replan(reference)
         else:
             self._replanning = SlicedReplan(self.controller, reference, budget=self.budget, standin=self.standin,
-                                            at=self.k + 1, running=running)  # fmt: skip
+                                            at=self.k + 1, running=running, planner=self.planner)  # fmt: skip
         self.transition = 0
         self.reference, self.t0, self.period = reference, t0, reference.period
         self.k = -1
@@ -186,6 +198,17 @@ class Tracker:
             job.advance(self.k)
             if job.done:
                 self._replanning = None
+
+    def close(self) -> None:
+        """Stop the planner process, if any (idempotent; also at the end of a ``with`` block and at exit)."""
+        if self.planner is not None:
+            self.planner.close()
+
+    def __enter__(self) -> Tracker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @property
     def replanning(self) -> bool:

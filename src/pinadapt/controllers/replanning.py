@@ -49,6 +49,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..linearization import discretize
+from ..planner import Planner
 from .analytic import (
     Precomputed,
     _AnalyticBase,
@@ -119,9 +120,15 @@ class SlicedReplan:
     """
 
     def __init__(self, controller: Controller, reference, *, budget: int, standin: str, at: int,
-                 running: SlicedReplan | None = None):  # fmt: skip
+                 running: SlicedReplan | None = None, planner: Planner | None = None):  # fmt: skip
         c: Any = controller  # a model-based controller: _AnalyticBase or AdaptiveResidual
         self.controller = c
+        self.planner = planner
+        self._ticket: int | None = None  # the planner's job for S of Eq. (20)
+        self._terminal: tuple[np.ndarray, np.ndarray] | None = None  # the A(N), B(N) it was asked for
+        self.waited = 0  # terminal slices that waited for the planner's answer
+        if running is not None and running._ticket is not None and running.planner is not None:
+            running.planner.discard(running._ticket)
         self.done = False
         self.previous: Precomputed | None = None
         self.reference, self.budget, self.standin = reference, budget, standin
@@ -208,7 +215,9 @@ class SlicedReplan:
         self.slices += 1
         if self._release:
             del self._release[-COPY_WEIGHT * self.budget :]
-        if self.front < self.N1:
+        if self.planner is not None and self._ticket is None and self.slices >= 2 and self._needs_dare():
+            self._request()
+        elif self.front < self.N1:
             self._forward(k)
         elif self.riccati and (self.back is None or self.back > 0):
             self._backward()
@@ -362,6 +371,40 @@ class SlicedReplan:
         if plan.det_n:
             self.dets[rows] = c._det_n[rows] = plan.det_n
 
+    def _needs_dare(self) -> bool:
+        """Whether the backward pass starts from S = DARE (no cost-to-go kept at a shared end)."""
+        prev = self.previous
+        kept = bool(self.shared) and prev is not None and prev.P_next is not None
+        return self.riccati and not kept and self._own > 0
+
+    def _request(self) -> None:
+        """Hand the planner S of Eq. (20): the last sample's A(N), B(N) computed alone (the bits the forward phase
+        gives it: each point is linearized and each matrix discretized to the bits it gets alone)."""
+        self.last = "request"
+        c, ref = self.controller, self.reference
+        assert self.planner is not None
+        u = pin.rnea(c.model.model, c.model.data, ref.q[-1], ref.v[-1], ref.a[-1])
+        A_c, B_c = c.model.linearize_many(ref.q[-1:], ref.v[-1:], u[None])
+        A, B = scale_model(*discretize(A_c, B_c, ref.period, c.discretization), c.scale)
+        self._terminal = (A[0], B[0])
+        self._ticket = self.planner.submit("dare", A[0], B[0], c.Q, c.R)
+
+    def _solve_terminal(self) -> np.ndarray:
+        """S of Eq. (20): the planner's answer (waited for only if it has not come), else one scipy call here. The
+        planner's is used only if it was asked for the bits of the final A(N), B(N)."""
+        c = self.controller
+        if self._ticket is not None and self.planner is not None:
+            assert self._terminal is not None
+            ready, S = self.planner.poll(self._ticket)
+            if not ready:
+                self.waited += 1
+                S = self.planner.result(self._ticket)
+            self._ticket = None
+            A, B = self._terminal
+            if np.array_equal(A, self.A[-1]) and np.array_equal(B, self.B[-1]):
+                return S
+        return solve_dare(self.A[-1], self.B[-1], c.Q, c.R)  # S of Eq. (20): one indivisible call
+
     def _backward(self) -> None:
         """A chunk of ``budget`` steps of the Riccati pass, backward from the end of the samples computed; first
         its start P (the kept cost-to-go at the shared end, or S = DARE, Eq. (20), a slice of its own)."""
@@ -374,7 +417,7 @@ class SlicedReplan:
                 M, L = len(prev.points), self.shared
                 self._P_chunk = prev.P_next[M - L - 1] if L < M else prev.P0
             else:
-                self._P_chunk = solve_dare(self.A[-1], self.B[-1], c.Q, c.R)  # S of Eq. (20): one indivisible call
+                self._P_chunk = self._solve_terminal()
                 self.last = "terminal"
             self.back = own
             if own == 0:

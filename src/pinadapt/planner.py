@@ -1,0 +1,217 @@
+"""A planner process beside the control loop: :class:`Planner` solves a re-plan's indivisible calls on another core.
+
+A sliced re-plan (:class:`~pinadapt.controllers.replanning.SlicedReplan`) bounds the work of a control period by
+cutting the precompute into slices, but one call cannot be cut: the terminal weight S of Eq. (20), one scipy
+``solve_discrete_are`` of 2-5 ms. A :class:`Planner` is a process of its own (a fresh interpreter, safe with
+Pinocchio and OpenBLAS's threads, which a ``fork`` of the loop's process is not; and not multiprocessing's
+``spawn``, which re-runs the caller's main script), talking over a socket pair, started once when made (its
+start-up, an interpreter, numpy and scipy, is paid there, not in a period). The loop hands it a job with
+:meth:`submit` (a pickled message of a few small arrays) and asks :meth:`poll` each period, which never blocks;
+:meth:`result` waits (the fallback when the loop needs the answer before it has come).
+
+The planner's BLAS is held to the thread limit of the loop's process (:func:`~pinadapt.blas.limit_blas_threads`,
+one thread by default), so its answers have the bits the loop's process would compute
+(``tests/test_planner.py``). A planner that dies raises :class:`PlannerError` at the next call, never a silent
+wait. :meth:`close` (or the ``with`` block, or the interpreter's exit) stops the process.
+
+Example
+-------
+>>> with Planner() as planner:                                   # doctest: +SKIP
+...     ticket = planner.submit("dare", A, B, Q, R)
+...     S = planner.result(ticket)
+"""
+
+from __future__ import annotations
+
+import atexit
+import socket
+import subprocess
+import sys
+import weakref
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from . import blas
+from .exceptions import PinadaptError
+
+#: The jobs a planner runs: name -> what it computes (the functions are looked up in the planner process).
+JOBS = {"dare": "S of Eq. (20): scipy's solve_discrete_are(A, B, Q, R)"}
+
+#: Seconds :meth:`Planner.result` and :meth:`Planner.close` wait for the process before calling it dead.
+TIMEOUT = 60.0
+
+
+class PlannerError(PinadaptError):
+    """The planner process failed (died, or a job raised there): the message says which and why."""
+
+
+def _run_job(name: str, args: tuple) -> Any:
+    if name == "dare":
+        from .controllers.base import solve_dare
+
+        return solve_dare(*args)
+    raise PlannerError(f"unknown planner job {name!r}; valid: {', '.join(JOBS)}")
+
+
+def _serve(fd: int, threads: int | None) -> None:
+    """The planner process: answer (ticket, name, args) messages on the socket ``fd`` with (ticket, ok, value)
+    until None or the end of the connection."""
+    if threads is not None:
+        blas.limit_blas_threads(threads)
+    conn = Connection(fd)
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):  # the loop's process is gone
+            return
+        if message is None:
+            return
+        ticket, name, args = message
+        try:
+            answer = (ticket, True, _run_job(name, args))
+        except Exception as exc:  # reported to the loop, which raises it there
+            answer = (ticket, False, f"{type(exc).__name__}: {exc}")
+        conn.send(answer)
+
+
+def _stop(process: subprocess.Popen, conn: Connection) -> None:
+    """Stop the planner process (idempotent): ask it to return, then terminate it if it does not."""
+    if not conn.closed:
+        try:
+            conn.send(None)
+        except (OSError, ValueError):
+            pass
+        conn.close()
+    try:
+        process.wait(5.0)
+    except subprocess.TimeoutExpired:
+        process.terminate()
+        process.wait(5.0)
+
+
+class Planner:
+    """A planner process: :meth:`submit` a job, :meth:`poll` for its answer without blocking, :meth:`result` to wait.
+
+    Parameters
+    ----------
+    threads : int or None
+        The BLAS thread limit in the planner process (default: the limit set in this process by
+        :func:`~pinadapt.blas.limit_blas_threads`, or 1 when none is set).
+
+    Attributes
+    ----------
+    submitted, answered : int
+        Jobs submitted and answers received.
+    """
+
+    def __init__(self, threads: int | None = None):
+        limit = threads if threads is not None else (blas._LIMIT or 1)
+        mine, theirs = socket.socketpair()
+        # A fresh interpreter (not fork: Pinocchio's and OpenBLAS's state; not multiprocessing's spawn, which
+        # re-runs the caller's main script), with this process's import path.
+        code = (
+            f"import sys; sys.path[:0] = {sys.path!r}; "
+            f"from pinadapt.planner import _serve; _serve({theirs.fileno()}, {limit!r})"
+        )
+        self._process = subprocess.Popen([sys.executable, "-c", code], pass_fds=[theirs.fileno()],
+                                         stdin=subprocess.DEVNULL)  # fmt: skip
+        theirs.close()
+        self._conn = Connection(mine.detach())
+        self._answers: dict[int, Any] = {}
+        self._dropped: set[int] = set()
+        self.submitted = self.answered = 0
+        self._closed = False
+        self._finalizer = weakref.finalize(self, _stop, self._process, self._conn)
+        atexit.register(self._finalizer)
+
+    # ------------------------------------------------------------------ the loop's side
+    def submit(self, name: str, *args: np.ndarray) -> int:
+        """Hand the planner job ``name`` (one of :data:`JOBS`) on ``args``; returns its ticket."""
+        if name not in JOBS:
+            raise PlannerError(f"unknown planner job {name!r}; valid: {', '.join(JOBS)}")
+        self._check()
+        ticket = self.submitted
+        try:
+            self._conn.send((ticket, name, args))
+        except (OSError, ValueError) as exc:
+            raise PlannerError(f"the planner process is gone (exit code {self._process.returncode}): {exc}") from exc
+        self.submitted += 1
+        return ticket
+
+    def poll(self, ticket: int) -> tuple[bool, Any]:
+        """(True, the answer) if job ``ticket`` is answered, else (False, None); never blocks."""
+        self._check()
+        while ticket not in self._answers and self._conn.poll():
+            self._receive()
+        if ticket in self._answers:
+            return True, self._take(ticket)
+        if self._process.poll() is not None:
+            raise PlannerError(f"the planner process died (exit code {self._process.returncode}) before answering")
+        return False, None
+
+    def result(self, ticket: int, timeout: float = TIMEOUT) -> Any:
+        """The answer to job ``ticket``, waiting up to ``timeout`` seconds for it."""
+        self._check()
+        while ticket not in self._answers:
+            if not self._conn.poll(timeout):
+                alive = self._process.poll() is None
+                raise PlannerError(
+                    f"the planner process did not answer within {timeout:g} s"
+                    + ("" if alive else f" (it died, exit code {self._process.returncode})")
+                )
+            self._receive()
+        return self._take(ticket)
+
+    def discard(self, ticket: int) -> None:
+        """Forget job ``ticket`` (its answer, if any, is dropped when it comes)."""
+        self._answers.pop(ticket, None)
+        self._dropped.add(ticket)
+
+    def _receive(self) -> None:
+        try:
+            ticket, ok, value = self._conn.recv()
+        except EOFError as exc:
+            raise PlannerError(f"the planner process died (exit code {self._process.returncode})") from exc
+        self.answered += 1
+        if ticket in self._dropped:
+            self._dropped.discard(ticket)
+            return
+        self._answers[ticket] = (ok, value)
+
+    def _take(self, ticket: int) -> Any:
+        ok, value = self._answers.pop(ticket)
+        if not ok:
+            raise PlannerError(f"the planner's job {ticket} failed: {value}")
+        return value
+
+    def _check(self) -> None:
+        if self._closed:
+            raise PlannerError("the planner is closed")
+
+    # ------------------------------------------------------------------ life cycle
+    @property
+    def alive(self) -> bool:
+        """Whether the planner process is running."""
+        return self._process.poll() is None
+
+    @property
+    def pid(self) -> int | None:
+        """The planner process's id."""
+        return self._process.pid
+
+    def close(self) -> None:
+        """Stop the planner process (idempotent)."""
+        self._closed = True
+        self._finalizer()
+        atexit.unregister(self._finalizer)
+
+    def __enter__(self) -> Planner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["JOBS", "Planner", "PlannerError"]
