@@ -61,6 +61,7 @@ def plot_scaling(report: dict, path: str | Path) -> Path:
         ("plant-step", "plant RK4 period", "C2", "-"),
         ("floor/rk4", "floor: 4 ABA", "C2", ":"),
         ("floor/rnea", "floor: 1 RNEA", "C3", ":"),
+        ("floor/pd", "floor: RNEA + CRBA (the PD step)", "C1", ":"),
     ]
     arms = {"puma3": ("o", "PUMA (3)"), "ur5": ("s", "UR5 (6)"), "panda": ("^", "Panda (7)")}
     res = result_map(report)
