@@ -10,9 +10,10 @@ limit is known (docs/real_loop_controllers.md, design 7., has the equations):
 1. **Forecast of the required torque** u_req(i) = u_n(i) + d_hat(i). The identified residual c + dB tau / tau_s is
    a local fit with forgetting; evaluated at the torques of the coming periods it extrapolates dB far beyond its
    data. What the residual torque depends on over a motion is mostly the velocity (friction), so the torque the
-   loop needed beyond u_n and the plan, d(k) = tau(k) - u_n(k) - w(k) (applied torques; clipped joints left out),
-   is fitted per joint by d_j ~ a_j + b_j v_d,j over the last ``memory`` [s] (:func:`fit_offset`) and carried
-   along the reference's velocity: d_hat_j(i) = a_j + b_j v_d,j(i).
+   loop needed beyond u_n and the plan, d(k) = tau(k) - u_n(k) - w(k) (applied torques; a joint's samples left
+   out while it was clipped within the last ``memory``), is fitted per joint by d_j ~ a_j + b_j v_d,j over the
+   last ``memory`` [s] (:func:`fit_offset`) and carried along the reference's velocity:
+   d_hat_j(i) = a_j + b_j v_d,j(i).
 2. **Detection** against the limits the applied torques revealed
    (:class:`~pinadapt.controllers.anti_windup.ObservedLimits`; an unobserved side mirrored, :func:`box`), shrunk
    by the margin mu: when no period of the horizon needs more, nothing happens (the controller is the one without
@@ -25,7 +26,8 @@ limit is known (docs/real_loop_controllers.md, design 7., has the equations):
        s.t.   x(i+1) = A(i) x(i) + B_e w(i),  B_e = B(i) + dB / tau_s,  x(k) = x_plan(k),
               (1 - mu) low - u_req(i) <= w(i) <= (1 - mu) high - u_req(i),
 
-   w held over blocks (move blocking), Q, R, P the TV-LQ's weights and cost-to-go (where no bound is active the
+   w held over blocks (move blocking), Q, R, P the TV-LQ's weights and cost-to-go (R with a delay: the dead
+   time's, :func:`~pinadapt.controllers.residual_delay.delay_input_weight`; where no bound is active the
    plan is the LQ's own motion); a box-constrained least-squares problem (``scipy.optimize.lsq_linear``, bvls).
    The fit and dB of the plan's start are kept while the plan is followed (refitted on the data the plan shapes,
    the forecast feeds the plan back into itself); with the same limits the plan is re-solved once half its
@@ -166,6 +168,7 @@ class SaturationPreview:
         self.start = 0
         self.d = np.zeros_like(u_n)  # d(k): the applied torque beyond u_n(k) and the plan's
         self.used = np.zeros(u_n.shape, dtype=bool)  # whether d(k) enters the fit (the joint was not clipped)
+        self.last_clip = np.full(u_n.shape[1], -(10**9))  # the last step each joint was clipped
         self.fit: tuple[np.ndarray, np.ndarray] | None = None
         self.next_check = 0
         self.solves = 0
@@ -182,7 +185,9 @@ class SaturationPreview:
         W = self.W
         if W is not None and 0 <= k - self.start < len(W):
             self.d[k] -= W[k - self.start]
-        self.used[k] = (tau != limits.high) & (tau != limits.low)
+        clipped = (tau == limits.high) | (tau == limits.low)
+        self.last_clip[clipped] = k
+        self.used[k] = k - self.last_clip > self.memory  # (a clip, and the recovery from it, reveal no need)
 
     def forecast(self, k: int) -> np.ndarray | None:
         """u_req (H_k, n) [N m] over the horizon from step k: u_n plus the fit of d on v_d over the last ``memory``

@@ -327,7 +327,8 @@ class AdaptiveResidual(DelayedSteps, Controller):
         self._limits = ObservedLimits(n) if self.payload is None else None  # the torque limits seen so far
         self._preview = None  # saturation preview: the deviation planned where the forecast torque exceeds them
         if self.preview and self.rls.m and self.cancel and self._limits is not None:
-            self._preview = SaturationPreview(reference.period, self.A, self.B, self.P_next, self.Q, self.R,
+            R = getattr(self, "_R_plan", self.R)  # the LQ's input weight (with a delay, the dead time's)
+            self._preview = SaturationPreview(reference.period, self.A, self.B, self.P_next, self.Q, R,
                                               self.u_n, reference.v, horizon=self.preview_horizon,
                                               max_deviation=MAX_DEVIATION * self.scale[0])  # fmt: skip
 
