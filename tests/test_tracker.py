@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -258,26 +260,51 @@ def test_bad_replan_options_are_named(option, value, fragment):
         Tracker(setup.controller, setup.reference, **{option: value})
 
 
-def test_a_replan_with_the_planner_process_ends_on_the_bits_of_an_immediate_one():
-    """``planner="process"``: the terminal DARE of a sliced re-plan onto a new motion (``tvlqr-analytic``) solved
-    by the planner process; once complete, every array of the plan equals bit for bit an immediate re-plan's, and
-    ``close()`` stops the process."""
-    s = pinadapt.SimulationSettings(controller="tvlqr-analytic", payload=1.0, duration=0.2)
-    setups = [pinadapt.build(s) for _ in range(2)]
+@pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic", "adaptive-residual"])
+def test_the_planner_process_changes_no_bit_of_the_run(name):
+    """``planner="process"``: the slices take what the planner process computed ahead (the same schedule): every
+    torque of a sliced re-plan onto a new motion and its transition equals bit for bit the run with the slices
+    computing it all (``planner="loop"``), the installed plan equals an immediate re-plan's, and ``close()`` (the
+    ``with`` block) stops the process. Here the loop waits for the planner before it drives on."""
+    s = pinadapt.SimulationSettings(controller=name, payload=1.0, duration=0.2)
+    setups = [pinadapt.build(s) for _ in range(3)]
     ref = setups[0].reference
-    half = ref.steps // 2
+    half, T = ref.steps // 2, ref.period
     new = _new_motion(setups[0], half, 0.1)
-    immediate = Tracker(setups[0].controller, ref, budget=None)
-    with Tracker(setups[1].controller, ref, planner="process") as sliced:
-        for setup, tr in zip(setups, (immediate, sliced), strict=True):
+    with Tracker(setups[2].controller, ref, planner="process") as process:
+        trackers = [Tracker(setups[0].controller, ref, budget=None), Tracker(setups[1].controller, ref), process]
+        taus = []
+        for setup, tr in zip(setups, trackers, strict=True):
             setup.plant.reset(ref.q[0], ref.v[0])
             drive(tr, setup.plant, half)
             tr.replan(new)
-        job, k, T = sliced._replanning, half, ref.period
-        while sliced.replanning:
-            sliced.applied(setups[1].plant.step(sliced.torque(k * T, setups[1].plant.q, setups[1].plant.v))[0])
-            k += 1
-        assert job.planner is sliced.planner and job.planner.answered == 1  # (waited or not: a matter of timing)
-    assert not sliced.planner.alive
-    for a, b in zip(_plan(setups[0].controller), _plan(setups[1].controller), strict=True):
+            if tr is process:  # all of it computed ahead (the slices computing some themselves: the test below)
+                feed = tr._replanning.feed
+                while not feed.complete:
+                    feed.pull(100)
+                    time.sleep(0.001)
+            taus.append(drive(tr, setup.plant, new.steps, t0=half * T))
+            assert not tr.replanning
+        assert process.planner.alive and feed.received > 0
+    assert not process.planner.alive
+    np.testing.assert_array_equal(taus[1], taus[2])
+    for a, b in zip(_plan(setups[0].controller), _plan(setups[2].controller), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_replan_during_a_transition_with_the_planner_process_is_the_loops_run():
+    """A second re-plan while the first is sliced (its planner job cancelled), then the holds: with the planner
+    process every torque equals bit for bit the run whose slices compute it all."""
+    setup = [pinadapt.build(pinadapt.SimulationSettings(controller="tvlqr-analytic", duration=0.1)) for _ in "ab"]
+    ref = setup[0].reference
+    taus = []
+    for st, planner in zip(setup, ("loop", "process"), strict=True):
+        with Tracker(st.controller, ref, hold=0.02, budget=2, planner=planner) as tr:
+            st.plant.reset(ref.q[0], ref.v[0])
+            out = [drive(tr, st.plant, 50)]
+            tr.replan(_new_motion(st, 50, 0.05))
+            out.append(drive(tr, st.plant, 5, t0=50 * ref.period))
+            tr.replan(pinadapt.Reference(ref.t[55:] - ref.t[55], ref.q[55:], ref.v[55:], ref.a[55:]))
+            out.append(drive(tr, st.plant, 150, t0=55 * ref.period))
+            taus.append(np.concatenate(out))
+    np.testing.assert_array_equal(taus[0], taus[1])

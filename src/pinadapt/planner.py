@@ -28,6 +28,7 @@ import socket
 import subprocess
 import sys
 import weakref
+from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -37,7 +38,11 @@ from . import blas
 from .exceptions import PinadaptError
 
 #: The jobs a planner runs: name -> what it computes (the functions are looked up in the planner process).
-JOBS = {"dare": "S of Eq. (20): scipy's solve_discrete_are(A, B, Q, R)"}
+JOBS = {
+    "dare": "S of Eq. (20): scipy's solve_discrete_are(A, B, Q, R)",
+    "model": "keep a copy of the arm (key, pin.Model) for the re-plans",
+    "plan": "a sliced re-plan's arithmetic, in parts (controllers/replan_feed.py)",
+}
 
 #: Seconds :meth:`Planner.result` and :meth:`Planner.close` wait for the process before calling it dead.
 TIMEOUT = 60.0
@@ -52,28 +57,73 @@ def _run_job(name: str, args: tuple) -> Any:
         from .controllers.base import solve_dare
 
         return solve_dare(*args)
+    if name == "model":
+        from .controllers.replan_feed import keep_model
+
+        return keep_model(*args)
+    if name == "plan":
+        from .controllers.replan_feed import plan_parts
+
+        return plan_parts(*args)  # a generator: its parts are sent as they come
     raise PlannerError(f"unknown planner job {name!r}; valid: {', '.join(JOBS)}")
 
 
 def _serve(fd: int, threads: int | None) -> None:
     """The planner process: answer (ticket, name, args) messages on the socket ``fd`` with (ticket, ok, value)
-    until None or the end of the connection."""
+    (and (ticket, "part", value) for each part of a job in parts) until None or the end of the connection; a
+    ("cancel", ticket) stops that job's parts."""
     if threads is not None:
         blas.limit_blas_threads(threads)
     conn = Connection(fd)
-    while True:
-        try:
-            message = conn.recv()
-        except (EOFError, OSError):  # the loop's process is gone
-            return
+    from .controllers import replan_feed  # noqa: F401 - the imports of the jobs, before the first
+    from .controllers.base import solve_dare
+
+    solve_dare(np.eye(2), np.eye(2), np.eye(2), np.eye(2))  # scipy.linalg imported, on the thread limit
+    conn.send("ready")
+    queue: list = []
+    cancelled: set[int] = set()
+
+    def take(message) -> bool:  # False: stop serving
         if message is None:
-            return
-        ticket, name, args = message
+            return False
+        if message[0] == "cancel":
+            cancelled.add(message[1])
+        else:
+            queue.append(message)
+        return True
+
+    while True:
+        if not queue:
+            try:
+                if not take(conn.recv()):
+                    return
+            except (EOFError, OSError):  # the loop's process is gone
+                return
+            continue
+        ticket, name, args = queue.pop(0)
+        if ticket in cancelled:
+            continue
         try:
-            answer = (ticket, True, _run_job(name, args))
+            value = _run_job(name, args)
+            if isinstance(value, Iterator):
+                for part in value:
+                    try:
+                        conn.send((ticket, "part", part))
+                    except OSError:  # the loop's process is gone
+                        return
+                    while conn.poll():
+                        if not take(conn.recv()):
+                            return
+                    if ticket in cancelled:
+                        break
+                value = None
+            answer = (ticket, True, value)
         except Exception as exc:  # reported to the loop, which raises it there
             answer = (ticket, False, f"{type(exc).__name__}: {exc}")
-        conn.send(answer)
+        try:
+            conn.send(answer)
+        except OSError:  # the loop's process is gone
+            return
 
 
 def _stop(process: subprocess.Popen, conn: Connection) -> None:
@@ -121,13 +171,22 @@ class Planner:
         self._conn = Connection(mine.detach())
         self._answers: dict[int, Any] = {}
         self._dropped: set[int] = set()
+        self._parts: dict[int, list] = {}
+        self._done: set[int] = set()
         self.submitted = self.answered = 0
         self._closed = False
         self._finalizer = weakref.finalize(self, _stop, self._process, self._conn)
         atexit.register(self._finalizer)
+        try:  # its start-up paid here, not in a period
+            ready = self._conn.poll(TIMEOUT) and self._conn.recv() == "ready"
+        except EOFError:
+            ready = False
+        if not ready:
+            self.close()
+            raise PlannerError(f"the planner process did not start within {TIMEOUT:g} s")
 
     # ------------------------------------------------------------------ the loop's side
-    def submit(self, name: str, *args: np.ndarray) -> int:
+    def submit(self, name: str, *args: Any) -> int:
         """Hand the planner job ``name`` (one of :data:`JOBS`) on ``args``; returns its ticket."""
         if name not in JOBS:
             raise PlannerError(f"unknown planner job {name!r}; valid: {', '.join(JOBS)}")
@@ -165,23 +224,50 @@ class Planner:
         return self._take(ticket)
 
     def discard(self, ticket: int) -> None:
-        """Forget job ``ticket`` (its answer, if any, is dropped when it comes)."""
+        """Forget job ``ticket``: the planner stops its parts, its answer is dropped when it comes."""
         self._answers.pop(ticket, None)
-        self._dropped.add(ticket)
+        self._parts.pop(ticket, None)
+        if ticket not in self._done:
+            self._dropped.add(ticket)
+            try:
+                self._conn.send(("cancel", ticket))
+            except (OSError, ValueError):
+                pass
+        self._done.discard(ticket)
+
+    def parts(self, ticket: int, most: int = 2) -> list:
+        """The parts of job ``ticket`` received since the last call, after receiving at most ``most`` messages
+        (never blocks); raises if the job failed."""
+        self._check()
+        for _ in range(most):
+            if not self._conn.poll():
+                break
+            self._receive()
+        if ticket in self._answers and not self._answers[ticket][0]:
+            self._take(ticket)
+        if self._process.poll() is not None and ticket not in self._done:
+            raise PlannerError(f"the planner process died (exit code {self._process.returncode})")
+        return self._parts.pop(ticket, [])
 
     def _receive(self) -> None:
         try:
             ticket, ok, value = self._conn.recv()
         except EOFError as exc:
             raise PlannerError(f"the planner process died (exit code {self._process.returncode})") from exc
-        self.answered += 1
         if ticket in self._dropped:
-            self._dropped.discard(ticket)
+            if ok != "part":
+                self._dropped.discard(ticket)
             return
+        if ok == "part":
+            self._parts.setdefault(ticket, []).append(value)
+            return
+        self.answered += 1
+        self._done.add(ticket)
         self._answers[ticket] = (ok, value)
 
     def _take(self, ticket: int) -> Any:
         ok, value = self._answers.pop(ticket)
+        self._done.discard(ticket)
         if not ok:
             raise PlannerError(f"the planner's job {ticket} failed: {value}")
         return value

@@ -80,9 +80,10 @@ class Tracker:
         The gain used until a re-plan's precompute is complete: ``iterate`` (default) or ``kept``
         (:mod:`~pinadapt.controllers.replanning`).
     planner : str
-        Where a sliced re-plan's indivisible call (S of Eq. (20), one scipy DARE) runs: ``loop`` (default: in
-        a slice of its own) or ``process``: a :class:`~pinadapt.planner.Planner` process beside the loop, started
-        here and stopped by :meth:`close` (or a ``with`` block, or at exit); the loop asks it without blocking.
+        Where a sliced re-plan's arithmetic runs: ``loop`` (default: in the slices) or ``process``: also in a
+        :class:`~pinadapt.planner.Planner` process beside the loop, started here and stopped by :meth:`close`
+        (or a ``with`` block, or at exit), whose results the slices take when they have come
+        (:mod:`~pinadapt.controllers.replan_feed`: the same schedule and the same bits, a smaller cost).
 
     Attributes
     ----------
@@ -114,6 +115,7 @@ class Tracker:
         self.planner: Planner | None = None
         if val.choice("planner", planner, PLANNERS) == "process" and self.budget is not None:
             self.planner = Planner()  # its start-up (an interpreter, numpy, scipy) paid here, not in a period
+            self.planner.submit("model", id(self.model.model), self.model.model)  # the arm, once
         self._replanning: SlicedReplan | None = None
         self.transition = 0
         self.k = -1

@@ -57,6 +57,7 @@ from .analytic import (
     scale_model,
 )
 from .base import Controller, one_step_gain, riccati_pass, solve_dare
+from .replan_feed import Feed
 from .residual import AdaptiveResidual
 from .residual_plan import PlanRows, plan_rows
 
@@ -124,11 +125,11 @@ class SlicedReplan:
         c: Any = controller  # a model-based controller: _AnalyticBase or AdaptiveResidual
         self.controller = c
         self.planner = planner
-        self._ticket: int | None = None  # the planner's job for S of Eq. (20)
-        self._terminal: tuple[np.ndarray, np.ndarray] | None = None  # the A(N), B(N) it was asked for
-        self.waited = 0  # terminal slices that waited for the planner's answer
-        if running is not None and running._ticket is not None and running.planner is not None:
-            running.planner.discard(running._ticket)
+        self._ticket: int | None = None  # the planner's job (the whole re-plan, in parts)
+        self.feed: Feed | None = None
+        self._fed_to = 0  # samples [0, _fed_to) may have been linearized by the planner (no A_c, B_c here)
+        if running is not None:
+            running.drop()
         self.done = False
         self.previous: Precomputed | None = None
         self.reference, self.budget, self.standin = reference, budget, standin
@@ -174,6 +175,14 @@ class SlicedReplan:
         else:
             c.reference, c.period, c.u_n = reference, reference.period, self.u_n
             c.K_si = np.empty((N1, n, p))
+        if planner is not None:
+            self._submit()
+
+    def drop(self) -> None:
+        """Stop the planner's work on this re-plan (superseded or complete)."""
+        if self.planner is not None and self._ticket is not None:
+            self.planner.discard(self._ticket)
+            self._ticket = None
 
     def _begin_residual(self) -> None:
         c, ref, N1 = self.controller, self.reference, self.N1
@@ -215,9 +224,7 @@ class SlicedReplan:
         self.slices += 1
         if self._release:
             del self._release[-COPY_WEIGHT * self.budget :]
-        if self.planner is not None and self._ticket is None and self.slices >= 2 and self._needs_dare():
-            self._request()
-        elif self.front < self.N1:
+        if self.front < self.N1:
             self._forward(k)
         elif self.riccati and (self.back is None or self.back > 0):
             self._backward()
@@ -275,6 +282,16 @@ class SlicedReplan:
         self.last = "linearize"
         c, ref, lo = self.controller, self.reference, self.linearized
         hi = min(self._own, lo + count)
+        feed = self.feed
+        if feed is not None and feed.has("forward", lo, hi):  # (A, B too: _discretize takes them)
+            rows = slice(lo, hi)
+            self.u_n[rows], self._points[rows], self._motion[rows] = (
+                feed.u_n[rows],
+                feed.points[rows],
+                feed.motion[rows],
+            )
+            self.linearized = self._fed_to = hi
+            return
         rnea, model, data = pin.rnea, c.model.model, c.model.data
         for k in range(lo, hi):
             self.u_n[k] = rnea(model, data, ref.q[k], ref.v[k], ref.a[k])
@@ -285,6 +302,8 @@ class SlicedReplan:
         new = np.any(bits[1:] != bits[:-1], axis=1)
         if not lo:
             new = np.concatenate(([True], new))
+        elif self._fed_to >= lo:  # the sample before came from the planner without its A_c, B_c: linearized anew
+            new[0] = True
         distinct = lo + np.flatnonzero(new)
         if len(distinct):
             self.A_c[distinct], self.B_c[distinct] = c.model.linearize_many(
@@ -298,7 +317,14 @@ class SlicedReplan:
         """A(k), B(k) (ZOH or Euler, controller units) of the samples linearized since the last call: one call,
         whose cost hardly depends on the number of matrices."""
         self.last = "discretize"
-        c, rows = self.controller, slice(self.discretized, self.linearized)
+        c, rows, feed = self.controller, slice(self.discretized, self.linearized), self.feed
+        if feed is not None and feed.has("forward", rows.start, rows.start + 1):  # the rows that have come
+            fed = slice(rows.start, min(rows.stop, feed.forward))  # (those linearized from the feed among them)
+            self.A[fed], self.B[fed] = feed.A[fed], feed.B[fed]
+            self.discretized = fed.stop
+            if fed.stop == rows.stop:
+                return
+            rows = slice(fed.stop, rows.stop)  # linearized here: discretized here
         A, B = discretize(self.A_c[rows], self.B_c[rows], self.reference.period, c.discretization)  # own bits each
         self.A[rows], self.B[rows] = scale_model(A, B, c.scale)
         self.discretized = self.linearized
@@ -309,8 +335,12 @@ class SlicedReplan:
         c, rows = self.controller, slice(self.front, hi)
         if hi <= self.front:
             return
+        feed = self.feed
         if not self.riccati:
-            self.K[rows] = one_step_gain(self.A[rows], self.B[rows], c.Q, c.R)  # stacked, each gain's own bits
+            if feed is not None and feed.has("standin", self.front, hi):
+                self.K[rows] = feed.K_s[rows]
+            else:
+                self.K[rows] = one_step_gain(self.A[rows], self.B[rows], c.Q, c.R)  # stacked, each its own bits
             c.K_si[rows] = self.K[rows] * c.scale[None, None, :]
         else:
             self._stand_in(rows)
@@ -324,6 +354,9 @@ class SlicedReplan:
         if self.standin == "kept":
             K = np.broadcast_to(self.K_tilde, (m,) + self.K_tilde.shape)
             P = np.broadcast_to(self.P_tilde, (m,) + self.P_tilde.shape)
+        elif self.feed is not None and self.feed.P_s is not None and self.feed.has("standin", lo, hi):
+            K, P = self.feed.K_s[rows], self.feed.P_s[rows]
+            self.P_tilde, self.K_tilde = self.feed.P_tilde_after(hi), K[-1]
         else:  # one Riccati step (Eqs. 18-19) per sample, forward in k: the pass over the samples reversed
             K_r, P_r, self.P_tilde = riccati_pass(self.A[rows][::-1], self.B[rows][::-1], c.Q, c.R, self.P_tilde)
             K, P = K_r[::-1], P_r[::-1]
@@ -371,39 +404,32 @@ class SlicedReplan:
         if plan.det_n:
             self.dets[rows] = c._det_n[rows] = plan.det_n
 
-    def _needs_dare(self) -> bool:
-        """Whether the backward pass starts from S = DARE (no cost-to-go kept at a shared end)."""
-        prev = self.previous
-        kept = bool(self.shared) and prev is not None and prev.P_next is not None
-        return self.riccati and not kept and self._own > 0
-
-    def _request(self) -> None:
-        """Hand the planner S of Eq. (20): the last sample's A(N), B(N) computed alone (the bits the forward phase
-        gives it: each point is linearized and each matrix discretized to the bits it gets alone)."""
-        self.last = "request"
-        c, ref = self.controller, self.reference
-        assert self.planner is not None
-        u = pin.rnea(c.model.model, c.model.data, ref.q[-1], ref.v[-1], ref.a[-1])
-        A_c, B_c = c.model.linearize_many(ref.q[-1:], ref.v[-1:], u[None])
-        A, B = scale_model(*discretize(A_c, B_c, ref.period, c.discretization), c.scale)
-        self._terminal = (A[0], B[0])
-        self._ticket = self.planner.submit("dare", A[0], B[0], c.Q, c.R)
-
     def _solve_terminal(self) -> np.ndarray:
-        """S of Eq. (20): the planner's answer (waited for only if it has not come), else one scipy call here. The
-        planner's is used only if it was asked for the bits of the final A(N), B(N)."""
-        c = self.controller
-        if self._ticket is not None and self.planner is not None:
-            assert self._terminal is not None
-            ready, S = self.planner.poll(self._ticket)
-            if not ready:
-                self.waited += 1
-                S = self.planner.result(self._ticket)
-            self._ticket = None
-            A, B = self._terminal
+        """S of Eq. (20): from the planner's backward pass if it has come (its P(N+1)), else one scipy call here."""
+        c, feed, own = self.controller, self.feed, self._own
+        if feed is not None and feed.has("backward", own - 1, own):
+            return feed.P_next[own - 1]
+        if feed is not None and feed.S is not None:
+            A, B, S = feed.S
             if np.array_equal(A, self.A[-1]) and np.array_equal(B, self.B[-1]):
                 return S
         return solve_dare(self.A[-1], self.B[-1], c.Q, c.R)  # S of Eq. (20): one indivisible call
+
+    def _submit(self) -> None:
+        """Hand the planner the whole job (:func:`~pinadapt.controllers.replan_feed.plan_parts`)."""
+        c, ref, prev = self.controller, self.reference, self.previous
+        assert self.planner is not None
+        self._share()
+        own, L = self._own, self.shared or 0
+        P_start = None
+        if self.riccati and L and prev is not None and prev.P_next is not None:
+            M = len(prev.points)
+            P_start = prev.P_next[M - L - 1] if L < M else prev.P0
+        job = {"q": ref.q[:own], "v": ref.v[:own], "a": ref.a[:own], "period": ref.period, "own": own,
+               "discretization": c.discretization, "scale": c.scale, "Q": c.Q, "R": c.R, "riccati": self.riccati,
+               "standin": self.standin, "P_tilde": self.P_tilde, "P_start": P_start}  # fmt: skip
+        self._ticket = self.planner.submit("plan", id(c.model.model), job)
+        self.feed = Feed(self.planner, self._ticket, self.N1, c.n, self._points.shape[1], self.riccati, own)
 
     def _backward(self) -> None:
         """A chunk of ``budget`` steps of the Riccati pass, backward from the end of the samples computed; first
@@ -426,7 +452,11 @@ class SlicedReplan:
         hi = self.back
         lo = max(0, hi - self.budget)
         assert self._P_chunk is not None
-        K, P_next, P0 = riccati_pass(self.A[lo:hi], self.B[lo:hi], c.Q, c.R, self._P_chunk)
+        feed = self.feed
+        if feed is not None and feed.has("backward", lo, hi):
+            K, P_next, P0 = feed.K[lo:hi], feed.P_next[lo:hi], feed.P_before(lo)
+        else:
+            K, P_next, P0 = riccati_pass(self.A[lo:hi], self.B[lo:hi], c.Q, c.R, self._P_chunk)
         self.K[lo:hi], self.P_next[lo:hi] = K, P_next
         self._P_chunk = P0
         self.back = lo
@@ -452,3 +482,4 @@ class SlicedReplan:
         else:
             c.use_plan(pre)
         self.done = True
+        self.drop()
