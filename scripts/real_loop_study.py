@@ -69,7 +69,8 @@ def wrong_delay_runs(cases: list[rl.LoopCase]):
         for assumed in (c.delay - 1, c.delay + 1):
             if assumed >= 0:
                 label = f"adaptive-residual (D={assumed})"
-                yield c, pd, assumed, rl.run_case(c, "adaptive-residual", {"delay": assumed}, label=label)
+                opts = {"delay": assumed, "estimate_delay": False}  # the assumption fixed (the default corrects it)
+                yield c, pd, assumed, rl.run_case(c, "adaptive-residual", opts, label=label)
 
 
 def off_by_one(cases: list[rl.LoopCase], progress) -> tuple[str, list[rl.CaseOutcome]]:
@@ -155,12 +156,12 @@ def known_delay_check(cases: list[rl.LoopCase], progress, confirms=(1, 2, 3)) ->
 
     default = residual_delay.CONFIRM
     moved: dict[int, list[str]] = {c: [] for c in confirms}
-    same = 0
+    same, evidence = 0, []
     try:
         for case in cases:
             s = SimulationSettings(
                 controller="adaptive-residual", payload=case.payload, period=case.period, delay=case.delay,
-                effects=case.effects, plant=case.plant, options={},
+                effects=case.effects, plant=case.plant, options={"estimate_delay": False},
             )  # fmt: skip
             plain = run_setup(build(s), compare=False)
             for c in confirms:
@@ -171,6 +172,11 @@ def known_delay_check(cases: list[rl.LoopCase], progress, confirms=(1, 2, 3)) ->
                     moved[c].append(case.label)
                 if c == default:
                     same += bool(np.array_equal(res.tau, plain.tau) and np.array_equal(res.q_true, plain.q_true))
+                    opened = np.asarray(res.diagnostics["delay_evidence_open"])
+                    closed = np.flatnonzero(~opened)
+                    reopened = (np.flatnonzero(np.diff(opened.astype(int)) > 0) + 1) / len(opened)
+                    evidence.append((int(opened.sum()) / len(opened), int(closed[0]) if len(closed) else None,
+                                     list(reopened), case.period))  # fmt: skip
             progress(rl.CaseOutcome(case, "adaptive-residual (known delay, estimated)", {}, [], [], 0, False, ""))
     finally:
         residual_delay.CONFIRM = default
@@ -178,8 +184,20 @@ def known_delay_check(cases: list[rl.LoopCase], progress, confirms=(1, 2, 3)) ->
     for c in confirms:
         mark = " (default)" if c == default else ""
         lines.append(f"| {c}{mark} | {len(moved[c])} of {len(cases)}: {', '.join(moved[c]) or 'none'} |")
-    return "\n".join(lines) + (f"\n\nWith the default, {same} of {len(cases)} runs are those without the estimate "
-                               "bit for bit (torques and true states).")  # fmt: skip
+    first = [e[1] for e in evidence if e[1] is not None]
+    never = sum(e[1] is None for e in evidence)
+    per = []
+    for T in sorted({e[3] for e in evidence}):
+        ev = [e for e in evidence if e[3] == T]
+        shares, at = [e[0] for e in ev], sorted(x for e in ev for x in e[2])
+        when = f" at {', '.join(f'{x:.0%}' for x in at)} of the run" if at else ""
+        per.append(f"T = {T * 1e3:g} ms: open at {min(shares):.1%}-{max(shares):.1%} of the steps, "
+                   f"{len(at)} reopenings{when}")  # fmt: skip
+    return "\n".join(lines) + (
+        f"\n\nWith the default, {same} of {len(cases)} runs are those without the estimate bit for bit (torques and "
+        f"true states). The evidence (the neighbours identified) first closed at step {min(first, default=0)}-"
+        f"{max(first, default=0)} ({never} runs never closed it); " + "; ".join(per) + "."
+    )
 
 
 def stiff_lq_table(cases: list[rl.LoopCase]) -> str:

@@ -367,6 +367,11 @@ CLI_CASES: list[tuple[str, tuple[str, ...]]] = [
     ("simulate --controller pd --aligned", ("--aligned", "not an option of controller 'pd'")),
     ("simulate --controller pd --assumed-delay 1", ("--assumed-delay", "not an option of controller 'pd'")),
     ("simulate --controller pd --estimate-delay", ("--estimate-delay", "not an option of controller 'pd'")),
+    ("simulate --controller pd --fixed-delay", ("--fixed-delay", "not an option of controller 'pd'")),
+    (
+        "simulate --controller adaptive-residual --estimate-delay --fixed-delay",
+        ("--fixed-delay", "not allowed with argument --estimate-delay"),
+    ),
     # simulate: vector lengths for the robot (3 links)
     ("simulate --inertia-scale 1 1", ("inertia scale", "expected 3 values", "got 2")),
     ("simulate --inertia-scale 1 -1 1", ("inertia scale", "> 0")),

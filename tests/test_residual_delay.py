@@ -140,11 +140,27 @@ def test_a_delay_assumed_one_period_off_corrects_itself(assumed):
 def test_estimating_a_delay_that_is_right_changes_nothing(D):
     """When the assumed delay is the loop's, no candidate explains the data better: the active delay never changes
     and the torques are those without ``estimate_delay``, bit for bit (5 ms, D = 0: the controller without the
-    delay option; D = 1: the delay-aware one)."""
-    a, b = _assumed(5e-3, D, D), _assumed(5e-3, D, D, estimate_delay=True)
+    delay option; D = 1: the delay-aware one, where the estimate is the default). The evidence closes: the
+    neighbours are identified at a minority of the steps (measured: closed at step 22-23, reopened once by the
+    monitor at step 102-103 and closed again 21 steps later, 43-44 of 200 steps open; bounds: closed by step 40,
+    at most half the steps open)."""
+    a = _assumed(5e-3, D, D, estimate_delay=False)
+    b = _assumed(5e-3, D, D) if D else _assumed(5e-3, D, D, estimate_delay=True)
     np.testing.assert_array_equal(b.diagnostics["delay"], D)
     np.testing.assert_array_equal(a.tau, b.tau)
     assert "delay" not in a.diagnostics
+    opened = np.asarray(b.diagnostics["delay_evidence_open"])
+    assert opened[0] and not opened[:41].all() and opened.sum() <= len(opened) // 2, np.flatnonzero(np.diff(opened))
+
+
+def test_the_estimate_is_the_default_with_an_assumed_delay(loop):
+    """On with D >= 1, off with D = 0 (today's controller) and with the payload prior; recorded in the settings
+    whenever D >= 1, so that a recorded run is rebuilt with the same choice."""
+    assert AdaptiveResidual(loop.nominal, delay=1).estimate_delay is True
+    assert AdaptiveResidual(loop.nominal).estimate_delay is False
+    assert AdaptiveResidual(loop.nominal, prior="payload-mass").estimate_delay is False
+    assert AdaptiveResidual(loop.nominal, delay=2, estimate_delay=False).settings()["estimate_delay"] is False
+    assert "estimate_delay" not in AdaptiveResidual(loop.nominal).settings()
 
 
 def test_estimate_delay_bad_values(loop):
@@ -212,6 +228,49 @@ def test_delay_estimator_adopts_the_true_delay_on_a_known_system():
     assert adopted is not None and adopted <= 10, est.J
     assert est.switches == [(adopted, 0, 1)]
     np.testing.assert_allclose(rls.Theta.T, Theta_T, atol=1e-8)
+
+
+def test_a_closed_evidence_reopens_on_the_monitor_alone():
+    """The evidence closes after CLOSE_AFTER compared steps with the active delay the better by 1 / ratio at each of
+    the last ones (a synthetic case: neighbours' innovations 100 x the active's); closed, the neighbours are not
+    fed; an active innovation mean above REOPEN_FACTOR x its level at the closing reopens it, the neighbours' RLS
+    restarted from the active's [Theta P] and every J from 0."""
+    from pinadapt.controllers.residual_delay import CLOSE_AFTER, REOPEN_FACTOR, DelayEstimator
+    from pinadapt.identification import ResidualRLS
+
+    n, p, N = 1, 2, 200
+    B, u_n = np.zeros((N + 1, p, n)), np.zeros((N + 1, n))
+
+    def make_rls():
+        return ResidualRLS(p, n, P0=(1.0, 1.0))
+
+    est = DelayEstimator(1, (0, 1, 2), N, make_rls, B, u_n, [None] * (N + 1), np.ones(n), n)
+    active = make_rls()
+    active.state[...] = np.arange(active.state.size, dtype=float).reshape(active.state.shape)
+    active.denominator = 1.0
+    small, large = np.full(p, 1e-3), np.full(p, 1.0)
+    k = 0
+    while est.open:
+        est.choose(k, active)
+        for d in (0, 2):
+            est._add(d, large, active)
+        est.active_error(small, active)
+        k += 1
+        assert k < 100
+    n_min, n_hold = CLOSE_AFTER
+    assert est.count == n_min and est.events == [(k - 1, "closed")]
+    for _ in range(50):  # the same level: no alarm
+        est.active_error(small, active)
+        est.choose(k, active)
+        k += 1
+    assert not est.open
+    est.active_error(np.sqrt(REOPEN_FACTOR * 4.0 * 50) * small, active)  # one innovation far above the level
+    est.choose(k, active)
+    assert est.open and est.events[-1] == (k, "reopened") and est.count == 0
+    assert all(v == 0.0 for v in est.J.values())
+    for d in (0, 2):
+        np.testing.assert_array_equal(est._rls[d].state, active.state)
+        assert est._rls[d] is not active
 
 
 def test_a_replan_keeps_the_adopted_delay(loop):

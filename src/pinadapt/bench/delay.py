@@ -5,8 +5,10 @@ it; each run's steps, ``compute`` then ``observe``, are replayed with the measur
 of step k - D) and the torques applied, the delays alternately so that all see the same load. The delayed
 figures carry the D = 0 median (the plain controller, bit for bit the one without the option) as their floor, so
 their ratio is the delay-aware step's cost relative to the plain step of the same run (target: at most 1.5).
-``delay-step/adaptive-residual/D1-estimate/<robot>`` is the D = 1 step with the online delay estimate
-(``estimate_delay``: the candidates 0 and 2 identified next to it), against the same floor.
+``delay-step/adaptive-residual/D<d>-estimate/<robot>`` (d = 0, 1) is the step with the online delay estimate
+(``estimate_delay``: the candidates d -+ 1 identified next to it while the evidence is open), against the same
+floor; its note gives the steps at which the evidence was open and the mean step (the median is a closed step's).
+``D1-fixed`` is the D = 1 step with the estimate off, whatever the default.
 """
 
 from __future__ import annotations
@@ -22,8 +24,11 @@ from .harness import BenchConfig, Timing, missing, summarize
 #: The delays [periods] timed; the first is the plain step, the others' floor.
 DELAYS = (0, 1, 2)
 
-#: The variants timed: (name, delay, estimate_delay); the first is the floor.
-VARIANTS = tuple((f"D{d}", d, False) for d in DELAYS) + (("D1-estimate", 1, True),)
+#: The variants timed: (name, delay, estimate_delay, None: the default); the first is the floor.
+VARIANTS: tuple[tuple[str, int, bool | None], ...] = (
+    ("D0", 0, False), ("D1", 1, None), ("D2", 2, None), ("D1-fixed", 1, False), ("D1-estimate", 1, True),
+    ("D0-estimate", 0, True),
+)  # fmt: skip
 
 
 def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) -> list[Timing]:
@@ -32,7 +37,7 @@ def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) ->
     for key, D, estimate in VARIANTS:
         s = SimulationSettings(
             robot=robot, controller="adaptive-residual", payload=payload, duration=cfg.duration, delay=D,
-            options={"estimate_delay": True} if estimate else {},
+            options={} if estimate is None else {"estimate_delay": estimate},
         )  # fmt: skip
         try:
             setup = build(s)
@@ -47,12 +52,17 @@ def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) ->
         for key, (setup, res, D) in runs.items():
             samples[key].append(replay_steps(setup, res, D))
     out = []
-    for key, (setup, res, D) in runs.items():
+    for key, (setup, res, _) in runs.items():
         note = f"diverged: {res.reason}" if res.diverged else ""
-        if D:
+        times = np.concatenate(samples[key])
+        if key != VARIANTS[0][0]:
             note = (note + "; " if note else "") + "floor: the D = 0 step (target ratio <= 1.5)"
+        opened = setup.controller.diagnostics().get("delay_evidence_open")
+        if opened is not None:  # (the last replay's controller state: the same steps as every replay)
+            share = f"{int(np.sum(opened))} of {len(opened)}"
+            note += f"; evidence open at {share} steps, mean {np.mean(times) * 1e6:.3g} us"
         name = f"delay-step/adaptive-residual/{key}/{robot}"
-        out.append(summarize(name, np.concatenate(samples[key]), n=setup.nominal.nv, note=note))
+        out.append(summarize(name, times, n=setup.nominal.nv, note=note))
     plain = out[0].median_us
     return [out[0]] + [t.with_floor(plain) for t in out[1:]]
 
@@ -60,7 +70,7 @@ def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) ->
 @entry("delay")
 def bench_delay_entry(cfg: BenchConfig, log: Log) -> list[Timing]:
     """:func:`bench_delay` on the PUMA with 2.3 kg."""
-    log("delay: adaptive-residual with D = 0, 1, 2 and D = 1 estimated")
+    log("delay: adaptive-residual with D = 0, 1, 2, D = 1 fixed and D = 0, 1 estimated")
     return bench_delay(cfg)
 
 

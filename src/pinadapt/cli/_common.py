@@ -85,12 +85,21 @@ def add_run_options(p: argparse.ArgumentParser, *, controller_default: str = "pd
         default=None,
         help="the loop delay [periods] a delay-aware controller assumes (default: the plant's)",
     )
-    c.add_argument(
+    e = c.add_mutually_exclusive_group()
+    e.add_argument(
         "--estimate-delay",
         dest="estimate_delay",
         action="store_true",
         default=None,
-        help="adaptive-residual: correct the assumed delay online (it and its neighbours compared)",
+        help="adaptive-residual: correct the assumed delay online (it and its neighbours compared; the default "
+        "with an assumed delay >= 1)",
+    )
+    e.add_argument(
+        "--fixed-delay",
+        dest="fixed_delay",
+        action="store_true",
+        default=None,
+        help="adaptive-residual: keep the assumed delay (no online estimate)",
     )
 
 
@@ -171,6 +180,7 @@ _OPTIONS = {
     **{k: k for k in ("Lambda", "Kd", "gamma", "bodies", "cutoff", "aligned")},
     "assumed_delay": "delay",
     "estimate_delay": "estimate_delay",
+    "fixed_delay": "estimate_delay",
 }
 
 
@@ -187,7 +197,7 @@ def settings_from_args(args: argparse.Namespace):
         x = getattr(args, dest, None)
         if x is None or x is False:
             continue
-        if dest == "no_cancel":
+        if dest in ("no_cancel", "fixed_delay"):
             x = False
         elif dest == "P0" and len(x) == 1:
             x = x[0]

@@ -107,10 +107,13 @@ class AdaptiveResidual(DelayedSteps, Controller):
         data (the period the measurement completes, with the torque applied then) and the control law acts on the
         state predicted over the delay through the committed torques with the identified model. D = 0 is the
         controller without the option, bit for bit. Not combined with ``prior="payload-mass"``.
-    estimate_delay : correct the assumed delay online (default False): the time-aligned identification also runs
-        under D - 1 and D + 1 and the delay whose RLS predicts clearly better is adopted
-        (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`); while it is never adopted the controller
-        is the one without the option, bit for bit. Diagnostic ``delay`` (N,): the delay acted on at step k.
+    estimate_delay : correct the assumed delay online (default: on with an assumed delay D >= 1, off with D = 0
+        or the payload prior): while the evidence is open the time-aligned identification also runs under D - 1
+        and D + 1 and the delay whose RLS predicts clearly better is adopted; once the assumption is confirmed the
+        neighbours stop and a monitor on the active RLS's innovations reopens the evidence
+        (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`). While another delay is never adopted the
+        controller is the one without the option, bit for bit. Diagnostics ``delay`` (N,): the delay acted on at
+        step k; ``delay_evidence_open`` (N,): whether the neighbours were identified at step k.
     rank_guard : rho in [0, 1], the guard of the cancellation where the identified input matrix loses rank: when
         det(B_e' P(k+1) B_e) < rho det(B' P(k+1) B), du_c = -G(k) c_e through the nominal B instead. Default 1e-3,
         with a delay from the start, without one from the first clipped torque (a clipped torque is the same from
@@ -174,7 +177,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
         anti_windup: bool | None = None,
         return_time: float = RETURN_TIME,
         brake_time: float = BRAKE_TIME,
-        estimate_delay: bool = False,
+        estimate_delay: bool | None = None,
         bounded_residual: bool = True,
         dead_time: float | None = DEAD_TIME,
     ):
@@ -185,9 +188,10 @@ class AdaptiveResidual(DelayedSteps, Controller):
             raise InvalidParameterError(
                 "prior", prior, f"is not delay-aware: with delay = {self.delay} use prior='none' (or delay 0)"
             )
-        if not isinstance(estimate_delay, (bool, np.bool_)):
-            raise InvalidParameterError("estimate_delay", estimate_delay, "must be True or False")
-        self.estimate_delay = bool(estimate_delay)
+        if estimate_delay is not None and not isinstance(estimate_delay, (bool, np.bool_)):
+            raise InvalidParameterError("estimate_delay", estimate_delay, "must be True, False or None (the default)")
+        auto = estimate_delay is None
+        self.estimate_delay = (self.delay > 0 and prior == "none") if auto else bool(estimate_delay)
         if self.estimate_delay and prior != "none":
             raise InvalidParameterError("estimate_delay", estimate_delay, "is not combined with prior='payload-mass'")
         self._rank_guard_given = rank_guard
@@ -462,7 +466,11 @@ class AdaptiveResidual(DelayedSteps, Controller):
                 "prediction_error": np.linalg.norm(self._err_log, axis=1),
                 **({"m_hat": self._m_log} if self.payload is not None else {}),
                 **({"rank_guarded": self._guarded} if self._guard_armed() else {}),
-                **({"delay": self._delay_log.copy()} if self._est is not None else {}),
+                **(
+                    {"delay": self._delay_log.copy(), "delay_evidence_open": self._open_log.copy()}
+                    if self._est is not None
+                    else {}
+                ),  # fmt: skip
             },
             # an SVD per step each: computed when read, from this run's arrays (a later reset replaces them)
             lazy={
@@ -494,7 +502,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
             "return_time": self.return_time,
             "brake_time": self.brake_time,
             "bounded_residual": self.bounded_residual,
-            **({"estimate_delay": True} if self.estimate_delay else {}),
+            **({"estimate_delay": self.estimate_delay} if self.delay or self.estimate_delay else {}),
             **({"dead_time": self.dead_time} if self.delay or self.estimate_delay else {}),
             # the prior's keys only when it is used: a run without the prior records none of them
             **(

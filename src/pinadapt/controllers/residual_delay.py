@@ -144,6 +144,14 @@ WARMUP = 1
 #: Consecutive steps a candidate must have been the better one by that ratio before it is adopted.
 CONFIRM = 3
 
+#: Compared steps, and consecutive ones with every neighbour's J above the active's by 1 / ``SWITCH_RATIO``, after
+#: which the assumed delay is confirmed and the neighbours' identification stops (the evidence closed).
+CLOSE_AFTER = 20, 10
+
+#: The monitor of a closed evidence: it reopens when the forgotten mean of the active RLS's normalised innovations
+#: exceeds this factor times its value when the evidence closed.
+REOPEN_FACTOR = 10.0
+
 
 class DelayEstimator:
     """The loop's delay chosen online among candidates, by how well a time-aligned residual RLS predicts under each.
@@ -153,16 +161,29 @@ class DelayEstimator:
 
         y_d(j_d - 1) = x_d(j_d) - A(j_d-1) x_d(j_d-1) - B(j_d-1) (tau(j_d-1) - u_n(j_d-1)),
 
-    is fed to an RLS of its own (the controller's, same settings), and its a-priori error e_d is accumulated with
-    the RLS's forgetting r:  J_d(k) = r J_d(k-1) + |e_d(k)|^2.  Under the true delay the torque is paired with the
-    motion it produced and the residual is what the nominal model gets wrong (affine in the torque, which the RLS
-    fits); under a wrong one it also holds B (tau(i) - tau(i -+ 1)), the torque change between the periods confused,
-    which no c + dB tau of a slowly varying [c dB] fits. J sums only the steps at which every candidate had an
-    update (the same periods compared). The active delay is replaced by d* = argmin_d J_d once J_d* < ``ratio``
-    J_active has held at ``confirm`` consecutive steps (past ``warmup`` compared steps); the controller then takes
-    over that candidate's RLS (already identified with its alignment) and its history. (In the first steps the
-    data barely tell the alignments apart, the arm at rest under Coulomb friction: one or two steps of a better
-    candidate are noise, as measured.)
+    is fed to an RLS of its own (the controller's, same settings), and its normalised a-priori error (innovation)
+    nu_d = |e_d|^2 / (r + phi' P phi) is accumulated with the RLS's forgetting r:  J_d(k) = r J_d(k-1) + nu_d(k).
+    Under the true delay the torque is paired with the motion it produced and the residual is what the nominal
+    model gets wrong (affine in the torque, which the RLS fits); under a wrong one it also holds
+    B (tau(i) - tau(i -+ 1)), the torque change between the periods confused, which no c + dB tau of a slowly
+    varying [c dB] fits. J sums only the steps at which every candidate had an update (the same periods compared).
+
+    A sequential test with three outcomes, run while the evidence is *open* (from the start):
+
+    - **switch**: the active delay is replaced by d* = argmin_d J_d once J_d* < ``ratio`` J_active has held at
+      ``confirm`` consecutive steps (past ``warmup`` compared steps); the controller then takes over that
+      candidate's RLS (already identified with its alignment) and its history. The evidence stays open.
+    - **confirm** (``close_after`` = (n_min, n_hold)): every neighbour's J_d above J_active / ``ratio`` at n_hold
+      consecutive steps, past n_min compared steps: the assumption is confirmed, the neighbours' identification
+      stops (the evidence *closed*) and the step costs the plain delay-aware step plus the monitor.
+    - otherwise: go on comparing.
+
+    While the evidence is closed, a monitor on the active RLS's own innovations (no extra RLS): their forgotten
+    mean m(k) = J_active(k) / W(k), W(k) = r W(k-1) + 1, against its value m_c at the confirmation; when
+    m(k) > ``reopen`` m_c the evidence reopens: the neighbours' RLS start again from a copy of the active's
+    [Theta P] (so that the comparison starts level), every J from 0. A false alarm only costs the open steps until
+    the next confirmation (the switch rule is the same one, with its persistence); a wrong assumption's innovations
+    grow with the torque changes it mispairs, which is what the monitor watches.
 
     The active candidate's RLS is the controller's own (its a-priori errors come through :meth:`active_error`):
     while the active delay never changes, the controller's numbers are those without the estimator, bit for bit.
@@ -171,13 +192,15 @@ class DelayEstimator:
     ----------
     active : the assumed delay D >= 0; candidates : the delays compared (D among them); steps : N;
     make_rls : a function returning a fresh RLS like the controller's; A, B, u_n : as :class:`DelayCompensation`'s;
-    IAB : per sample [I -A(i) -B(i)] (2n, 5n); inv_tau_s : (n,); inputs : m; ratio, warmup, confirm : above
-    (default: the module's ``SWITCH_RATIO``, ``WARMUP``, ``CONFIRM``).
+    IAB : per sample [I -A(i) -B(i)] (2n, 5n); inv_tau_s : (n,); inputs : m; ratio, warmup, confirm, close_after,
+    reopen : above (default: the module's ``SWITCH_RATIO``, ``WARMUP``, ``CONFIRM``, ``CLOSE_AFTER``,
+    ``REOPEN_FACTOR``; ``close_after`` False: the evidence never closes).
     """
 
     def __init__(self, active: int, candidates, steps: int, make_rls, B: np.ndarray, u_n: np.ndarray, IAB: list,
                  inv_tau_s, inputs: int, *, ratio: float | None = None, warmup: int | None = None,
-                 confirm: int | None = None):  # fmt: skip
+                 confirm: int | None = None, close_after: tuple[int, int] | bool | None = None,
+                 reopen: float | None = None):  # fmt: skip
         p, n = B.shape[1:]
         self.active = active
         self.candidates = tuple(sorted(set(candidates)))
@@ -185,6 +208,10 @@ class DelayEstimator:
         self.ratio = SWITCH_RATIO if ratio is None else ratio
         self.warmup = WARMUP if warmup is None else warmup
         self.confirm = CONFIRM if confirm is None else confirm
+        given = CLOSE_AFTER if close_after is None or close_after is True else close_after
+        self.close_after: tuple[int, int] | None = given if isinstance(given, tuple) else None
+        self.reopen = REOPEN_FACTOR if reopen is None else reopen
+        self._make_rls = make_rls
         self._rls = {d: (make_rls() if d != active else None) for d in self.candidates}
         self._x = {d: np.zeros((steps + 1, p)) for d in self.candidates}  # x_d(i): measurement read as instant i
         self._last = dict.fromkeys(self.candidates, -1)
@@ -192,6 +219,7 @@ class DelayEstimator:
         self.count = 0  # steps at which every candidate's error was accumulated
         self._pending: dict[int, float] = {}
         self._streak = (active, 0)  # (candidate, consecutive steps it has been better by the ratio)
+        self._held = 0  # consecutive steps the active has been better than every neighbour by the ratio
         self._r = make_rls().forgetting
         self._tau = np.zeros((steps + 1, n))
         self._phi = np.ones((steps + 1, 1 + n))
@@ -201,7 +229,11 @@ class DelayEstimator:
         self._IAB = IAB
         self._xz = np.zeros(2 * p + n)
         self._p = p
+        self.open = len(self.candidates) > 1
+        self._W = 0.0  # the forgotten count of the active's innovations in J_active
+        self._level = 0.0  # m_c, the active's mean innovation when the evidence closed
         self.switches: list[tuple[int, int, int]] = []  # (step, from, to)
+        self.events: list[tuple[int, str]] = []  # (step, "closed" | "reopened")
 
     def record(self, k: int, tau: np.ndarray) -> None:
         """The torque applied at step k."""
@@ -210,17 +242,21 @@ class DelayEstimator:
 
     def measure(self, k: int, deviation) -> None:
         """The measurement received at step k, as ``deviation(j)`` -> x (2n,) its deviation from the reference at
-        instant j (controller units): stored under every candidate, fed to every candidate's RLS but the active's."""
+        instant j (controller units): while the evidence is open, stored under every candidate and fed to every
+        candidate's RLS but the active's."""
+        if not self.open:
+            return
         p = self._p
         for d in self.candidates:
             j = k - d if k >= d else 0
-            if j == self._last[d]:
+            prev = self._last[d]
+            if j == prev:
                 continue
             self._last[d] = j
             x = self._x[d]
             x[j] = deviation(j)
             rls = self._rls[d]
-            if j == 0 or rls is None:
+            if j == 0 or rls is None or prev != j - 1:  # (after a reopening: x_d(j-1) not recorded)
                 continue
             xz = self._xz
             xz[:p] = x[j]
@@ -238,36 +274,78 @@ class DelayEstimator:
     def _add(self, d: int, err: np.ndarray, rls) -> None:
         self._pending[d] = float(err.dot(err)) / rls.denominator  # |e|^2 / (r + phi' P phi)
 
-    def _accumulate(self) -> None:
-        """Add the last step's squared errors to J, only when every candidate had one (the same periods compared)."""
-        pending = self._pending
-        if len(pending) == len(self.candidates):
+    def _accumulate(self) -> bool:
+        """Add the last step's innovations to J, only when every candidate had one (the same periods compared);
+        closed: the active's alone, for the monitor. Whether anything was added."""
+        pending, added = self._pending, False
+        if not self.open:
+            e2 = pending.get(self.active)
+            if e2 is not None and math.isfinite(e2):
+                a = self.active
+                self.J[a] = self._r * self.J[a] + e2
+                self._W = self._r * self._W + 1.0
+                added = True
+        elif len(pending) == len(self.candidates):
             values = list(pending.values())
             if math.isfinite(sum(values)):
                 r, J = self._r, self.J
                 for d, e2 in pending.items():
                     J[d] = r * J[d] + e2
+                self._W = r * self._W + 1.0
                 self.count += 1
+                added = True
         pending.clear()
+        return added
 
     def choose(self, k: int, rls):
         """At the start of step k: the delay to act with, and the RLS that goes with it (``rls``, the
         controller's, unless the delay changes; then ``rls`` is kept as the old delay's candidate)."""
-        self._accumulate()
+        added = self._accumulate()
+        if not self.open:
+            if added and self.J[self.active] > self.reopen * self._level * self._W:
+                self._reopen(k, rls)
+            return self.active, rls
         if self.count < self.warmup:
             return self.active, rls
-        best = min(self.candidates, key=self.J.__getitem__)
-        if best == self.active or not self.J[best] < self.ratio * self.J[self.active]:
-            self._streak = (self.active, 0)
-            return self.active, rls
+        J, a = self.J, self.active
+        best = min(self.candidates, key=J.__getitem__)
+        if best == a or not J[best] < self.ratio * J[a]:
+            self._streak = (a, 0)
+            if added and self.close_after is not None:
+                self._held = self._held + 1 if all(J[a] < self.ratio * J[d] for d in self.candidates if d != a) else 0
+                n_min, n_hold = self.close_after
+                if self.count >= n_min and self._held >= n_hold:
+                    self._close(k)
+            return a, rls
+        self._held = 0
         self._streak = (best, self._streak[1] + 1 if self._streak[0] == best else 1)
         if self._streak[1] < self.confirm:
-            return self.active, rls
+            return a, rls
         new = self._rls[best]
-        self._rls[best], self._rls[self.active] = None, rls
-        self.switches.append((k, self.active, best))
+        self._rls[best], self._rls[a] = None, rls
+        self.switches.append((k, a, best))
         self.active = best
         return best, new
+
+    def _close(self, k: int) -> None:
+        """The assumption confirmed: the neighbours stop; the monitor's level m_c = J_active / W."""
+        self.open = False
+        self._level = self.J[self.active] / self._W if self._W else 0.0
+        self.events.append((k, "closed"))
+
+    def _reopen(self, k: int, rls) -> None:
+        """The monitor's alarm: the neighbours start again from the active's [Theta P], every J from 0."""
+        self.open = True
+        for d in self.candidates:
+            if d != self.active:
+                other = self._make_rls()
+                other.state[...] = rls.state
+                self._rls[d] = other
+                self._last[d] = -1
+            self.J[d] = 0.0
+        self._W, self.count, self._held, self._streak = 0.0, 0, 0, (self.active, 0)
+        self._last[self.active] = -1
+        self.events.append((k, "reopened"))
 
     def takeover(self, dc: DelayCompensation, d: int) -> None:
         """Fill ``dc`` (a fresh compensation for delay d) with the history recorded under d."""
@@ -321,6 +399,7 @@ class DelayedSteps:
                                    [s.IAB for s in self.samples], 1.0 / self.tau_s, rls.m)  # fmt: skip
         self._xdev = np.zeros(2 * n)
         self._delay_log = np.full(N, self.delay)
+        self._open_log = np.zeros(N, dtype=bool)
 
     def _deviation(self, j: int, q, v, x: np.ndarray) -> np.ndarray:
         """x = D [q (-) q_d(j); v - v_d(j)] (2n,) controller units, written into ``x``."""
@@ -349,7 +428,9 @@ class DelayedSteps:
             est.takeover(self._dc, d)
             if self._rank_guard_given is None:
                 self._guard_always = d > 0
-        est.measure(k, lambda j: self._deviation(j, q, v, self._xdev))
+        if est.open:
+            est.measure(k, lambda j: self._deviation(j, q, v, self._xdev))
+            self._open_log[k] = True
         self._delay_log[k] = d
 
     def _compute_delayed(self, k, q, v):
