@@ -454,7 +454,7 @@ class AdaptiveResidual(DelayedSteps, Controller):
             self._limits.update(tau)
             if self._preview is not None and self._limits.known:
                 self._preview.observe(k, tau, self._limits)
-        if self._est is not None:
+        if self._est is not None and self._dc is None:  # (with a compensation the estimate reads its history)
             self._est.record(k, tau)
         if self._dc is not None:
             self._dc.record(k, tau)

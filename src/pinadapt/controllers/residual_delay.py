@@ -23,12 +23,14 @@ nominal model's A(i), B(i), u_n(i) along the reference and the identified residu
   that its bandwidth times the loop's dead time (D + 1/2) T does not grow with the delay; the prediction removes
   the delay only as far as the identified model is right, and the identified input gain drifts on closed-loop data.
 
-And, with ``estimate_delay=True``, what makes the assumed delay self-correcting (:class:`DelayEstimator`): the
-same aligned identification run under the assumed delay's neighbours, and the delay whose RLS predicts best
-adopted. A wrong assumed delay is not a small error for this controller: the RLS fed mispaired data reads the
-torque change between the periods confused, B (tau(i) - tau(i -+ 1)), as an input-gain error, and the
-cancellation through that B_e feeds the oscillation (12-84 deg with the rank guard off; with it, limit cycles at
-the torque limits: docs/real_loop_controllers.md).
+And, with ``estimate_delay`` (the default with D >= 1), what makes the assumed delay self-correcting
+(:class:`DelayEstimator`): the same aligned identification run under the assumed delay's neighbours while the
+evidence is open, the delay whose RLS predicts best adopted, the neighbours stopped once the assumption is
+confirmed and restarted when the active RLS's innovations say it has gone wrong. A wrong assumed delay is not a
+small error for this controller: the RLS fed mispaired data reads the torque change between the periods
+confused, B (tau(i) - tau(i -+ 1)), as an input-gain error, and the cancellation through that B_e feeds the
+oscillation (12-84 deg with the rank guard off; with it, limit cycles at the torque limits:
+docs/real_loop_controllers.md).
 """
 
 from __future__ import annotations
@@ -232,6 +234,7 @@ class DelayEstimator:
         self.open = len(self.candidates) > 1
         self._W = 0.0  # the forgotten count of the active's innovations in J_active
         self._level = 0.0  # m_c, the active's mean innovation when the evidence closed
+        self._alarm = False  # the monitor's verdict, acted on at the next step
         self.switches: list[tuple[int, int, int]] = []  # (step, from, to)
         self.events: list[tuple[int, str]] = []  # (step, "closed" | "reopened")
 
@@ -272,20 +275,20 @@ class DelayEstimator:
         self._add(self.active, err, rls)
 
     def _add(self, d: int, err: np.ndarray, rls) -> None:
-        self._pending[d] = float(err.dot(err)) / rls.denominator  # |e|^2 / (r + phi' P phi)
+        e2 = float(err.dot(err)) / rls.denominator  # |e|^2 / (r + phi' P phi)
+        if self.open:
+            self._pending[d] = e2
+        elif d == self.active and math.isfinite(e2):  # closed: the monitor, on the active's innovation alone
+            a, r = self.active, self._r
+            self.J[a] = r * self.J[a] + e2
+            self._W = r * self._W + 1.0
+            self._alarm = self.J[a] > self.reopen * self._level * self._W
 
     def _accumulate(self) -> bool:
         """Add the last step's innovations to J, only when every candidate had one (the same periods compared);
-        closed: the active's alone, for the monitor. Whether anything was added."""
+        Whether anything was added."""
         pending, added = self._pending, False
-        if not self.open:
-            e2 = pending.get(self.active)
-            if e2 is not None and math.isfinite(e2):
-                a = self.active
-                self.J[a] = self._r * self.J[a] + e2
-                self._W = self._r * self._W + 1.0
-                added = True
-        elif len(pending) == len(self.candidates):
+        if len(pending) == len(self.candidates):
             values = list(pending.values())
             if math.isfinite(sum(values)):
                 r, J = self._r, self.J
@@ -300,11 +303,11 @@ class DelayEstimator:
     def choose(self, k: int, rls):
         """At the start of step k: the delay to act with, and the RLS that goes with it (``rls``, the
         controller's, unless the delay changes; then ``rls`` is kept as the old delay's candidate)."""
-        added = self._accumulate()
         if not self.open:
-            if added and self.J[self.active] > self.reopen * self._level * self._W:
+            if self._alarm:
                 self._reopen(k, rls)
             return self.active, rls
+        added = self._accumulate()
         if self.count < self.warmup:
             return self.active, rls
         J, a = self.J, self.active
@@ -329,8 +332,9 @@ class DelayEstimator:
 
     def _close(self, k: int) -> None:
         """The assumption confirmed: the neighbours stop; the monitor's level m_c = J_active / W."""
-        self.open = False
+        self.open, self._alarm = False, False
         self._level = self.J[self.active] / self._W if self._W else 0.0
+        self._pending.clear()
         self.events.append((k, "closed"))
 
     def _reopen(self, k: int, rls) -> None:
@@ -344,17 +348,23 @@ class DelayEstimator:
                 self._last[d] = -1
             self.J[d] = 0.0
         self._W, self.count, self._held, self._streak = 0.0, 0, 0, (self.active, 0)
+        self._alarm = False
         self._last[self.active] = -1
         self.events.append((k, "reopened"))
 
+    def share(self, dc: DelayCompensation) -> None:
+        """Read the applied torques from ``dc``'s history (the same numbers: :meth:`record` is then not needed)."""
+        self._tau, self._phi = dc._tau, dc._phi
+
     def takeover(self, dc: DelayCompensation, d: int) -> None:
-        """Fill ``dc`` (a fresh compensation for delay d) with the history recorded under d."""
+        """Fill ``dc`` (a fresh compensation for delay d) with the history recorded under d, and share it."""
         last = self._last[d]
         if last >= 0:
             dc._x[: last + 1] = self._x[d][: last + 1]
         dc.last_j = last
         dc._tau[...] = self._tau
         dc._phi[...] = self._phi
+        self.share(dc)
 
 
 class DelayedSteps:
@@ -400,6 +410,8 @@ class DelayedSteps:
         self._xdev = np.zeros(2 * n)
         self._delay_log = np.full(N, self.delay)
         self._open_log = np.zeros(N, dtype=bool)
+        if self._dc is not None:
+            self._est.share(self._dc)
 
     def _deviation(self, j: int, q, v, x: np.ndarray) -> np.ndarray:
         """x = D [q (-) q_d(j); v - v_d(j)] (2n,) controller units, written into ``x``."""
