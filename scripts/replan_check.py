@@ -17,7 +17,9 @@ with ``--controller tvlqr-analytic`` (or another) the same for that controller; 
 ``replan`` entries of ``pinadapt bench`` for the PUMA, the UR5 and the Panda (the numbers in docs/own_loop.md and
 docs/bench.md).
 
-Run: python scripts/replan_check.py [--controller NAME] [--bench] | --dare
+(``--bench-only``: those alone, with the ``replan-...-process`` entries of the planner process).
+
+Run: python scripts/replan_check.py [--controller NAME] [--bench] | --dare | --bench-only
 """
 
 from __future__ import annotations
@@ -125,10 +127,14 @@ def main() -> None:
     parser.add_argument("--controller", default="adaptive-residual")
     parser.add_argument("--bench", action="store_true", help="also the bench's replan entries (puma3, ur5, panda)")
     parser.add_argument("--dare", action="store_true", help="only the doubling DARE against scipy's")
+    parser.add_argument("--bench-only", action="store_true", help="only the bench's replan entries")
     args = parser.parse_args()
     pinadapt.limit_blas_threads(1)
     if args.dare:
         dare_study()
+        return
+    if args.bench_only:
+        print_bench()
         return
     s = pinadapt.SimulationSettings(controller=args.controller, payload=2.3)
     full = float(np.degrees(np.abs(pinadapt.run(s, compare=False).error).max()))
@@ -144,11 +150,14 @@ def main() -> None:
             print(f"new motion at 0.5 s, sliced {budget:2d}/period, {standin:7s}: max |e| after {e:.6f} deg, "
                   f"transition {n} periods")  # fmt: skip
     if args.bench:
-        cfg = bench.BenchConfig(controllers=bench.REPLAN_CONTROLLERS)
-        for t in bench.bench_replan(cfg, lambda line: None):
-            print(
-                f"{t.name:42s} {t.median_us:9.0f} us  normal period {t.floor_us:5.0f} us  ratio {t.ratio:6.2f} {t.note}"
-            )
+        print_bench()
+
+
+def print_bench() -> None:
+    """The bench's replan entries for the PUMA, the UR5 and the Panda (with the planner process too)."""
+    cfg = bench.BenchConfig(controllers=bench.REPLAN_CONTROLLERS)
+    for t in bench.bench_replan(cfg, lambda line: None):
+        print(f"{t.name:42s} {t.median_us:9.0f} us  normal period {t.floor_us:5.0f} us  ratio {t.ratio:6.2f} {t.note}")
 
 
 if __name__ == "__main__":

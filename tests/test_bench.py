@@ -228,10 +228,12 @@ def test_plant_entry_compares_mujoco_with_pinocchio(report):
 
 def test_replan_entry_times_the_calls_and_the_transition_against_a_normal_period():
     """replan/, replan-rest/, replan-hold/ (the calls), replan-period/ (the transition's worst period) and
-    replan-terminal/ (the DARE's slice) of a model-based controller, each against the normal control period."""
+    replan-terminal/ (the DARE's slice) of a model-based controller, each against the normal control period; the
+    first three also with the planner process (``-process``)."""
     cfg = bench.BenchConfig(**{**TINY, "controllers": ("tvlqr-analytic", "pd"), "duration": 0.02})
     out = {t.name: t for t in bench.bench_replan(cfg, lambda s: None)}
     kinds = ("replan", "replan-period", "replan-terminal", "replan-rest", "replan-hold")
+    kinds += ("replan-process", "replan-period-process", "replan-terminal-process")  # with the planner process
     assert set(out) == {f"{k}/tvlqr-analytic/puma3" for k in kinds}
     for t in out.values():
         assert t.median_us > 0 and t.floor_us > 0 and t.ratio == pytest.approx(t.median_us / t.floor_us)

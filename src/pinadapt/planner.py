@@ -1,13 +1,14 @@
-"""A planner process beside the control loop: :class:`Planner` solves a re-plan's indivisible calls on another core.
+"""A planner process beside the control loop: :class:`Planner` computes a re-plan's arithmetic on another core.
 
 A sliced re-plan (:class:`~pinadapt.controllers.replanning.SlicedReplan`) bounds the work of a control period by
-cutting the precompute into slices, but one call cannot be cut: the terminal weight S of Eq. (20), one scipy
-``solve_discrete_are`` of 2-5 ms. A :class:`Planner` is a process of its own (a fresh interpreter, safe with
-Pinocchio and OpenBLAS's threads, which a ``fork`` of the loop's process is not; and not multiprocessing's
-``spawn``, which re-runs the caller's main script), talking over a socket pair, started once when made (its
-start-up, an interpreter, numpy and scipy, is paid there, not in a period). The loop hands it a job with
-:meth:`submit` (a pickled message of a few small arrays) and asks :meth:`poll` each period, which never blocks;
-:meth:`result` waits (the fallback when the loop needs the answer before it has come).
+cutting the precompute into slices, but a slice is still dozens of numpy calls and one call cannot be cut: the
+terminal weight S of Eq. (20), one scipy ``solve_discrete_are`` of 2-5 ms. A :class:`Planner` is a process of its
+own (a fresh interpreter, safe with Pinocchio and OpenBLAS's threads, which a ``fork`` of the loop's process is
+not; and not multiprocessing's ``spawn``, which re-runs the caller's main script), on a socket pair, the loop's
+messages sent by a thread of its own. It is started and warmed up (scipy imported, one DARE) when made: that cost
+is paid there, not in a period. The loop hands it a job with :meth:`submit` and asks :meth:`poll` or
+:meth:`parts` each period, which never block; :meth:`result` waits (when the loop needs the answer before it has
+come). The re-plan's job is :mod:`~pinadapt.controllers.replan_feed`.
 
 The planner's BLAS is held to the thread limit of the loop's process (:func:`~pinadapt.blas.limit_blas_threads`,
 one thread by default), so its answers have the bits the loop's process would compute
@@ -24,9 +25,11 @@ Example
 from __future__ import annotations
 
 import atexit
+import queue
 import socket
 import subprocess
 import sys
+import threading
 import weakref
 from collections.abc import Iterator
 from multiprocessing.connection import Connection
@@ -43,6 +46,9 @@ JOBS = {
     "model": "keep a copy of the arm (key, pin.Model) for the re-plans",
     "plan": "a sliced re-plan's arithmetic, in parts (controllers/replan_feed.py)",
 }
+
+#: Socket buffer sizes [bytes] asked for (the kernel may cap them).
+BUFFER = 1 << 22
 
 #: Seconds :meth:`Planner.result` and :meth:`Planner.close` wait for the process before calling it dead.
 TIMEOUT = 60.0
@@ -126,13 +132,25 @@ def _serve(fd: int, threads: int | None) -> None:
             return
 
 
-def _stop(process: subprocess.Popen, conn: Connection) -> None:
+def _send_all(conn: Connection, outbox: queue.SimpleQueue, errors: list) -> None:
+    """The sender thread: the loop's messages to the planner, in order, until None (sent too: the planner stops).
+    A send copies the message into the kernel, which may wait for the planner to read: not on the loop's thread."""
+    while True:
+        message = outbox.get()
+        try:
+            conn.send(message)
+        except (OSError, ValueError) as exc:
+            errors.append(exc)
+            return
+        if message is None:
+            return
+
+
+def _stop(process: subprocess.Popen, conn: Connection, outbox: queue.SimpleQueue, sender: threading.Thread) -> None:
     """Stop the planner process (idempotent): ask it to return, then terminate it if it does not."""
     if not conn.closed:
-        try:
-            conn.send(None)
-        except (OSError, ValueError):
-            pass
+        outbox.put(None)
+        sender.join(5.0)
         conn.close()
     try:
         process.wait(5.0)
@@ -159,6 +177,9 @@ class Planner:
     def __init__(self, threads: int | None = None):
         limit = threads if threads is not None else (blas._LIMIT or 1)
         mine, theirs = socket.socketpair()
+        for end in (mine, theirs):  # room for a re-plan's job and parts: a send that does not wait for the reader
+            end.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, BUFFER)
+            end.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, BUFFER)
         # A fresh interpreter (not fork: Pinocchio's and OpenBLAS's state; not multiprocessing's spawn, which
         # re-runs the caller's main script), with this process's import path.
         code = (
@@ -175,7 +196,12 @@ class Planner:
         self._done: set[int] = set()
         self.submitted = self.answered = 0
         self._closed = False
-        self._finalizer = weakref.finalize(self, _stop, self._process, self._conn)
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._errors: list = []
+        self._sender = threading.Thread(target=_send_all, args=(self._conn, self._outbox, self._errors),
+                                        name="pinadapt-planner-sender", daemon=True)  # fmt: skip
+        self._sender.start()
+        self._finalizer = weakref.finalize(self, _stop, self._process, self._conn, self._outbox, self._sender)
         atexit.register(self._finalizer)
         try:  # its start-up paid here, not in a period
             ready = self._conn.poll(TIMEOUT) and self._conn.recv() == "ready"
@@ -191,11 +217,11 @@ class Planner:
         if name not in JOBS:
             raise PlannerError(f"unknown planner job {name!r}; valid: {', '.join(JOBS)}")
         self._check()
+        if self._errors or self._process.poll() is not None:
+            why = f": {self._errors[0]}" if self._errors else ""
+            raise PlannerError(f"the planner process is gone (exit code {self._process.returncode}){why}")
         ticket = self.submitted
-        try:
-            self._conn.send((ticket, name, args))
-        except (OSError, ValueError) as exc:
-            raise PlannerError(f"the planner process is gone (exit code {self._process.returncode}): {exc}") from exc
+        self._outbox.put((ticket, name, args))  # sent by the sender thread
         self.submitted += 1
         return ticket
 
@@ -229,10 +255,7 @@ class Planner:
         self._parts.pop(ticket, None)
         if ticket not in self._done:
             self._dropped.add(ticket)
-            try:
-                self._conn.send(("cancel", ticket))
-            except (OSError, ValueError):
-                pass
+            self._outbox.put(("cancel", ticket))
         self._done.discard(ticket)
 
     def parts(self, ticket: int, most: int = 2) -> list:

@@ -14,6 +14,10 @@ untimed) through half the motion, then re-planned; each figure against ``floor_u
     transition's length and the worst period per phase.
 ``replan-terminal/<controller>/<robot>``
     the period of that transition that solves S of Eq. (20) (one scipy DARE, indivisible; TV-LQ controllers).
+``replan-process/...``, ``replan-period-process/...``, ``replan-terminal-process/...``
+    the same with ``Tracker(..., planner="process")``: the planner process computes the re-plan beside the loop,
+    the slices take what has come; the transition's periods start every T on the wall clock, as a real loop's
+    (the planner runs at its own pace beside it).
 ``replan-rest/<controller>/<robot>``, ``replan-hold/<controller>/<robot>``
     the call onto the rest of the same motion from mid-motion, and onto the hold after the end again (the
     tracker holding already, as every ``hold`` seconds after the end): the shared end is reused.
@@ -64,12 +68,23 @@ def replan_references(reference: Reference, robot) -> dict[str, Reference]:
     }
 
 
-def time_replan(setup, old: Reference, new: Reference, *, hold: bool) -> tuple[float, np.ndarray, dict[str, list]]:
+def time_replan(setup, old: Reference, new: Reference, *, hold: bool,
+                planner: str = "loop") -> tuple[float, np.ndarray, dict[str, list]]:  # fmt: skip
     """One re-plan at mid-motion: the call [s]; the median normal period (``torque()`` + ``applied()``) before it,
     (wall, CPU) [s]; and the transition's periods, (wall, CPU) each [s], by what their slice did
-    (:attr:`SlicedReplan.last`). CPU is the thread's time (``time.thread_time``), which preemption does not inflate."""
+    (:attr:`SlicedReplan.last`). CPU is the thread's time (``time.thread_time``), which preemption does not inflate.
+    With ``planner="process"`` the transition's periods start every T on the wall clock (as a real loop's: the
+    planner process computes beside it at its own pace), and the tracker is closed after."""
+    T = old.period
+    tracker = Tracker(setup.controller, old, hold=(old.steps + 1) * T if hold else 1.0, planner=planner)
+    try:
+        return _time_replan(tracker, setup, old, new, hold=hold, paced=planner == "process")
+    finally:
+        tracker.close()
+
+
+def _time_replan(tracker, setup, old, new, *, hold: bool, paced: bool) -> tuple[float, np.ndarray, dict[str, list]]:
     plant, T = setup.plant, old.period
-    tracker = Tracker(setup.controller, old, hold=(old.steps + 1) * T if hold else 1.0)
     plant.reset(old.q[0], old.v[0])
     wall, cpu = time.perf_counter, time.thread_time
     half = old.steps if hold else old.steps // 2
@@ -92,8 +107,12 @@ def time_replan(setup, old: Reference, new: Reference, *, hold: bool) -> tuple[f
     tracker.replan(new)
     call = wall() - t0
     phases: dict[str, list] = {}
+    deadline = wall()
     while (job := tracker._replanning) is not None:
         k += 1
+        if paced:
+            deadline += T
+            time.sleep(max(0.0, deadline - wall()))
         times = period(k)
         phases.setdefault(job.last, []).append(times)
     return call, np.median(normal[len(normal) // 2 :], axis=0), phases
@@ -119,12 +138,15 @@ def bench_replan(cfg: BenchConfig, log: Callable[[str], None]) -> list[Timing]:
                 continue
             for kind, new in news.items():
                 out += replan_figures(setup, kind, new, cfg.resets, f"{name}/{robot}")
+            out += replan_figures(setup, "replan", news["replan"], cfg.resets, f"{name}/{robot}", planner="process")
     return out
 
 
-def replan_figures(setup, kind: str, new: Reference, repeat: int, label: str) -> list[Timing]:
+def replan_figures(setup, kind: str, new: Reference, repeat: int, label: str, planner: str = "loop") -> list[Timing]:
     """The figures of one kind of re-plan (``replan``, ``replan-rest``, ``replan-hold``), ``repeat`` times after a
-    warm-up; per repetition the call, the normal period and (``replan``) the transition's worst periods."""
+    warm-up; per repetition the call, the normal period and (``replan``) the transition's worst periods. With
+    ``planner="process"`` the names end in ``-process`` (``replan-process/...``, ``replan-period-process/...``)."""
+    tag = "-process" if planner == "process" else ""
     old = new if kind == "replan-hold" else setup.reference
     calls, normals, worst, worst_wall, terminal = [], [], [], [], []
     per_phase: dict[str, list[float]] = {}
@@ -133,7 +155,7 @@ def replan_figures(setup, kind: str, new: Reference, repeat: int, label: str) ->
     gc.disable()
     try:
         for i in range(repeat + 1):  # the first is a warm-up
-            call, normal, phases = time_replan(setup, old, new, hold=kind == "replan-hold")
+            call, normal, phases = time_replan(setup, old, new, hold=kind == "replan-hold", planner=planner)
             if not i:
                 continue
             calls.append(call)
@@ -150,15 +172,17 @@ def replan_figures(setup, kind: str, new: Reference, repeat: int, label: str) ->
             gc.enable()
     floor_wall, floor_cpu = np.median(normals, axis=0) * 1e6
     n, steps = setup.nominal.nv, f"{new.steps} steps"
-    out = [summarize(f"{kind}/{label}", calls, n=n, note=steps).with_floor(float(floor_wall))]
+    out = [summarize(f"{kind}{tag}/{label}", calls, n=n, note=steps).with_floor(float(floor_wall))]
     if kind == "replan":
         kinds = ", ".join(f"{p} {np.median(ts) * 1e6:.0f}" for p, ts in per_phase.items())
         note = (
             f"CPU time; {steps}, transition {length} periods; worst per slice kind [us]: {kinds}; "
             f"wall time: worst {np.median(worst_wall) * 1e6:.0f} us, normal {floor_wall:.0f} us"
         )
-        out.append(summarize(f"replan-period/{label}", worst, n=n, note=note).with_floor(float(floor_cpu)))
+        out.append(summarize(f"replan-period{tag}/{label}", worst, n=n, note=note).with_floor(float(floor_cpu)))
         if terminal:
             note = "CPU time of the slice of one scipy solve_discrete_are"
-            out.append(summarize(f"replan-terminal/{label}", terminal, n=n, note=note).with_floor(float(floor_cpu)))
+            out.append(
+                summarize(f"replan-terminal{tag}/{label}", terminal, n=n, note=note).with_floor(float(floor_cpu))
+            )
     return out

@@ -75,6 +75,10 @@ COPY_WEIGHT = 8
 ZOH_BATCH = 2
 
 
+def _copy(a: np.ndarray | None) -> np.ndarray | None:
+    return None if a is None else a.copy()
+
+
 def suffix_on(motion: np.ndarray, reference) -> int:
     """:func:`~pinadapt.controllers.analytic.common_suffix` of ``motion`` (a plan's :func:`motion_bits`) and the
     motion bits of ``reference``, compared from the end in blocks of 1, 2, 4, ... rows (only those rows gathered)."""
@@ -426,8 +430,8 @@ class SlicedReplan:
             M = len(prev.points)
             P_start = prev.P_next[M - L - 1] if L < M else prev.P0
         job = {"q": ref.q[:own], "v": ref.v[:own], "a": ref.a[:own], "period": ref.period, "own": own,
-               "discretization": c.discretization, "scale": c.scale, "Q": c.Q, "R": c.R, "riccati": self.riccati,
-               "standin": self.standin, "P_tilde": self.P_tilde, "P_start": P_start}  # fmt: skip
+               "discretization": c.discretization, "scale": c.scale.copy(), "Q": c.Q, "R": c.R, "riccati": self.riccati,
+               "standin": self.standin, "P_tilde": _copy(self.P_tilde), "P_start": _copy(P_start)}  # fmt: skip
         self._ticket = self.planner.submit("plan", id(c.model.model), job)
         self.feed = Feed(self.planner, self._ticket, self.N1, c.n, self._points.shape[1], self.riccati, own)
 
