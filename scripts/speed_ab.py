@@ -95,13 +95,18 @@ def old_plant(old: dict, plant):
     return p
 
 
-def figures(old: dict, robots, controllers, rounds: int) -> None:
-    classes = {
+def old_classes(old: dict) -> dict:
+    """The controller classes of the old tree, by registry name."""
+    return {
         "pd": old["pd"].PDComputedTorque,
         "adaptive": old["adaptive"].PaperAdaptive,
         "onestep-analytic": old["analytic"].OneStepAnalytic,
         "tvlqr-analytic": old["analytic"].TVLQRAnalytic,
     }
+
+
+def figures(old: dict, robots, controllers, rounds: int) -> None:
+    classes = old_classes(old)
     world = OldWorld(old)
     for robot in robots:
         plant_done = False
@@ -234,12 +239,7 @@ FIELDS = ("q", "v", "q_true", "v_true", "tau", "tau_cmd", "tau_ff", "tau_fb", "s
 
 def cases(old: dict) -> None:
     """Each run of CASES in both trees: whether every array, diagnostic, the reason and the saturation count agree."""
-    classes = {
-        "pd": old["pd"].PDComputedTorque,
-        "adaptive": old["adaptive"].PaperAdaptive,
-        "onestep-analytic": old["analytic"].OneStepAnalytic,
-        "tvlqr-analytic": old["analytic"].TVLQRAnalytic,
-    }
+    classes = old_classes(old)
     world = OldWorld(old)
     for case in CASES:
         settings = SimulationSettings(**case)

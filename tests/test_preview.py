@@ -13,11 +13,11 @@ allowance (1.1 x PD's + 2).
 from __future__ import annotations
 
 import itertools
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from doc_blocks import run_block
 from pinadapt import SimulationSettings, build, run_setup
 from pinadapt.controllers.preview import box, fit_offset, plan_deviation
 from pinadapt.experiments import real_loop as rl
@@ -131,12 +131,7 @@ def test_the_preview_spreads_the_infeasible_window_and_ends_below_plain_dob():
     """The docs' example as written (1 ms, D = 1, puma560, the Pinocchio plant): measured 0.188 deg with the preview
     against plain dob's 0.246 (0.418 without the preview); asserted: at most dob's worst joint (no tolerance: a
     margin of 0.06 deg measured), below PD / 5 on every joint and within PD's saturation allowance."""
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "real_loop_controllers.md").read_text()
-    blocks = [b.split("```", 1)[0] for b in doc.split("```python\n")[1:]]
-    (code,) = [b for b in blocks if '"preview": True' in b]
-    scope: dict = {}
-    exec(compile(code, "real_loop_controllers.md", "exec"), scope)
-    res = scope["res"]
+    res = run_block("real_loop_controllers.md", '"preview": True')["res"]
     assert not res.diverged, res.reason
     ours = compute_metrics(res)
     case = rl.LoopCase(1e-3, 1, "puma560")

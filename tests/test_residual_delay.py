@@ -173,14 +173,9 @@ def test_estimate_delay_bad_values(loop):
 def test_the_docs_example_of_the_self_correcting_assumption_runs():
     """The Python block of docs/real_loop_controllers.md that uses ``estimate_delay`` runs as written; the delay it
     adopts is the loop's and it does not diverge (1 ms, D = 1 assumed 0, puma560: measured 0.414 0.005 0.006 deg)."""
-    from pathlib import Path
+    from doc_blocks import run_block
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "real_loop_controllers.md").read_text()
-    blocks = [b.split("```", 1)[0] for b in doc.split("```python\n")[1:]]
-    (code,) = [b for b in blocks if "estimate_delay" in b]
-    scope: dict = {}
-    exec(compile(code, "real_loop_controllers.md", "exec"), scope)
-    res = scope["res"]
+    res = run_block("real_loop_controllers.md", "estimate_delay")["res"]
     assert not res.diverged, res.reason
     assert res.diagnostics["delay"][-1] == 1
 
