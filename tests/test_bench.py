@@ -234,6 +234,7 @@ def test_replan_entry_times_the_calls_and_the_transition_against_a_normal_period
     out = {t.name: t for t in bench.bench_replan(cfg, lambda s: None)}
     kinds = ("replan", "replan-period", "replan-terminal", "replan-rest", "replan-hold")
     kinds += ("replan-process", "replan-period-process", "replan-terminal-process")  # with the planner process
+    kinds += ("replan-ahead-period", "replan-ahead-period-process")  # announced ahead
     assert set(out) == {f"{k}/tvlqr-analytic/puma3" for k in kinds}
     for t in out.values():
         assert t.median_us > 0 and t.floor_us > 0 and t.ratio == pytest.approx(t.median_us / t.floor_us)

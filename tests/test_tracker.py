@@ -260,6 +260,28 @@ def test_bad_replan_options_are_named(option, value, fragment):
         Tracker(setup.controller, setup.reference, **{option: value})
 
 
+@pytest.mark.parametrize(
+    "kwargs, fragment",
+    [
+        ({"lead": -1}, "lead: must be >= 0, got -1"),
+        ({"lead": 1.5}, "lead: expected an integer"),
+        ({"lead": 3, "t": 0.01}, "give the switch as t or as lead, not both"),
+        ({"lead": 50}, "lead: switches at t = 0.055 s, after the running reference's end \\(t = 0.02 s, 15 periods"),
+        ({"t": 0.0154}, "t: is 0.400 periods from the nearest sample"),
+        ({"t": 0.05}, "t: switches at t = 0.05 s, after the running reference's end"),
+    ],
+)
+def test_bad_announcements_are_named(kwargs, fragment):
+    setup = pinadapt.build(pinadapt.SimulationSettings(controller="tvlqr-analytic", duration=0.02))
+    ref = setup.reference
+    tr = Tracker(setup.controller, ref)
+    setup.plant.reset(ref.q[0], ref.v[0])
+    drive(tr, setup.plant, 5)
+    with pytest.raises(InvalidParameterError, match=fragment):
+        tr.replan(hold_reference(ref, 10), **kwargs)
+    assert tr.announced is None and tr.replans == 0
+
+
 @pytest.mark.parametrize("name", ["onestep-analytic", "tvlqr-analytic", "adaptive-residual"])
 def test_the_planner_process_changes_no_bit_of_the_run(name):
     """``planner="process"``: the slices take what the planner process computed ahead (the same schedule): every

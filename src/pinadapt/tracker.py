@@ -35,6 +35,7 @@ import numpy as np
 
 from . import validation as val
 from .controllers import Controller
+from .controllers.replan_ahead import AnnouncedReplan
 from .controllers.replanning import DEFAULT_BUDGET, STANDINS, SlicedReplan, sliceable
 from .exceptions import DivergenceError, InvalidParameterError
 from .planner import Planner
@@ -117,6 +118,10 @@ class Tracker:
             self.planner = Planner()  # its start-up (an interpreter, numpy, scipy) paid here, not in a period
             self.planner.submit("model", id(self.model.model), self.model.model)  # the arm, once
         self._replanning: SlicedReplan | None = None
+        #: An announced re-plan: (its switch sample in the running reference, the reference, its t0, its job or
+        #: None when it re-plans at once at the switch).
+        self._announced: tuple[int, Reference, float, AnnouncedReplan | None] | None = None
+        self._releasing: AnnouncedReplan | None = None  # an installed announced re-plan releasing the old records
         self.transition = 0
         self.k = -1
         self.unreported = 0
@@ -124,8 +129,9 @@ class Tracker:
         self.holding = False
         self._start(reference, val.scalar("t0", t0), fresh=True)
 
-    def _start(self, reference: Reference, t0: float, *, fresh: bool) -> None:
-        check_reference(reference, self.model)
+    def _start(self, reference: Reference, t0: float, *, fresh: bool, checked: bool = False) -> None:
+        if not checked:
+            check_reference(reference, self.model)
         running, self._replanning = self._replanning, None
         if fresh:
             self.controller.reset(reference)
@@ -162,6 +168,9 @@ class Tracker:
         if self._pending is not None:
             self.applied(self._pending)  # not reported: the command counts as applied
             self.unreported += 1
+        if self._announced is not None and k == self._announced[0] == self.k + 1:  # an announced re-plan's switch
+            self._switch()
+            k = self.step_of(t)
         if k >= self.reference.steps:  # past the last step of this reference: hold its last position
             end = self.t0 + self.reference.steps * self.period
             self._start(hold_reference(self.reference, max(1, round(self.hold / self.period))), end, fresh=False)
@@ -179,6 +188,7 @@ class Tracker:
         job = self._replanning
         if job is not None:
             job.prepare(k)  # sample k's share of a re-plan in progress (normally done already) and its stand-in gain
+        if job is not None or self._announced is not None or self._releasing is not None:
             self.transition += 1
         ff, fb = self.controller.compute(k, q, v)
         tau = np.add(ff, fb)
@@ -195,6 +205,13 @@ class Tracker:
         tau = val.vector("tau", tau, self.model.nv)
         self.controller.observe(self.k, tau)
         self._pending = None
+        ahead = self._announced[3] if self._announced is not None else self._releasing
+        if ahead is not None:  # a slice of the announced re-plan, after the command has gone out
+            ahead.advance(self.k)
+            if ahead.done:
+                self._releasing = None
+            if ahead.last not in ("wait", "ready"):
+                return
         job = self._replanning
         if job is not None:  # a slice of the re-plan in progress, after the command has gone out
             job.advance(self.k)
@@ -214,11 +231,52 @@ class Tracker:
 
     @property
     def replanning(self) -> bool:
-        """Whether a re-plan's precompute is still in progress (the controller runs on the stand-in gain)."""
-        return self._replanning is not None
+        """Whether a re-plan's work is still in progress: an immediate one's precompute (the controller runs on the
+        stand-in gain), an announced one before its switch or releasing the old plan after it."""
+        return self._replanning is not None or self._announced is not None or self._releasing is not None
 
-    def replan(self, reference: Reference, t: float | None = None) -> None:
-        """Follow ``reference`` from time t [s] (its sample 0; default the next period), keeping what was learned."""
+    @property
+    def announced(self) -> AnnouncedReplan | None:
+        """The announced re-plan before its switch (None when there is none or it re-plans at once there)."""
+        return None if self._announced is None else self._announced[3]
+
+    def lead_needed(self, reference: Reference) -> int:
+        """The periods an announced re-plan onto ``reference`` takes in the loop's slices (an upper estimate: with
+        the planner process the loop waits for its rows instead; 0 when the controller re-plans at once)."""
+        if self.budget is None or not sliceable(self.controller):
+            return 0
+        job = AnnouncedReplan(self.controller, reference, budget=self.budget, switch=0)  # (nothing computed)
+        job._share()
+        return job.slices_left()
+
+    def _switch(self) -> None:
+        """The announced re-plan's switch: its plan goes live (what is missing computed now)."""
+        assert self._announced is not None
+        _, reference, t0, job = self._announced
+        self._announced = None
+        if job is None:  # re-planned at once here
+            self._start(reference, t0, fresh=False, checked=True)
+            return
+        running, self._replanning = self._replanning, None
+        job.go_live()
+        if running is not None:  # superseded: its own records to release too
+            running.drop()
+            job._release += running._release
+            job.done = not job._release
+        self._releasing = None if job.done else job
+        self.reference, self.t0, self.period = reference, t0, reference.period
+        self.k = -1
+        self._pending = None
+
+    def replan(self, reference: Reference, t: float | None = None, *, lead: int | None = None) -> None:
+        """Follow ``reference`` from time t [s] (its sample 0; default the next period), keeping what was learned.
+
+        With t later than the next period, or ``lead`` = H periods (t = the next period + H T), the re-plan is
+        *announced*: the running reference is followed until t, the new plan is computed in the periods before
+        (sliced, or by the planner process) and goes live at t, whole: the torques from t on are those of an
+        immediate re-plan at t, bit for bit (:mod:`~pinadapt.controllers.replan_ahead`). t must be on the sample
+        grid (within ``tolerance``) and at most at the running reference's end.
+        """
         if not isinstance(reference, Reference):
             raise InvalidParameterError("reference", type(reference).__name__, "expected a pinadapt Reference")
         if abs(reference.period - self.period) > 1e-6 * self.period:
@@ -228,10 +286,47 @@ class Tracker:
                 f"the tracker runs every {self.period * 1e3:g} ms, the new reference every "
                 f"{reference.period * 1e3:g} ms",
             )
+        if t is not None and lead is not None:
+            raise InvalidParameterError("lead", lead, "give the switch as t or as lead, not both")
         if self._pending is not None:
             self.applied(self._pending)
             self.unreported += 1
-        start = self.t0 + (self.k + 1) * self.period if t is None else val.scalar("t", t)
-        self._start(reference, start, fresh=False)
+        following = self.k + 1
+        if lead is not None:
+            switch = following + val.integer("lead", lead, low=0)
+            start = self.t0 + switch * self.period
+        elif t is None:
+            switch, start = following, self.t0 + following * self.period
+        else:
+            start = val.scalar("t", t)
+            switch = max(following, self.step_of(start))
+        if self._announced is not None:  # superseded
+            if self._announced[3] is not None:
+                self._announced[3].drop()
+            self._announced = None
+        if switch > following:
+            self._announce(reference, switch, start, "t" if lead is None else "lead")
+        else:
+            self._start(reference, start, fresh=False)
         self.holding = False
         self.replans += 1
+
+    def _announce(self, reference: Reference, switch: int, start: float, name: str) -> None:
+        if switch > self.reference.steps:
+            end = self.t0 + self.reference.steps * self.period
+            raise InvalidParameterError(
+                name,
+                start if name == "t" else switch - self.k - 1,
+                f"switches at t = {start:.6g} s, after the running reference's end (t = {end:.6g} s, "
+                f"{self.reference.steps - self.k - 1} periods ahead): announce a re-plan at most there",
+            )
+        check_reference(reference, self.model)
+        job = None
+        if self.budget is not None and sliceable(self.controller):
+            job = AnnouncedReplan(self.controller, reference, budget=self.budget, switch=switch, planner=self.planner)
+        self._announced = (switch, reference, start, job)
+        if self._releasing is not None:  # (a job before still releasing: the new one takes its list)
+            if job is not None:
+                job._release = self._releasing._release
+            self._releasing = None
+        self.transition = 0

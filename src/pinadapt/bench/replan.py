@@ -18,6 +18,11 @@ untimed) through half the motion, then re-planned; each figure against ``floor_u
     the same with ``Tracker(..., planner="process")``: the planner process computes the re-plan beside the loop,
     the slices take what has come; the transition's periods start every T on the wall clock, as a real loop's
     (the planner runs at its own pace beside it).
+``replan-ahead-period/<controller>/<robot>``, ``replan-ahead-period-process/...``
+    the same new motion announced ahead (``Tracker.replan(new, lead=H)``, the switch at mid-motion, H the periods
+    the loop's slices need, :meth:`Tracker.lead_needed`): the worst period (CPU time) from the call until the old
+    plan is released, the switch's period included; in the loop, or with the planner process (its periods paced
+    at T); the note gives H, the switch's period and the worst per slice kind.
 ``replan-rest/<controller>/<robot>``, ``replan-hold/<controller>/<robot>``
     the call onto the rest of the same motion from mid-motion, and onto the hold after the end again (the
     tracker holding already, as every ``hold`` seconds after the end): the shared end is reused.
@@ -118,6 +123,92 @@ def _time_replan(tracker, setup, old, new, *, hold: bool, paced: bool) -> tuple[
     return call, np.median(normal[len(normal) // 2 :], axis=0), phases
 
 
+#: Periods before an announced re-plan's call paced at T (the normal periods of ``replan-ahead-period``).
+PACED = 50
+
+
+def time_announced(setup, old: Reference, new: Reference, *, planner: str = "loop",
+                   after: int = 100) -> tuple[int, float, dict[str, list]]:  # fmt: skip
+    """A re-plan onto ``new`` announced so that it switches at mid-motion: the lead H [periods]; the median normal
+    period (CPU) [s] over the ``PACED`` periods before the call and the ``after`` periods after the transition; and
+    the transition's CPU times [s] by what their slice did (``switch`` for the switch's period). Those periods
+    start every T on the wall clock, as a real loop's (a period after a sleep costs more than one after another:
+    cold caches), in the loop as with the planner process."""
+    T = old.period
+    with Tracker(setup.controller, old, planner=planner) as tracker:
+        plant = setup.plant
+        plant.reset(old.q[0], old.v[0])
+        half = old.steps // 2
+        lead = max(1, min(tracker.lead_needed(new), half - 1))
+        cpu = time.thread_time
+
+        def period(k: int) -> float:
+            c0 = cpu()
+            tau = tracker.torque(k * T, plant.q, plant.v)
+            c1 = cpu()
+            applied, _ = plant.step(tau)
+            c2 = cpu()
+            tracker.applied(applied)
+            return (c1 - c0) + (cpu() - c2)
+
+        deadline = time.perf_counter()
+
+        def paced(k: int) -> float:
+            nonlocal deadline
+            deadline += T
+            time.sleep(max(0.0, deadline - time.perf_counter()))
+            return period(k)
+
+        call = half - lead
+        for k in range(call - PACED):
+            period(k)
+        deadline = time.perf_counter()
+        normal = [paced(k) for k in range(max(0, call - PACED), call)]
+        tracker.replan(new, lead=lead)
+        phases: dict[str, list] = {}
+        k = call - 1
+        while tracker.replanning:
+            k += 1
+            job = tracker.announced or tracker._releasing
+            took = paced(k)
+            kind = "switch" if k == half else (job.last if job is not None else "normal")
+            phases.setdefault(kind, []).append(took)
+        normal += [paced(k + 1 + i) for i in range(after) if k + 1 + i < old.steps]
+    return lead, float(np.median(normal)), phases
+
+
+def announced_figures(setup, new: Reference, repeat: int, label: str, planner: str = "loop") -> list[Timing]:
+    """``replan-ahead-period[-process]/<label>``: the worst period of an announced re-plan, ``repeat`` times after
+    a warm-up (the median of the worst periods; the floor the median normal period)."""
+    worst, normals, switch = [], [], []
+    per_kind: dict[str, list[float]] = {}
+    lead = 0
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for i in range(repeat + 1):
+            lead, normal, phases = time_announced(setup, setup.reference, new, planner=planner)
+            if not i:
+                continue
+            normals.append(normal)
+            worst.append(max(max(ts) for ts in phases.values()))
+            switch += phases.get("switch", [])
+            for p, ts in phases.items():
+                per_kind.setdefault(p, []).append(max(ts))
+    finally:
+        if enabled:
+            gc.enable()
+    floor = float(np.median(normals))
+    kinds = ", ".join(f"{p} {np.median(ts) * 1e6:.0f}" for p, ts in per_kind.items())
+    note = (
+        f"CPU time; {new.steps} steps announced {lead} periods ahead; switch {np.median(switch) * 1e6:.0f} us; "
+        f"worst per slice kind [us]: {kinds}"
+    )
+    tag = "-process" if planner == "process" else ""
+    out = summarize(f"replan-ahead-period{tag}/{label}", worst, n=setup.nominal.nv, note=note)
+    return [out.with_floor(floor * 1e6)]
+
+
 @entry("replan")
 def bench_replan(cfg: BenchConfig, log: Callable[[str], None]) -> list[Timing]:
     """``replan/...``, ``replan-period/...``, ``replan-terminal/...``, ``replan-rest/...`` and ``replan-hold/...``
@@ -139,6 +230,8 @@ def bench_replan(cfg: BenchConfig, log: Callable[[str], None]) -> list[Timing]:
             for kind, new in news.items():
                 out += replan_figures(setup, kind, new, cfg.resets, f"{name}/{robot}")
             out += replan_figures(setup, "replan", news["replan"], cfg.resets, f"{name}/{robot}", planner="process")
+            for planner in ("loop", "process"):
+                out += announced_figures(setup, news["replan"], cfg.resets, f"{name}/{robot}", planner=planner)
     return out
 
 

@@ -125,7 +125,8 @@ class SlicedReplan:
     """
 
     def __init__(self, controller: Controller, reference, *, budget: int, standin: str, at: int,
-                 running: SlicedReplan | None = None, planner: Planner | None = None):  # fmt: skip
+                 running: SlicedReplan | None = None, planner: Planner | None = None,
+                 live: bool = True):  # fmt: skip
         c: Any = controller  # a model-based controller: _AnalyticBase or AdaptiveResidual
         self.controller = c
         self.planner = planner
@@ -173,14 +174,26 @@ class SlicedReplan:
         w = reference.q.shape[1] + 2 * n
         self._points = np.empty((N1, w), np.uint64)  # point_bits and motion_bits of the reference, row by row
         self._motion = np.empty((N1, w), np.uint64)
+        self.K_out = np.empty((N1, n, p))  # the analytic controllers' K_si (SI), stand-in or exact
+        self.samples: list = [None] * N1 if self.residual else []  # adaptive-residual's records
+        self.det_c: list = [0.0] * N1 if self.residual and c.guards_rank else []  # ... their det(B' P B)
+        if self.residual:
+            self.PB, self.G, self.K_si = np.empty((N1, p, n)), np.empty((N1, n, p)), np.empty((N1, n, p))
+            self.dets: list = [0.0] * N1 if c.guards_rank else []
+        if live:  # (an announced re-plan goes live at its switch: replan_ahead.py)
+            self._go_live()
+        if planner is not None:
+            self._submit()
+
+    def _go_live(self) -> None:
+        """The controller onto the new reference, on this re-plan's arrays (its learned state kept)."""
+        c, ref = self.controller, self.reference
         if self.residual:
             assert isinstance(c, AdaptiveResidual)
             c.keeping(self._begin_residual)
         else:
-            c.reference, c.period, c.u_n = reference, reference.period, self.u_n
-            c.K_si = np.empty((N1, n, p))
-        if planner is not None:
-            self._submit()
+            c.reference, c.period, c.u_n = ref, ref.period, self.u_n
+            c.K_si = self.K_out
 
     def drop(self) -> None:
         """Stop the planner's work on this re-plan (superseded or complete)."""
@@ -189,16 +202,12 @@ class SlicedReplan:
             self._ticket = None
 
     def _begin_residual(self) -> None:
-        c, ref, N1 = self.controller, self.reference, self.N1
+        c, ref = self.controller, self.reference
         assert isinstance(c, AdaptiveResidual)
         c.reference, c.period, c.u_n = ref, ref.period, self.u_n
         self._release = list(getattr(c, "samples", []))
-        c.samples = [None] * N1  # type: ignore[list-item]  # filled by the forward phase
-        c._det_n = [0.0] * N1 if c.guards_rank else []
+        c.samples, c._det_n = self.samples, self.det_c  # filled by the forward phase
         c.start_run(ref)
-        n, p = c.n, 2 * c.n
-        self.PB, self.G, self.K_si = np.empty((N1, p, n)), np.empty((N1, n, p)), np.empty((N1, n, p))
-        self.dets: list = [0.0] * N1 if c.guards_rank else []
 
     # ------------------------------------------------------------------ the control thread's hooks
     def prepare(self, k: int) -> None:
@@ -345,7 +354,7 @@ class SlicedReplan:
                 self.K[rows] = feed.K_s[rows]
             else:
                 self.K[rows] = one_step_gain(self.A[rows], self.B[rows], c.Q, c.R)  # stacked, each its own bits
-            c.K_si[rows] = self.K[rows] * c.scale[None, None, :]
+            self.K_out[rows] = self.K[rows] * c.scale[None, None, :]
         else:
             self._stand_in(rows)
         self.front = hi
@@ -368,11 +377,11 @@ class SlicedReplan:
         if self.residual:
             plan = plan_rows(self.reference, self.u_n[rows], self.A[rows], self.B[rows], K, P, c.scale,
                              same_space=c._same_space, lo=lo, dets=c.guards_rank)  # fmt: skip
-            c.samples[rows] = plan.samples
+            self.samples[rows] = plan.samples
             if plan.det_n:
-                c._det_n[rows] = plan.det_n
+                self.det_c[rows] = plan.det_n
         else:
-            c.K_si[rows] = K * c.scale[None, None, :]
+            self.K_out[rows] = K * c.scale[None, None, :]
 
     def _copy(self, count: int) -> None:
         """The next ``count`` samples of the shared end: u_n, A, B, K and P(k+1) from the last plan (and
@@ -393,7 +402,7 @@ class SlicedReplan:
         if self.residual:
             self._records(rows)
         else:
-            c.K_si[rows] = self.K[rows] * c.scale[None, None, :]
+            self.K_out[rows] = self.K[rows] * c.scale[None, None, :]
         self.front = self.linearized = self.discretized = hi
 
     def _records(self, rows: slice) -> None:
@@ -404,9 +413,9 @@ class SlicedReplan:
                          self.P_next[rows], c.scale, same_space=c._same_space, lo=rows.start,
                          dets=c.guards_rank)  # fmt: skip
         self.PB[rows], self.G[rows], self.K_si[rows] = plan.PB, plan.G, plan.K_si
-        c.samples[rows] = plan.samples
+        self.samples[rows] = plan.samples
         if plan.det_n:
-            self.dets[rows] = c._det_n[rows] = plan.det_n
+            self.dets[rows] = self.det_c[rows] = plan.det_n
 
     def _solve_terminal(self) -> np.ndarray:
         """S of Eq. (20): from the planner's backward pass if it has come (its P(N+1)), else one scipy call here."""
@@ -435,9 +444,10 @@ class SlicedReplan:
         self._ticket = self.planner.submit("plan", id(c.model.model), job)
         self.feed = Feed(self.planner, self._ticket, self.N1, c.n, self._points.shape[1], self.riccati, own)
 
-    def _backward(self) -> None:
-        """A chunk of ``budget`` steps of the Riccati pass, backward from the end of the samples computed; first
-        its start P (the kept cost-to-go at the shared end, or S = DARE, Eq. (20), a slice of its own)."""
+    def _backward(self, count: int | None = None) -> None:
+        """A chunk of ``count`` (default ``budget``) steps of the Riccati pass, backward from the end of the samples
+        computed; first its start P (the kept cost-to-go at the shared end, or S = DARE, Eq. (20), a slice of its
+        own)."""
         c, own = self.controller, self._own
         assert self.P_next is not None
         self.last = "backward"
@@ -454,7 +464,7 @@ class SlicedReplan:
                 self.P0 = self._P_chunk
             return
         hi = self.back
-        lo = max(0, hi - self.budget)
+        lo = max(0, hi - (count or self.budget))
         assert self._P_chunk is not None
         feed = self.feed
         if feed is not None and feed.has("backward", lo, hi):
@@ -467,12 +477,12 @@ class SlicedReplan:
         if lo == 0:
             self.P0 = P0
 
-    def _finish(self) -> None:
-        """``adaptive-residual``: the final records of the next ``budget`` computed samples (the pass is complete, so
-        from here their gains are the exact ones)."""
+    def _finish(self, count: int | None = None) -> None:
+        """``adaptive-residual``: the final records of the next ``count`` (default ``budget``) computed samples (the
+        pass is complete, so from here their gains are the exact ones)."""
         self.last = "finish"
         lo = self.rows
-        hi = min(self._own, lo + self.budget)
+        hi = min(self._own, lo + (count or self.budget))
         self._records(slice(lo, hi))
         self.rows = hi
 
@@ -482,7 +492,7 @@ class SlicedReplan:
         c, ref = self.controller, self.reference
         pre = Precomputed(self._points, ref.period, self.A, self.B, self.K, self.P_next, self.P0, self._motion)
         if self.residual:
-            c.use_plan(pre, PlanRows(self.PB, self.G, self.K_si, self.dets, c.samples))
+            c.use_plan(pre, PlanRows(self.PB, self.G, self.K_si, self.dets, self.samples))
         else:
             c.use_plan(pre)
         self.done = True

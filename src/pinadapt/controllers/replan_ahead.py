@@ -1,0 +1,192 @@
+"""A re-plan announced ahead of its switch: :class:`AnnouncedReplan` (``Tracker.replan(reference, lead=H)``).
+
+An immediate re-plan (:class:`~pinadapt.controllers.replanning.SlicedReplan`) must have sample k of the new
+reference linearized before ``compute(k)``, so its first periods carry a linearization, a ZOH call and the gains
+(milliseconds), and the TV-LQ's gains are a stand-in until the whole backward pass is done. Announced H periods
+ahead, the controller keeps following the running reference (and its plan: nothing changes for it) while the new
+plan is computed beside it, and the new plan goes live at the announced sample, whole: from there the controller
+runs on exactly the arrays, and with exactly the learned state, that an immediate ``Controller.replan`` at that
+sample would give, so the torques after the switch are those of ``Tracker(..., budget=None)`` re-planned at that
+sample, bit for bit (``tests/test_replan_ahead.py``), however the work was spread and whoever did it.
+
+The work, in slices of ``budget`` samples, one slice a period after the command has gone out (the same arithmetic
+as :class:`SlicedReplan`, whose steps this reuses; no stand-in): linearize (RNEA and the A_c, B_c of ``budget``
+samples), discretize (one ZOH call on up to ZOH_BATCH slices' samples), the one-step gain (``onestep-analytic``),
+the shared end's copy, S of Eq. (20) (one scipy DARE), the backward pass (``budget`` steps), ``adaptive-residual``'s
+records (``budget`` samples). With a planner process (:mod:`~pinadapt.controllers.replan_feed`) the slices take the
+rows that have come (up to a message of 32 samples a period: copies) and wait for the others, computing them
+themselves only when the periods left before the switch would not suffice for the slices left
+(:meth:`AnnouncedReplan.slices_left`); the records stay the loop's. Whatever is missing at the switch is computed
+in the switch's period (the same numbers, only slower). After the switch the old plan's records are released a few
+per period (their deallocation at once costs milliseconds).
+"""
+
+from __future__ import annotations
+
+from ..planner import Planner
+from .analytic import Precomputed
+from .base import Controller
+from .replanning import COPY_WEIGHT, ZOH_BATCH, SlicedReplan
+from .residual_plan import PlanRows
+
+
+def _ceil(x: int, d: int) -> int:
+    return -(-max(x, 0) // d)
+
+
+class AnnouncedReplan(SlicedReplan):
+    """The re-plan of ``controller`` onto ``reference`` going live at sample ``switch`` of the running reference.
+
+    Parameters
+    ----------
+    controller : a :func:`~pinadapt.controllers.replanning.sliceable` controller, running on a plan.
+    reference : the new reference (checked by the caller), at the controller's period.
+    budget : samples per slice (>= 1).
+    switch : the sample of the running reference at which the new one's sample 0 is.
+    planner : the planner process, if any.
+
+    Notes
+    -----
+    The constructor does no work along the reference and leaves the controller alone; :meth:`advance` (after
+    each ``observe``) does a slice; :meth:`go_live` (at the switch, before ``compute``) completes what is missing
+    and installs. ``installed`` from then on, ``done`` once the old plan's records are released; ``on_demand``
+    counts the slices done in the switch's period.
+    """
+
+    def __init__(self, controller: Controller, reference, *, budget: int, switch: int,
+                 planner: Planner | None = None):  # fmt: skip
+        super().__init__(controller, reference, budget=budget, standin="none", at=0, planner=planner, live=False)
+        self.switch = switch
+        self.ready = self.installed = False
+
+    # ------------------------------------------------------------------ the control thread's hooks
+    def advance(self, k: int) -> None:
+        """After ``observe(k)``: one slice (k: the running reference's sample before the switch, the new one's
+        after it)."""
+        if self.done:
+            return
+        if self.installed:
+            self.last = "release"
+            del self._release[-COPY_WEIGHT * self.budget :]
+            self.done = not self._release
+            return
+        if self.ready:
+            self.last = "ready"
+            return
+        self.slices += 1
+        if self.feed is not None:
+            took = self._fed()
+            if took == "done":
+                return
+            if took == "wait" and self.slices_left() < self.switch - k - 1:
+                self.last = "wait"
+                return
+        self._slice()
+
+    def go_live(self) -> None:
+        """At the switch: complete what is missing (counted in ``on_demand``) and install the plan."""
+        if self.shared is None:
+            self._share()
+        while not self.ready:
+            self.on_demand += 1
+            self._slice()
+        c, ref = self.controller, self.reference
+        pre = Precomputed(self._points, ref.period, self.A, self.B, self.K, self.P_next, self.P0, self._motion)
+        self._release += getattr(c, "samples", None) or []  # (after any handed over by an earlier re-plan)
+        if self.residual:
+            rows = PlanRows(self.PB, self.G, self.K_si, self.dets, self.samples)
+
+            def start() -> None:  # what Controller.replan does, on this plan
+                c.reference, c.period, c.u_n = ref, ref.period, self.u_n
+                c.use_plan(pre, rows)
+                c.start_run(ref)
+
+            c.keeping(start)
+        else:
+            c.reference, c.period, c.u_n = ref, ref.period, self.u_n
+            c.use_plan(pre)
+        self.installed, self.last = True, "install"
+        self.done = not self._release
+        self.drop()
+
+    # ------------------------------------------------------------------ the slices
+    def slices_left(self) -> int:
+        """The slices still to do in the loop (an estimate that counts every phase as not fed)."""
+        own, b = self._own, self.budget
+        n = _ceil(own - self.linearized, b) + _ceil(own - self.discretized, ZOH_BATCH * b)
+        if not self.riccati:
+            n += _ceil(own - self.front, ZOH_BATCH * b)
+        n += _ceil(self.N1 - max(self.front, own), b if self.residual else COPY_WEIGHT * b)
+        if self.riccati:
+            n += (self.back is None) + _ceil(own if self.back is None else self.back, b)
+        if self.residual:
+            n += _ceil(own - self.rows, b)
+        return n + 1
+
+    def _slice(self) -> None:
+        """One slice computed here: the next step of the first phase not complete."""
+        if self.shared is None:
+            self._share()
+        own, b = self._own, self.budget
+        if self.front < own:
+            pending = self.linearized - self.discretized
+            if not self.riccati and self.front < self.discretized:
+                self._gains(self.discretized)  # the one-step gain (Eq. 23) of the discretized samples
+                self.last = "gains"
+            elif self.linearized < own and pending < ZOH_BATCH * b:
+                self._linearize(b)
+            else:
+                self._discretize()
+                if self.riccati:
+                    self.front = self.discretized
+        elif self.front < self.N1:
+            self._copy(b if self.residual else COPY_WEIGHT * b)
+        elif self.riccati and (self.back is None or self.back > 0):
+            self._backward()
+        elif self.residual and self.rows < own:
+            self._finish()
+        else:
+            self.ready, self.last = True, "ready"
+
+    def _fed(self) -> str:
+        """One slice from what the planner has sent: ``done`` if it took rows, ``wait`` if the rows it needs have
+        not come, ``loop`` if the phase is the loop's own (the shared end's copy, the records, the install)."""
+        feed, own = self.feed, self._own
+        assert feed is not None
+        if self.shared is None:
+            self._share()
+        feed.pull()
+        self.last = "fed"
+        if self.front < own:
+            took = False
+            if feed.forward > self.linearized:
+                self._linearize(feed.forward - self.linearized)  # (copies)
+                took = True
+            if self.discretized < self.linearized <= feed.forward:
+                self._discretize()
+                took = True
+            if self.riccati:
+                self.front = self.discretized
+            elif self.front < min(self.discretized, feed.standin):
+                self._gains(min(self.discretized, feed.standin))
+                took = True
+            self.last = "fed"
+            return "done" if took else "wait"
+        if self.front < self.N1 or not self.riccati or self.back == 0:
+            return "loop"
+        if self.back is None:
+            if self.shared:
+                return "loop"
+            if feed.S is None and not feed.has("backward", own - 1, own):
+                return "wait"
+            self._backward()  # S from the planner
+            self.last = "fed"
+            return "done"
+        lo = feed.backward
+        if lo is not None and lo == 0 and feed.P0 is None:
+            lo = 1  # (P(0) not come yet: the rows above it are)
+        if lo is None or lo >= self.back:
+            return "wait"
+        self._backward(self.back - lo)
+        self.last = "fed"
+        return "done"
