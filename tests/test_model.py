@@ -326,12 +326,13 @@ def test_pinocchios_crba_returns_the_whole_symmetric_matrix(name):
         np.testing.assert_array_equal(Minv, Minv.T)
 
 
-def test_frame_positions_are_the_per_sample_placements_bit_for_bit(puma):
-    # read through a view of the frame's placement in data; the same bits as reading each placement returned
+def test_frame_positions_are_the_per_sample_placements(puma):
+    # all samples at once (pinadapt.kinematics, tests/test_kinematics.py): Pinocchio's placements within 1e-12 m
     qs = np.radians([20.0, 30.0, 100.0]) + np.linspace(-1.0, 1.0, 50)[:, None] * np.array([0.7, -0.4, 0.9])
     want = np.empty((len(qs), 3))
     for i, q in enumerate(qs):
         pin.forwardKinematics(puma.model, puma.data, q)
         want[i] = pin.updateFramePlacement(puma.model, puma.data, puma.model.getFrameId("tool")).translation
-    np.testing.assert_array_equal(puma.frame_positions(qs, "tool"), want)
+    np.testing.assert_allclose(puma.frame_positions(qs, "tool"), want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(puma.frame_position(qs[7], "tool"), want[7], rtol=0, atol=1e-12)
     assert puma.frame_positions(qs[:0], "tool").shape == (0, 3)

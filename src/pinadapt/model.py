@@ -160,7 +160,8 @@ class RobotModel:
         """A deep copy (own ``pin.Model`` and ``pin.Data``)."""
         new = RobotModel.__new__(RobotModel)
         new.__dict__.update(self.__dict__)
-        new.__dict__.pop("_frame_ids", None)  # frames looked up in this model, not necessarily the copy's
+        for key in ("_frame_ids", "_frame_kinematics"):  # looked up in this model, not necessarily the copy's
+            new.__dict__.pop(key, None)
         new.model = pin.Model(self.model)
         new.data = new.model.createData()
         new.table_radii = self.table_radii.copy()
@@ -374,22 +375,18 @@ class RobotModel:
         return self.frame_positions(np.asarray(q)[None], frame)[0]
 
     def frame_positions(self, qs: np.ndarray, frame: str | None = None) -> np.ndarray:
-        """World positions (K, 3) [m] of a frame (default: the payload frame) at the K configurations ``qs``."""
+        """World positions (K, 3) [m] of a frame (default: the payload frame) at the K configurations ``qs``.
+
+        All K at once for a chain of revolute, continuous and prismatic joints (:mod:`pinadapt.kinematics`; equal to
+        Pinocchio's ``forwardKinematics`` and ``updateFramePlacement`` to rounding), Pinocchio per sample otherwise.
+        """
+        from .kinematics import FrameKinematics
+
         fid = self._frame_id(frame or self.payload_frame)
-        model, data = self.model, self.data
-        fk, place = pin.forwardKinematics, pin.updateFramePlacement
-        out = np.empty((len(qs), 3))
-        live = data.oMf[fid].translation  # a view of the frame's placement in data, which each `place` updates
-        if live.flags.owndata:  # a binding that returns copies: read each placement
-            for i, q in enumerate(qs):
-                fk(model, data, q)
-                out[i] = place(model, data, fid).translation
-            return out
-        for i, q in enumerate(qs):
-            fk(model, data, q)
-            place(model, data, fid)
-            out[i] = live
-        return out
+        chains = self.__dict__.setdefault("_frame_kinematics", {})  # the model's joints and frames never change
+        if fid not in chains:
+            chains[fid] = FrameKinematics(self.model, fid)
+        return chains[fid].positions(qs, self.data)
 
     # ------------------------------------------------------------------ linearization
     def linearize(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
