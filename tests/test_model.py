@@ -335,3 +335,23 @@ def test_frame_positions_are_the_per_sample_placements_bit_for_bit(puma):
         want[i] = pin.updateFramePlacement(puma.model, puma.data, puma.model.getFrameId("tool")).translation
     np.testing.assert_array_equal(puma.frame_positions(qs, "tool"), want)
     assert puma.frame_positions(qs[:0], "tool").shape == (0, 3)
+
+
+@pytest.mark.parametrize("name", ["puma3", "panda", "kinova"])
+def test_rnea_many_is_rnea_per_point_bit_for_bit(name):
+    """RobotModel.rnea_many (one rneaInParallel call on one thread) gives each row the bits of RobotModel.rnea at
+    that point, on the PUMA, the Panda (fingers locked) and the Kinova (continuous joints, nq = 9 != nv = 6); it
+    follows a change of the model made after an earlier call (its pool is copied at each call)."""
+    robot = load_robot(name).with_payload(0.5)
+    rng = np.random.default_rng(7)
+    qs = np.array([pin.randomConfiguration(robot.model) for _ in range(40)])
+    vs, accs = rng.normal(size=(2, 40, robot.nv))
+    want = np.array([robot.rnea(q, v, a) for q, v, a in zip(qs, vs, accs, strict=True)])
+    np.testing.assert_array_equal(robot.rnea_many(qs, vs, accs), want)
+    assert robot.rnea_many(qs[:0], vs[:0], accs[:0]).shape == (0, robot.nv)
+    Y = robot.model.inertias[2]
+    robot.model.inertias[2] = pin.Inertia(2.0 * Y.mass, Y.lever, Y.inertia)
+    np.testing.assert_array_equal(robot.rnea_many(qs[:3], vs[:3], accs[:3])[2], robot.rnea(qs[2], vs[2], accs[2]))
+    assert not np.array_equal(robot.rnea_many(qs[:1], vs[:1], accs[:1])[0], want[0])
+    with pytest.raises(ValueError, match="must be"):
+        robot.rnea_many(qs[:, :2], vs, accs)

@@ -349,6 +349,22 @@ class RobotModel:
         """Inverse dynamics tau = M(q) a + h(q, v) [N m] (Newton-Euler), a copy."""
         return pin.rnea(self.model, self.data, q, v, a).copy()
 
+    def rnea_many(self, qs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> np.ndarray:
+        """:meth:`rnea` at K points at once: (K, nv) [N m] from qs (K, nq), vs (K, nv), accs (K, nv).
+
+        One call of Pinocchio's ``rneaInParallel`` on one thread (its C++ loop calls the same ``rnea`` per
+        point, so each row has the bits of :meth:`rnea` there; ``tests/test_model.py`` checks it), on a
+        ``ModelPool`` copied from the model at each call (so that it follows any change of the model).
+        """
+        qs, vs, accs = (np.asarray(x, dtype=float) for x in (qs, vs, accs))
+        K, nv = len(qs), self.model.nv
+        if qs.shape != (K, self.model.nq) or vs.shape != (K, nv) or accs.shape != (K, nv):
+            raise ValueError(f"qs, vs, accs must be (K, {self.model.nq}), (K, {nv}), (K, {nv})")
+        out = np.empty((K, nv))
+        if K:  # the transposes are the column-major (n, K) blocks Pinocchio reads and writes, no copies
+            pin.rneaInParallel(1, pin.ModelPool(self.model, 1), qs.T, vs.T, accs.T, out.T)
+        return out
+
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Forward dynamics a = M(q)^-1 (tau - h(q, v)) [rad/s^2] (articulated body algorithm), a copy."""
         return pin.aba(self.model, self.data, q, v, tau).copy()

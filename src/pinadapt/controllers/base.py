@@ -13,7 +13,6 @@ from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
-import pinocchio as pin
 
 from .. import validation as val
 from ..model import RobotModel
@@ -57,15 +56,13 @@ class Controller(ABC):
         """Prepare a run along ``reference``: precompute what depends only on it.
 
         The base class stores the nominal torques u_n(k) = RNEA(q_d(k), qd_d(k), qdd_d(k)) of the nominal model
-        (the paper's Figure 2, step 3), shape (N+1, n) [N m].
+        (the paper's Figure 2, step 3), shape (N+1, n) [N m], all samples in one call
+        (:meth:`RobotModel.rnea_many`).
         """
         self.reference = reference
         self.period = reference.period
         self._same_space = self.model.nq == self.model.nv
-        self.u_n = np.empty(reference.v.shape)
-        rnea, model, data = pin.rnea, self.model.model, self.model.data
-        for k, (q, v, a) in enumerate(zip(reference.q, reference.v, reference.a, strict=True)):
-            self.u_n[k] = rnea(model, data, q, v, a)
+        self.u_n = self.model.rnea_many(reference.q, reference.v, reference.a)
 
     def replan(self, reference: Reference) -> None:
         """Switch to a new reference mid-run, keeping what has been learned (default: a :meth:`reset`).
