@@ -160,7 +160,8 @@ class RobotModel:
         """A deep copy (own ``pin.Model`` and ``pin.Data``)."""
         new = RobotModel.__new__(RobotModel)
         new.__dict__.update(self.__dict__)
-        new.__dict__.pop("_frame_ids", None)  # frames looked up in this model, not necessarily the copy's
+        for key in ("_frame_ids", "_frame_kinematics"):  # looked up in this model, not necessarily the copy's
+            new.__dict__.pop(key, None)
         new.model = pin.Model(self.model)
         new.data = new.model.createData()
         new.table_radii = self.table_radii.copy()
@@ -349,6 +350,22 @@ class RobotModel:
         """Inverse dynamics tau = M(q) a + h(q, v) [N m] (Newton-Euler), a copy."""
         return pin.rnea(self.model, self.data, q, v, a).copy()
 
+    def rnea_many(self, qs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> np.ndarray:
+        """:meth:`rnea` at K points at once: (K, nv) [N m] from qs (K, nq), vs (K, nv), accs (K, nv).
+
+        One call of Pinocchio's ``rneaInParallel`` on one thread (its C++ loop calls the same ``rnea`` per
+        point, so each row has the bits of :meth:`rnea` there; ``tests/test_model.py`` checks it), on a
+        ``ModelPool`` copied from the model at each call (so that it follows any change of the model).
+        """
+        qs, vs, accs = (np.asarray(x, dtype=float) for x in (qs, vs, accs))
+        K, nv = len(qs), self.model.nv
+        if qs.shape != (K, self.model.nq) or vs.shape != (K, nv) or accs.shape != (K, nv):
+            raise ValueError(f"qs, vs, accs must be (K, {self.model.nq}), (K, {nv}), (K, {nv})")
+        out = np.empty((K, nv))
+        if K:  # the transposes are the column-major (n, K) blocks Pinocchio reads and writes, no copies
+            pin.rneaInParallel(1, pin.ModelPool(self.model, 1), qs.T, vs.T, accs.T, out.T)
+        return out
+
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Forward dynamics a = M(q)^-1 (tau - h(q, v)) [rad/s^2] (articulated body algorithm), a copy."""
         return pin.aba(self.model, self.data, q, v, tau).copy()
@@ -374,22 +391,18 @@ class RobotModel:
         return self.frame_positions(np.asarray(q)[None], frame)[0]
 
     def frame_positions(self, qs: np.ndarray, frame: str | None = None) -> np.ndarray:
-        """World positions (K, 3) [m] of a frame (default: the payload frame) at the K configurations ``qs``."""
+        """World positions (K, 3) [m] of a frame (default: the payload frame) at the K configurations ``qs``.
+
+        All K at once for a chain of revolute, continuous and prismatic joints (:mod:`pinadapt.kinematics`; equal to
+        Pinocchio's ``forwardKinematics`` and ``updateFramePlacement`` to rounding), Pinocchio per sample otherwise.
+        """
+        from .kinematics import FrameKinematics
+
         fid = self._frame_id(frame or self.payload_frame)
-        model, data = self.model, self.data
-        fk, place = pin.forwardKinematics, pin.updateFramePlacement
-        out = np.empty((len(qs), 3))
-        live = data.oMf[fid].translation  # a view of the frame's placement in data, which each `place` updates
-        if live.flags.owndata:  # a binding that returns copies: read each placement
-            for i, q in enumerate(qs):
-                fk(model, data, q)
-                out[i] = place(model, data, fid).translation
-            return out
-        for i, q in enumerate(qs):
-            fk(model, data, q)
-            place(model, data, fid)
-            out[i] = live
-        return out
+        chains = self.__dict__.setdefault("_frame_kinematics", {})  # the model's joints and frames never change
+        if fid not in chains:
+            chains[fid] = FrameKinematics(self.model, fid)
+        return chains[fid].positions(qs, self.data)
 
     # ------------------------------------------------------------------ linearization
     def linearize(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
