@@ -25,10 +25,14 @@ Example
 from __future__ import annotations
 
 import atexit
+import mmap
+import os
 import queue
+import select
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import weakref
 from collections.abc import Iterator
@@ -44,7 +48,7 @@ from .exceptions import PinadaptError
 JOBS = {
     "dare": "S of Eq. (20): scipy's solve_discrete_are(A, B, Q, R)",
     "model": "keep a copy of the arm (key, pin.Model) for the re-plans",
-    "plan": "a sliced re-plan's arithmetic, in parts (controllers/replan_feed.py)",
+    "plan": "a sliced re-plan's arithmetic, in parts, its rows written to shared memory (controllers/replan_feed.py)",
 }
 
 #: Socket buffer sizes [bytes] asked for (the kernel may cap them).
@@ -74,14 +78,25 @@ def _run_job(name: str, args: tuple) -> Any:
     raise PlannerError(f"unknown planner job {name!r}; valid: {', '.join(JOBS)}")
 
 
-def _serve(fd: int, threads: int | None) -> None:
+def _arena() -> int:
+    """A file descriptor of memory shared with the planner process (memfd; an unlinked temporary file where the
+    system has no memfd)."""
+    create = getattr(os, "memfd_create", None)
+    if create is not None:
+        return create("pinadapt-planner")
+    return os.dup(tempfile.TemporaryFile().fileno())
+
+
+def _serve(fd: int, threads: int | None, arena: int | None = None) -> None:
     """The planner process: answer (ticket, name, args) messages on the socket ``fd`` with (ticket, ok, value)
     (and (ticket, "part", value) for each part of a job in parts) until None or the end of the connection; a
     ("cancel", ticket) stops that job's parts."""
     if threads is not None:
         blas.limit_blas_threads(threads)
     conn = Connection(fd)
-    from .controllers import replan_feed  # noqa: F401 - the imports of the jobs, before the first
+    from .controllers import replan_feed  # the imports of the jobs, before the first
+
+    replan_feed.ARENA[0] = arena
     from .controllers.base import solve_dare
 
     solve_dare(np.eye(2), np.eye(2), np.eye(2), np.eye(2))  # scipy.linalg imported, on the thread limit
@@ -182,14 +197,20 @@ class Planner:
             end.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, BUFFER)
         # A fresh interpreter (not fork: Pinocchio's and OpenBLAS's state; not multiprocessing's spawn, which
         # re-runs the caller's main script), with this process's import path.
+        self._arena = _arena()  # the re-plans' rows, written there by the planner (no copies in the messages)
+        self._arena_size = 0
+        self._regions: dict[int, tuple[int, int]] = {}  # ticket -> (offset, bytes) of the arena in use
         code = (
             f"import sys; sys.path[:0] = {sys.path!r}; "
-            f"from pinadapt.planner import _serve; _serve({theirs.fileno()}, {limit!r})"
+            f"from pinadapt.planner import _serve; _serve({theirs.fileno()}, {limit!r}, {self._arena})"
         )
-        self._process = subprocess.Popen([sys.executable, "-c", code], pass_fds=[theirs.fileno()],
+        self._process = subprocess.Popen([sys.executable, "-c", code], pass_fds=[theirs.fileno(), self._arena],
                                          stdin=subprocess.DEVNULL)  # fmt: skip
         theirs.close()
         self._conn = Connection(mine.detach())
+        self._poller = select.poll() if hasattr(select, "poll") else None  # (conn.poll() builds a selector a call)
+        if self._poller is not None:
+            self._poller.register(self._conn.fileno(), select.POLLIN)
         self._answers: dict[int, Any] = {}
         self._dropped: set[int] = set()
         self._parts: dict[int, list] = {}
@@ -225,10 +246,22 @@ class Planner:
         self.submitted += 1
         return ticket
 
+    def region(self, nbytes: int) -> tuple[int, mmap.mmap]:
+        """``nbytes`` of memory shared with the planner for the next job submitted (after those of the jobs not
+        discarded): its offset in the arena (for the job) and its mapping here. Each byte has one writer, the
+        planner, which writes a job's rows before the message that says so and runs one job at a time."""
+        page = mmap.ALLOCATIONGRANULARITY
+        offset = max((o + -(-b // page) * page for o, b in self._regions.values()), default=0)
+        if offset + nbytes > self._arena_size:
+            self._arena_size = offset + nbytes
+            os.ftruncate(self._arena, self._arena_size)
+        self._regions[self.submitted] = (offset, nbytes)
+        return offset, mmap.mmap(self._arena, nbytes, offset=offset)
+
     def poll(self, ticket: int) -> tuple[bool, Any]:
         """(True, the answer) if job ``ticket`` is answered, else (False, None); never blocks."""
         self._check()
-        while ticket not in self._answers and self._conn.poll():
+        while ticket not in self._answers and self._ready():
             self._receive()
         if ticket in self._answers:
             return True, self._take(ticket)
@@ -253,22 +286,27 @@ class Planner:
         """Forget job ``ticket``: the planner stops its parts, its answer is dropped when it comes."""
         self._answers.pop(ticket, None)
         self._parts.pop(ticket, None)
+        self._regions.pop(ticket, None)
         if ticket not in self._done:
             self._dropped.add(ticket)
             self._outbox.put(("cancel", ticket))
         self._done.discard(ticket)
 
+    def _ready(self) -> bool:
+        """Whether a message has come (never blocks; one system call)."""
+        return bool(self._poller.poll(0)) if self._poller is not None else self._conn.poll()
+
     def parts(self, ticket: int, most: int = 2) -> list:
         """The parts of job ``ticket`` received since the last call, after receiving at most ``most`` messages
         (never blocks); raises if the job failed."""
         self._check()
-        for _ in range(most):
-            if not self._conn.poll():
-                break
+        got = 0
+        while got < most and self._ready():
             self._receive()
+            got += 1
         if ticket in self._answers and not self._answers[ticket][0]:
             self._take(ticket)
-        if self._process.poll() is not None and ticket not in self._done:
+        if got < most and ticket not in self._done and self._process.poll() is not None:  # (a dead one's EOF)
             raise PlannerError(f"the planner process died (exit code {self._process.returncode})")
         return self._parts.pop(ticket, [])
 
@@ -315,6 +353,9 @@ class Planner:
         self._closed = True
         self._finalizer()
         atexit.unregister(self._finalizer)
+        if self._arena >= 0:
+            os.close(self._arena)
+            self._arena = -1
 
     def __enter__(self) -> Planner:
         return self

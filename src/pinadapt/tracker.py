@@ -259,11 +259,12 @@ class Tracker:
             return
         running, self._replanning = self._replanning, None
         job.go_live()
-        if running is not None:  # superseded: its own records to release too
+        if running is not None:  # superseded: its records and arrays to release too
             running.drop()
             job._release += running._release
-            job.done = not job._release
-        self._releasing = None if job.done else job
+            running._release = []
+            job._old.append(running)
+        self._releasing = job
         self.reference, self.t0, self.period = reference, t0, reference.period
         self.k = -1
         self._pending = None
@@ -325,8 +326,8 @@ class Tracker:
         if self.budget is not None and sliceable(self.controller):
             job = AnnouncedReplan(self.controller, reference, budget=self.budget, switch=switch, planner=self.planner)
         self._announced = (switch, reference, start, job)
-        if self._releasing is not None:  # (a job before still releasing: the new one takes its list)
+        if self._releasing is not None:  # (a job before still releasing: the new one takes its lists)
             if job is not None:
-                job._release = self._releasing._release
+                job._release, job._old = self._releasing._release, self._releasing._old
             self._releasing = None
         self.transition = 0

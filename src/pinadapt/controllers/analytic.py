@@ -195,15 +195,16 @@ class _AnalyticBase(Controller):
             riccati=self.riccati, previous=previous,
         ))  # fmt: skip
 
-    def use_plan(self, pre: Precomputed) -> None:
-        """Install the arrays of a precompute (A, B, the gains, P(k+1)) as the controller's plan."""
+    def use_plan(self, pre: Precomputed, K_si: np.ndarray | None = None) -> None:
+        """Install the arrays of a precompute (A, B, the gains, P(k+1)) as the controller's plan (``K_si``: the
+        gains times the state scales, if computed already)."""
         self.precomputed = pre
         self.A, self.B = pre.A, pre.B  # (N+1, 2n, 2n), (N+1, 2n, n), controller units
         self.K = pre.K  # (N+1, n, 2n) in controller units
         if pre.P_next is not None:
             self.P_next = pre.P_next
             self.P_final = pre.P_next[-1]  # S of Eq. (20)
-        self.K_si = self.K * self.scale[None, None, :]  # du = -K_si dx with dx in SI
+        self.K_si = self.K * self.scale[None, None, :] if K_si is None else K_si  # du = -K_si dx with dx in SI
 
     def _inverted(self, B: np.ndarray, P_next: np.ndarray | None) -> np.ndarray:
         """(N+1, n, n) the matrix each gain inverts (for the cond_W diagnostic), from B(k) and P(k+1)."""

@@ -23,11 +23,20 @@ per period (their deallocation at once costs milliseconds).
 
 from __future__ import annotations
 
+from typing import Any
+
 from ..planner import Planner
 from .analytic import Precomputed
 from .base import Controller
+from .replan_feed import CHUNK
 from .replanning import COPY_WEIGHT, ZOH_BATCH, SlicedReplan
 from .residual_plan import PlanRows
+
+#: The arrays of ``adaptive-residual``'s run logs (:meth:`~pinadapt.controllers.residual_step.ResidualSteps.run_logs`).
+LOGS = 5
+
+#: The controller's arrays of the old plan (and run) that the switch replaces, released one a period after it.
+OLD = ("precomputed", "A", "B", "K", "K_si", "P_next", "PB", "G", "_state_log", "_err_log", "_E_log", "_comp")
 
 
 def _ceil(x: int, d: int) -> int:
@@ -56,8 +65,13 @@ class AnnouncedReplan(SlicedReplan):
     def __init__(self, controller: Controller, reference, *, budget: int, switch: int,
                  planner: Planner | None = None):  # fmt: skip
         super().__init__(controller, reference, budget=budget, standin="none", at=0, planner=planner, live=False)
+        if self.feed is not None:
+            self.feed.pulls = 0  # one message received a period (:meth:`_fed`), not more in each check
         self.switch = switch
         self.ready = self.installed = False
+        self._logs: list = []  # adaptive-residual's run logs, allocated by slices before the switch
+        self._log_maker: Any = None
+        self._old: list = []  # what the switch replaced, released one a period after the records
 
     # ------------------------------------------------------------------ the control thread's hooks
     def advance(self, k: int) -> None:
@@ -65,10 +79,13 @@ class AnnouncedReplan(SlicedReplan):
         after it)."""
         if self.done:
             return
-        if self.installed:
+        if self.installed:  # the records a few a period, then the arrays one a period
             self.last = "release"
-            del self._release[-COPY_WEIGHT * self.budget :]
-            self.done = not self._release
+            if self._release:
+                del self._release[-COPY_WEIGHT * self.budget :]
+            else:
+                self._old.pop()
+            self.done = not (self._release or self._old)
             return
         if self.ready:
             self.last = "ready"
@@ -78,7 +95,7 @@ class AnnouncedReplan(SlicedReplan):
             took = self._fed()
             if took == "done":
                 return
-            if took == "wait" and self.slices_left() < self.switch - k - 1:
+            if took == "wait" and self.slices_left(fed=True) < self.switch - k - 1:
                 self.last = "wait"
                 return
         self._slice()
@@ -87,40 +104,47 @@ class AnnouncedReplan(SlicedReplan):
         """At the switch: complete what is missing (counted in ``on_demand``) and install the plan."""
         if self.shared is None:
             self._share()
+        if self.feed is not None:
+            self.feed.pulls = 2  # (late: whatever has come is taken)
         while not self.ready:
             self.on_demand += 1
             self._slice()
         c, ref = self.controller, self.reference
         pre = Precomputed(self._points, ref.period, self.A, self.B, self.K, self.P_next, self.P0, self._motion)
-        self._release += getattr(c, "samples", None) or []  # (after any handed over by an earlier re-plan)
+        # The old plan's arrays and records, released after the switch (at once: a millisecond of page unmapping)
+        self._old += [getattr(c, a, None) for a in OLD]
+        self._release += getattr(c, "samples", None) or []
         if self.residual:
             rows = PlanRows(self.PB, self.G, self.K_si, self.dets, self.samples)
 
             def start() -> None:  # what Controller.replan does, on this plan
                 c.reference, c.period, c.u_n = ref, ref.period, self.u_n
                 c.use_plan(pre, rows)
-                c.start_run(ref)
+                c.start_run(ref, tuple(self._logs))
 
             c.keeping(start)
         else:
             c.reference, c.period, c.u_n = ref, ref.period, self.u_n
-            c.use_plan(pre)
+            c.use_plan(pre, K_si=self.K_out)  # (K_si filled by the slices: the bits of K * scale)
         self.installed, self.last = True, "install"
-        self.done = not self._release
         self.drop()
 
     # ------------------------------------------------------------------ the slices
-    def slices_left(self) -> int:
-        """The slices still to do in the loop (an estimate that counts every phase as not fed)."""
+    def slices_left(self, fed: bool = False) -> int:
+        """The slices still to do in the loop: computing every row here, or (``fed``) taking the planner's rows as
+        soon as they come (a message of up to CHUNK samples a slice)."""
         own, b = self._own, self.budget
-        n = _ceil(own - self.linearized, b) + _ceil(own - self.discretized, ZOH_BATCH * b)
-        if not self.riccati:
-            n += _ceil(own - self.front, ZOH_BATCH * b)
+        if fed:
+            n = 2 * _ceil(own - self.linearized, CHUNK)
+        else:
+            n = _ceil(own - self.linearized, b) + _ceil(own - self.discretized, ZOH_BATCH * b)
+            if not self.riccati:
+                n += _ceil(own - self.front, ZOH_BATCH * b)
         n += _ceil(self.N1 - max(self.front, own), b if self.residual else COPY_WEIGHT * b)
         if self.riccati:
-            n += (self.back is None) + _ceil(own if self.back is None else self.back, b)
+            n += (self.back is None) + _ceil(own if self.back is None else self.back, CHUNK if fed else b)
         if self.residual:
-            n += _ceil(own - self.rows, b)
+            n += _ceil(own - self.rows, b) + LOGS - len(self._logs)
         return n + 1
 
     def _slice(self) -> None:
@@ -145,8 +169,22 @@ class AnnouncedReplan(SlicedReplan):
             self._backward()
         elif self.residual and self.rows < own:
             self._finish()
+        elif self.residual and len(self._logs) < LOGS:  # the run's logs, one array a slice
+            if self._log_maker is None:
+                self._log_maker = self.controller.run_logs(self.reference.steps)
+            self._logs.append(next(self._log_maker))
+            self.last = "logs"
         else:
             self.ready, self.last = True, "ready"
+
+    def _backward(self, count: int | None = None) -> None:
+        """The base's backward chunk, and for the analytic controllers the chunk's K in SI (K_si, as ``use_plan``
+        would compute it at once)."""
+        hi = self.back
+        super()._backward(count)
+        if not self.residual and hi is not None:
+            rows = slice(self.back, hi)
+            self.K_out[rows] = self.K[rows] * self.controller.scale[None, None, :]
 
     def _fed(self) -> str:
         """One slice from what the planner has sent: ``done`` if it took rows, ``wait`` if the rows it needs have
@@ -155,23 +193,23 @@ class AnnouncedReplan(SlicedReplan):
         assert feed is not None
         if self.shared is None:
             self._share()
-        feed.pull()
+        feed.pull(1)
         self.last = "fed"
-        if self.front < own:
-            took = False
-            if feed.forward > self.linearized:
-                self._linearize(feed.forward - self.linearized)  # (copies)
-                took = True
-            if self.discretized < self.linearized <= feed.forward:
-                self._discretize()
-                took = True
+        if self.front < own:  # one copy a slice, of up to CHUNK rows
             if self.riccati:
                 self.front = self.discretized
-            elif self.front < min(self.discretized, feed.standin):
-                self._gains(min(self.discretized, feed.standin))
-                took = True
+            if self.discretized < self.linearized <= feed.forward:
+                self._discretize()
+            elif not self.riccati and self.front < min(self.discretized, feed.standin):
+                self._gains(min(self.discretized, feed.standin, self.front + CHUNK))
+            elif feed.forward > self.linearized:
+                self._linearize(min(feed.forward - self.linearized, CHUNK))
+            else:
+                return "wait"
+            if self.riccati:
+                self.front = self.discretized
             self.last = "fed"
-            return "done" if took else "wait"
+            return "done"
         if self.front < self.N1 or not self.riccati or self.back == 0:
             return "loop"
         if self.back is None:
@@ -187,6 +225,6 @@ class AnnouncedReplan(SlicedReplan):
             lo = 1  # (P(0) not come yet: the rows above it are)
         if lo is None or lo >= self.back:
             return "wait"
-        self._backward(self.back - lo)
+        self._backward(self.back - max(lo, self.back - CHUNK))
         self.last = "fed"
         return "done"

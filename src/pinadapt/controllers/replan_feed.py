@@ -16,6 +16,7 @@ planner's BLAS on the loop's thread limit), so a run is the same, bit for bit, w
 
 from __future__ import annotations
 
+import mmap
 from collections.abc import Iterator
 from typing import Any
 
@@ -31,6 +32,33 @@ CHUNK, FIRST = 32, 8
 
 _MODELS: dict[int, tuple[pin.Model, pin.Data]] = {}
 
+#: In the planner process: the file descriptor of the memory shared with the loop (set by the planner).
+ARENA: list = [None]
+
+
+def layout(N1: int, n: int, w: int, riccati: bool) -> list[tuple[str, tuple, Any]]:
+    """The arrays of a re-plan's rows in shared memory, in order: (name, shape, dtype)."""
+    p, f8, u8 = 2 * n, np.float64, np.uint64
+    rows = [("u_n", (N1, n), f8), ("A", (N1, p, p), f8), ("B", (N1, p, n), f8), ("points", (N1, w), u8),
+            ("motion", (N1, w), u8), ("K_s", (N1, n, p), f8), ("K", (N1, n, p), f8),
+            ("P_next", (N1, p, p), f8)]  # fmt: skip
+    return rows + ([("P_s", (N1, p, p), f8)] if riccati else [])
+
+
+def nbytes(shape: tuple[int, int, int, bool]) -> int:
+    """The bytes of :func:`layout` (N1, n, w, riccati)."""
+    return sum(int(np.prod(s)) * 8 for _, s, _ in layout(*shape))
+
+
+def views(buffer, shape: tuple[int, int, int, bool]) -> dict[str, np.ndarray]:
+    """The arrays of :func:`layout` on ``buffer`` (a mapping of :func:`nbytes`)."""
+    out, at = {}, 0
+    for name, s, dtype in layout(*shape):
+        count = int(np.prod(s))
+        out[name] = np.frombuffer(buffer, dtype, count, at).reshape(s)
+        at += count * 8
+    return out
+
 
 def keep_model(key: int, model: pin.Model) -> None:
     """The planner's copy of the arm (sent once, when the tracker is made)."""
@@ -43,6 +71,8 @@ def plan_parts(key: int, job: dict) -> Iterator[tuple]:
     ("forward", lo, hi, u_n, points, motion, A, B), ("standin", lo, hi, K, P, P_tilde after),
     ("backward", lo, hi, K, P_next, P(lo)), ("P0", P0)."""
     model, data = _MODELS[key]
+    offset, size = job["region"]
+    shm = views(mmap.mmap(ARENA[0], size, offset=offset), job["layout"])  # the rows, written in place
     q, v, a, own = job["q"], job["v"], job["a"], job["own"]
     Q, R, scale = job["Q"], job["R"], job["scale"]
     n = model.nv
@@ -62,19 +92,24 @@ def plan_parts(key: int, job: dict) -> Iterator[tuple]:
         A_c, B_c = linearize_many(model, data, q[lo:hi], v[lo:hi], u_n)
         A, B = scale_model(*discretize(A_c, B_c, job["period"], job["discretization"]), scale)
         A_all[lo:hi], B_all[lo:hi] = A, B
-        yield ("forward", lo, hi, u_n, points, motion, A, B)
+        rows = slice(lo, hi)
+        shm["u_n"][rows], shm["points"][rows], shm["motion"][rows], shm["A"][rows], shm["B"][rows] = (
+            u_n, points, motion, A, B)  # fmt: skip
+        yield ("forward", lo, hi)
         if job["riccati"] and job["standin"] == "iterate":
             K_r, P_r, P_tilde = riccati_pass(A[::-1], B[::-1], Q, R, P_tilde)
-            yield ("standin", lo, hi, K_r[::-1], P_r[::-1], P_tilde)
+            shm["K_s"][rows], shm["P_s"][rows] = K_r[::-1], P_r[::-1]
+            yield ("standin", lo, hi, P_tilde)
         elif not job["riccati"]:
-            yield ("standin", lo, hi, one_step_gain(A, B, Q, R), None, None)
+            shm["K_s"][rows] = one_step_gain(A, B, Q, R)
+            yield ("standin", lo, hi, None)
     if not job["riccati"]:
         return
     P = S
     for hi in range(own, 0, -CHUNK):
         lo = max(0, hi - CHUNK)
-        K, P_next, P = riccati_pass(A_all[lo:hi], B_all[lo:hi], Q, R, P)
-        yield ("backward", lo, hi, K, P_next, P)
+        shm["K"][lo:hi], shm["P_next"][lo:hi], P = riccati_pass(A_all[lo:hi], B_all[lo:hi], Q, R, P)
+        yield ("backward", lo, hi, P)
     yield ("P0", P)
 
 
@@ -90,21 +125,20 @@ class Feed:
     ``backward``: a suffix that grows down) if they have all come, else None; :meth:`pull` receives what has come,
     at most ``most`` messages (never blocks)."""
 
-    def __init__(self, planner, ticket: int, N1: int, n: int, w: int, riccati: bool, own: int):
+    def __init__(self, planner, ticket: int, shm: dict[str, np.ndarray], riccati: bool, own: int):
         self.planner, self.ticket, self.own, self.riccati = planner, ticket, own, riccati
-        p = 2 * n
-        self.u_n, self.A, self.B = np.empty((N1, n)), np.empty((N1, p, p)), np.empty((N1, p, n))
-        self.points, self.motion = np.empty((N1, w), np.uint64), np.empty((N1, w), np.uint64)
-        self.K_s = np.empty((N1, n, p))
-        self.P_s = np.empty((N1, p, p)) if riccati else None
+        self.u_n, self.A, self.B, self.points, self.motion = (shm[a] for a in ("u_n", "A", "B", "points", "motion"))
+        self.K_s, self.K, self.P_next = shm["K_s"], shm["K"], shm["P_next"]  # (shared memory: the planner's rows)
+        self.P_s = shm.get("P_s")
         self.P_after: dict[int, np.ndarray] = {}  # P~ after the stand-in rows up to hi
-        self.K, self.P_next = np.empty((N1, n, p)), np.empty((N1, p, p))
         self.P0: np.ndarray | None = None
         self.S: tuple | None = None  # (A(N), B(N), S of Eq. (20)) as the planner solved it
         self.P_at: dict[int, np.ndarray] = {}  # P(lo) at the planner's chunk starts
         self.forward = self.standin = 0
         self.backward: int | None = None
         self.received = 0
+        #: Messages :meth:`has` receives first (an announced re-plan sets 0 and receives one a period itself).
+        self.pulls = 2
 
     def P_before(self, lo: int) -> np.ndarray:
         """P(lo), the cost-to-go at sample lo (rows lo.. of the backward pass have come)."""
@@ -132,18 +166,15 @@ class Feed:
         if kind == "S":
             self.S = part[1:]
             return
-        lo, hi = part[1], part[2]
+        lo, hi = part[1], part[2]  # (rows lo..hi-1 written to the shared memory)
         if kind == "forward":
-            self.u_n[lo:hi], self.points[lo:hi], self.motion[lo:hi], self.A[lo:hi], self.B[lo:hi] = part[3:]
             self.forward = hi
         elif kind == "standin":
-            self.K_s[lo:hi] = part[3]
-            if part[4] is not None and self.P_s is not None:
-                self.P_s[lo:hi] = part[4]
-                self.P_after[hi] = part[5]
+            if part[3] is not None:
+                self.P_after[hi] = part[3]
             self.standin = hi
         elif kind == "backward":
-            self.K[lo:hi], self.P_next[lo:hi], self.P_at[lo] = part[3], part[4], part[5]
+            self.P_at[lo] = part[3]
             self.backward = lo
 
     @property
@@ -152,8 +183,9 @@ class Feed:
         return self.P0 is not None if self.riccati else self.standin >= self.own
 
     def has(self, kind: str, lo: int, hi: int) -> bool:
-        """Whether rows lo..hi-1 of ``kind`` have come (pulling what is there first)."""
-        self.pull()
+        """Whether rows lo..hi-1 of ``kind`` have come (receiving up to ``pulls`` messages first)."""
+        if self.pulls:
+            self.pull(self.pulls)
         if kind == "backward":
             return self.backward is not None and self.backward <= lo and (lo > 0 or self.P0 is not None)
         return getattr(self, kind) >= hi

@@ -57,7 +57,7 @@ from .analytic import (
     scale_model,
 )
 from .base import Controller, one_step_gain, riccati_pass, solve_dare
-from .replan_feed import Feed
+from .replan_feed import Feed, nbytes, views
 from .residual import AdaptiveResidual
 from .residual_plan import PlanRows, plan_rows
 
@@ -441,8 +441,11 @@ class SlicedReplan:
         job = {"q": ref.q[:own], "v": ref.v[:own], "a": ref.a[:own], "period": ref.period, "own": own,
                "discretization": c.discretization, "scale": c.scale.copy(), "Q": c.Q, "R": c.R, "riccati": self.riccati,
                "standin": self.standin, "P_tilde": _copy(self.P_tilde), "P_start": _copy(P_start)}  # fmt: skip
+        job["layout"] = shape = (self.N1, c.n, self._points.shape[1], self.riccati)
+        offset, buffer = self.planner.region(nbytes(shape))
+        job["region"] = (offset, len(buffer))
         self._ticket = self.planner.submit("plan", id(c.model.model), job)
-        self.feed = Feed(self.planner, self._ticket, self.N1, c.n, self._points.shape[1], self.riccati, own)
+        self.feed = Feed(self.planner, self._ticket, views(buffer, shape), self.riccati, own)
 
     def _backward(self, count: int | None = None) -> None:
         """A chunk of ``count`` (default ``budget``) steps of the Riccati pass, backward from the end of the samples

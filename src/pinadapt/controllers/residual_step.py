@@ -20,6 +20,7 @@ at most 10 x 4, small enough that the call, not the arithmetic, is the cost, so 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -81,8 +82,16 @@ class ResidualSteps:
     _estimate: Any
     _compute_delayed: Any
 
-    def start_run(self, reference) -> None:
-        """The run's state on ``reference`` (torque scales, RLS, buffers, logs), none of it from the plan."""
+    def run_logs(self, N: int) -> Iterator[np.ndarray]:
+        """The per-step records of a run of N steps, not yet written (NaN; ``_guarded`` False), one by one."""
+        n, p = self.n, 2 * self.n
+        for shape in ((N,) + self.rls.state.shape, (N, p), (N, p, n + 1), (N, n)):
+            yield np.full(shape, np.nan)
+        yield np.zeros(N, dtype=bool)
+
+    def start_run(self, reference, logs: tuple | None = None) -> None:
+        """The run's state on ``reference`` (torque scales, RLS, buffers, logs: ``logs`` from :meth:`run_logs` if
+        allocated ahead), none of it from the plan."""
         n, p = self.n, 2 * self.n
         if self._tau_scale is not None:
             self.tau_s = self._tau_scale.copy()
@@ -111,13 +120,11 @@ class ResidualSteps:
         self._Phi_u = self._Phi_T[n, 1:]
         self._zero = np.zeros(n)
         # Per-step records (diagnostics() derives c_hat, dB and trace(P) from the RLS state after each update).
-        N = reference.steps
-        self._state_log = np.full((N,) + self.rls.state.shape, np.nan)  # [Theta | P] after step k's update
-        self._err_log = np.full((N, p), np.nan)  # a-priori error Theta' phi - y of step k's update
-        self._E_log = np.full((N, p, n + 1), np.nan)  # [B_e -c_e] (B correction only)
-        self._comp = np.full((N, n), np.nan)
+        # _state_log: [Theta | P] after step k's update; _err_log: its a-priori error Theta' phi - y; _E_log:
+        # [B_e -c_e] (B correction only); _comp; _guarded.
+        logs = logs if logs is not None else tuple(self.run_logs(reference.steps))
+        self._state_log, self._err_log, self._E_log, self._comp, self._guarded = logs
         self._dc = None
-        self._guarded = np.zeros(N, dtype=bool)
         self._aw = None  # anti-windup: the realizable reference (s = 0 until a torque is clipped)
         if self.anti_windup:
             self._aw = RealizableReference(n, reference.period, self.return_time, self.brake_time)
