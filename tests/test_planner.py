@@ -53,3 +53,25 @@ def test_a_planner_that_dies_or_fails_is_named(plan):
     finally:
         planner.close()
     assert not planner.alive
+
+
+def test_shared_regions_do_not_overlap_while_their_jobs_live_and_are_reused_after():
+    """Planner.region: the memory of the next job, page-aligned after the regions of jobs not discarded (never
+    overlapping them), from the start again once they are discarded; what is written here is what the mapping of
+    the same offset reads."""
+    with Planner() as planner:
+        first, buf = planner.region(10_000)
+        assert first == 0 and len(buf) == 10_000
+        a = planner.submit("dare", np.eye(2), np.eye(2), np.eye(2), np.eye(2))
+        second, buf2 = planner.region(5_000)
+        assert second >= 10_000 and second % 4096 == 0
+        planner.submit("dare", np.eye(2), np.eye(2), np.eye(2), np.eye(2))
+        np.frombuffer(buf, np.float64)[:4] = [1.0, 2.0, 3.0, 4.0]
+        import mmap
+
+        again = mmap.mmap(planner._arena, 10_000, offset=0)
+        np.testing.assert_array_equal(np.frombuffer(again, np.float64)[:4], [1.0, 2.0, 3.0, 4.0])
+        planner.discard(a)
+        planner.discard(a + 1)
+        assert planner.region(100)[0] == 0
+    assert planner._arena == -1

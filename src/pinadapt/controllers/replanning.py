@@ -7,16 +7,14 @@ per-sample records (:mod:`~pinadapt.controllers.residual_plan`). Done at once (`
 reset of the new motion's length. A :class:`SlicedReplan` does the same arithmetic on the same numbers a slice per
 control period instead, ``budget`` samples per slice, in three phases:
 
-1. **forward**, k = 0, 1, ...: u_n(k), A(k), B(k) (and the one-step gain, Eq. 23, which needs nothing more). The
-   samples at the end of the new reference that equal the end of the last plan bit for bit (q_d, v_d, a_d) are
-   copied from it (8 copied samples count as one computed), with their gains and cost-to-go;
+1. **forward**, k = 0, 1, ...: u_n(k), A(k), B(k) (and the one-step gain, Eq. 23). The samples at the end that
+   equal the last plan's bit for bit (q_d, v_d, a_d) are copied from it, with their gains and cost-to-go;
 2. **backward**, k = N, N-1, ...: the Riccati pass in chunks, each started from the P(k+1) of the chunk after it
    (the same steps as one pass). Its start S is one indivisible scipy call (``solve_discrete_are``), a slice of its
    own, and is not needed when the new reference ends on the last plan's samples (P is then taken from it);
 3. **finish** (``adaptive-residual``): the records P(k+1) B(k), G(k) and the per-sample steps, in chunks.
 
-Then the plan is installed at once (the period after the last slice), and from there the controller runs on the
-same arrays, bit for bit, as after ``Controller.replan`` (``tests/test_tracker.py``).
+Then the plan is installed at once, the same arrays, bit for bit, as ``Controller.replan``'s.
 
 Until then the controller runs on the new reference with everything exact but the TV-LQ's K(k) and P(k+1) (and
 ``adaptive-residual``'s cancellation gain G(k) from them), which need the whole backward pass. Sample k is always
@@ -34,11 +32,10 @@ feed-forward u_n(k) and the identification's A(k), B(k) are the exact ones. The 
 ``kept``
     the last plan's K and P(k+1) at that sample, frozen.
 
-On the shared end (a re-plan onto the rest of the motion, or a hold) K(k) and P(k+1) are the exact ones from the
-start. The controller's learned state (the residual estimate and its covariance, the torque scales) is kept as by
-``Controller.replan``; what differs from an immediate re-plan is only what the stand-in gains did during the
-transition (the torques, hence the states and the estimate's evolution). A ``budget`` of samples, not of time,
-keeps the switch at the same period on every run and machine.
+On the shared end (the rest of the motion, a hold) K(k) and P(k+1) are exact from the start. The learned state is
+kept as by ``Controller.replan``; what differs from an immediate re-plan is only what the stand-in gains did during
+the transition. A ``budget`` of samples, not of time, keeps the switch at the same period on every machine. (A
+re-plan announced ahead needs no stand-in: :mod:`~pinadapt.controllers.replan_ahead`.)
 """
 
 from __future__ import annotations
