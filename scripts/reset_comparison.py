@@ -8,9 +8,10 @@ closed-loop arrays and diagnostics of :func:`pinadapt.simulate` and the controll
 P(k+1)) are stored; ``compare`` prints, per run, the largest difference of every array relative to that array's
 largest magnitude, and whether it is bit for bit (the numbers in docs/bench.md).
 
-``cpu`` prints the reset of each model-based controller on the PUMA, the UR5 and the Panda in CPU time
-(``time.process_time``, which a shared machine's preemption does not inflate, unlike the wall time of
-``pinadapt bench``) against N + 1 times the linearization floor, timed in alternation in the same process.
+``cpu`` prints the reset of ``adaptive`` and of each model-based controller on the PUMA, the UR5 and the Panda in
+CPU time (``time.process_time``, which a shared machine's preemption does not inflate, unlike the wall time of
+``pinadapt bench``) against N + 1 times its floor (``bench.floors.RESET_FLOOR``: one RNEA for ``adaptive``, the
+linearization for the others), timed in alternation in the same process.
 
 ``parts`` splits each of those resets into its parts, timed alone in CPU time on the same reference: the nominal
 torques (one RNEA per sample), the linearization (one ``computeABADerivatives`` per sample), the ZOH
@@ -18,6 +19,10 @@ torques (one RNEA per sample), the linearization (one ``computeABADerivatives`` 
 sample) and its terminal DARE, ``adaptive-residual``'s records (``plan_rows``), and what is left of the reset; each
 as a ratio to N + 1 linearization floors and per sample, with the cost of each call of a Riccati step timed alone
 (the numbers of docs/bench.md's account of the reset).
+
+``scan`` times the backward Riccati pass batched over time (the parallel-in-time form: the per-sample maps
+P(k) = f_k(P(k+1)) composed by pairs with stacked numpy calls, 2 log2 N levels instead of N steps, then all gains
+in one stacked solve) against :func:`riccati_pass` and prints how far its K and P(k+1) are from the sequential pass.
 
 ``nudge`` compares with the same runs whose start configuration is moved by 1 ulp per nonzero entry: how
 rounding-sensitive each run is in the tree it is run on, whatever the change.
@@ -27,6 +32,7 @@ Run: python scripts/reset_comparison.py record before.npz   (on the tree before 
      python scripts/reset_comparison.py nudge before.npz    (on the tree before it: the runs' own sensitivity)
      python scripts/reset_comparison.py cpu                 (on either tree)
      python scripts/reset_comparison.py parts               (on either tree)
+     python scripts/reset_comparison.py scan
 """
 
 from __future__ import annotations
@@ -137,13 +143,14 @@ def cpu_seconds(fn, number: int) -> float:
 
 def cpu() -> None:
     from pinadapt.bench import floor_functions
+    from pinadapt.bench.floors import RESET_FLOOR
 
     for robot in ("puma3", "ur5", "panda"):
-        for name in ("onestep-analytic", "tvlqr-analytic", "adaptive-residual"):
+        for name in ("adaptive", "onestep-analytic", "tvlqr-analytic", "adaptive-residual"):
             s = pinadapt.SimulationSettings(robot=robot, controller=name, payload=2.3 if robot == "puma3" else 0.0)
             setup = pinadapt.build(s)
             c, ref = setup.controller, setup.reference
-            floor = floor_functions(setup)["linearize"]
+            floor = floor_functions(setup)[RESET_FLOOR[name]]
             floors, resets = [], []
             for _ in range(5):  # alternated: the floor's and the reset's samples span the same stretch of time
                 floors.append(cpu_seconds(floor, 2000) * (ref.steps + 1))
@@ -180,6 +187,84 @@ def riccati_calls(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) ->
         "subtract": cpu_seconds(lambda: np.subtract(M11, MK, out=D), number),
         "add D + D'": cpu_seconds(lambda: np.add(D, Dt, out=P), number),
     }
+
+
+def _compose(F1, G1, Q1, F2, G2, Q2):
+    """f1 o f2 of stacked Riccati maps f(X) = Q + F' X (I + G X)^-1 F (f2 applied first), as one map (F, G, Q); its
+    G and Q re-symmetrized."""
+    p = F1.shape[-1]
+    W = np.matmul(G1, Q2)
+    W += np.eye(p)
+    Z = np.linalg.solve(W, np.concatenate((F1, np.matmul(G1, np.swapaxes(F2, 1, 2))), axis=2))
+    Z1, Z2 = Z[:, :, :p], Z[:, :, p:]
+    G = G2 + np.matmul(F2, Z2)
+    Q = Q1 + np.matmul(np.swapaxes(F1, 1, 2), np.matmul(Q2, Z1))
+    return np.matmul(F2, Z1), (G + np.swapaxes(G, 1, 2)) * 0.5, (Q + np.swapaxes(Q, 1, 2)) * 0.5
+
+
+def _suffixes(F, G, Q):
+    """The compositions f_k o f_{k+1} o ... o f_{m-1} for every k, by pairs (2 log2 m levels of stacked calls)."""
+    m = len(F)
+    if m == 1:
+        return F, G, Q
+    h = m // 2
+    pairs = _compose(F[0 : 2 * h : 2], G[0 : 2 * h : 2], Q[0 : 2 * h : 2], F[1 : 2 * h : 2], G[1 : 2 * h : 2],
+                     Q[1 : 2 * h : 2])  # fmt: skip
+    if m % 2:
+        pairs = tuple(np.concatenate((a, b[-1:])) for a, b in zip(pairs, (F, G, Q), strict=True))
+    sF, sG, sQ = _suffixes(*pairs)
+    out = [np.empty_like(F), np.empty_like(G), np.empty_like(Q)]
+    for o, v in zip(out, (sF, sG, sQ), strict=True):
+        o[0::2] = v
+    odd = np.arange(1, m, 2)
+    odd, last = odd[(odd + 1) // 2 < len(sF)], odd[(odd + 1) // 2 >= len(sF)]
+    nxt = (odd + 1) // 2
+    for o, v in zip(out, _compose(F[odd], G[odd], Q[odd], sF[nxt], sG[nxt], sQ[nxt]), strict=True):
+        o[odd] = v
+    for o, v in zip(out, (F, G, Q), strict=True):
+        o[last] = v[last]
+    return tuple(out)
+
+
+def scan_pass(A, B, Q, R, P_end):
+    """The backward pass of Eqs. (18)-(19) in the parallel-in-time form: P(k) = f_k(P(k+1)) with
+    f_k(X) = Q + A' X (I + B R^-1 B' X)^-1 A (the same map by the matrix inversion lemma), composed by pairs with
+    stacked calls (an associative scan), then K(k) = (R + B' P(k+1) B)^-1 B' P(k+1) A for all k in one stacked solve.
+    Returns what :func:`riccati_pass` returns."""
+    N1, p, n = B.shape
+    zero = np.zeros((1, p, p))
+    F = np.concatenate((A, zero))
+    G = np.concatenate((B @ np.linalg.inv(R) @ np.swapaxes(B, 1, 2), zero))
+    QQ = np.concatenate((np.broadcast_to(Q, (N1, p, p)), P_end[None]))  # the last map is the constant P(N+1)
+    P = _suffixes(F, G, QQ)[2]  # P(0), ..., P(N+1)
+    BtP = np.swapaxes(B, 1, 2) @ P[1:]
+    return np.linalg.solve(R + BtP @ B, BtP @ A), P[1:], P[0]
+
+
+def scan() -> None:
+    """The Riccati pass batched over time (:func:`scan_pass`) against :func:`riccati_pass`: CPU time, alternated,
+    and the largest difference of K and P(k+1) relative to their largest magnitude."""
+    from pinadapt.controllers.base import riccati_pass, solve_dare
+
+    for robot, units in (("puma3", "si"), ("puma3", "deg"), ("ur5", "si"), ("panda", "si")):
+        s = pinadapt.SimulationSettings(robot=robot, controller="tvlqr-analytic",
+                                        payload=2.3 if robot == "puma3" else 0.0, options={"units": units})  # fmt: skip
+        setup = pinadapt.build(s)
+        c = setup.controller
+        c.reset(setup.reference)
+        A, B, Q, R = c.A, c.B, c.Q, c.R
+        S = solve_dare(A[-1], B[-1], Q, R)
+        K0, P0, _ = riccati_pass(A, B, Q, R, S)
+        K1, P1, _ = scan_pass(A, B, Q, R, S)
+        seq, par = [], []
+        for _ in range(3):
+            seq.append(cpu_seconds(lambda A=A, B=B, Q=Q, R=R, S=S: riccati_pass(A, B, Q, R, S), 3))
+            par.append(cpu_seconds(lambda A=A, B=B, Q=Q, R=R, S=S: scan_pass(A, B, Q, R, S), 3))
+        dK = np.abs(K1 - K0).max() / np.abs(K0).max()
+        dP = np.abs(P1 - P0).max() / np.abs(P0).max()
+        t_seq, t_par = np.median(seq) * 1e3, np.median(par) * 1e3
+        print(f"{robot} ({units}): sequential {t_seq:.1f} ms CPU, by pairs {t_par:.1f} ms; "
+              f"K off by {dK:.1e}, P(k+1) by {dP:.1e} (relative)", flush=True)  # fmt: skip
 
 
 def parts() -> None:
@@ -252,6 +337,9 @@ def main() -> None:
         return
     if sys.argv[1] == "parts":
         parts()
+        return
+    if sys.argv[1] == "scan":
+        scan()
         return
     what, path = sys.argv[1], sys.argv[2]
     if what == "record":
