@@ -203,27 +203,37 @@ def test_a_command_loads_only_what_it_uses(argv, expected):
     assert proc.stdout.strip().splitlines()[-1] == repr(expected), proc.stderr
 
 
-def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas():
+@pytest.mark.parametrize("preset", [False, True])
+def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas(preset):
+    # preset: the environment starts every BLAS library at one thread (as `pinadapt bench` sets it for its
+    # subprocesses), so threadpoolctl is not needed; otherwise it caps numpy's OpenBLAS, loaded before the limit
     import os
     import subprocess
     import sys
 
+    from pinadapt.blas import THREAD_VARIABLES
+
     code = (
         "import sys; from pinadapt.cli import main\n"
         "assert main(['simulate', '--controller', 'pd', '--duration', '0.01']) == 0\n"
+        "print(sorted(m for m in sys.modules if m.startswith('pinadapt.')), 'threadpoolctl' in sys.modules)\n"
         "from pinadapt.blas import blas_threads\n"
-        "print(sorted(m for m in sys.modules if m.startswith('pinadapt.')))\n"
         "print(sorted({b['threads'] for b in blas_threads()}))"
     )
-    env = {k: v for k, v in os.environ.items() if k != "PINADAPT_BLAS_THREADS"}  # the default: one thread
+    names = {"PINADAPT_BLAS_THREADS", "OMP_NUM_THREADS", *(k for group in THREAD_VARIABLES for k in group)}
+    env = {k: v for k, v in os.environ.items() if k not in names}  # the default: one thread
+    if preset:
+        env.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")})
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
     *_, modules, threads = proc.stdout.strip().splitlines()
+    modules, threadpoolctl = modules.rsplit(" ", 1)
     loaded = set(eval(modules))
     assert "pinadapt.controllers.pd" in loaded
     assert not loaded & {
         "pinadapt.analysis", "pinadapt.identification", "pinadapt.controllers.adaptive",
         "pinadapt.controllers.analytic", "pinadapt.controllers.residual", "pinadapt.waypoints",
-        "pinadapt.linearization",
+        "pinadapt.linearization", "pinadapt.io", "pinadapt.cli.paper", "pinadapt.cli.view",
     }  # fmt: skip
-    assert threads == "[1]"  # numpy's OpenBLAS loaded before the limit is set
+    assert threadpoolctl == str(not preset)
+    assert threads == "[1]"

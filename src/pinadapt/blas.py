@@ -39,6 +39,35 @@ def limit_blas_threads(n: int = 1) -> list[str]:
     return [lib["library"] for lib in blas_threads()]
 
 
+#: The variables a BLAS library reads its thread count from when it loads, in its order; ``OMP_NUM_THREADS`` after.
+THREAD_VARIABLES = (("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS"), ("MKL_NUM_THREADS",), ("BLIS_NUM_THREADS",))
+
+
+def environment_limits(n: int) -> bool:
+    """Whether the environment starts every BLAS library at ``n`` threads: for OpenBLAS, MKL and BLIS alike, the
+    first of its variables in :data:`THREAD_VARIABLES` that is set, else ``OMP_NUM_THREADS``, is ``n``.
+
+    A library loaded after this holds (numpy's, when numpy is not imported yet) starts with ``n`` threads, and
+    :func:`limit_blas_threads` would change nothing (``pinadapt bench --threads`` sets all four for its
+    subprocesses)."""
+    for names in THREAD_VARIABLES:
+        value = next((os.environ[k] for k in (*names, "OMP_NUM_THREADS") if os.environ.get(k, "").strip()), None)
+        try:
+            if value is None or int(value) != n:
+                return False
+        except ValueError:
+            return False
+    return True
+
+
+def limited_by_environment(n: int) -> None:
+    """Record the limit ``n`` that :func:`environment_limits` found in the environment, without threadpoolctl
+    (whose import and library scan cost a ``pinadapt`` process some 20 ms of CPU): the libraries loaded since
+    started with it, scipy's gets it through :func:`scipy_linalg` as after :func:`limit_blas_threads`."""
+    global _LIMIT, _SCIPY_LIMITED
+    _LIMIT, _SCIPY_LIMITED = int(n), False
+
+
 def blas_threads() -> list[dict]:
     """The BLAS libraries loaded in this process: ``library`` (file name), ``api`` and ``threads``."""
     from threadpoolctl import threadpool_info

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -83,7 +82,7 @@ def captured_fd2() -> Iterator[list[str]]:
     except (AttributeError, ValueError):
         pass
     saved = os.dup(2)
-    with tempfile.TemporaryFile() as tmp:
+    with _scratch_file() as tmp:
         os.dup2(tmp.fileno(), 2)
         try:
             yield box
@@ -92,6 +91,16 @@ def captured_fd2() -> Iterator[list[str]]:
             os.close(saved)
             tmp.seek(0)
             box.append(tmp.read().decode("utf-8", "replace"))
+
+
+def _scratch_file():
+    """An anonymous read-write binary file: in memory where the system has ``memfd_create`` (Linux), else a
+    temporary file (``tempfile``, whose import costs a run's start-up some 10 ms of CPU, is loaded only then)."""
+    if hasattr(os, "memfd_create"):
+        return open(os.memfd_create("pinadapt-fd2"), "w+b")
+    import tempfile
+
+    return tempfile.TemporaryFile()
 
 
 def _first_line(text: str) -> str:

@@ -3,7 +3,7 @@
 Every subcommand lives in its own module of this package with two functions, ``add_parser(subparsers)`` and
 ``run(args) -> int``; heavy imports happen inside ``run``, and inside ``add_parser`` only after its first statement,
 ``sub.add_parser(name, help=...)``: a command line builds the options of its own subcommand only, the others get
-their name and help (what ``pinadapt --help`` lists), so that it imports no other subcommand's modules. Errors of
+their name (and, for ``pinadapt --help``, their help), so that it imports no other subcommand's modules. Errors of
 the package's own types end the command with exit status 2 and one line on stderr, never a traceback; Ctrl-C ends
 it with status 130.
 """
@@ -19,8 +19,35 @@ import sys
 COMMANDS = ("simulate", "paper", "view", "plot", "robots", "bench", "arms", "faults", "campaign", "real-loop")
 
 
+def _columns() -> int:
+    """The terminal's width as ``shutil.get_terminal_size().columns`` gives it (``COLUMNS``, else the terminal of
+    standard output, else 80), without importing ``shutil`` (and its ``bz2``, ``lzma``), which a run needs not."""
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns or 80  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):
+            columns = 80
+    return columns
+
+
+class _Formatter(argparse.HelpFormatter):
+    """argparse's help formatter, its width from :func:`_columns` (argparse's own: ``shutil``'s width - 2)."""
+
+    def __init__(self, prog: str, **kw):
+        kw.setdefault("width", _columns() - 2)
+        super().__init__(prog, **kw)
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line on stderr (status 2), like the package's own errors."""
+
+    def __init__(self, *args, **kw):
+        kw.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kw)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -49,7 +76,9 @@ def chosen_command(argv: list[str] | None) -> str | None:
 
 def build_parser(only: str | None = "all") -> argparse.ArgumentParser:
     """The ``pinadapt`` parser: every subcommand's options (``only="all"``), or those of subcommand ``only`` alone
-    (the other subcommands by name and help; ``None``: all by name and help, enough for ``pinadapt --help``)."""
+    (the other subcommands by name only, their modules not imported: no output of that command line shows their
+    help; ``None`` or an unknown name: all by name and help, enough for ``pinadapt --help`` and for the error that
+    lists the valid subcommands)."""
     parser = _Parser(
         prog="pinadapt",
         description="Model-based and adaptive control of robot manipulators on Pinocchio (Lee & Chung 1982).",
@@ -57,6 +86,9 @@ def build_parser(only: str | None = "all") -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"pinadapt {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
+        if only in COMMANDS and name != only:  # a known subcommand chosen: the others by name, their modules unread
+            sub.add_parser(name)
+            continue
         try:
             mod = importlib.import_module(f"{__name__}.{name.replace('-', '_')}")
         except ModuleNotFoundError as exc:  # a command whose module is not there
@@ -83,15 +115,14 @@ def _install_signal_handlers() -> None:
     that ``kill -INT`` still stops it cleanly. Only in the main thread (signal handlers cannot be set elsewhere).
     """
     import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return
 
     def _interrupt(signum, frame):
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:  # not the main thread, where alone handlers can be set: nothing was set
+        return
     signal.signal(signal.SIGTERM, _interrupt)
 
 
@@ -100,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     from ..exceptions import PinadaptError
 
     _install_signal_handlers()
-    from ..blas import limit_blas_threads
+    from ..blas import environment_limits, limit_blas_threads, limited_by_environment
 
     raw = os.environ.get("PINADAPT_BLAS_THREADS", "1")
     try:
@@ -110,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     if threads < 1:
         print(f"pinadapt: error: PINADAPT_BLAS_THREADS={raw!r}: expected an integer >= 1", file=sys.stderr)
         return 2
+    # numpy not loaded yet and the environment already starting every BLAS at the limit: it loads with it
+    preset = "numpy" not in sys.modules and environment_limits(threads)
     parser = build_parser(chosen_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
@@ -117,7 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import numpy  # noqa: F401  (its BLAS must be loaded for the limit to reach it; --help does without both)
 
-    limit_blas_threads(threads)
+    if preset:
+        limited_by_environment(threads)
+    else:
+        limit_blas_threads(threads)
     try:
         return int(args.func(args) or 0)
     except PinadaptError as exc:

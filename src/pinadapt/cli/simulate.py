@@ -114,31 +114,36 @@ def _run_time(settings) -> float:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from ..budget import result_bytes
-    from ..exceptions import InvalidParameterError
-    from ..io import atomic_write_json, check_writable, is_stdout
     from ..metrics import compute_metrics
     from ..runs import build, run_setup
 
-    for path, name in ((args.json, "--json"), (args.save, "--save")):
-        if path:
-            check_writable(path, name)
-    if is_stdout(args.json) and is_stdout(args.save):
-        raise InvalidParameterError("--json/--save", "-", "only one of them can go to stdout (-)")
+    to_stdout = False  # stdout carries the table, or the one output sent there with "-" (the table then on stderr)
+    if args.json or args.save:  # the output module only for a run with outputs
+        from ..exceptions import InvalidParameterError
+        from ..io import check_writable, is_stdout
+
+        for path, name in ((args.json, "--json"), (args.save, "--save")):
+            if path:
+                check_writable(path, name)
+        if is_stdout(args.json) and is_stdout(args.save):
+            raise InvalidParameterError("--json/--save", "-", "only one of them can go to stdout (-)")
+        to_stdout = is_stdout(args.json) or is_stdout(args.save)
     settings = settings_from_args(args)
     setup = build(settings)
     # The true arm's kinematics give the end-effector (payload frame) error; the payload does not change them.
     robot = setup.true_robot
     if args.save and not is_stdout(args.save):  # the destination must have room for the result, before the run
+        from ..budget import result_bytes
+
         steps = _run_time(settings) / settings.period
         size = result_bytes(steps, robot.model.nq, robot.model.nv, settings.controller)
         check_writable(args.save, "--save", size=size)
     result = run_setup(setup)
     metrics = compute_metrics(result, robot=robot)
-    # stdout carries the table, or the one output sent there with "-" (then the table goes to stderr)
-    to_stdout = is_stdout(args.json) or is_stdout(args.save)
     print(format_table(result, metrics, robot.dof_units), file=sys.stderr if to_stdout else sys.stdout)
     if args.json:
+        from ..io import atomic_write_json
+
         atomic_write_json(args.json, metrics_payload(result, metrics, robot.dof_units))
     if args.save:
         result.save(args.save)
