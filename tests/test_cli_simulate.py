@@ -237,3 +237,23 @@ def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas(preset):
     }  # fmt: skip
     assert threadpoolctl == str(not preset)
     assert threads == "[1]"
+
+
+def test_the_process_command_line_collects_again_after_the_start_up():
+    # main() of the process's own command line: no collection while the modules load, then those objects frozen
+    # out of later collections and the collector on again; main([...]) of a caller leaves it alone
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, sys; from pinadapt.cli import main\n"
+        "sys.argv = ['pinadapt', 'simulate', '--duration', '0.01']\n"
+        "assert main() == 0\n"
+        "print(gc.isenabled(), gc.get_freeze_count() > 0)\n"
+        "gc.unfreeze(); assert main(['simulate', '--duration', '0.01']) == 0\n"
+        "print(gc.isenabled(), gc.get_freeze_count())"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    flags = [ln for ln in proc.stdout.splitlines() if ln.startswith(("True", "False"))]
+    assert flags == ["True True", "True 0"]

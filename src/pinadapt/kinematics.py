@@ -22,8 +22,6 @@ random chains. With K = 1001 samples the stacked form is a few dozen numpy calls
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
@@ -41,16 +39,21 @@ _KINDS = (
 )
 
 
-@dataclass(frozen=True)
 class _Joint:
-    """One joint of a chain: its motion about or along ``axis`` and its placement in its parent joint's frame."""
+    """One joint of a chain: its motion about or along ``axis`` and its placement in its parent joint's frame.
 
-    kind: str
-    iq: int  # its first entry in q
-    axis: np.ndarray  # unit axis (3,)
-    rows: tuple[int, int] | None  # the rows an axis-aligned rotation mixes (None: an unaligned axis)
-    rot: np.ndarray  # jointPlacement's rotation (3, 3)
-    trans: np.ndarray  # and translation (3, 1)
+    (A plain class: a dataclass would compile its generated methods in every process that loads this module.)
+    """
+
+    __slots__ = ("axis", "iq", "kind", "rot", "rows", "trans")
+
+    def __init__(self, kind: str, iq: int, axis: np.ndarray, rows: tuple[int, int] | None, rot, trans):
+        self.kind = kind
+        self.iq = iq  # its first entry in q
+        self.axis = axis  # unit axis (3,)
+        self.rows = rows  # the rows an axis-aligned rotation mixes (None: an unaligned axis)
+        self.rot = rot  # jointPlacement's rotation (3, 3)
+        self.trans = trans  # and translation (3, 1)
 
 
 def _joint(model: pin.Model, j: int) -> _Joint | None:

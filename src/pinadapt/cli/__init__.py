@@ -128,8 +128,16 @@ def _install_signal_handlers() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pinadapt`` console script."""
+    import gc
+
     from ..exceptions import PinadaptError
 
+    # The process's own command line (argv None): no collection while the parser's imports load the modules, whose
+    # objects live as long as the process; they are then frozen out of later collections (gc.freeze). A caller's
+    # main([...]) in its own process (tests) leaves the collector alone.
+    collecting = argv is None and gc.isenabled()
+    if collecting:
+        gc.disable()
     _install_signal_handlers()
     from ..blas import environment_limits, limit_blas_threads, limited_by_environment
 
@@ -139,21 +147,28 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         threads = 0
     if threads < 1:
+        if collecting:
+            gc.enable()
         print(f"pinadapt: error: PINADAPT_BLAS_THREADS={raw!r}: expected an integer >= 1", file=sys.stderr)
         return 2
     # numpy not loaded yet and the environment already starting every BLAS at the limit: it loads with it
     preset = "numpy" not in sys.modules and environment_limits(threads)
-    parser = build_parser(chosen_command(argv))
-    args = parser.parse_args(argv)
-    if not getattr(args, "command", None):
-        parser.print_help()
-        return 0
-    import numpy  # noqa: F401  (its BLAS must be loaded for the limit to reach it; --help does without both)
+    try:
+        parser = build_parser(chosen_command(argv))
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return 0
+        import numpy  # noqa: F401  (its BLAS must be loaded for the limit to reach it; --help does without both)
 
-    if preset:
-        limited_by_environment(threads)
-    else:
-        limit_blas_threads(threads)
+        if preset:
+            limited_by_environment(threads)
+        else:
+            limit_blas_threads(threads)
+    finally:
+        if collecting:
+            gc.freeze()
+            gc.enable()
     try:
         return int(args.func(args) or 0)
     except PinadaptError as exc:
