@@ -233,7 +233,7 @@ def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas(preset):
     assert not loaded & {
         "pinadapt.analysis", "pinadapt.identification", "pinadapt.controllers.adaptive",
         "pinadapt.controllers.analytic", "pinadapt.controllers.residual", "pinadapt.waypoints",
-        "pinadapt.linearization", "pinadapt.io", "pinadapt.cli.paper", "pinadapt.cli.view",
+        "pinadapt.linearization", "pinadapt.io", "pinadapt.result_file", "pinadapt.cli.paper", "pinadapt.cli.view",
     }  # fmt: skip
     assert threadpoolctl == str(not preset)
     assert threads == "[1]"

@@ -19,7 +19,6 @@ motor-side values that are reflected to the joint (viscous B G^2, Coulomb mean(|
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +46,8 @@ def load_preset(name: str) -> dict[str, np.ndarray]:
     Motor-side values (inertia Jm, gear ratio G, viscous B, Coulomb Tc+ and Tc-) are reflected to the joint:
     viscous B G^2, Coulomb (|Tc+| + |Tc-|) / 2 x G, armature Jm G^2.
     """
+    import json  # (only for a preset: a run without one does not load it)
+
     val.choice("effects preset", name, presets())
     spec = json.loads((PRESETS_DIR / f"{name}.json").read_text())
     m = spec["motor"]
