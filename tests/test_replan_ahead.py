@@ -113,3 +113,32 @@ def test_the_docs_example_switches_with_nothing_left():
     ns = run_block("own_loop.md", "lead_needed(new)")
     assert ns["job"].installed and ns["job"].on_demand == 0
     assert np.degrees(np.abs(ns["plant"].q - ns["ref"].q[-1]).max()) < 1e-3
+
+
+def test_announced_mid_motion_keeps_the_error_of_an_uninterrupted_run():
+    """PUMA, 2.3 kg, ``adaptive-residual``, announced 100 periods ahead onto the rest of the same motion from
+    0.5 s: the max error after the switch is the immediate re-plan's, 0.001677 deg, to the bit, against the
+    uninterrupted run's 0.001675 deg (asserted within 10%); the lead costs nothing in tracking (the running
+    reference is followed until the switch)."""
+    s = pinadapt.SimulationSettings(controller="adaptive-residual", payload=2.3)
+    full = np.abs(pinadapt.run(s).error).max()
+    worst = []
+    for announce in (False, True):
+        setup = pinadapt.build(s)
+        ref, plant = setup.reference, setup.plant
+        half, T = ref.steps // 2, ref.period
+        tail = pinadapt.Reference(ref.t[half:] - ref.t[half], ref.q[half:], ref.v[half:], ref.a[half:])
+        tr = Tracker(setup.controller, ref, budget=4 if announce else None)
+        plant.reset(ref.q[0], ref.v[0])
+        drive(tr, plant, half - 100)
+        if announce:
+            tr.replan(tail, lead=100)
+        drive(tr, plant, 100, t0=(half - 100) * T)
+        if not announce:
+            tr.replan(tail)
+        errs = []
+        for k in range(tail.steps):
+            tr.applied(plant.step(tr.torque((half + k) * T, plant.q, plant.v))[0])
+            errs.append(np.abs(plant.q - tail.q[k + 1]).max())
+        worst.append(max(errs))
+    assert worst[1] == worst[0] and worst[1] < 1.1 * full, (worst, full)
