@@ -69,6 +69,30 @@ def test_measure_alternates_rounds_with_the_ceiling_and_accounts_the_cpu():
     assert 0 < one["utilization"] <= 1.0 + 1e-9
     assert len(got["machine-ceiling"]["case"]["rounds"]) == 2
     assert two["of_ceiling"]["n"] == 2 and two["of_ceiling"]["min"] > 0
+    for r in (one, two):  # every case in exactly one timed batch, the workers' CPU split at their batches
+        line = r["timeline"]
+        assert sum(w["cases"] for w in line["by_worker"].values()) == 3
+        assert line["tasks_cpu_s"] > 0 and line["first_start_s"] >= 0 and line["after_s"] >= 0
+    assert two["timeline"]["other_cpu_s"] == pytest.approx(
+        two["cpu_s"]["pool workers"] - two["timeline"]["tasks_cpu_s"], rel=1e-12
+    )
+
+
+def test_timeline_splits_the_wall_time_at_the_batches():
+    batches = [
+        {"worker": "a", "start": 10.1, "end": 11.0, "cpu_s": 0.8, "cases": 2},
+        {"worker": "a", "start": 11.2, "end": 12.0, "cpu_s": 0.7, "cases": 2},
+        {"worker": "b", "start": 10.2, "end": 11.5, "cpu_s": 1.2, "cases": 3},
+    ]
+    got = scaling.timeline(batches, 10.0, 12.25)
+    assert got["workers"] == 2 and got["batches"] == 3
+    assert got["first_start_s"] == pytest.approx(0.1)
+    assert got["between_s"] == pytest.approx(0.2)  # a: 11.0 -> 11.2; b: one batch
+    assert got["finish_spread_s"] == pytest.approx(0.5)  # b idles from 11.5 to a's 12.0
+    assert got["after_s"] == pytest.approx(0.25)
+    assert got["tasks_cpu_s"] == pytest.approx(2.7)
+    assert got["by_worker"]["a"]["cases"] == 4
+    assert scaling.timeline([], 0.0, 1.0) == {"workers": 0, "batches": 0}
 
 
 def test_bench_entries_carry_the_speedups_and_the_ceiling_as_ratios():

@@ -27,9 +27,21 @@ def _cpu_note(r: dict) -> str:
     parts = [f"{role} {sec:.2f} s" for role, sec in r["cpu_s"].items()]
     if pool := r.get("pool_workers"):
         parts[-1] += f" (system {pool['system_s']:.2f} s, {pool['minor_faults']} page faults)"
+    line = r.get("timeline") or {}
+    if "other_cpu_s" in line:
+        parts.append(
+            f"the workers' CPU in their batches {line['tasks_cpu_s']:.2f} s and outside {line['other_cpu_s']:.2f} s"
+        )
     share = r.get("other_cpu_share")
     other = f"; other processes {share:.0%} of the cores" if share is not None else ""
-    return f"CPU: {', '.join(parts)}; workers busy in runs {r['utilization']:.0%} of the wall time{other}"
+    idle = ""
+    if line.get("batches"):
+        idle = (
+            f"; wall [s]: first batch at {line['first_start_s']:.3f}, between batches {line['between_s']:.3f} (all "
+            f"workers), one worker idle at the end {line['finish_spread_s']:.3f}, after the last batch "
+            f"{line['after_s']:.3f} ({line['batches']} batches)"
+        )
+    return f"CPU: {', '.join(parts)}; workers busy in runs {r['utilization']:.0%} of the wall time{other}{idle}"
 
 
 def bench_campaign(

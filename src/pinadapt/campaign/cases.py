@@ -7,6 +7,9 @@ These functions run in the worker processes (a local pool or Dask workers): they
 from __future__ import annotations
 
 import math
+import os
+import pickle
+import platform
 import time
 
 from ..exceptions import PinadaptError
@@ -132,4 +135,26 @@ def run_batch(raw: dict, batch: list[tuple[int, list[str]]]) -> list[tuple[dict,
     return out
 
 
-__all__ = ["failed_row", "limit_threads_once", "row_from_result", "run_batch", "run_case"]
+def run_packed(raw: dict, batch: list[tuple[int, list[str]]]) -> bytes:
+    """What a worker process returns for a batch: :func:`run_batch`'s list and the batch's timing in this process,
+    pickled, ``(rows and seconds, timing)``; :func:`unpack` reads it.
+
+    The timing: ``worker`` (host and process id), ``start`` and ``end`` (``time.time()`` [s]) and ``cpu_s`` (this
+    thread's CPU time) of the batch. Bytes, because Dask sizes a task's result by walking it (``dask.sizeof``), three
+    times per task in the worker's event loop and its task thread: 0.9 ms for a 6-case batch's rows on the 2-core Xeon,
+    CPU taken from the runs; a bytes object it sizes by its length. The rows are the same objects either way.
+    """
+    t0, c0 = time.time(), time.thread_time()
+    out = run_batch(raw, batch)
+    timing = {"worker": f"{platform.node()}:{os.getpid()}", "start": t0, "end": time.time(),
+              "cpu_s": time.thread_time() - c0}  # fmt: skip
+    return pickle.dumps((out, timing), protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def unpack(packed: bytes) -> tuple[list[tuple[dict, float]], dict]:
+    """The rows and seconds, and the timing, of :func:`run_packed`'s bytes (from pinadapt's own workers)."""
+    out, timing = pickle.loads(packed)
+    return out, timing
+
+
+__all__ = ["failed_row", "limit_threads_once", "row_from_result", "run_batch", "run_case", "run_packed", "unpack"]

@@ -25,13 +25,15 @@ from pathlib import Path
 from ..exceptions import InvalidParameterError, PinadaptError
 from ..io import JournalFile
 from ..progress import Progress
-from .cases import run_batch
+from .cases import run_packed, unpack
 from .spec import Spec, load, robots, settings_for
 
 #: Seconds to wait for a Dask scheduler to answer before giving up (``--scheduler-timeout``).
 SCHEDULER_TIMEOUT = 10.0
-#: Target batches per worker: enough to balance the load and to bound what a lost worker costs.
-BATCHES_PER_WORKER = 8
+#: Target batches per worker before the last ones shrink (:func:`batch_sizes`, which balances the end): few, since
+#: every task costs a Dask cluster 10-15 ms of CPU in its scheduler, worker and client on the 2-core Xeon (half of it
+#: fetching the result), against 0.5 s for a 6-case batch of the benchmark (docs/campaigns.md).
+BATCHES_PER_WORKER = 4
 #: Largest batch [cases]: a lost worker costs at most this many cases.
 MAX_BATCH = 8
 
@@ -48,6 +50,10 @@ class CampaignResult:
     ran: int = 0
     wall_time_s: float = 0.0
     sim_time_s: float = 0.0
+    #: every batch run here as timed by its worker: ``worker``, ``start``, ``end`` (``time.time()`` [s]), ``cpu_s``
+    #: (the batch's CPU time in its worker), ``cases``; with one worker the batches run in this process. Not
+    #: deterministic (the benchmark reads the workers' idle time from it).
+    batches: list[dict] = field(default_factory=list)
 
 
 def default_workers() -> int:
@@ -261,8 +267,10 @@ def run(
             else None
         )
         sim = 0.0
+        timings: list[dict] = []
         try:
-            for batch_rows in pool.map(spec.raw, _batches(todo, sizes)):
+            for batch_rows, timing in pool.map(spec.raw, _batches(todo, sizes)):
+                timings.append(timing)
                 new = [(r, s) for r, s in batch_rows if (r["case"], r["controller"]) not in done]
                 for r, s in new:
                     done.add((r["case"], r["controller"]))
@@ -285,7 +293,7 @@ def run(
     rows_n = [r for r in rows if r["case"] < spec.cases]
     timing = _read_timing(outp) if outp is not None else {}
     summary = summarize(spec, rows_n, timing)
-    result = CampaignResult(spec, rows_n, summary, resumed=resumed, ran=len(todo), sim_time_s=sim)
+    result = CampaignResult(spec, rows_n, summary, resumed=resumed, ran=len(todo), sim_time_s=sim, batches=timings)
     if outp is not None:
         from ..io import atomic_write_text
 
@@ -370,14 +378,23 @@ class _Executor:
     def dashboard(self) -> str | None:
         return getattr(self.client, "dashboard_link", None) if self.client is not None else None
 
-    def map(self, raw: dict, batches: list) -> Iterable[list]:
+    def map(self, raw: dict, batches: list) -> Iterable[tuple[list, dict]]:
+        """(rows and seconds, the batch's timing with its case count) of every batch, as they finish."""
         if not batches:
             return iter(())
         if self.client is not None:
-            return self._dask(self.client, raw, batches)
-        if self.workers <= 1:
-            return (run_batch(raw, b) for b in batches)
-        return self._pool(raw, batches)
+            got = self._dask(self.client, raw, batches)
+        elif self.workers <= 1:
+            got = (run_packed(raw, b) for b in batches)
+        else:
+            got = self._pool(raw, batches)
+        return (self._unpack(p) for p in got)
+
+    @staticmethod
+    def _unpack(packed: bytes) -> tuple[list, dict]:
+        out, timing = unpack(packed)
+        timing["cases"] = len({r["case"] for r, _ in out})
+        return out, timing
 
     def _pool(self, raw: dict, batches: list):
         import multiprocessing
@@ -389,7 +406,7 @@ class _Executor:
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=limit_threads_once)
         try:
-            futures = [ex.submit(run_batch, raw, b) for b in batches]
+            futures = [ex.submit(run_packed, raw, b) for b in batches]
             for f in as_completed(futures):
                 yield f.result()
         finally:
@@ -400,7 +417,8 @@ class _Executor:
 
         # retries: a batch whose task raised is run again; a batch on a worker that died is rescheduled by the
         # scheduler itself (up to distributed.scheduler.allowed-failures times). pure=False: no result caching.
-        futures = client.map(run_batch, [raw] * len(batches), batches, retries=2, pure=False)
+        # The results are bytes (run_packed), which Dask sizes by their length instead of walking the rows.
+        futures = client.map(run_packed, [raw] * len(batches), batches, retries=2, pure=False)
         try:
             for f in as_completed(futures):
                 yield f.result()

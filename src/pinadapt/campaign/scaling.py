@@ -62,6 +62,54 @@ def _cpu_of(pids: Sequence[int]) -> list[float]:
     return out
 
 
+def timeline(batches: Sequence[Mapping], start: float, end: float) -> dict:
+    """Where the workers' wall time went, from the batches' own timing (:attr:`CampaignResult.batches`).
+
+    Parameters
+    ----------
+    batches : ``worker``, ``start``, ``end`` (``time.time()`` [s]), ``cpu_s`` of every batch.
+    start, end : ``time.time()`` at the campaign's call and return [s].
+
+    Returns
+    -------
+    dict : ``workers`` (count), ``batches``, ``tasks_cpu_s`` (CPU time inside the batches, all workers),
+        ``first_start_s`` (from the call to the first batch's start: the spec's checks, the pool's or the client's
+        start), ``between_s`` (summed over the workers: time between a worker's first start and last end outside
+        batches: fetching the next task), ``finish_spread_s`` (the last end minus the first worker's last end: the
+        time one worker idled at the end), ``after_s`` (from the last end to the return: the final files, the pool's
+        or the client's close), ``by_worker`` (batches, cases, first start and last end from ``start``, busy time).
+    """
+    by: dict[str, list[Mapping]] = {}
+    for b in batches:
+        by.setdefault(str(b["worker"]), []).append(b)
+    if not by:
+        return {"workers": 0, "batches": 0}
+    per = {}
+    for w, bs in by.items():
+        bs = sorted(bs, key=lambda b: b["start"])
+        busy = sum(b["end"] - b["start"] for b in bs)
+        per[w] = {
+            "batches": len(bs),
+            "cases": sum(int(b.get("cases", 0)) for b in bs),
+            "first_start_s": bs[0]["start"] - start,
+            "last_end_s": bs[-1]["end"] - start,
+            "busy_s": busy,
+            "between_s": bs[-1]["end"] - bs[0]["start"] - busy,
+            "cpu_s": sum(b["cpu_s"] for b in bs),
+        }
+    ends = [p["last_end_s"] for p in per.values()]
+    return {
+        "workers": len(per),
+        "batches": len(batches),
+        "tasks_cpu_s": sum(p["cpu_s"] for p in per.values()),
+        "first_start_s": min(p["first_start_s"] for p in per.values()),
+        "between_s": sum(p["between_s"] for p in per.values()),
+        "finish_spread_s": max(ends) - min(ends),
+        "after_s": end - start - max(ends),
+        "by_worker": per,
+    }
+
+
 def throughput(
     spec: dict,
     *,
@@ -82,9 +130,10 @@ def throughput(
     dict : ``cases``, ``wall_s``, ``sim_s`` (inside the runs, summed over the workers), ``cases_per_s``,
         ``overhead_per_case_s``, ``overhead_fraction``, ``utilization`` (``sim_s`` / (workers x wall): the share
         of the workers' time spent in runs), ``cpu_s`` by role (``this process``, ``pool workers`` when local,
-        and the roles of ``processes``), ``pool_workers`` (local pool only: their user and system CPU seconds and
-        minor page faults, the marks of copy-on-write and allocation costs) and ``other_cpu_share`` (of the
-        machine's cores, other processes').
+        and the roles of ``processes``), ``timeline`` (:func:`timeline`, with ``other_cpu_s``: the workers'
+        CPU time outside their batches, e.g. a Dask worker's event loop), ``pool_workers`` (local pool only: their
+        user and system CPU seconds and minor page faults, the marks of copy-on-write and allocation costs) and
+        ``other_cpu_share`` (of the machine's cores, other processes').
     """
     from .ceiling import busy_seconds
     from .execute import run
@@ -93,11 +142,11 @@ def throughput(
     with tempfile.TemporaryDirectory(prefix="pinadapt-bench-campaign-") as tmp:
         before = {role: _cpu_of(p) for role, p in processes.items()}
         c0, ch0, busy0 = time.process_time(), _children_cpu(), busy_seconds()
-        t0 = time.perf_counter()
+        t0, e0 = time.perf_counter(), time.time()
         res = run(
             spec, tmp, workers=workers, scheduler=scheduler, cases=cases, progress=False, figures=False, batch=batch
         )
-        wall = time.perf_counter() - t0
+        wall, e1 = time.perf_counter() - t0, time.time()
         cpu = {"this process": time.process_time() - c0}
         busy1 = busy_seconds()
         pool = None
@@ -108,6 +157,11 @@ def throughput(
         for role, p in processes.items():
             cpu[role] = sum(a - b for a, b in zip(_cpu_of(p), before[role], strict=True))
     n = res.spec.cases
+    line = timeline(res.batches, e0, e1)
+    if "pool workers" in cpu:
+        line["other_cpu_s"] = cpu["pool workers"] - line["tasks_cpu_s"]
+    elif "workers" in cpu:
+        line["other_cpu_s"] = cpu["workers"] - line["tasks_cpu_s"]
     n_workers = workers if scheduler is None else max(len(processes.get("workers", ())), 1)
     other = None
     if busy0 is not None and busy1 is not None:
@@ -126,6 +180,7 @@ def throughput(
         "cpu_s": cpu,
         "pool_workers": pool,
         "other_cpu_share": other,
+        "timeline": line,
     }
 
 
@@ -207,4 +262,4 @@ def measure(
     return out
 
 
-__all__ = ["BENCH_SPEC", "SETUPS", "measure", "throughput"]
+__all__ = ["BENCH_SPEC", "SETUPS", "measure", "throughput", "timeline"]
