@@ -3,7 +3,8 @@
 Each measurement runs as a subprocess of the tree it measures (``PYTHONPATH`` set to that tree's ``src``) and is
 taken in alternation (old, new, old, new, ...), so that a burst of load from other processes falls on both alike.
 CPU time is the child's user + system time from ``getrusage`` (its worker processes included), which preemption on
-a shared machine does not inflate the way it inflates wall time.
+a shared machine does not inflate the way it inflates wall time. The BLAS thread variables are set to 1 in every
+measured process, as ``pinadapt bench`` sets them for its subprocesses.
 
 ``processes``: ``python -c "import pinocchio, numpy"`` (the baseline of ``bench.processes``), then ``pinadapt
 simulate --controller pd`` of the old and of the new tree; medians of ROUNDS rounds after a warm-up round, as ratios
@@ -49,11 +50,13 @@ for robot in ("puma3", "ur5", "panda"):
 
 #: Extra environment of the timed processes (``--cached-bytecode`` sets it).
 ENV: dict[str, str] = {}
+#: The BLAS thread variables ``pinadapt bench --threads 1`` sets for its subprocesses, set here too.
+THREADS = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")}
 
 
 def run(tree: Path, args: list[str], cwd: str) -> tuple[float, float, str]:
     """Wall and CPU time [s] of ``python *args`` on ``tree``, and its stdout."""
-    env = dict(os.environ, PYTHONPATH=str(tree / "src"), **ENV)
+    env = dict(os.environ, PYTHONPATH=str(tree / "src"), **THREADS, **ENV)
     if ENV:
         env.pop("PYTHONDONTWRITEBYTECODE", None)
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)

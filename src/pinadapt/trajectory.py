@@ -416,8 +416,7 @@ def check_feasible(robot, reference: Reference, *, torque_margin: float = 1.0, v
                 value=peak,
             )
     limit = robot.effort_limit * torque_margin
-    taus = np.array([robot.rnea(reference.q[k], reference.v[k], reference.a[k]) for k in range(len(reference.t))])
-    taus = taus.reshape(-1, robot.nv)  # (N + 1, nv) [N m]
+    taus = robot.rnea_many(reference.q, reference.v, reference.a)  # (N + 1, nv) [N m], each row rnea's bits
     over = np.any(np.abs(taus) > limit, axis=1)
     if over.any():
         k = int(np.argmax(over))  # the first sample over a limit
