@@ -355,7 +355,9 @@ class RobotModel:
 
         One call of Pinocchio's ``rneaInParallel`` on one thread (its C++ loop calls the same ``rnea`` per
         point, so each row has the bits of :meth:`rnea` there; ``tests/test_model.py`` checks it), on a
-        ``ModelPool`` copied from the model at each call (so that it follows any change of the model).
+        ``ModelPool`` copied from the model at each call (so that it follows any change of the model). Pinocchio's
+        call sets the calling thread's OpenMP thread count (``omp_set_num_threads``) to 1; nothing else in pinadapt
+        runs on OpenMP (its BLAS libraries use their own threads).
         """
         qs, vs, accs = (np.asarray(x, dtype=float) for x in (qs, vs, accs))
         K, nv = len(qs), self.model.nv
