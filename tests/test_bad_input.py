@@ -667,6 +667,24 @@ def test_urdfdom_fd2_is_captured_around_the_parse(tmp_path, capfd):
     assert capfd.readouterr().err == ""  # nothing reached the real fd 2
 
 
+@pytest.mark.parametrize("memfd", ["missing", "refused"])
+def test_fd2_is_captured_in_a_temporary_file_without_memfd(monkeypatch, capfd, memfd):
+    from pinadapt.loading import captured_fd2
+
+    if memfd == "missing":
+        monkeypatch.delattr(os, "memfd_create", raising=False)
+    else:
+
+        def refuse(*args):
+            raise PermissionError("memfd_create refused")
+
+        monkeypatch.setattr(os, "memfd_create", refuse, raising=False)
+    with captured_fd2() as said:
+        os.write(2, b"from C++\n")
+    assert said == ["from C++\n"]
+    assert capfd.readouterr().err == ""
+
+
 @pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads a chmod 000 file anyway")
 def test_unreadable_by_permission(d, tmp_path):
     from pinadapt import load_robot

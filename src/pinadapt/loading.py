@@ -97,7 +97,10 @@ def _scratch_file():
     """An anonymous read-write binary file: in memory where the system has ``memfd_create`` (Linux), else a
     temporary file (``tempfile``, whose import costs a run's start-up some 10 ms of CPU, is loaded only then)."""
     if hasattr(os, "memfd_create"):
-        return open(os.memfd_create("pinadapt-fd2"), "w+b")
+        try:
+            return open(os.memfd_create("pinadapt-fd2"), "w+b")
+        except OSError:  # a sandbox that forbids it
+            pass
     import tempfile
 
     return tempfile.TemporaryFile()
