@@ -17,7 +17,8 @@ with ``--controller tvlqr-analytic`` (or another) the same for that controller; 
 ``replan`` entries of ``pinadapt bench`` for the PUMA, the UR5 and the Panda (the numbers in docs/own_loop.md and
 docs/bench.md).
 
-(``--bench-only``: those alone, with the ``replan-...-process`` entries of the planner process).
+(``--bench-only``: those alone, with the ``replan-...-process`` entries of the planner process and the
+``replan-ahead-period[-process]`` entries of a re-plan announced ahead).
 
 Run: python scripts/replan_check.py [--controller NAME] [--bench] | --dare | --bench-only
 """

@@ -20,7 +20,10 @@ that has a clock instead of a step counter, and checks what it is handed:
   the call does no work along the new reference: its precompute runs ``budget`` samples per period inside
   ``torque()`` and ``applied()``, on a stand-in gain until it is complete
   (:class:`~pinadapt.controllers.replanning.SlicedReplan`; ``tracker.replanning`` is True meanwhile).
-  ``budget=None`` re-plans at once (the whole precompute in the call).
+  ``budget=None`` re-plans at once (the whole precompute in the call). ``replan(reference, lead=H)`` (or a t
+  ahead) announces it: the running reference is followed H more periods while the new plan is computed, which
+  goes live whole at the switch, the torques from there those of an immediate re-plan at that sample, bit for bit
+  (:class:`~pinadapt.controllers.replan_ahead.AnnouncedReplan`; :meth:`Tracker.lead_needed`).
 
 Inputs are validated at the boundary: q must have nq entries, v and tau nv, all finite; otherwise an
 :class:`~pinadapt.InvalidParameterError` names the argument and the problem. A non-finite torque from the

@@ -20,7 +20,8 @@ Run on demand (``pinadapt bench --json bench.json``), never as a timed unit test
     can do without.
 ``replan/<controller>/<robot>``, ``replan-rest/...``, ``replan-hold/...``, ``replan-period/``, ``-terminal/``
     the ``Tracker.replan`` call mid-motion onto a new motion, the rest of the same motion, the same hold, and the
-    worst period of the new motion's sliced precompute (:mod:`~pinadapt.bench.replan`), against the normal period.
+    worst period of the new motion's sliced precompute (:mod:`~pinadapt.bench.replan`), against the normal period;
+    ``replan-ahead-period/...``: the same motion announced ahead (``Tracker.replan(new, lead=H)``).
 ``paper``
     the wall time of the ``pinadapt paper`` command, in a subprocess.
 ``campaign/<how>``
