@@ -18,9 +18,10 @@ with ``--controller tvlqr-analytic`` (or another) the same for that controller; 
 docs/bench.md).
 
 (``--bench-only``: those alone, with the ``replan-...-process`` entries of the planner process and the
-``replan-ahead-period[-process]`` entries of a re-plan announced ahead).
+``replan-ahead-period[-process]`` entries of a re-plan announced ahead; ``--ahead-only``: only the
+``replan-ahead-period-process`` entries, for the same three arms and controllers).
 
-Run: python scripts/replan_check.py [--controller NAME] [--bench] | --dare | --bench-only
+Run: python scripts/replan_check.py [--controller NAME] [--bench] | --dare | --bench-only | --ahead-only
 """
 
 from __future__ import annotations
@@ -129,6 +130,7 @@ def main() -> None:
     parser.add_argument("--bench", action="store_true", help="also the bench's replan entries (puma3, ur5, panda)")
     parser.add_argument("--dare", action="store_true", help="only the doubling DARE against scipy's")
     parser.add_argument("--bench-only", action="store_true", help="only the bench's replan entries")
+    parser.add_argument("--ahead-only", action="store_true", help="only the announced entries with the planner process")
     args = parser.parse_args()
     pinadapt.limit_blas_threads(1)
     if args.dare:
@@ -136,6 +138,9 @@ def main() -> None:
         return
     if args.bench_only:
         print_bench()
+        return
+    if args.ahead_only:
+        print_ahead()
         return
     s = pinadapt.SimulationSettings(controller=args.controller, payload=2.3)
     full = float(np.degrees(np.abs(pinadapt.run(s, compare=False).error).max()))
@@ -159,6 +164,23 @@ def print_bench() -> None:
     cfg = bench.BenchConfig(controllers=bench.REPLAN_CONTROLLERS)
     for t in bench.bench_replan(cfg, lambda line: None):
         print(f"{t.name:42s} {t.median_us:9.0f} us  normal period {t.floor_us:5.0f} us  ratio {t.ratio:6.2f} {t.note}")
+
+
+def print_ahead() -> None:
+    """The bench's ``replan-ahead-period-process`` entries alone (puma3, ur5, panda; the bench's new motion; 3
+    repetitions after a warm-up)."""
+    from pinadapt.bench.replan import announced_figures, replan_references
+
+    cfg = bench.BenchConfig(controllers=bench.REPLAN_CONTROLLERS, resets=3)
+    for robot in cfg.robots:
+        for name in bench.REPLAN_CONTROLLERS:
+            settings = pinadapt.SimulationSettings(robot=robot, controller=name, payload=cfg.payload.get(robot, 0.0),
+                                                   duration=cfg.duration)  # fmt: skip
+            setup = pinadapt.build(settings)
+            new = replan_references(setup.reference, setup.nominal)["replan"]
+            for t in announced_figures(setup, new, cfg.resets, f"{name}/{robot}", planner="process"):
+                print(f"{t.name:48s} {t.median_us:6.0f} us  normal period {t.floor_us:5.0f} us  ratio {t.ratio:5.2f} "
+                      f"{t.note}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ as :class:`SlicedReplan`, whose steps this reuses; no stand-in): linearize (RNEA
 samples), discretize (one ZOH call on up to ZOH_BATCH slices' samples), the one-step gain (``onestep-analytic``),
 the shared end's copy, S of Eq. (20) (one scipy DARE), the backward pass (``budget`` steps), ``adaptive-residual``'s
 records (``budget`` samples). With a planner process (:mod:`~pinadapt.controllers.replan_feed`) the slices take the
-rows that have come (up to a message of 32 samples a period: copies) and wait for the others, computing them
+rows that have come (up to FED_ROWS = 8 samples a period: copies) and wait for the others, computing them
 themselves only when the periods left before the switch would not suffice for the slices left
 (:meth:`AnnouncedReplan.slices_left`); the records stay the loop's. Whatever is missing at the switch is computed
 in the switch's period (the same numbers, only slower). After the switch the old plan's records are released a few
@@ -28,12 +28,15 @@ from typing import Any
 from ..planner import Planner
 from .analytic import Precomputed
 from .base import Controller
-from .replan_feed import CHUNK
 from .replanning import COPY_WEIGHT, ZOH_BATCH, SlicedReplan
 from .residual_plan import PlanRows
 
 #: The arrays of ``adaptive-residual``'s run logs (:meth:`~pinadapt.controllers.residual_step.ResidualSteps.run_logs`).
 LOGS = 5
+
+#: Rows taken from the planner's shared memory a slice (a message carries up to 32: copied in pieces, the cost
+#: of a copy, page faults included, grows with its rows).
+FED_ROWS = 8
 
 #: The controller's arrays of the old plan (and run) that the switch replaces, released one a period after it.
 OLD = ("precomputed", "A", "B", "K", "K_si", "P_next", "PB", "G", "_state_log", "_err_log", "_E_log", "_comp")
@@ -132,17 +135,17 @@ class AnnouncedReplan(SlicedReplan):
     # ------------------------------------------------------------------ the slices
     def slices_left(self, fed: bool = False) -> int:
         """The slices still to do in the loop: computing every row here, or (``fed``) taking the planner's rows as
-        soon as they come (a message of up to CHUNK samples a slice)."""
+        soon as they come (up to FED_ROWS samples a slice)."""
         own, b = self._own, self.budget
         if fed:
-            n = 2 * _ceil(own - self.linearized, CHUNK)
+            n = (2 if self.riccati else 3) * _ceil(own - self.linearized, FED_ROWS)
         else:
             n = _ceil(own - self.linearized, b) + _ceil(own - self.discretized, ZOH_BATCH * b)
             if not self.riccati:
                 n += _ceil(own - self.front, ZOH_BATCH * b)
         n += _ceil(self.N1 - max(self.front, own), b if self.residual else COPY_WEIGHT * b)
         if self.riccati:
-            n += (self.back is None) + _ceil(own if self.back is None else self.back, CHUNK if fed else b)
+            n += (self.back is None) + _ceil(own if self.back is None else self.back, FED_ROWS if fed else b)
         if self.residual:
             n += _ceil(own - self.rows, b) + LOGS - len(self._logs)
         return n + 1
@@ -195,15 +198,15 @@ class AnnouncedReplan(SlicedReplan):
             self._share()
         feed.pull(1)
         self.last = "fed"
-        if self.front < own:  # one copy a slice, of up to CHUNK rows
+        if self.front < own:  # one copy a slice, of up to FED_ROWS rows
             if self.riccati:
                 self.front = self.discretized
             if self.discretized < self.linearized <= feed.forward:
                 self._discretize()
             elif not self.riccati and self.front < min(self.discretized, feed.standin):
-                self._gains(min(self.discretized, feed.standin, self.front + CHUNK))
+                self._gains(min(self.discretized, feed.standin, self.front + FED_ROWS))
             elif feed.forward > self.linearized:
-                self._linearize(min(feed.forward - self.linearized, CHUNK))
+                self._linearize(min(feed.forward - self.linearized, FED_ROWS))
             else:
                 return "wait"
             if self.riccati:
@@ -225,6 +228,6 @@ class AnnouncedReplan(SlicedReplan):
             lo = 1  # (P(0) not come yet: the rows above it are)
         if lo is None or lo >= self.back:
             return "wait"
-        self._backward(self.back - max(lo, self.back - CHUNK))
+        self._backward(self.back - max(lo, self.back - FED_ROWS))
         self.last = "fed"
         return "done"
