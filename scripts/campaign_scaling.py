@@ -18,6 +18,7 @@ share of the cores other processes took meanwhile (``/proc/stat``).
     python scripts/campaign_scaling.py --rounds 3 [--no-dask] [--batches 6 2]
     python scripts/campaign_scaling.py --idle-cpu 10     # the idle clusters' CPU, default timers against slowed
     python scripts/campaign_scaling.py --task-cpu 3      # a Dask task's CPU against the same work in this process
+    python scripts/campaign_scaling.py --task-overhead 100   # the CPU a Dask task costs beyond its work, by process
 """
 
 from __future__ import annotations
@@ -61,7 +62,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batches", type=int, nargs="*", default=[], help="extra Dask task sizes [cases], profiler off")
     ap.add_argument("--idle-cpu", type=float, default=None, metavar="S", help="only the idle clusters' CPU over S s")
     ap.add_argument("--task-cpu", type=int, default=None, metavar="N", help="only N rounds of a task's CPU")
+    ap.add_argument("--task-overhead", type=int, default=None, metavar="N", help="only N empty tasks' CPU, twice")
     args = ap.parse_args(argv)
+    if args.task_overhead is not None:
+        return task_overhead(args.task_overhead)
     if args.idle_cpu is not None:
         return idle_cpu(args.idle_cpu)
     if args.task_cpu is not None:
@@ -171,6 +175,59 @@ def task_cpu(rounds: int, n: int = 8) -> None:
             extra = total / thread - 1
             print(f"round {r}: {n} cases in this process {here:.3f} s CPU; as a Dask task: its thread {thread:.3f} s, "
                   f"the worker process {total:.3f} s ({extra:+.1%} beyond the task), wall {wall:.3f} s")  # fmt: skip
+
+
+def _empty_batch(raw: dict, batch: list) -> bytes:
+    """A task with no work returning what a batch of 6 cases returns (its rows, pickled: about 3 kB)."""
+    import pickle
+
+    return pickle.dumps(([({"case": 0, "controller": "pd", "params": dict(raw)}, 0.0)] * 12, {}))
+
+
+def task_overhead(n: int, rounds: int = 2) -> None:
+    """CPU per task of ``n`` empty tasks on a 2-worker cluster, by process (scheduler, workers, this one), submitted
+    and awaited as a campaign does, with the result fetched through the scheduler (``f.result()``, what a campaign
+    does), fetched from the worker directly (``client.gather(f, direct=True)``) and not fetched (only awaited)."""
+    import pickle
+    import time
+
+    import psutil
+    from distributed import Client, as_completed
+    from distributed.sizeof import safe_sizeof
+
+    from pinadapt.campaign.cases import run_batch, run_packed
+
+    batch = [(i, [c["label"] if "label" in c else c["name"] for c in SPEC["controllers"]]) for i in range(6)]
+    for what, obj in (("rows", run_batch(SPEC, batch)), ("pickled", run_packed(SPEC, batch))):
+        t0 = time.thread_time()
+        for _ in range(100):
+            safe_sizeof(obj)
+        print(f"dask.sizeof of a 6-case batch's result, {what}: {(time.thread_time() - t0) * 10:.3f} ms CPU")
+    with dask_cluster(2) as c, Client(c.address) as client:
+        procs = {"scheduler": [c.scheduler.pid], "workers": [w.pid for w in c.workers], "this process": [os.getpid()]}
+        ps = {k: [psutil.Process(p) for p in v] for k, v in procs.items()}
+
+        def cpu() -> dict[str, float]:
+            return {k: sum(sum(p.cpu_times()[:2]) for p in v) for k, v in ps.items()}
+
+        client.gather(client.map(_empty_batch, [SPEC] * 4, [[(i, [])] for i in range(4)], pure=False))  # warm-up
+        for r in range(rounds):
+            modes = ("fetched", "fetched directly", "awaited only")
+            for mode in modes if r % 2 == 0 else modes[::-1]:
+                a, t0 = cpu(), time.perf_counter()
+                futures = client.map(_empty_batch, [SPEC] * n, [[(i, [])] for i in range(n)], retries=2, pure=False)
+                for f in as_completed(futures):
+                    if mode == "fetched":
+                        pickle.loads(f.result())
+                    elif mode == "fetched directly":
+                        pickle.loads(client.gather(f, direct=True))
+                wall, b = time.perf_counter() - t0, cpu()
+                del futures
+                per = {k: (b[k] - a[k]) / n * 1e3 for k in a}
+                print(f"round {r}: {n} empty tasks, result {mode}: CPU per task "
+                      + ", ".join(f"{k} {v:.1f} ms" for k, v in per.items())
+                      + f" (total {sum(per.values()):.1f} ms); wall {wall:.2f} s, load {os.getloadavg()[0]:.1f}",
+                      flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
