@@ -20,7 +20,10 @@ that has a clock instead of a step counter, and checks what it is handed:
   the call does no work along the new reference: its precompute runs ``budget`` samples per period inside
   ``torque()`` and ``applied()``, on a stand-in gain until it is complete
   (:class:`~pinadapt.controllers.replanning.SlicedReplan`; ``tracker.replanning`` is True meanwhile).
-  ``budget=None`` re-plans at once (the whole precompute in the call).
+  ``budget=None`` re-plans at once (the whole precompute in the call). ``replan(reference, lead=H)`` (or a t
+  ahead) announces it: the running reference is followed H more periods while the new plan is computed, which
+  goes live whole at the switch, the torques from there those of an immediate re-plan at that sample, bit for bit
+  (:class:`~pinadapt.controllers.replan_ahead.AnnouncedReplan`; :meth:`Tracker.lead_needed`).
 
 Inputs are validated at the boundary: q must have nq entries, v and tau nv, all finite; otherwise an
 :class:`~pinadapt.InvalidParameterError` names the argument and the problem. A non-finite torque from the
@@ -259,11 +262,12 @@ class Tracker:
             return
         running, self._replanning = self._replanning, None
         job.go_live()
-        if running is not None:  # superseded: its own records to release too
+        if running is not None:  # superseded: its records and arrays to release too
             running.drop()
             job._release += running._release
-            job.done = not job._release
-        self._releasing = None if job.done else job
+            running._release = []
+            job._old.append(running)
+        self._releasing = job
         self.reference, self.t0, self.period = reference, t0, reference.period
         self.k = -1
         self._pending = None
@@ -325,8 +329,8 @@ class Tracker:
         if self.budget is not None and sliceable(self.controller):
             job = AnnouncedReplan(self.controller, reference, budget=self.budget, switch=switch, planner=self.planner)
         self._announced = (switch, reference, start, job)
-        if self._releasing is not None:  # (a job before still releasing: the new one takes its list)
+        if self._releasing is not None:  # (a job before still releasing: the new one takes its lists)
             if job is not None:
-                job._release = self._releasing._release
+                job._release, job._old = self._releasing._release, self._releasing._old
             self._releasing = None
         self.transition = 0
