@@ -7,7 +7,9 @@ outlier; a run where no clipping is ever forecast is the controller without the 
 saturation-bound case (1 ms, one period of delay, PUMA 560 friction and armature, the Pinocchio plant) the preview
 is what brings the worst joint from that of the reference-tracking controllers (0.418 deg measured without it) to
 at most plain `dob`'s (0.246 deg measured; 0.188 deg with the preview), while saturating no more than PD's
-allowance (1.1 x PD's + 2).
+allowance (1.1 x PD's + 2). The gates of a new plan, on a unit double integrator with a forecast window (exact
+counts of solves): none through an identified input matrix that is not positive definite, none inside the window,
+none after a rejected plan until a forecast without clipping.
 """
 
 from __future__ import annotations
@@ -139,3 +141,59 @@ def test_the_preview_spreads_the_infeasible_window_and_ends_below_plain_dob():
     assert max(ours.max_error_deg) <= dob.worst_deg
     assert ours.saturated_steps <= 1.1 * pd.saturated_steps + 2
     assert all(a < p / 5 for a, p in zip(ours.max_error_deg, pd.max_error_deg, strict=True))
+
+
+def _window_preview(**kw):
+    """A unit double integrator (T = 10 ms) whose reference needs 1.5 N m over steps 120-130 against limits of
+    +-1 N m (0.5 N m elsewhere), the residual torque d = 0 (the forecast is u_n itself)."""
+    from pinadapt.controllers.anti_windup import ObservedLimits
+    from pinadapt.controllers.preview import SaturationPreview
+
+    N, T = 200, 0.01
+    A, B = _double_integrator(N + 1, T)
+    u_n = np.full((N + 1, 1), 0.5)
+    u_n[120:131] = 1.5
+    v_ref = np.linspace(0.0, 1.0, N + 1)[:, None]
+    P = np.broadcast_to(np.diag([100.0, 1.0]), (N + 1, 2, 2))
+    pv = SaturationPreview(T, A, B, P, np.diag([10.0, 0.1]), np.array([[1e-3]]), u_n, v_ref, **kw)
+    pv.used[:] = True  # (every past sample unclipped, d = 0)
+    lim = ObservedLimits(1)
+    lim.low[:], lim.high[:], lim.known = -1.0, 1.0, True
+    return pv, lim, B
+
+
+def test_no_plan_starts_through_an_identified_input_matrix_that_is_not_positive_definite():
+    """A drifted identification, B_e = B - 2 B (the velocity gain -T): the gated preview starts no plan; ungated,
+    it plans the same window through that gain."""
+    Theta = np.zeros((2, 2))  # [c'; dB'] with tau_s = 1: dB = -2 B(k)
+    for gated, solves in ((True, 0), (False, 1)):
+        pv, lim, B = _window_preview(gated=gated)
+        Theta[1] = -2.0 * B[100, :, 0]
+        pv.shape(100, np.zeros(2), lim, Theta, np.ones(1))
+        assert pv.solves == solves and pv.skipped == 1 - solves
+    pv, lim, B = _window_preview()
+    pv.shape(100, np.zeros(2), lim, np.zeros((2, 2)), np.ones(1))  # the nominal gain: a plan
+    assert pv.solves == 1 and pv.X is not None
+
+
+def test_no_plan_starts_inside_the_window():
+    """At step 120 the forecast torque already exceeds the limit: no lead can be built and the arm lags by what
+    the plan would not know, so the gated preview starts none (ungated, it plans from there)."""
+    for gated, solves in ((True, 0), (False, 1)):
+        pv, lim, _ = _window_preview(gated=gated)
+        pv.shape(120, np.zeros(2), lim, np.zeros((2, 2)), np.ones(1))
+        assert pv.solves == solves
+
+
+def test_a_rejected_plan_latches_the_preview_until_a_forecast_without_clipping():
+    """With a deviation bound no plan meets (1e-12 rad) the first plan is rejected; the next checks of the same
+    window start none (no solve), and the first forecast without clipping (past the window) releases the latch."""
+    pv, lim, _ = _window_preview(max_deviation=1e-12)
+    Theta, tau_s = np.zeros((2, 2)), np.ones(1)
+    pv.shape(100, np.zeros(2), lim, Theta, tau_s)
+    assert (pv.solves, pv.rejected, pv.latched) == (1, 1, True)
+    for k in range(101, 131):
+        pv.shape(k, np.zeros(2), lim, Theta, tau_s)
+    assert pv.solves == 1 and pv.skipped == 30 and pv.X is None
+    pv.shape(131, np.zeros(2), lim, Theta, tau_s)  # the window is behind: nothing forecast
+    assert not pv.latched and pv.solves == 1

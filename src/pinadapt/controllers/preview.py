@@ -17,7 +17,10 @@ limit is known (docs/real_loop_controllers.md, design 7., has the equations):
 2. **Detection** against the limits the applied torques revealed
    (:class:`~pinadapt.controllers.anti_windup.ObservedLimits`; an unobserved side mirrored, :func:`box`), shrunk
    by the margin mu: when no period of the horizon needs more, nothing happens (the controller is the one without
-   the preview, bit for bit).
+   the preview, bit for bit). A new plan starts only where it can be one for the arm
+   (:meth:`SaturationPreview._may_start`): ahead of the window (the torque forecast for the current period within
+   the limits), through an identified input matrix whose velocity block is positive definite, and not after a
+   plan of the same window was rejected (``max_deviation``); otherwise the window is left to the anti-windup.
 3. **The plan** (:func:`plan_deviation`): the constrained form of the controller's LQ problem over the horizon, on
    the identified linearisation, in the deviation x from the reference and the torque w = tau - u_req beyond the
    required one,
@@ -154,7 +157,7 @@ class SaturationPreview:
     """
 
     def __init__(self, period, A, B, P_next, Q, R, u_n, v_ref, *, horizon=HORIZON, block=BLOCK, memory=MEMORY,
-                 margin=None, max_deviation=np.inf):  # fmt: skip
+                 margin=None, max_deviation=np.inf, gated=True):  # fmt: skip
         self.margin = MARGIN if margin is None else margin
         self.A, self.B, self.P_next, self.Q, self.R = A, B, P_next, Q, R
         self.u_n, self.v_ref = u_n, v_ref
@@ -177,6 +180,9 @@ class SaturationPreview:
         self.n = u_n.shape[1]
         self.max_deviation = max_deviation
         self.planned_steps = 0
+        self.gated = bool(gated)  # the gates of a new plan (:meth:`_may_start`)
+        self.latched = False  # a plan of this window was rejected
+        self.skipped = 0  # checks where a needed plan was not started (a gate closed)
 
     def observe(self, k: int, tau: np.ndarray, limits) -> None:
         """The torque applied at step k (after ``limits`` has seen it): d(k) = tau(k) - u_n(k) - w_plan(k), the
@@ -218,6 +224,34 @@ class SaturationPreview:
         self.planned_steps += 1
         return e - X[i], W[i]
 
+    def _may_start(self, k: int, low: np.ndarray, high: np.ndarray) -> bool:
+        """Whether a new plan may start at step k (the gates; all pass with ``gated=False``); ``low``, ``high``
+        (n,) the bounds of the torque beyond the required one at step k [N m].
+
+        - **ahead of the window**: the forecast's torque at step k itself is within the limits. The plan starts
+          from x(k) = 0 and counts the whole box as its own: inside a window (or at its start, as when the limits
+          become known only by the window's first clipped torque) the arm already lags by what the plan does not
+          know, and no lead can be built any more;
+        - **a physical input matrix**: the symmetric part of the identified B_e's velocity block (T M^-1 for an
+          arm, symmetric positive definite) is positive definite. An identified gain drifted through zero (closed-
+          loop data) says some torque decelerates the arm: a plan through it is not a plan for the arm;
+        - **not latched**: no plan of this window was rejected (:data:`MAX_DEVIATION`); a window deeper than a
+          plan may go is left to the anti-windup until a forecast shows no clipping.
+        """
+        if not self.gated:
+            return True
+        if self.latched or np.any(high < 0.0) or np.any(low > 0.0):
+            self.skipped += 1
+            return False
+        n = self.n
+        Bv = self.B[k][n:] + self.dB[n:] if np.ndim(self.dB) else self.B[k][n:]
+        try:
+            np.linalg.cholesky(0.5 * (Bv + Bv.T))
+        except np.linalg.LinAlgError:
+            self.skipped += 1
+            return False
+        return True
+
     def _update(self, k: int, limits, Theta, tau_s) -> None:
         if self.X is None:
             self.fit = None  # (a new fit: no plan is followed)
@@ -241,6 +275,9 @@ class SaturationPreview:
             if seen == self._seen and i < self.H // 2:
                 return  # (the same forecast and limits: the plan made is still the optimum, Bellman's principle)
         elif not needed:
+            self.latched = False  # (a forecast without clipping: the next window may be planned again)
+            return
+        elif not self._may_start(k, low[0], high[0]):
             return
         self._seen = (limits.low.tolist(), limits.high.tolist())
         H = len(u_req)
@@ -251,6 +288,7 @@ class SaturationPreview:
         if not np.all(np.abs(X[:, : self.n]) <= self.max_deviation):  # (not a plan to follow: none)
             self.X = self.W = self.fit = None
             self.rejected += 1
+            self.latched = self.gated  # (a window deeper than a plan may go: none until the forecast is clear)
             return
         self.X, self.W, self.start = X, W, k
 
