@@ -43,6 +43,8 @@ back at the reference and no clipping is forecast.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Defaults: horizon [s] (the window plus the lead before it and the return after it), block [s] of the plan's
@@ -183,6 +185,9 @@ class SaturationPreview:
         self.gated = bool(gated)  # the gates of a new plan (:meth:`_may_start`)
         self.latched = False  # a plan of this window was rejected
         self.skipped = 0  # checks where a needed plan was not started (a gate closed)
+        #: (k, what, max |planned position deviation| [controller units] or nan): the plans made or rejected and the
+        #: gates closed
+        self.events: list[tuple[int, str, float]] = []
 
     def observe(self, k: int, tau: np.ndarray, limits) -> None:
         """The torque applied at step k (after ``limits`` has seen it): d(k) = tau(k) - u_n(k) - w_plan(k), the
@@ -240,17 +245,19 @@ class SaturationPreview:
         """
         if not self.gated:
             return True
-        if self.latched or np.any(high < 0.0) or np.any(low > 0.0):
-            self.skipped += 1
-            return False
         n = self.n
-        Bv = self.B[k][n:] + self.dB[n:] if np.ndim(self.dB) else self.B[k][n:]
-        try:
-            np.linalg.cholesky(0.5 * (Bv + Bv.T))
-        except np.linalg.LinAlgError:
+        dB = np.asarray(self.dB)  # (2n, n), or 0 for a bias-only residual
+        Bv = self.B[k][n:] + (dB[n:] if dB.ndim else 0.0)  # the identified input matrix's velocity block
+        why = "latched" if self.latched else "inside the window" if np.any(high < 0.0) or np.any(low > 0.0) else ""
+        if not why:
+            try:
+                np.linalg.cholesky(0.5 * (Bv + Bv.T))
+            except np.linalg.LinAlgError:
+                why = "input matrix not positive definite"
+        if why:
             self.skipped += 1
-            return False
-        return True
+            self.events.append((k, why, math.nan))
+        return not why
 
     def _update(self, k: int, limits, Theta, tau_s) -> None:
         if self.X is None:
@@ -289,7 +296,9 @@ class SaturationPreview:
             self.X = self.W = self.fit = None
             self.rejected += 1
             self.latched = self.gated  # (a window deeper than a plan may go: none until the forecast is clear)
+            self.events.append((k, "rejected", float(np.abs(X[:, : self.n]).max())))
             return
+        self.events.append((k, "planned", float(np.abs(X[:, : self.n]).max())))
         self.X, self.W, self.start = X, W, k
 
 

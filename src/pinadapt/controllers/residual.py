@@ -109,6 +109,11 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
     bounded_residual : evaluate the identified residual at the torque the actuator can apply, u_n + du_fb clipped
         to the limits the applied torques have revealed (:class:`~pinadapt.controllers.anti_windup.ObservedLimits`),
         not at an unclipped command (default True; not with the payload prior). Without clipping: no change.
+    preview : the saturation preview (:mod:`~pinadapt.controllers.preview`; default False): where the torque
+        forecast online exceeds the limits the torques revealed, the deviation from the reference is planned over
+        ``preview_horizon`` [s] (default 0.4) and tracked. ``preview_gated`` (default True): a new plan starts only
+        ahead of the window, through a positive definite identified input matrix and not after a rejected plan of
+        the same window (False: wherever clipping is forecast, the preview as first built).
     dead_time : tau_0 [s] (default 2.5e-3), with a delay D >= 1: the LQ is designed with R scaled by
         max(1, ((D + 1/2) T / tau_0)^4), which keeps its bandwidth times the loop's dead time at most what it is at
         tau_0 (:func:`~pinadapt.controllers.residual_delay.delay_input_weight`; measured at 5 ms with ``puma560``:
@@ -164,6 +169,7 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
         bounded_residual: bool = True,
         preview: bool = False,
         preview_horizon: float = HORIZON,
+        preview_gated: bool = True,
         dead_time: float | None = DEAD_TIME,
     ):
         super().__init__(model)
@@ -192,6 +198,7 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
         if self.preview and prior != "none":
             raise InvalidParameterError("preview", preview, "is not combined with prior='payload-mass'")
         self.preview_horizon = val.positive("preview_horizon", preview_horizon)
+        self.preview_gated = bool(preview_gated)
         self.dead_time = None if dead_time is None else val.scalar("dead_time", dead_time, low=0.0)
         if Q is None:
             Q = np.concatenate((np.full(n, DEFAULT_Q[0]), np.full(n, DEFAULT_Q[1])))
@@ -312,7 +319,11 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
             "return_time": self.return_time,
             "brake_time": self.brake_time,
             "bounded_residual": self.bounded_residual,
-            **({"preview": True, "preview_horizon": self.preview_horizon} if self.preview else {}),
+            **(
+                {"preview": True, "preview_horizon": self.preview_horizon, "preview_gated": self.preview_gated}
+                if self.preview
+                else {}
+            ),
             **({"estimate_delay": self.estimate_delay} if self.delay or self.estimate_delay else {}),
             **({"dead_time": self.dead_time} if self.delay or self.estimate_delay else {}),
             # the prior's keys only when it is used: a run without the prior records none of them

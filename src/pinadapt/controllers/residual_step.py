@@ -67,6 +67,7 @@ class ResidualSteps:
     bounded_residual: bool
     preview: bool
     preview_horizon: float
+    preview_gated: bool
     rank_guard: float
     _guard_always: bool
     _same_space: bool
@@ -127,7 +128,8 @@ class ResidualSteps:
             R = getattr(self, "_R_plan", self.R)  # the LQ's input weight (with a delay, the dead time's)
             self._preview = SaturationPreview(reference.period, self.A, self.B, self.P_next, self.Q, R,
                                               self.u_n, reference.v, horizon=self.preview_horizon,
-                                              max_deviation=MAX_DEVIATION * self.scale[0])  # fmt: skip
+                                              max_deviation=MAX_DEVIATION * self.scale[0],
+                                              gated=self.preview_gated)  # fmt: skip
 
     def compute(self, k, q, v):
         if self._est is not None:
