@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batches", type=int, nargs="*", default=[], help="extra Dask task sizes [cases], profiler off")
     ap.add_argument("--idle-cpu", type=float, default=None, metavar="S", help="only the idle clusters' CPU over S s")
     ap.add_argument("--task-cpu", type=int, default=None, metavar="N", help="only N rounds of a task's CPU")
-    ap.add_argument("--task-overhead", type=int, default=None, metavar="N", help="only N empty tasks' CPU, twice")
+    ap.add_argument("--task-overhead", type=int, default=None, metavar="N", help="only N tasks' CPU beyond their work")
     args = ap.parse_args(argv)
     if args.task_overhead is not None:
         return task_overhead(args.task_overhead)
@@ -177,17 +177,24 @@ def task_cpu(rounds: int, n: int = 8) -> None:
                   f"the worker process {total:.3f} s ({extra:+.1%} beyond the task), wall {wall:.3f} s")  # fmt: skip
 
 
-def _empty_batch(raw: dict, batch: list) -> bytes:
-    """A task with no work returning what a batch of 6 cases returns (its rows, pickled: about 3 kB)."""
+def _empty_batch(raw: dict, batch: list, work_s: float = 0.1) -> bytes:
+    """A task of ``work_s`` seconds of CPU in a plain loop (so that the tasks end apart, as a campaign's do),
+    returning what a batch of 6 cases returns (its rows, pickled: about 3 kB)."""
     import pickle
+    import time
 
+    t0 = time.thread_time()
+    while time.thread_time() - t0 < work_s:
+        pass
     return pickle.dumps(([({"case": 0, "controller": "pd", "params": dict(raw)}, 0.0)] * 12, {}))
 
 
 def task_overhead(n: int, rounds: int = 2) -> None:
-    """CPU per task of ``n`` empty tasks on a 2-worker cluster, by process (scheduler, workers, this one), submitted
-    and awaited as a campaign does, with the result fetched through the scheduler (``f.result()``, what a campaign
-    does), fetched from the worker directly (``client.gather(f, direct=True)``) and not fetched (only awaited)."""
+    """CPU per task of ``n`` tasks of 0.1 s of CPU each on a 2-worker cluster beyond that work, by process
+    (scheduler, workers, this one), submitted
+    and awaited, with the result fetched through the scheduler (``f.result()`` of every finished future), by
+    ``as_completed(futures, with_results=True)`` (what a campaign does), from the worker directly
+    (``client.gather(f, direct=True)``) and not fetched (only awaited)."""
     import pickle
     import time
 
@@ -212,19 +219,23 @@ def task_overhead(n: int, rounds: int = 2) -> None:
 
         client.gather(client.map(_empty_batch, [SPEC] * 4, [[(i, [])] for i in range(4)], pure=False))  # warm-up
         for r in range(rounds):
-            modes = ("fetched", "fetched directly", "awaited only")
+            modes = ("fetched", "fetched by as_completed", "fetched directly", "awaited only")
             for mode in modes if r % 2 == 0 else modes[::-1]:
                 a, t0 = cpu(), time.perf_counter()
                 futures = client.map(_empty_batch, [SPEC] * n, [[(i, [])] for i in range(n)], retries=2, pure=False)
-                for f in as_completed(futures):
+                if mode == "fetched by as_completed":  # what a campaign does
+                    for _, packed in as_completed(futures, with_results=True):
+                        pickle.loads(packed)
+                for f in () if mode == "fetched by as_completed" else as_completed(futures):
                     if mode == "fetched":
                         pickle.loads(f.result())
                     elif mode == "fetched directly":
                         pickle.loads(client.gather(f, direct=True))
                 wall, b = time.perf_counter() - t0, cpu()
                 del futures
+                b["workers"] -= 0.1 * n  # the tasks' own work
                 per = {k: (b[k] - a[k]) / n * 1e3 for k in a}
-                print(f"round {r}: {n} empty tasks, result {mode}: CPU per task "
+                print(f"round {r}: {n} tasks of 0.1 s, result {mode}: CPU per task "
                       + ", ".join(f"{k} {v:.1f} ms" for k, v in per.items())
                       + f" (total {sum(per.values()):.1f} ms); wall {wall:.2f} s, load {os.getloadavg()[0]:.1f}",
                       flush=True)  # fmt: skip
