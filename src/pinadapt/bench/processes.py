@@ -12,8 +12,11 @@ The processes are timed in alternation (baseline, help, simulate, baseline, ...)
 other processes falls on all of them alike; each ratio is of medians. The pinadapt entries say whether the
 processes load pinadapt's modules from cached bytecode or compile them from source (:func:`bytecode_note`): the
 baseline's numpy and Pinocchio always come compiled from site-packages, while an editable install with
-``PYTHONDONTWRITEBYTECODE`` set compiles in every process the 38 modules of pinadapt a PD run loads (0.14-0.18 s
-of CPU for `compile` alone, measured at load 12 on the 2-core machine of docs/bench.md).
+``PYTHONDONTWRITEBYTECODE`` set compiles in every process the modules of pinadapt a PD run loads (38 of them took
+0.14-0.18 s of CPU for `compile` alone at load 12 on the 2-core machine of docs/bench.md; 26 since the start-up
+changes described there). The processes inherit the BLAS thread variables that the bench's
+:func:`~pinadapt.bench.machine.limit_blas_threads` sets, so the baseline's OpenBLAS starts with one thread, as
+the pinadapt processes' do.
 """
 
 from __future__ import annotations
