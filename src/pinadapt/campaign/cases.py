@@ -141,8 +141,9 @@ def run_packed(raw: dict, batch: list[tuple[int, list[str]]]) -> bytes:
 
     The timing: ``worker`` (host and process id), ``start`` and ``end`` (``time.time()`` [s]) and ``cpu_s`` (this
     thread's CPU time) of the batch. Bytes, because Dask sizes a task's result by walking it (``dask.sizeof``), three
-    times per task in the worker's event loop and its task thread: 0.9 ms for a 6-case batch's rows on the 2-core Xeon,
-    CPU taken from the runs; a bytes object it sizes by its length. The rows are the same objects either way.
+    times per task in the worker's event loop and its task thread: 0.7-1.6 ms for a 6-case batch's rows on the
+    2-core Xeon, CPU taken from the runs; a bytes object it sizes by its length. Pickling gives back equal rows, bit
+    for bit (floats included).
     """
     t0, c0 = time.time(), time.thread_time()
     out = run_batch(raw, batch)
