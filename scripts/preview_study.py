@@ -3,6 +3,7 @@ PD's allowance and the best peer (``slotine-li`` either form and body set, ``dob
 
     PYTHONPATH=src python scripts/preview_study.py [--periods 1e-3 5e-3] [--plants pinocchio mujoco] [--stretch]
     PYTHONPATH=src python scripts/preview_study.py --campaign [--subset 100] [--seed 0] [--workers 2]
+    PYTHONPATH=src python scripts/preview_study.py --mismatch
 
 Prints a markdown table: per case, the worst joint and the max error per joint of ``adaptive-residual`` without
 and with ``preview=True``, their saturated steps against PD's allowance (1.1 x PD's + 2), the best peer and whether
@@ -11,6 +12,8 @@ each form is at most every peer's worst joint. ``--stretch`` adds the 10 ms case
 ``--campaign`` prints instead the PUMA campaign's comparison (``scripts/anti_windup_study.py``'s tables): without
 the preview, with it, and with it ungated (``preview_gated=False``, a plan wherever clipping is forecast), on the
 cases the published campaign names for any form of ``adaptive-residual`` and on a seeded random subset.
+``--mismatch``: the assumed delay one period off, with the preview (``--mechanism CASE``: one campaign case's plans
+and gates).
 """
 
 from __future__ import annotations
@@ -64,6 +67,22 @@ def campaign(subset: int, seed: int, workers: int) -> None:
     print(aw.campaign_table(aw.run_cases(raw, cases, workers), CAMPAIGN_VARIANTS, f"A random subset (seed {seed})"))
 
 
+def mismatch() -> None:
+    """The assumed delay one period off the loop's (both directions, >= 0), with the preview, on the 12 cases of
+    both plants: below PD on every joint? (The default otherwise: the delay estimate with an assumed delay >= 1.)"""
+    n = below = 0
+    for c in rl.study_cases(plants=rl.PLANTS):
+        pd = rl.run_case(c, "pd")
+        for assumed in (c.delay - 1, c.delay + 1):
+            if assumed >= 0:
+                o = rl.run_case(c, "adaptive-residual", {"delay": assumed, "preview": True})
+                ok = not o.diverged and all(a < p for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
+                n, below = n + 1, below + ok
+                print(f"| {c.label} | {assumed} | {fmt(o.max_error_deg)} | {o.saturated_steps} | "
+                      f"{'yes' if ok else '**no**'} |", flush=True)  # fmt: skip
+    print(f"\n{below} of {n} below PD on every joint")
+
+
 def mechanism(case: int) -> str:
     """Campaign case ``case``: per variant its worst joint and saturated steps, and the preview's events (the plans
     made or rejected with their largest position deviation, the gates that closed)."""
@@ -109,7 +128,12 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the random subset (default 0)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--mechanism", type=int, default=None, metavar="CASE", help="only one campaign case's events")
+    p.add_argument("--mismatch", action="store_true", help="only the assumed delay one period off, with the preview")
     args = p.parse_args(argv)
+    if args.mismatch:
+        print("| case | assumed delay | with preview [deg] | sat. | below PD |\n|---|---|---|---|---|")
+        mismatch()
+        return 0
     if args.mechanism is not None:
         print(mechanism(args.mechanism))
         return 0
