@@ -25,11 +25,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from ..planner import Planner
 from .analytic import Precomputed
 from .base import Controller
 from .replanning import COPY_WEIGHT, ZOH_BATCH, SlicedReplan
-from .residual_plan import PlanRows
+from .residual_plan import PlanRows, Sample
 
 #: The arrays of ``adaptive-residual``'s run logs (:meth:`~pinadapt.controllers.residual_step.ResidualSteps.run_logs`).
 LOGS = 5
@@ -65,6 +67,8 @@ class AnnouncedReplan(SlicedReplan):
     counts the slices done in the switch's period.
     """
 
+    fed_records = True
+
     def __init__(self, controller: Controller, reference, *, budget: int, switch: int,
                  planner: Planner | None = None):  # fmt: skip
         super().__init__(controller, reference, budget=budget, standin="none", at=0, planner=planner, live=False)
@@ -75,6 +79,7 @@ class AnnouncedReplan(SlicedReplan):
         self._logs: list = []  # adaptive-residual's run logs, allocated by slices before the switch
         self._log_maker: Any = None
         self._old: list = []  # what the switch replaced, released one a period after the records
+        self._mine: dict = {}  # the loop's copies of the planner's record arrays (adaptive-residual)
 
     # ------------------------------------------------------------------ the control thread's hooks
     def advance(self, k: int) -> None:
@@ -147,7 +152,7 @@ class AnnouncedReplan(SlicedReplan):
         if self.riccati:
             n += (self.back is None) + _ceil(own if self.back is None else self.back, FED_ROWS if fed else b)
         if self.residual:
-            n += _ceil(own - self.rows, b) + LOGS - len(self._logs)
+            n += _ceil(own - self.rows, FED_ROWS if fed else b) + LOGS - len(self._logs)
         return n + 1
 
     def _slice(self) -> None:
@@ -189,6 +194,27 @@ class AnnouncedReplan(SlicedReplan):
             rows = slice(self.back, hi)
             self.K_out[rows] = self.K[rows] * self.controller.scale[None, None, :]
 
+    def _take_records(self, rows: slice) -> None:
+        """``adaptive-residual``'s final records of ``rows`` from the planner's arrays (copied: the shared memory is
+        the planner's again after the switch), the records those of :meth:`_records` to the bit."""
+        feed, c = self.feed, self.controller
+        assert feed is not None and self.P_next is not None
+        shm, mine = feed.shm, self._mine
+        if not mine:  # the loop's arrays of the records (allocated once; their pages as they are written)
+            for name in ("minus_K", "minus_G", "B0", "IAB", "x_ref"):
+                mine[name] = np.empty_like(shm[name])
+        for name in mine:
+            mine[name][rows] = shm[name][rows]
+        self.PB[rows], self.G[rows], self.K_si[rows] = shm["PB"][rows], shm["G"][rows], shm["K_si"][rows]
+        m = rows.stop - rows.start
+        x_ref = list(mine["x_ref"][rows]) if c._same_space else [None] * m
+        columns = (list(self.u_n[rows]), x_ref, list(mine["minus_K"][rows]), list(mine["minus_G"][rows]),
+                   list(mine["B0"][rows]), list(self.P_next[rows]), list(mine["IAB"][rows]))  # fmt: skip
+        self.samples[rows] = list(map(Sample._make, zip(*columns, strict=True)))
+        if c.guards_rank:
+            self.dets[rows] = self.det_c[rows] = list(shm["det_n"][rows].copy())
+        self.rows = rows.stop
+
     def _fed(self) -> str:
         """One slice from what the planner has sent: ``done`` if it took rows, ``wait`` if the rows it needs have
         not come, ``loop`` if the phase is the loop's own (the shared end's copy, the records, the install)."""
@@ -211,6 +237,13 @@ class AnnouncedReplan(SlicedReplan):
                 return "wait"
             if self.riccati:
                 self.front = self.discretized
+            self.last = "fed"
+            return "done"
+        if self.residual and self.back == 0 and self.front >= self.N1 and self.rows < own:
+            hi = min(own, self.rows + FED_ROWS)
+            if not feed.has("records", self.rows, hi):
+                return "wait"
+            self._take_records(slice(self.rows, hi))
             self.last = "fed"
             return "done"
         if self.front < self.N1 or not self.riccati or self.back == 0:

@@ -26,6 +26,7 @@ import pinocchio as pin
 from ..linearization import discretize, linearize_many
 from .analytic import motion_bits, scale_model
 from .base import one_step_gain, riccati_pass, solve_dare
+from .residual_plan import plan_rows
 
 #: Samples per message of the planner (the first: fewer, to come sooner).
 CHUNK, FIRST = 32, 8
@@ -36,21 +37,27 @@ _MODELS: dict[int, tuple[pin.Model, pin.Data]] = {}
 ARENA: list = [None]
 
 
-def layout(N1: int, n: int, w: int, riccati: bool) -> list[tuple[str, tuple, Any]]:
-    """The arrays of a re-plan's rows in shared memory, in order: (name, shape, dtype)."""
+def layout(N1: int, n: int, w: int, riccati: bool, records: bool = False) -> list[tuple[str, tuple, Any]]:
+    """The arrays of a re-plan's rows in shared memory, in order: (name, shape, dtype); with ``records``,
+    ``adaptive-residual``'s per-sample arrays too (:func:`~pinadapt.controllers.residual_plan.plan_rows`)."""
     p, f8, u8 = 2 * n, np.float64, np.uint64
     rows = [("u_n", (N1, n), f8), ("A", (N1, p, p), f8), ("B", (N1, p, n), f8), ("points", (N1, w), u8),
             ("motion", (N1, w), u8), ("K_s", (N1, n, p), f8), ("K", (N1, n, p), f8),
             ("P_next", (N1, p, p), f8)]  # fmt: skip
-    return rows + ([("P_s", (N1, p, p), f8)] if riccati else [])
+    rows += [("P_s", (N1, p, p), f8)] if riccati else []
+    if records:
+        rows += [("PB", (N1, p, n), f8), ("G", (N1, n, p), f8), ("K_si", (N1, n, p), f8), ("minus_K", (N1, n, p), f8),
+                 ("minus_G", (N1, n, p), f8), ("B0", (N1, p, n + 1), f8), ("IAB", (N1, p, 2 * p + n), f8),
+                 ("x_ref", (N1, p), f8), ("det_n", (N1,), f8)]  # fmt: skip
+    return rows
 
 
-def nbytes(shape: tuple[int, int, int, bool]) -> int:
-    """The bytes of :func:`layout` (N1, n, w, riccati)."""
+def nbytes(shape: tuple) -> int:
+    """The bytes of :func:`layout` (N1, n, w, riccati[, records])."""
     return sum(int(np.prod(s)) * 8 for _, s, _ in layout(*shape))
 
 
-def views(buffer, shape: tuple[int, int, int, bool]) -> dict[str, np.ndarray]:
+def views(buffer, shape: tuple) -> dict[str, np.ndarray]:
     """The arrays of :func:`layout` on ``buffer`` (a mapping of :func:`nbytes`)."""
     out, at = {}, 0
     for name, s, dtype in layout(*shape):
@@ -110,6 +117,19 @@ def plan_parts(key: int, job: dict) -> Iterator[tuple]:
         lo = max(0, hi - CHUNK)
         shm["K"][lo:hi], shm["P_next"][lo:hi], P = riccati_pass(A_all[lo:hi], B_all[lo:hi], Q, R, P)
         yield ("backward", lo, hi, P)
+        if job.get("records"):  # adaptive-residual's arrays of these rows (the loop makes the records of them)
+            r = slice(lo, hi)
+            plan = plan_rows(_Rows(q, v, a), shm["u_n"][r], A_all[r], B_all[r], shm["K"][r], shm["P_next"][r],
+                             scale, same_space=job["same_space"], lo=lo, dets=job["dets"])  # fmt: skip
+            shm["PB"][r], shm["G"][r], shm["K_si"][r] = plan.PB, plan.G, plan.K_si
+            shm["minus_K"][r], shm["minus_G"][r] = -shm["K"][r], -plan.G
+            shm["B0"][r] = [s.B0 for s in plan.samples]
+            shm["IAB"][r] = [s.IAB for s in plan.samples]
+            if job["same_space"]:
+                shm["x_ref"][r] = [s.x_ref for s in plan.samples]
+            if job["dets"]:
+                shm["det_n"][r] = plan.det_n
+            yield ("records", lo, hi)
     yield ("P0", P)
 
 
@@ -136,6 +156,8 @@ class Feed:
         self.P_at: dict[int, np.ndarray] = {}  # P(lo) at the planner's chunk starts
         self.forward = self.standin = 0
         self.backward: int | None = None
+        self.records: int | None = None  # adaptive-residual's arrays of rows records.. (a suffix that grows down)
+        self.shm = shm
         self.received = 0
         #: Messages :meth:`has` receives first (an announced re-plan sets 0 and receives one a period itself).
         self.pulls = 2
@@ -176,6 +198,8 @@ class Feed:
         elif kind == "backward":
             self.P_at[lo] = part[3]
             self.backward = lo
+        elif kind == "records":
+            self.records = lo
 
     @property
     def complete(self) -> bool:
@@ -188,4 +212,6 @@ class Feed:
             self.pull(self.pulls)
         if kind == "backward":
             return self.backward is not None and self.backward <= lo and (lo > 0 or self.P0 is not None)
+        if kind == "records":
+            return self.records is not None and self.records <= lo
         return getattr(self, kind) >= hi

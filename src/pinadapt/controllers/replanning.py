@@ -121,6 +121,10 @@ class SlicedReplan:
     the steps whose sample was not ready and was computed in :meth:`prepare` (the first, normally).
     """
 
+    #: Whether the planner also computes ``adaptive-residual``'s per-sample arrays (the loop then makes the records
+    #: of them: :class:`~pinadapt.controllers.replan_ahead.AnnouncedReplan`).
+    fed_records = False
+
     def __init__(self, controller: Controller, reference, *, budget: int, standin: str, at: int,
                  running: SlicedReplan | None = None, planner: Planner | None = None,
                  live: bool = True):  # fmt: skip
@@ -438,7 +442,10 @@ class SlicedReplan:
         job = {"q": ref.q[:own], "v": ref.v[:own], "a": ref.a[:own], "period": ref.period, "own": own,
                "discretization": c.discretization, "scale": c.scale.copy(), "Q": c.Q, "R": c.R, "riccati": self.riccati,
                "standin": self.standin, "P_tilde": _copy(self.P_tilde), "P_start": _copy(P_start)}  # fmt: skip
-        job["layout"] = shape = (self.N1, c.n, self._points.shape[1], self.riccati)
+        records = self.residual and self.fed_records
+        if records:
+            job.update(records=True, same_space=c._same_space, dets=c.guards_rank)
+        job["layout"] = shape = (self.N1, c.n, self._points.shape[1], self.riccati, records)
         offset, buffer = self.planner.region(nbytes(shape))
         job["region"] = (offset, len(buffer))
         self._ticket = self.planner.submit("plan", id(c.model.model), job)
