@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from fresh_python import run_python
 from pinadapt import SimulationResult, SimulationSettings, compute_metrics
 from pinadapt.cli import main
 
@@ -195,12 +196,7 @@ _LOADED = (
     ],
 )
 def test_a_command_loads_only_what_it_uses(argv, expected):
-    import subprocess
-    import sys
-
-    code = _LOADED.format(argv=argv)
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert proc.stdout.strip().splitlines()[-1] == repr(expected), proc.stderr
+    assert run_python(_LOADED.format(argv=argv))[-1] == repr(expected)
 
 
 @pytest.mark.parametrize("preset", [False, True])
@@ -208,8 +204,6 @@ def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas(preset):
     # preset: the environment starts every BLAS library at one thread (as `pinadapt bench` sets it for its
     # subprocesses), so threadpoolctl is not needed; otherwise it caps numpy's OpenBLAS, loaded before the limit
     import os
-    import subprocess
-    import sys
 
     from pinadapt.blas import THREAD_VARIABLES
 
@@ -224,9 +218,7 @@ def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas(preset):
     env = {k: v for k, v in os.environ.items() if k not in names}  # the default: one thread
     if preset:
         env.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")})
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
-    assert proc.returncode == 0, proc.stderr
-    *_, modules, threads = proc.stdout.strip().splitlines()
+    *_, modules, threads = run_python(code, env=env)
     modules, threadpoolctl = modules.rsplit(" ", 1)
     loaded = set(eval(modules))
     assert "pinadapt.controllers.pd" in loaded
@@ -242,9 +234,6 @@ def test_a_pd_run_loads_no_other_controller_and_caps_numpys_blas(preset):
 def test_the_process_command_line_collects_again_after_the_start_up():
     # main() of the process's own command line: no collection while the modules load, then those objects frozen
     # out of later collections and the collector on again; main([...]) of a caller leaves it alone
-    import subprocess
-    import sys
-
     code = (
         "import gc, sys; from pinadapt.cli import main\n"
         "sys.argv = ['pinadapt', 'simulate', '--duration', '0.01']\n"
@@ -253,7 +242,5 @@ def test_the_process_command_line_collects_again_after_the_start_up():
         "gc.unfreeze(); assert main(['simulate', '--duration', '0.01']) == 0\n"
         "print(gc.isenabled(), gc.get_freeze_count())"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    flags = [ln for ln in proc.stdout.splitlines() if ln.startswith(("True", "False"))]
+    flags = [ln for ln in run_python(code) if ln.startswith(("True", "False"))]
     assert flags == ["True True", "True 0"]

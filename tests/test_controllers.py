@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
+from fresh_python import run_python
 from pinadapt.controllers import BUILTIN, CONTROLLERS, Controller, make_controller, register
 
 
@@ -55,8 +53,6 @@ def test_looking_up_the_pd_imports_no_other_controller():
         "CONTROLLERS['pd']\n"
         "print(sorted(m for m in sys.modules if m.startswith('pinadapt.controllers.')))"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    loaded = eval(proc.stdout.strip().splitlines()[-1])
+    loaded = eval(run_python(code)[-1])
     assert "pinadapt.controllers.pd" in loaded
     assert not {"adaptive", "analytic", "residual", "dob", "slotine_li"} & {m.rsplit(".", 1)[1] for m in loaded}
