@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import math
 import time
-from functools import partial
 
 import numpy as np
 
 from . import validation as val
 from .controllers import Controller
-from .controllers.base import fills_into
+from .controllers.base import filler
 from .exceptions import DivergenceError, InvalidParameterError
 from .plant import Plant
 from .result import SimulationResult
@@ -114,7 +113,7 @@ def simulate(
     into = stacked and type(plant).step is Plant.step
     # the controller writes its two torques into their rows (Controller.compute_into), unless a subclass overrides
     # only compute
-    fill = controller.compute_into if fills_into(controller) else partial(Controller.compute_into, controller)
+    fill = filler(controller)
 
     plant.reset(reference.q[0], reference.v[0])
     controller.reset(reference)

@@ -22,8 +22,8 @@ import numpy as np
 
 from .. import validation as val
 from ..closed_loop import simulate
-from ..controllers import CONTROLLERS, Controller
-from ..controllers.base import fills_into
+from ..controllers import CONTROLLERS
+from ..controllers.base import filler
 from ..exceptions import PinadaptError
 from ..progress import Progress
 from ..runs import Setup, SimulationSettings, build
@@ -111,7 +111,7 @@ def replay_steps(setup: Setup, result, delay: int = 0) -> np.ndarray:
     X.flags.writeable = False  # as the loop hands it
     steps = result.steps
     c.reset(ref)
-    fill = c.compute_into if fills_into(c) else partial(Controller.compute_into, c)
+    fill = filler(c)
     ff, fb = np.empty((2, steps, tau.shape[1]))
     out = np.full(steps, np.nan)
     perf = time.perf_counter

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from functools import partial
 from typing import ClassVar
 
 import numpy as np
@@ -131,6 +132,15 @@ def fills_into(controller: Controller) -> bool:
         if "compute" in vars(cls):
             return "compute_into" in vars(cls)
     return False
+
+
+def filler(controller: Controller) -> Callable[[int, np.ndarray, np.ndarray, np.ndarray], None]:
+    """What a loop calls each step to have the two torques written into its rows: ``controller.compute_into`` where
+    it is the controller's own form of ``compute`` (:func:`fills_into`), else the base class's, which calls
+    ``compute``."""
+    if fills_into(controller):
+        return controller.compute_into
+    return partial(Controller.compute_into, controller)
 
 
 class Diagnostics(dict):
