@@ -139,16 +139,16 @@ def run_packed(raw: dict, batch: list[tuple[int, list[str]]]) -> bytes:
     """What a worker process returns for a batch: :func:`run_batch`'s list and the batch's timing in this process,
     pickled, ``(rows and seconds, timing)``; :func:`unpack` reads it.
 
-    The timing: ``worker`` (host and process id), ``start`` and ``end`` (``time.time()`` [s]) and ``cpu_s`` (this
-    thread's CPU time) of the batch. Bytes, because Dask sizes a task's result by walking it (``dask.sizeof``), three
-    times per task in the worker's event loop and its task thread: 0.7-1.6 ms for a 6-case batch's rows on the
-    2-core Xeon, CPU taken from the runs; a bytes object it sizes by its length. Pickling gives back equal rows, bit
-    for bit (floats included).
+    The timing: ``worker`` (host and process id), ``start`` and ``end`` (``time.time()`` [s]), ``cpu_s`` (this
+    thread's CPU time) and ``cases`` (their number) of the batch. Bytes, because Dask sizes a task's result by
+    walking it (``dask.sizeof``), three times per task in the worker's event loop and its task thread: 0.7-1.6 ms
+    for a 6-case batch's rows on the 2-core Xeon, CPU taken from the runs; a bytes object it sizes by its length.
+    Pickling gives back equal rows, bit for bit (floats included).
     """
     t0, c0 = time.time(), time.thread_time()
     out = run_batch(raw, batch)
     timing = {"worker": f"{platform.node()}:{os.getpid()}", "start": t0, "end": time.time(),
-              "cpu_s": time.thread_time() - c0}  # fmt: skip
+              "cpu_s": time.thread_time() - c0, "cases": len(batch)}  # fmt: skip
     return pickle.dumps((out, timing), protocol=pickle.HIGHEST_PROTOCOL)
 
 

@@ -388,13 +388,7 @@ class _Executor:
             got = (run_packed(raw, b) for b in batches)
         else:
             got = self._pool(raw, batches)
-        return (self._unpack(p) for p in got)
-
-    @staticmethod
-    def _unpack(packed: bytes) -> tuple[list, dict]:
-        out, timing = unpack(packed)
-        timing["cases"] = len({r["case"] for r, _ in out})
-        return out, timing
+        return (unpack(p) for p in got)
 
     def _pool(self, raw: dict, batches: list):
         import multiprocessing

@@ -250,15 +250,12 @@ def measure(
     for key, rs in per.items():
         out[key] = _median_round(rs) | {"rounds": rs}
         if key != "1-worker":
-            out[key]["speedup"] = spread(
-                [one["wall_s"] / x["wall_s"] for one, x in zip(per["1-worker"], rs, strict=True)]
-            )
+            sp = [one["wall_s"] / x["wall_s"] for one, x in zip(per["1-worker"], rs, strict=True)]
+            out[key]["speedup"] = spread(sp)
+            if ceiling:  # each round's speed-up over the ceiling of the same cases in the same round
+                out[key]["of_ceiling"] = spread([a / c["ratio"] for a, c in zip(sp, ceil_rounds["case"], strict=True)])
     if ceiling:
         out["machine-ceiling"] = {k: summary(rs) for k, rs in ceil_rounds.items()}
-        for key in per:  # each round's speed-up over the ceiling of the same cases in the same round
-            if key != "1-worker":
-                sp = [one["wall_s"] / x["wall_s"] for one, x in zip(per["1-worker"], per[key], strict=True)]
-                out[key]["of_ceiling"] = spread([a / c["ratio"] for a, c in zip(sp, ceil_rounds["case"], strict=True)])
     return out
 
 
