@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
         t["cpu of every process"],
     )
     print(
-        f"pinadapt paper, jobs {pr.settings_jobs if hasattr(pr, 'settings_jobs') else args.jobs}: wall {wall:.1f} s, "
+        f"pinadapt paper, jobs {args.jobs or runner.default_jobs()}: wall {wall:.1f} s, "
         f"load {load0:.1f} -> {os.getloadavg()[0]:.1f}"
     )
     print(
