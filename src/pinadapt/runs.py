@@ -357,12 +357,15 @@ def _reference(s: SimulationSettings, robot: RobotModel) -> tuple[Reference, dic
         check_reference(traj, robot, s.period)
         sha = _waypoints().array_hash(traj.t, traj.q, traj.v, traj.a)
         return traj, {"kind": "reference", "source": "array", "sha256": sha}
-    if not isinstance(traj, str) and isinstance(traj, (wp := _waypoints()).Samples):
-        if s.cycles:
-            raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
-        if s.resample:
-            traj.resample = True
-        return wp.samples_reference(traj, s.period, robot, s.duration), traj.record()
+    if not isinstance(traj, str):
+        from .waypoints import Samples, samples_reference  # (a run on a built-in trajectory does not import them)
+
+        if isinstance(traj, Samples):
+            if s.cycles:
+                raise InvalidParameterError("cycles", s.cycles, "applies to trajectories, not to samples")
+            if s.resample:
+                traj.resample = True
+            return samples_reference(traj, s.period, robot, s.duration), traj.record()
     if isinstance(traj, str):
         q0, qf = default_motion(robot)
         if s.q0_deg is not None:
