@@ -84,6 +84,21 @@ def common_suffix(a: np.ndarray, b: np.ndarray) -> int:
     return m if same.all() else m - 1 - int(np.flatnonzero(~same)[-1])
 
 
+def suffix_on(motion: np.ndarray, reference) -> int:
+    """:func:`common_suffix` of ``motion`` (a plan's :func:`motion_bits`) and the motion bits of ``reference``,
+    compared from the end in blocks of 1, 2, 4, ... rows (only those rows gathered)."""
+    N1, M = len(reference.t), len(motion)
+    L, step = 0, 1
+    while L < min(N1, M):
+        lo = max(N1 - L - step, 0, N1 - M)
+        same = np.all(motion_bits(reference, slice(lo, N1 - L)) == motion[M - N1 + lo : M - L], axis=1)
+        if not same.all():
+            return L + len(same) - 1 - int(np.flatnonzero(~same)[-1])
+        L += len(same)
+        step *= 2
+    return L
+
+
 class Precomputed(NamedTuple):
     """What a model-based reset computed from its reference, kept so that a re-plan can reuse it."""
 

@@ -52,6 +52,7 @@ from .analytic import (
     _AnalyticBase,
     motion_bits,
     scale_model,
+    suffix_on,
 )
 from .base import Controller, one_step_gain, riccati_pass, solve_dare
 from .replan_feed import Feed, nbytes, views
@@ -74,23 +75,6 @@ ZOH_BATCH = 2
 
 def _copy(a: np.ndarray | None) -> np.ndarray | None:
     return None if a is None else a.copy()
-
-
-def suffix_on(motion: np.ndarray, reference) -> int:
-    """:func:`~pinadapt.controllers.analytic.common_suffix` of ``motion`` (a plan's :func:`motion_bits`) and the
-    motion bits of ``reference``, compared from the end in blocks of 1, 2, 4, ... rows (only those rows gathered)."""
-    N1, M = len(reference.t), len(motion)
-    L, step = 0, 1
-    while L < min(N1, M):
-        lo = max(N1 - L - step, 0, N1 - M)
-        rows = slice(lo, N1 - L)
-        part = np.concatenate((reference.q[rows], reference.v[rows], reference.a[rows]), axis=1)
-        same = np.all(np.ascontiguousarray(part).view(np.uint64) == motion[M - N1 + lo : M - L], axis=1)
-        if not same.all():
-            return L + len(same) - 1 - int(np.flatnonzero(~same)[-1])
-        L += len(same)
-        step *= 2
-    return L
 
 
 def sliceable(controller: Controller) -> bool:
