@@ -485,6 +485,11 @@ class SlicedReplan:
         if self.residual:
             c.use_plan(pre, PlanRows(self.PB, self.G, self.K_si, self.dets, self.samples))
         else:
-            c.use_plan(pre)
+            # K_si, the K_out the controller runs on: the one-step gains and the shared end's are exact there
+            # already (K * scale, computed by their slices); the TV-LQ's new samples give their stand-ins way
+            if self.riccati:
+                own = slice(0, self._own)
+                self.K_out[own] = self.K[own] * c.scale[None, None, :]
+            c.use_plan(pre, K_si=self.K_out)
         self.done = True
         self.drop()
