@@ -264,9 +264,7 @@ class Tracker:
         job.go_live()
         if running is not None:  # superseded: its records and arrays to release too
             running.drop()
-            job._release += running._release
-            running._release = []
-            job._old.append(running)
+            job.adopt(running)
         self._releasing = job
         self.reference, self.t0, self.period = reference, t0, reference.period
         self.k = -1
@@ -331,6 +329,6 @@ class Tracker:
         self._announced = (switch, reference, start, job)
         if self._releasing is not None:  # (a job before still releasing: the new one takes its lists)
             if job is not None:
-                job._release, job._old = self._releasing._release, self._releasing._old
+                job.adopt(self._releasing)
             self._releasing = None
         self.transition = 0

@@ -108,6 +108,17 @@ class AnnouncedReplan(SlicedReplan):
                 return
         self._slice()
 
+    def adopt(self, other: SlicedReplan) -> None:
+        """Release in this job's periods what ``other`` has not released yet: its last plan's records, and the
+        arrays an announced job replaced (or a superseded re-plan itself, with its arrays)."""
+        self._release += other._release
+        other._release = []
+        if isinstance(other, AnnouncedReplan):
+            self._old += other._old
+            other._old = []
+        else:
+            self._old.append(other)
+
     def go_live(self) -> None:
         """At the switch: complete what is missing (counted in ``on_demand``) and install the plan."""
         if self.shared is None:
