@@ -64,9 +64,10 @@ def scale_model(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> tuple[np.nda
     return A * scale[:, None] / scale[None, :], B * scale[:, None]
 
 
-def point_bits(reference, u_n: np.ndarray) -> np.ndarray:
-    """(N+1, nq + 2 nv) the bits of each linearization point [q_d(k) v_d(k) u_n(k)], as unsigned integers."""
-    points = np.concatenate((reference.q, reference.v, u_n), axis=1)
+def point_bits(reference, u_n: np.ndarray, rows: slice = slice(None)) -> np.ndarray:
+    """(N+1, nq + 2 nv) the bits of each linearization point [q_d(k) v_d(k) u_n(k)], as unsigned integers.
+    (``rows``: those rows of the reference only, ``u_n`` theirs.)"""
+    points = np.concatenate((reference.q[rows], reference.v[rows], u_n), axis=1)
     return np.ascontiguousarray(points).view(np.uint64)
 
 

@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..linearization import discretize, linearize_many
-from .analytic import motion_bits, scale_model
+from .analytic import motion_bits, point_bits, scale_model
 from .base import one_step_gain, riccati_pass, solve_dare
 from .residual_plan import plan_rows
 
@@ -92,10 +92,10 @@ def plan_parts(key: int, job: dict) -> Iterator[tuple]:
         S = solve_dare(A[0], B[0], Q, R)
         yield ("S", A[0], B[0], S)
     bounds = [0, *range(FIRST, own, CHUNK), own] if own > FIRST else [0, own]
+    samples = _Rows(q, v, a)
     for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
         u_n = np.array([pin.rnea(model, data, q[k], v[k], a[k]) for k in range(lo, hi)])
-        points = np.concatenate((q[lo:hi], v[lo:hi], u_n), axis=1).view(np.uint64)
-        motion = motion_bits(_Rows(q, v, a), slice(lo, hi))
+        points, motion = point_bits(samples, u_n, slice(lo, hi)), motion_bits(samples, slice(lo, hi))
         A_c, B_c = linearize_many(model, data, q[lo:hi], v[lo:hi], u_n)
         A, B = scale_model(*discretize(A_c, B_c, job["period"], job["discretization"]), scale)
         A_all[lo:hi], B_all[lo:hi] = A, B
