@@ -59,7 +59,7 @@ def bench_campaign(
     process after the other (``median_us``: 2 t1) against both at once (``floor_us``: t2), so that ``ratio`` is the
     throughput of 2 processes over 1 (:mod:`pinadapt.campaign.ceiling`), the median round's. ``spec`` and
     ``ceiling_amount``: other work than the benchmark's (for tests)."""
-    from ..campaign.scaling import measure
+    from ..campaign.scaling import measure, median_round
 
     got = measure(spec, dask=dask, rounds=rounds, ceiling_amount=ceiling_amount, log=log)
     ceiling = got.pop("machine-ceiling", {})
@@ -81,8 +81,7 @@ def bench_campaign(
             )
         )
     for kind, c in ceiling.items():
-        rs = sorted(c["rounds"], key=lambda x: x["ratio"])
-        mid = rs[(len(rs) - 1) // 2]
+        mid = median_round(c["rounds"], "ratio")
         note = (
             f"throughput of 2 processes over 1 on the same work (2 t1 / t2): {_range(c['ratio'])}; side by side "
             f"each process's CPU time {_range(c['cpu_slowdown'], '.3f')} and wall time {_range(c['wall_slowdown'])}"
@@ -92,7 +91,7 @@ def bench_campaign(
             note += f"; other processes {_range(c['other_cpu_share'], '.0%', '')} of the cores"
         serial = 2 * mid["one_s"] * 1e6
         out.append(
-            Timing(f"campaign/machine-ceiling/{kind}", serial, serial, len(rs), note=note).with_floor(
+            Timing(f"campaign/machine-ceiling/{kind}", serial, serial, len(c["rounds"]), note=note).with_floor(
                 mid["two_s"] * 1e6
             )
         )

@@ -131,10 +131,7 @@ class Workers:
         wall = time.perf_counter() - t0
         busy1 = busy_seconds()
         own = sum(cpu for _, cpu in got)
-        other = None
-        if busy0 is not None and busy1 is not None:
-            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-            other = min(max(busy1 - busy0 - own, 0.0) / (cores * wall), 1.0)  # /proc/stat counts 10 ms ticks
+        other = other_share(busy0, busy1, own, wall)
         return Measurement(kind, processes, wall, [w for w, _ in got], [c for _, c in got], other)
 
     def close(self) -> None:
@@ -153,6 +150,16 @@ class Workers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def other_share(busy0: float | None, busy1: float | None, own_cpu: float, wall: float) -> float | None:
+    """The share of the cores [0, 1] that processes other than the measured ones took over ``wall`` [s]: the busy
+    CPU seconds of the machine between :func:`busy_seconds` readings ``busy0`` and ``busy1`` beyond the measured
+    processes' ``own_cpu`` [s] (None where the machine's count is not available; /proc/stat counts 10 ms ticks)."""
+    if busy0 is None or busy1 is None:
+        return None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return min(max(busy1 - busy0 - own_cpu, 0.0) / (cores * wall), 1.0)
 
 
 def ratio(one: Measurement, two: Measurement) -> dict:

@@ -14,7 +14,6 @@ went.
 
 from __future__ import annotations
 
-import os
 import resource
 import tempfile
 import time
@@ -135,7 +134,7 @@ def throughput(
         user and system CPU seconds and minor page faults, the marks of copy-on-write and allocation costs) and
         ``other_cpu_share`` (of the machine's cores, other processes').
     """
-    from .ceiling import busy_seconds
+    from .ceiling import busy_seconds, other_share
     from .execute import run
 
     processes = processes or {}
@@ -163,10 +162,7 @@ def throughput(
     elif "workers" in cpu:
         line["other_cpu_s"] = cpu["workers"] - line["tasks_cpu_s"]
     n_workers = workers if scheduler is None else max(len(processes.get("workers", ())), 1)
-    other = None
-    if busy0 is not None and busy1 is not None:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        other = min(max(busy1 - busy0 - sum(cpu.values()), 0.0) / (cores * wall), 1.0)  # 10 ms ticks
+    other = other_share(busy0, busy1, sum(cpu.values()), wall)
     return {
         "cases": n,
         "workers": n_workers,
@@ -184,9 +180,9 @@ def throughput(
     }
 
 
-def _median_round(rounds: list[dict]) -> dict:
-    """The round whose wall time is the median (the lower one of an even count), with the spread over all."""
-    order = sorted(range(len(rounds)), key=lambda i: rounds[i]["wall_s"])
+def median_round(rounds: list[dict], key: str = "wall_s") -> dict:
+    """A copy of the round whose ``key`` is the median (the lower one of an even count)."""
+    order = sorted(range(len(rounds)), key=lambda i: rounds[i][key])
     return dict(rounds[order[(len(order) - 1) // 2]])
 
 
@@ -248,7 +244,7 @@ def measure(
                 per["dask-2-workers"].append(throughput(spec, scheduler=cluster.address, processes=pids))
     out: dict[str, dict] = {}
     for key, rs in per.items():
-        out[key] = _median_round(rs) | {"rounds": rs}
+        out[key] = median_round(rs) | {"rounds": rs}
         if key != "1-worker":
             sp = [one["wall_s"] / x["wall_s"] for one, x in zip(per["1-worker"], rs, strict=True)]
             out[key]["speedup"] = spread(sp)
