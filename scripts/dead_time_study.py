@@ -19,13 +19,10 @@ import argparse
 import numpy as np
 
 from pinadapt.experiments import real_loop as rl
+from pinadapt.tables import markdown_table, nums
 
 #: tau_0 [s] compared (None: R as given, the controller before the rule; 2.5e-3 the default).
 DEAD_TIMES = (None, 5e-3, 2.5e-3, 1.25e-3)
-
-
-def fmt(xs) -> str:
-    return " ".join(f"{x:.3g}" for x in xs)
 
 
 def label(tau0) -> str:
@@ -37,10 +34,9 @@ def drift_table(period: float = 5e-3, delays=(0, 1, 2)) -> str:
 
     from pinadapt.runs import SimulationSettings, build, run_setup
 
-    lines = [
-        "| delay | identified / true input gain, smallest over the second half (joints 1 2 3) | nominal / true, mean |",
-        "|---|---|---|",
-    ]
+    header = ["delay", "identified / true input gain, smallest over the second half (joints 1 2 3)",
+              "nominal / true, mean"]  # fmt: skip
+    rows = []
     for D in delays:
         setup = build(SimulationSettings(controller="adaptive-residual", payload=2.3, period=period, delay=D,
                                          effects="puma560", options={"dead_time": None}))  # fmt: skip
@@ -57,13 +53,13 @@ def drift_table(period: float = 5e-3, delays=(0, 1, 2)) -> str:
             true = period * np.diag(np.linalg.inv(M))
             ratios.append(np.diag((c.B[k] + dB[k])[n:]) / true)
             nominal.append(np.diag(c.B[k][n:]) / true)
-        lines.append(f"| {D} | {fmt(np.min(ratios, axis=0))} | {fmt(np.mean(nominal, axis=0))} |")
-    return "\n".join(lines)
+        rows.append([D, nums(np.min(ratios, axis=0)), nums(np.mean(nominal, axis=0))])
+    return markdown_table(header, rows)
 
 
 def sensitivity_table(periods=(5e-3, 1e-2)) -> str:
-    head = "| case | PD allowance | " + " | ".join(label(t) for t in DEAD_TIMES) + " |"
-    lines = [head, "|---|---|" + "---|" * len(DEAD_TIMES)]
+    header = ["case", "PD allowance", *(label(t) for t in DEAD_TIMES)]
+    rows = []
     for c in rl.study_cases(periods=periods, delays=(1, 2), plants=rl.PLANTS):
         pd = rl.run_case(c, "pd")
         allow = 1.1 * pd.saturated_steps + 2
@@ -77,8 +73,8 @@ def sensitivity_table(periods=(5e-3, 1e-2)) -> str:
             errs = " ".join(f"{e:.3g}" + ("**!**" if e >= p / 5 else "")
                             for e, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))  # fmt: skip
             cells.append(f"{o.saturated_steps}{over}; {errs}")
-        lines.append(f"| {c.label} | {allow:.1f} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        rows.append([c.label, f"{allow:.1f}", *cells])
+    return markdown_table(header, rows)
 
 
 def main(argv=None) -> None:
