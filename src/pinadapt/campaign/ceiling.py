@@ -170,9 +170,9 @@ def ratio(one: Measurement, two: Measurement) -> dict:
         "two_s": two.wall_s,
         "wall_slowdown": statistics.fmean(two.each_wall_s) / one.each_wall_s[0],
         "cpu_slowdown": statistics.fmean(two.each_cpu_s) / one.each_cpu_s[0],
-        "other_cpu_share": max(s for s in (one.other_cpu_share, two.other_cpu_share) if s is not None)
-        if one.other_cpu_share is not None and two.other_cpu_share is not None
-        else None,
+        "other_cpu_share": None
+        if one.other_cpu_share is None or two.other_cpu_share is None
+        else max(one.other_cpu_share, two.other_cpu_share),
     }
 
 
