@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from itertools import chain, repeat
 
 import numpy as np
 
@@ -150,26 +151,31 @@ def simulate(
     observe = None if type(controller).observe is Controller.observe else controller.observe
     add, subtract = np.add, np.subtract
     perf = time.perf_counter
+    # The rows of step k, as the arrays' own iterators hand them out (no indexing per step): the state x(k), the next
+    # state's row, the two torques, the command, the stacked reference and what the controller is handed (the state
+    # measured at k, or none when it is delayed or a copy of a measurement), and step N with its state only.
+    seen = X_seen if exact and delay == 0 else repeat(None)
+    periods = chain(
+        zip(range(N), X_true, X_true[1:], tau_ff, tau_fb, tau_cmd, X_ref, seen, strict=False),  # N steps
+        [(N, X_true[N], None, None, None, None, X_ref[N], None)],
+    )
     t_start = perf()
     try:
-        for k in range(N + 1):
-            if into:
-                x = X_true[k]  # written by the plant
-            elif stacked:
-                x = plant.state
-                X_true[k] = x
-            else:
-                x = X_true[k]
-                x[:nq], x[nq:] = plant.q, plant.v
+        for k, x, x_next, ff, fb, cmd, x_ref, xm in periods:
+            if not into:
+                if stacked:
+                    x[...] = plant.state
+                else:
+                    x[:nq], x[nq:] = plant.q, plant.v
             if not exact:
                 m = X_meas[k]
                 m[:nq], m[nq:] = measure()
                 if same:
-                    np.subtract(m[:nq], q_ref[k], out=err_m[k])
+                    subtract(m[:nq], q_ref[k], err_m[k])
                 else:
                     err_m[k] = robot.difference(q_ref[k], m[:nq])
             if same:  # the error rows are written after the loop: err = q_true - q_d
-                subtract(x, X_ref[k], out=d)
+                subtract(x, x_ref, d)
                 if not d.dot(d) <= bound2:
                     check_state(k, x, d[:nq])
             else:
@@ -178,15 +184,15 @@ def simulate(
                 check_state(k, x, e)
             if k == N:
                 break
-            j = k - delay if k > delay else 0  # the step whose measurement the controller gets
-            xm = X_seen[j] if exact else X_meas[j].copy()
-            ff, fb = tau_ff[k], tau_fb[k]
+            if xm is None:  # the step whose measurement the controller gets
+                j = k - delay if k > delay else 0
+                xm = X_seen[j] if exact else X_meas[j].copy()
             t0 = perf()
             fill(k, xm, ff, fb)
             step_time[k] = perf() - t0
-            cmd = add(ff, fb, out=tau_cmd[k])
+            add(ff, fb, cmd)
             if into:  # tau[k], sat[k] written only if clipped; None (nothing done) for a non-finite torque
-                applied = step_into(cmd, X_true[k + 1], tau, sat, k)
+                applied = step_into(cmd, x_next, tau, sat, k)
                 if applied is None:
                     raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
             else:

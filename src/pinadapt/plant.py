@@ -373,29 +373,31 @@ def stacked_rk4(model, data, h: float, substeps: int):
         (S[i, :n], S[i, n : 2 * n], S[i, 2 * n :], S[i, : 2 * n], S[i, n:]) for i in (1, 2, 3)
     ]
     D = S[:, n:]
+    # [v_2 a_2 q_3 v_3 a_3], contiguous: d_2 and d_3 doubled by one product (q_3 with them: it is not read again
+    # in the period, and the next period's stage 3 overwrites it)
+    d23 = S.reshape(-1)[4 * n : 9 * n]
     # the step sizes as (2n,) arrays and 2 as a 0-d array: a ufunc call with an array operand costs a third less
-    # than with a Python float, for the same products
+    # than with a Python float, for the same products; the outputs passed by position (no keyword parsing)
     h2v, hv, h6v, two = np.full(2 * n, 0.5 * h), np.full(2 * n, h), np.full(2 * n, h / 6.0), np.array(2.0)
     t = np.empty(2 * n)
     aba, add, mul, total = pin.aba, np.add, np.multiply, np.add.reduce
 
     def period(z: np.ndarray, tau: np.ndarray, out: np.ndarray | None) -> np.ndarray:
-        # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's buffer (data.ddq); d_i = [v_i; a_i].
+        # Row i of S is [q_i, v_i, a_i]; a_i is copied out of ABA's result; d_i = [v_i; a_i].
         q, v = z[:n], z[n:]
         v1[...] = v
         a1[...] = aba(model, data, q, v, tau)
-        add(z, d1 * h2v, out=z2)  # z_2 = z + h/2 d_1
+        add(z, d1 * h2v, z2)  # z_2 = z + h/2 d_1
         a2[...] = aba(model, data, q2, v2, tau)
-        add(z, d2 * h2v, out=z3)  # z_3 = z + h/2 d_2
+        add(z, d2 * h2v, z3)  # z_3 = z + h/2 d_2
         a3[...] = aba(model, data, q3, v3, tau)
-        add(z, d3 * hv, out=z4)  # z_4 = z + h d_3
+        add(z, d3 * hv, z4)  # z_4 = z + h d_3
         a4[...] = aba(model, data, q4, v4, tau)
-        mul(d2, two, out=d2)  # 2 d_2 (exact; two 1-D products cost less than one on the strided (2, 2n) rows)
-        mul(d3, two, out=d3)  # 2 d_3
+        mul(d23, two, d23)  # 2 d_2 and 2 d_3 (exact)
         total(D, axis=0, out=t)  # d_1 + 2 d_2 + 2 d_3 + d_4, left to right
-        mul(t, h6v, out=t)
+        mul(t, h6v, t)
         # a new array unless written into out: the states handed out earlier stay as they were
-        return z + t if out is None else add(z, t, out=out)
+        return z + t if out is None else add(z, t, out)
 
     if substeps == 1:
         return period
