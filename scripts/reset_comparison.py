@@ -15,7 +15,7 @@ linearization for the others), timed in alternation in the same process.
 
 ``parts`` splits each of those resets into its parts, timed alone in CPU time on the same reference: the nominal
 torques (one RNEA per sample), the linearization (one ``computeABADerivatives`` per sample), the ZOH
-(``zoh_series`` on the whole stack), the one-step gains or the Riccati pass (:func:`riccati_pass`, seven calls per
+(``zoh_series`` on the whole stack), the one-step gains or the Riccati pass (:func:`riccati_pass`, four calls per
 sample) and its terminal DARE, ``adaptive-residual``'s records (``plan_rows``), and what is left of the reset; each
 as a ratio to N + 1 linearization floors and per sample, with the cost of each call of a Riccati step timed alone
 (the numbers of docs/bench.md's account of the reset).
@@ -23,6 +23,11 @@ as a ratio to N + 1 linearization floors and per sample, with the cost of each c
 ``scan`` times the backward Riccati pass batched over time (the parallel-in-time form: the per-sample maps
 P(k) = f_k(P(k+1)) composed by pairs with stacked numpy calls, 2 log2 N levels instead of N steps, then all gains
 in one stacked solve) against :func:`riccati_pass` and prints how far its K and P(k+1) are from the sequential pass.
+
+``accuracy`` runs :func:`riccati_pass` and the standard form of the pass (M = G' P G + diag(Q, R), K = M_22^-1 M_21,
+P = M_11 - M_12 K, :func:`riccati_reference`) in double and in 80-bit long double on the A(k), B(k) of
+``tvlqr-analytic`` and ``adaptive-residual`` (SI and degrees) on the PUMA (2.3 kg), the UR5 and the Panda (1 kg) at
+T = 1 and 5 ms, and prints the largest difference of K and P(k+1), per sample relative to its largest entry.
 
 ``nudge`` compares with the same runs whose start configuration is moved by 1 ulp per nonzero entry: how
 rounding-sensitive each run is in the tree it is run on, whatever the change.
@@ -33,6 +38,7 @@ Run: python scripts/reset_comparison.py record before.npz   (on the tree before 
      python scripts/reset_comparison.py cpu                 (on either tree)
      python scripts/reset_comparison.py parts               (on either tree)
      python scripts/reset_comparison.py scan
+     python scripts/reset_comparison.py accuracy
 """
 
 from __future__ import annotations
@@ -160,32 +166,26 @@ def cpu() -> None:
 
 
 def riccati_calls(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> dict[str, float]:
-    """CPU time [s] of each of the seven calls of a Riccati step (:func:`riccati_pass`'s loop) timed alone."""
+    """CPU time [s] of each of the four calls of a Riccati step (:func:`riccati_pass`'s loop) timed alone, on
+    Fortran-ordered arrays as the loop has them (the factorization on a copy of M each time, not in place)."""
     from pinadapt.blas import scipy_linalg
 
-    gesv = scipy_linalg().lapack.dgesv
+    linalg = scipy_linalg()
+    symm, gemm, syrk, potrf = linalg.blas.dsymm, linalg.blas.dgemm, linalg.blas.dsyrk, linalg.lapack.dpotrf
     p, n = B.shape
-    G = np.concatenate((A, B), axis=1)
-    Gt = np.ascontiguousarray(G.T) * 0.5
-    P1 = 2.0 * scipy_linalg().solve_discrete_are(A, B, Q, R)
-    QR = np.zeros((p + n, p + n))
-    QR[:p, :p], QR[p:, p:] = Q, R
-    PG, M = np.empty((p, p + n)), np.empty((p + n, p + n))
-    MK, D, P = np.empty((p, p)), np.empty((p, p)), np.empty((p, p))
-    np.dot(Gt, np.dot(P1, G), out=M)
-    M += QR
-    M11, M12, M21, M22 = M[:p, :p], M[:p, p:], M[p:, :p], M[p:, p:]
-    x = gesv(M22, M21)[2]
-    Dt = D.T
+    H = np.asfortranarray(np.concatenate((B, A), axis=1))
+    P = np.asfortranarray(linalg.solve_discrete_are(A, B, Q, R))
+    RQ = np.asfortranarray(np.block([[R, np.zeros((n, p))], [np.zeros((p, n)), Q]]))
+    PH = symm(1.0, P, H)
+    M = gemm(1.0, H, PH, 1.0, RQ, trans_a=1)
+    U = potrf(M, clean=1)[0]
+    out = np.zeros((p, p), order="F")
     number = 20000
     return {
-        "dot P G": cpu_seconds(lambda: np.dot(P1, G, out=PG), number),
-        "dot G' (P G)": cpu_seconds(lambda: np.dot(Gt, PG, out=M), number),
-        "M += diag(Q, R)": cpu_seconds(lambda: np.add(M, QR, out=np.empty_like(M)), number),
-        "dgesv": cpu_seconds(lambda: gesv(M22, M21), number),
-        "dot M12 K": cpu_seconds(lambda: np.dot(M12, x, out=MK), number),
-        "subtract": cpu_seconds(lambda: np.subtract(M11, MK, out=D), number),
-        "add D + D'": cpu_seconds(lambda: np.add(D, Dt, out=P), number),
+        "dsymm P H": cpu_seconds(lambda: symm(1.0, P, H), number),
+        "dgemm H' (P H) + diag(R, Q)": cpu_seconds(lambda: gemm(1.0, H, PH, 1.0, RQ, trans_a=1), number),
+        "dpotrf M": cpu_seconds(lambda: potrf(M, clean=1), number),
+        "dsyrk U2' U2": cpu_seconds(lambda: syrk(1.0, U[n:, n:], 0.0, out, trans=1, overwrite_c=1), number),
     }
 
 
@@ -327,7 +327,36 @@ def parts() -> None:
                 calls = riccati_calls(c.A[-1], c.B[-1], c.Q, c.R)
                 total = sum(calls.values())
                 listed = ", ".join(f"{key} {v * 1e6:.2f}" for key, v in calls.items())
-                print(f"  a Riccati step's seven calls alone [us]: {listed}; sum {total * 1e6:.2f}", flush=True)
+                print(f"  a Riccati step's four calls alone [us]: {listed}; sum {total * 1e6:.2f}", flush=True)
+
+
+def accuracy() -> None:
+    """:func:`riccati_pass` and the standard form in double against the standard form in long double."""
+    from pinadapt.controllers.base import riccati_pass, riccati_reference
+
+    def off(x, ref) -> float:
+        return float((np.abs(x - ref).max(axis=(1, 2)) / np.abs(ref).max(axis=(1, 2))).max())
+
+    for robot in ("puma3", "ur5", "panda"):
+        for period in (1e-3, 5e-3):
+            for name in ("tvlqr-analytic", "adaptive-residual"):
+                for units in ("si", "deg"):
+                    payload = 2.3 if robot == "puma3" else 1.0
+                    s = pinadapt.SimulationSettings(
+                        robot=robot, controller=name, period=period, payload=payload, options={"units": units}
+                    )
+                    setup = pinadapt.build(s)
+                    c = setup.controller
+                    c.reset(setup.reference)
+                    R = getattr(c, "_R_plan", c.R)
+                    A, B, S = c.A, c.B, c.P_next[-1]
+                    K, P_next, _ = riccati_pass(A, B, c.Q, R, S)
+                    K_std, P_std = riccati_reference(A, B, c.Q, R, S, dtype=np.float64)
+                    K_ld, P_ld = riccati_reference(A, B, c.Q, R, S)
+                    print(f"{name}[{units}]/{robot}/{period * 1e3:g}ms: pass K {off(K, K_ld):.1e} P "
+                          f"{off(P_next, P_ld[1:]):.1e}; standard form K {off(K_std, K_ld):.1e} P "
+                          f"{off(P_std[1:], P_ld[1:]):.1e} (against long double); pass against the standard form "
+                          f"K {off(K, K_std):.1e}", flush=True)  # fmt: skip
 
 
 def main() -> None:
@@ -340,6 +369,9 @@ def main() -> None:
         return
     if sys.argv[1] == "scan":
         scan()
+        return
+    if sys.argv[1] == "accuracy":
+        accuracy()
         return
     what, path = sys.argv[1], sys.argv[2]
     if what == "record":

@@ -99,33 +99,49 @@ def test_backward_riccati_is_the_textbook_recursion():
     np.testing.assert_array_equal(P1, P_next[4])
 
 
-def test_riccati_pass_carrying_2p_is_the_plain_loop_bit_for_bit():
-    """The pass carries 2 P(k) and multiplies by [A B]'/2 (exact scalings): K, P(k+1) and P(0) have the bits of the
-    plain loop M = G' (P G) + diag(Q, R), K from LAPACK's dgesv, P = M_11 - M_12 K, (D + D') * 0.5, on 300 random
-    steps of a 6-state, 3-input system."""
-    from scipy.linalg import lapack
+@pytest.mark.parametrize("seed", [9, 10])
+def test_riccati_pass_is_as_accurate_as_the_standard_form(seed):
+    """K and P(k+1) of the Cholesky pass against the standard form (M = G' P G + diag(Q, R), K = M_22^-1 M_21,
+    P = M_11 - M_12 K) run in long double, on 300 random steps of a 6-state, 3-input system (per sample, relative
+    to its largest entry): within 3 times the standard form's own error in double and below 5e-12 (near-deadbeat
+    weights, cond(R + B' P B) up to 3e4: the standard form in double is 1.0e-12 off, the pass 1.4e-12)."""
+    from pinadapt.controllers.base import riccati_pass, riccati_reference
 
-    from pinadapt.controllers.base import riccati_pass
-
-    rng = np.random.default_rng(9)
+    rng = np.random.default_rng(seed)
     A = np.stack([_random_system(rng)[0] for _ in range(300)])
     B = 0.1 * rng.standard_normal((300, 6, 3))
     Q, R = np.diag([1e4, 1e4, 1e4, 0.1, 0.1, 0.1]), 1e-6 * np.eye(3)
     S = scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R)
     K, P_next, P0 = riccati_pass(A, B, Q, R, S)
-    QR = scipy.linalg.block_diag(Q, R)
-    P, Ks, Ps = S.copy(), [], [S]
-    for k in range(299, -1, -1):
-        G = np.concatenate((A[k], B[k]), axis=1)
-        M = np.dot(np.ascontiguousarray(G.T), np.dot(P, G)) + QR
-        x = lapack.dgesv(M[6:, 6:], M[6:, :6])[2]
-        D = M[:6, :6] - np.dot(M[:6, 6:], x)
-        P = (D + D.T) * 0.5
-        Ks.append(x)
-        Ps.append(P)
-    np.testing.assert_array_equal(K, np.array(Ks[::-1]))
-    np.testing.assert_array_equal(P_next, np.array(Ps[-2::-1]))
-    np.testing.assert_array_equal(P0, Ps[-1])
+    K_ref, P_ref = riccati_reference(A, B, Q, R, S)
+    K_std, P_std = riccati_reference(A, B, Q, R, S, dtype=np.float64)
+
+    def off(x, ref):
+        return float((np.abs(x - ref).max(axis=(1, 2)) / np.abs(ref).max(axis=(1, 2))).max())
+
+    assert off(K, K_ref) < min(5e-12, 3 * max(off(K_std, K_ref), 1e-15))
+    assert off(P_next, P_ref[1:]) < min(5e-12, 3 * max(off(P_std[1:], P_ref[1:]), 1e-15))
+    np.testing.assert_array_equal(P_next[-1], S)
+    np.testing.assert_array_equal(P_next, np.swapaxes(P_next, 1, 2))
+    np.testing.assert_array_equal(P0, P0.T)
+
+
+def test_riccati_pass_in_chunks_is_the_pass_bit_for_bit():
+    """A pass started from the P(0) of the pass after it continues that pass: the gains and P(k+1) of two chunks
+    are the bits of one pass (what a sliced re-plan relies on)."""
+    from pinadapt.controllers.base import riccati_pass
+
+    rng = np.random.default_rng(11)
+    A = np.stack([_random_system(rng)[0] for _ in range(60)])
+    B = 0.1 * rng.standard_normal((60, 6, 3))
+    Q, R = np.diag([1e4, 1e4, 1e4, 0.1, 0.1, 0.1]), 1e-6 * np.eye(3)
+    S = scipy.linalg.solve_discrete_are(A[-1], B[-1], Q, R)
+    K, P_next, P0 = riccati_pass(A, B, Q, R, S)
+    K2, P2, P_mid = riccati_pass(A[25:], B[25:], Q, R, S)
+    K1, P1, P0_1 = riccati_pass(A[:25], B[:25], Q, R, P_mid)
+    np.testing.assert_array_equal(np.concatenate((K1, K2)), K)
+    np.testing.assert_array_equal(np.concatenate((P1, P2)), P_next)
+    np.testing.assert_array_equal(P0_1, P0)
 
 
 def test_stacked_one_step_gain_has_each_gains_bits():

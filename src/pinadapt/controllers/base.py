@@ -252,41 +252,127 @@ def riccati_pass(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eqs. (18)-(19) backward from P(N+1) = ``P_end`` over A (N+1, p, p), B (N+1, p, n): K, P(k+1) and P(0).
 
-    A step is seven calls on work arrays allocated once, [A(k) B(k)] and its transpose stacked for all k before
-    the loop, and LAPACK's ``dgesv`` for the n x n solve (numpy's ``linalg.solve`` wrapper costs more than the
-    solve at this size). The halving of the re-symmetrization is moved out of the loop without changing a bit:
-    the loop carries 2 P(k) = D + D' and multiplies by G'/2 instead of G' (scaling by 2 or 1/2 is exact, so
-    (G'/2) ((2 P) G) has the bits of G' (P G)), and the stack of 2 P(k+1) is halved once at the end.
+    A step is four BLAS/LAPACK calls (scipy's f2py wrappers, on Fortran-ordered work arrays allocated once, so
+    nothing is copied but one block): with the input first, H = [B A] and
+    M = H' P(k+1) H + diag(R, Q) = [[R + B'PB, B'PA], [A'PB, A'PA + Q]] (``dsymm`` for P H, which reads the upper
+    triangle of P; ``dgemm`` adding H' (P H) onto diag(R, Q) in place), then one Cholesky factorization of M in place
+    (``dpotrf``), M = U'U with U = [[U1, U12], [0, U2]]: U1'U1 = R + B'PB and U1'U12 = B'PA, so
+    K = U1^-1 U12 (Eq. 18), and U2'U2 = A'PA + Q - A'PB (R + B'PB)^-1 B'PA = P(k) (Eq. 19, the Schur complement),
+    formed by ``dsyrk`` (the upper triangle, so P(k) is symmetric by construction). The gains are one back
+    substitution over the whole stack after the loop. M is positive definite for Q, R > 0, so a failed
+    factorization means a non-finite or numerically indefinite M, and raises.
+
+    Against the standard form run in 80-bit long double, the gains are off by 1e-15 to 7e-13 relative on the
+    three arms (``scripts/reset_comparison.py accuracy``), as those of the standard form (3 calls fewer than its
+    seven). A pass started from its own P(0) continues it bit for bit (a chunked pass is the pass).
     """
     from ..blas import scipy_linalg
 
-    gesv = scipy_linalg().lapack.dgesv
+    linalg = scipy_linalg()
+    symm, gemm, syrk, potrf = linalg.blas.dsymm, linalg.blas.dgemm, linalg.blas.dsyrk, linalg.lapack.dpotrf
     N1, p, n = B.shape
-    G = np.concatenate((A, B), axis=2)  # (N+1, p, p + n)
-    Gt_half = np.swapaxes(G, 1, 2) * 0.5  # G'/2, contiguous (exact)
-    QR = np.zeros((p + n, p + n))
-    QR[:p, :p], QR[p:, p:] = Q, R
-    PG, M, MK, D = np.empty((p, p + n)), np.empty((p + n, p + n)), np.empty((p, p)), np.empty((p, p))
-    M11, M12, M21, M22 = M[:p, :p], M[:p, p:], M[p:, :p], M[p:, p:]
-    Dt = D.T
-    P2 = np.empty((N1 + 1, p, p))  # 2 P(0), 2 P(1), ..., 2 P(N+1)
-    P2[-1] = P_end
-    P2[-1] *= 2.0
-    K: list[np.ndarray] = []
-    dot, subtract, add = np.dot, np.subtract, np.add
-    for G_k, Gt_k, P1, P in zip(G[::-1], Gt_half[::-1], P2[:0:-1], P2[-2::-1], strict=True):
-        dot(P1, G_k, out=PG)  # 2 P(k+1) G
-        dot(Gt_k, PG, out=M)  # G' P(k+1) G, the bits of G' (P(k+1) G)
-        M += QR  # M = G' P(k+1) G + diag(Q, R)
-        _, _, x, info = gesv(M22, M21)  # Eq. (18): K = (R + B' P B)^-1 B' P A
+    w = n + p
+    Ht = np.empty((N1, w, p))  # Ht[k] = H(k)': its transpose, H(k) = [B A], is Fortran-contiguous
+    Ht[:, :n], Ht[:, n:] = np.swapaxes(B, 1, 2), np.swapaxes(A, 1, 2)
+    Mt = np.zeros((N1, w, w))  # M(k)' (Fortran order), diag(R, Q) until the step writes M(k) and its factor there
+    Mt[:, :n, :n], Mt[:, n:, n:] = R, Q  # (symmetric)
+    Pt = np.zeros((N1 + 1, p, p))  # P(k) in Fortran order, its upper triangle (lower zeros)
+    Pt[N1] = P_end
+    H, M, P_out = np.swapaxes(Ht, 1, 2), np.swapaxes(Mt, 1, 2), np.swapaxes(Pt, 1, 2)
+    P = P_out[N1]
+    for H_k, M_k, P_k in zip(H[::-1], M[::-1], P_out[-2::-1], strict=True):
+        # (positional flags: f2py parses keywords more slowly)
+        PH = symm(1.0, P, H_k)  # P(k+1) H
+        gemm(1.0, H_k, PH, 1.0, M_k, 1, 0, 1)  # M = H' (P H) + diag(R, Q) in place (trans_a, overwrite_c)
+        _, info = potrf(M_k, 0, 1, 1)  # M = U'U in place, the strict lower triangle zeroed (upper, clean)
         if info:
-            raise np.linalg.LinAlgError(f"R + B' P(k+1) B is singular (LAPACK dgesv info {info})")
-        K.append(x)
-        dot(M12, x, out=MK)
-        subtract(M11, MK, out=D)  # Eq. (19): P(k) = A' P A + Q - A' P B K
-        add(D, Dt, out=P)  # re-symmetrized: 2 P(k) = P + P'
-    P2 *= 0.5
-    return np.array(K[::-1]), P2[1:], P2[0]
+            what = "R + B' P(k+1) B" if info <= n else "P(k)"
+            raise np.linalg.LinAlgError(f"{what} is not positive definite (LAPACK dpotrf info {info})")
+        P = syrk(1.0, M_k[n:, n:], 0.0, P_k, 1, 0, 1)  # P(k) = U2' U2 (Eq. 19), its upper triangle, in place
+    K = upper_solve(M[:, :n, :n], M[:, :n, n:])  # Eq. (18): K = U1^-1 U12
+    P_sym = P_out + Pt  # upper + its transpose (zeros below), the diagonal doubled (exactly) ...
+    diagonal = np.einsum("kii->ki", P_sym)
+    diagonal[...] = np.einsum("kii->ki", P_out)  # ... and set back
+    P_sym[N1] = P_end
+    return K, P_sym[1:], P_sym[0]
+
+
+def upper_solve(U: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """X = U^-1 Y for a stack of upper-triangular U (N, n, n) and Y (N, n, m): back substitution, row by row, each
+    operation on all N matrices at once (the stack innermost)."""
+    return _back_substitution(np.ascontiguousarray(U.transpose(1, 2, 0)), np.ascontiguousarray(Y.transpose(1, 2, 0)))
+
+
+def _back_substitution(U_rows: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """U^-1 X with U_rows[i, j] the (N,) entries (i, j) of the upper-triangular U and X (n, m, N), solved in place
+    from the last row up; returned as (N, n, m)."""
+    n = U_rows.shape[0]
+    term = np.empty_like(X[0])
+    for i in range(n - 1, -1, -1):
+        row = X[i]
+        for j in range(i + 1, n):
+            np.subtract(row, np.multiply(U_rows[i, j], X[j], out=term), out=row)
+        np.divide(row, U_rows[i, i], out=row)
+    return np.ascontiguousarray(X.transpose(2, 0, 1))
+
+
+def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """X = S^-1 Y for a stack of symmetric positive definite S (N, n, n) and Y (N, n, m): S = L L' (Cholesky,
+    from the lower triangle of S), L z = Y, L' X = z, each operation on all N matrices at once (the stack innermost;
+    a few n^2 numpy calls instead of one LAPACK call per matrix). A non-positive pivot raises."""
+    n = S.shape[1]
+    S_rows = np.ascontiguousarray(S.transpose(1, 2, 0))  # [i, j]: the (N,) entries (i, j)
+    L = np.zeros_like(S_rows)  # [i, j]: the (N,) entries (i, j) of L
+    for j in range(n):
+        d = S_rows[j, j] - np.square(L[j, :j]).sum(axis=0) if j else S_rows[j, j].copy()
+        if not np.all(d > 0.0):
+            raise np.linalg.LinAlgError("a matrix of the stack is not positive definite")
+        L[j, j] = np.sqrt(d)
+        if j + 1 < n:
+            col = S_rows[j + 1 :, j] - (L[j + 1 :, :j] * L[j, :j]).sum(axis=1) if j else S_rows[j + 1 :, j].copy()
+            L[j + 1 :, j] = col / L[j, j]
+    Z = np.ascontiguousarray(Y.transpose(1, 2, 0))  # (n, m, N): z, forward substitution in place
+    term = np.empty_like(Z[0])
+    for i in range(n):
+        row = Z[i]
+        for j in range(i):
+            np.subtract(row, np.multiply(L[i, j], Z[j], out=term), out=row)
+        np.divide(row, L[i, i], out=row)
+    return _back_substitution(np.ascontiguousarray(L.transpose(1, 0, 2)), Z)  # L' X = z (L'[i, j] = L[j, i])
+
+
+def riccati_reference(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P_end: np.ndarray, dtype=np.longdouble
+) -> tuple[np.ndarray, np.ndarray]:
+    """The standard form of Eqs. (18)-(19) in ``dtype`` (default numpy's long double, 80-bit on x86): a reference
+    for the accuracy of :func:`riccati_pass`, slow (numpy's own loops and a Gaussian elimination with partial
+    pivoting per sample).
+
+    M = G' P(k+1) G + diag(Q, R) with G = [A B], K = M_22^-1 M_21, P(k) = M_11 - M_12 K, re-symmetrized.
+    Returns K (N+1, n, p) and P (N+2, p, p): P(0), ..., P(N+1), in ``dtype``.
+    """
+    N1, p, n = B.shape
+    G = np.concatenate((A, B), axis=2).astype(dtype)
+    QR = np.zeros((p + n, p + n), dtype)
+    QR[:p, :p], QR[p:, p:] = Q, R
+    P = np.asarray(P_end).astype(dtype)
+    Ks, Ps = [], [P]
+    for k in range(N1 - 1, -1, -1):
+        M = G[k].T @ (P @ G[k]) + QR
+        a, x = M[p:, p:].copy(), M[p:, :p].copy()
+        for i in range(n):  # Gaussian elimination with partial pivoting
+            j = i + int(np.argmax(np.abs(a[i:, i])))
+            a[[i, j]], x[[i, j]] = a[[j, i]], x[[j, i]]
+            f = a[i + 1 :, i] / a[i, i]
+            a[i + 1 :, i:] -= f[:, None] * a[i, i:]
+            x[i + 1 :] -= f[:, None] * x[i]
+        for i in range(n - 1, -1, -1):
+            x[i] = (x[i] - a[i, i + 1 :] @ x[i + 1 :]) / a[i, i]
+        P = M[:p, :p] - M[:p, p:] @ x
+        P = (P + P.T) / 2
+        Ks.append(x)
+        Ps.append(P)
+    return np.array(Ks[::-1]).reshape(N1, n, p), np.array(Ps[::-1])
 
 
 def backward_riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
