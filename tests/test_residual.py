@@ -10,7 +10,7 @@ import pytest
 from pinadapt.closed_loop import simulate
 from pinadapt.controllers import CONTROLLERS, make_controller
 from pinadapt.controllers.analytic import stationary_gain
-from pinadapt.controllers.cancellation import cancellation_gain, cancelling_input, stacked_cancellation
+from pinadapt.controllers.cancellation import cancellation_gain, cancelling_input, det_below, stacked_cancellation
 from pinadapt.controllers.residual import AdaptiveResidual, ResidualRLS, payload_regressor
 from pinadapt.exceptions import DivergenceError, InvalidParameterError, UnknownNameError
 from pinadapt.identification import RecursiveLeastSquares
@@ -167,6 +167,26 @@ def test_stacked_cancellation_is_the_one_sample_input_and_guards_a_lost_rank():
         singular, how = stacked_cancellation(np.column_stack((B_lost, -c)), P, minus_G)
     assert how == "singular"
     np.testing.assert_allclose(singular, minus_G @ c, atol=1e-12)
+
+
+def test_det_below_is_the_verdict_of_numpy_det():
+    """det_below(M, n, floor) == (np.linalg.det(M[:n, :n]) < floor) exactly: random, scaled, rank-deficient and
+    non-finite blocks (n = 1..4), floors far from det, within 1e-12 of it (where np.linalg.det decides) and at it."""
+    rng = np.random.default_rng(7)
+    cases = 0
+    for n in (1, 2, 3, 4):
+        for trial in range(60):
+            M = rng.standard_normal((n + 1, n + 1)) * 10.0 ** rng.integers(-40, 40)
+            if trial % 5 == 1:
+                M[:n, n - 1] = M[:n, 0]  # rank lost
+            if trial % 11 == 2:
+                M[0, 0] = np.nan if trial % 2 else np.inf
+            with np.errstate(all="ignore"):
+                ref = np.linalg.det(M[:n, :n])
+                for floor in (ref * 0.5, ref * 2.0, ref, ref * (1 + 1e-12), ref * (1 - 1e-12), 0.0, -abs(ref), 1.0):
+                    assert det_below(M, n, floor) == bool(ref < floor), (n, M, floor)
+                    cases += 1
+    assert cases == 4 * 60 * 8
 
 
 def test_controller_cancellation_with_B_correction_is_P_orthogonal(puma):

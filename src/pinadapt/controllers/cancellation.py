@@ -23,6 +23,34 @@ def cancelling_input(B: np.ndarray, P: np.ndarray, c: np.ndarray) -> np.ndarray:
     return -cancellation_gain(B, P) @ c
 
 
+#: The rank guard's verdict det(M) < floor is taken from the determinant's closed form (n <= 3) where
+#: |det - floor| exceeds this fraction of max|M_ij|^n + |det|: more than 1e3 times the rounding of either
+#: determinant (the closed form's a few 1e-16 max|M_ij|^n; LAPACK's LU with partial pivoting, whose growth factor is at
+#: most 2^(n-1), ~1e-13 max|M_ij|^n, and its sign exp(sum log|u_ii|) a few 1e-16 |log det| |det|), so that it is
+#: the verdict of ``np.linalg.det``; closer to the floor (or non-finite, or out of scale) ``np.linalg.det`` decides.
+DET_MARGIN = 1e-9
+
+
+def det_below(M: np.ndarray, n: int, floor: float) -> bool:
+    """Whether det(M[:n, :n]) < ``floor``, the verdict of ``np.linalg.det(M[:n, :n]) < floor`` (see
+    :data:`DET_MARGIN`; for n <= 3 mostly without the LU factorisation, a tenth of its cost)."""
+    if n <= 3:
+        rows = M.tolist()
+        if n == 3:
+            (a, b, c), (d, e, f), (g, h, i) = rows[0][:3], rows[1][:3], rows[2][:3]
+            det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+            big = max(map(abs, (a, b, c, d, e, f, g, h, i))) ** 3
+        elif n == 2:
+            (a, b), (c, d) = rows[0][:2], rows[1][:2]
+            det, big = a * d - b * c, max(abs(a), abs(b), abs(c), abs(d)) ** 2
+        else:
+            det = rows[0][0]
+            big = abs(det)
+        if 1e-300 < big < 1e300 and abs(det - floor) > DET_MARGIN * (big + abs(det)):  # (False for NaN)
+            return det < floor
+    return bool(np.linalg.det(M[:n, :n]) < floor)
+
+
 def stacked_cancellation(
     E: np.ndarray, P_next: np.ndarray, minus_G: np.ndarray, det_floor: float | None = None
 ) -> tuple[np.ndarray, str]:
@@ -37,7 +65,7 @@ def stacked_cancellation(
     """
     n = E.shape[1] - 1
     M = E.T.dot(P_next.dot(E))  # [B_e -c_e]' P(k+1) [B_e -c_e], (n+1, n+1)
-    if det_floor is not None and np.linalg.det(M[:n, :n]) < det_floor:
+    if det_floor is not None and det_below(M, n, det_floor):
         return minus_G.dot(-E[:, n]), "guarded"
     try:
         du_c = np.linalg.solve(M[:n, :n], M[:n, n])
@@ -48,4 +76,4 @@ def stacked_cancellation(
     return du_c, "solved"
 
 
-__all__ = ["cancellation_gain", "cancelling_input", "stacked_cancellation"]
+__all__ = ["DET_MARGIN", "cancellation_gain", "cancelling_input", "det_below", "stacked_cancellation"]

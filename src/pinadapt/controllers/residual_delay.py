@@ -94,6 +94,12 @@ class DelayCompensation:
         self._u_n = u_n
         self._xt = np.zeros(p + n)
         self.last_j = -1
+        # The views a step uses, made once (a list's row is cheaper to reach than an array's, and a view of a
+        # buffer than a new slice): rows of the histories, the regressors phi(i) (1 + m,), the parts of xz and xt.
+        self._x_rows, self._tau_rows, self._u_n_rows = list(self._x), list(self._tau), list(u_n)
+        self._phi_rows, self._phi_u_rows = list(self._phi[:, : self._d]), list(self._phi[:, 1:])
+        self._xz_x, self._xz_prev, self._xz_du = self._xz[:p], self._xz[p : 2 * p], self._xz[2 * p :]
+        self._xt_x, self._xt_tau = self._xt[:p], self._xt[p:]
 
     def instant(self, k: int) -> int:
         """j = max(k - D, 0): the instant the measurement received at step k describes."""
@@ -101,39 +107,46 @@ class DelayCompensation:
 
     def record(self, k: int, tau: np.ndarray) -> None:
         """The torque applied at step k (``observe``)."""
-        self._tau[k] = tau
-        np.multiply(tau, self._inv_tau_s, out=self._phi[k, 1:])
+        self._tau_rows[k][...] = tau
+        np.multiply(tau, self._inv_tau_s, out=self._phi_u_rows[k])
+
+    def row(self, j: int) -> np.ndarray:
+        """The history's row of x(j) (2n,), a view (a step writes the measurement straight into it)."""
+        return self._x_rows[j]
 
     def new_measurement(self, j: int, x: np.ndarray, IAB_prev: np.ndarray | None):
         """Store x(j); the aligned residual y(j-1) and its regressor phi(j-1), or None when j = 0 or not new.
 
-        ``IAB_prev``: [I -A(j-1) -B(j-1)] (2n, 5n), or None for j = 0.
+        ``x``: x(j) (2n,), or the history's row itself (:meth:`row`, then not copied); ``IAB_prev``:
+        [I -A(j-1) -B(j-1)] (2n, 5n), or None for j = 0.
         """
         if j == self.last_j:
             return None
         self.last_j = j
-        self._x[j] = x
+        row = self._x_rows[j]
+        if x is not row:
+            row[...] = x
         if j == 0 or IAB_prev is None:
             return None
-        p = len(x)
-        xz = self._xz
-        xz[:p] = x
-        xz[p : 2 * p] = self._x[j - 1]
-        np.subtract(self._tau[j - 1], self._u_n[j - 1], out=xz[2 * p :])
-        return IAB_prev.dot(xz), self._phi[j - 1, : self._d]
+        self._xz_x[...] = row
+        self._xz_prev[...] = self._x_rows[j - 1]
+        np.subtract(self._tau_rows[j - 1], self._u_n_rows[j - 1], out=self._xz_du)
+        return IAB_prev.dot(self._xz), self._phi_rows[j - 1]
 
     def predict(self, j: int, k: int, Theta_T: np.ndarray) -> np.ndarray:
         """x_hat(k) from x(j) through tau(j), ..., tau(k-1) with the identified residual ``Theta_T`` = [c dB]."""
-        p = self._x.shape[1]
-        xt = self._xt
-        x = self._x[j]
+        x = self._x_rows[j]
+        if k == j:
+            return x.copy()
+        xt, xt_x, xt_tau = self._xt, self._xt_x, self._xt_tau
+        tau, phi, AB, Bu = self._tau_rows, self._phi_rows, self._AB, self._Bu
         for i in range(j, k):
-            xt[:p] = x
-            xt[p:] = self._tau[i]
-            x = self._AB[i].dot(xt)
-            x -= self._Bu[i]
-            x += Theta_T.dot(self._phi[i, : self._d])
-        return x.copy() if k == j else x
+            xt_x[...] = x
+            xt_tau[...] = tau[i]
+            x = AB[i].dot(xt)
+            x -= Bu[i]
+            x += Theta_T.dot(phi[i])
+        return x
 
 
 #: How much better a candidate delay must explain the data before the controller adopts it: its forgotten sum of
@@ -237,6 +250,12 @@ class DelayEstimator:
         self._alarm = False  # the monitor's verdict, acted on at the next step
         self.switches: list[tuple[int, int, int]] = []  # (step, from, to)
         self.events: list[tuple[int, str]] = []  # (step, "closed" | "reopened")
+
+    @property
+    def settled(self) -> bool:
+        """Whether the next :meth:`choose` keeps the active delay and no candidate is fed (the evidence closed, no
+        alarm raised)."""
+        return not self.open and not self._alarm
 
     def record(self, k: int, tau: np.ndarray) -> None:
         """The torque applied at step k."""
@@ -392,6 +411,9 @@ class DelayedSteps:
     _est: DelayEstimator | None
     _act: Callable[..., np.ndarray]
     _check: Callable[..., None]
+    _xdev: np.ndarray
+    _delay_log: np.ndarray
+    _open_log: np.ndarray
 
     def _reset_estimator(self, N: int) -> None:
         """The online delay estimate (:class:`~pinadapt.controllers.residual_delay.DelayEstimator`) over the
@@ -413,25 +435,29 @@ class DelayedSteps:
         if self._dc is not None:
             self._est.share(self._dc)
 
-    def _deviation(self, j: int, q, v, x: np.ndarray) -> np.ndarray:
-        """x = D [q (-) q_d(j); v - v_d(j)] (2n,) controller units, written into ``x``."""
-        n, x_ref, ref = self.n, self.samples[j].x_ref, self.reference
-        if x_ref is not None:
-            np.subtract(q, x_ref[:n], out=x[:n])
-            np.subtract(v, x_ref[n:], out=x[n:])
+    def _deviation(self, j: int, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """out = D [q (-) q_d(j); v - v_d(j)] (2n,) controller units from the measured x = [q; v] (nq + n,),
+        written into ``out``."""
+        n, x_ref = self.n, self.samples[j].x_ref
+        if x_ref is not None:  # (q and v of the same size: q - q_d(j) and v - v_d(j) at once)
+            np.subtract(x, x_ref, out=out)
         else:
+            ref, nq = self.reference, len(x) - n
             assert ref is not None
-            x[:n] = self.model.difference(ref.q[j], q)
-            np.subtract(v, ref.v[j], out=x[n:])
+            out[:n] = self.model.difference(ref.q[j], x[:nq])
+            np.subtract(x[nq:], ref.v[j], out=out[n:])
         if self._scaled:
-            x *= self.scale
-        return x
+            out *= self.scale
+        return out
 
-    def _estimate(self, k: int, q, v) -> None:
-        """Step k of the delay estimate: adopt a better-explaining delay (its RLS and history), then give the
-        measurement to every candidate."""
+    def _estimate(self, k: int, x: np.ndarray) -> None:
+        """Step k of the delay estimate from the measured x = [q; v]: adopt a better-explaining delay (its RLS and
+        history), then give the measurement to every candidate."""
         est = self._est
         assert est is not None
+        if est.settled:  # (the evidence closed and no alarm: the active delay stays, no candidate is fed)
+            self._delay_log[k] = est.active
+            return
         active = est.active
         d, self.rls = est.choose(k, self.rls)
         if d != active:
@@ -441,25 +467,28 @@ class DelayedSteps:
             if self._rank_guard_given is None:
                 self._guard_always = d > 0
         if est.open:
-            est.measure(k, lambda j: self._deviation(j, q, v, self._xdev))
+            est.measure(k, lambda j: self._deviation(j, x, self._xdev))
             self._open_log[k] = True
         self._delay_log[k] = d
 
-    def _compute_delayed(self, k, q, v):
-        """A step of the delay-aware controller (:mod:`~pinadapt.controllers.residual_delay`): identify the
-        period the new measurement completes, predict the state at k through the committed torques with the
-        identified model, act on the prediction."""
+    def _step_delayed(self, k: int, x: np.ndarray) -> np.ndarray:
+        """du(k), a step of the delay-aware controller (:mod:`~pinadapt.controllers.residual_delay`) from the
+        measured x = [q; v]: identify the period the new measurement completes, predict the state at k through the
+        committed torques with the identified model, act on the prediction."""
         dc, rls = self._dc, self.rls
-        j = dc.instant(k)
-        x = self._deviation(j, q, v, self._x)  # the deviation at the instant the measurement describes
-        new = dc.new_measurement(j, x, self.samples[j - 1].IAB if j else None)
-        if new is not None:
-            y, phi = new  # the residual of period j - 1, with the torque applied then
-            self._err_log[k] = rls.update_inplace(phi, y)
-            if self._est is not None:
-                self._est.active_error(self._err_log[k], rls)
+        assert dc is not None
+        D = dc.delay
+        j = k - D if k >= D else 0  # the instant the measurement describes (DelayCompensation.instant)
+        if j != dc.last_j:  # (a measurement already stored is the same state: nothing new to identify from)
+            row = self._deviation(j, x, dc.row(j))  # its deviation, straight into the history
+            new = dc.new_measurement(j, row, self.samples[j - 1].IAB if j else None)
+            if new is not None:
+                y, phi = new  # the residual of period j - 1, with the torque applied then
+                self._err_log[k] = rls.update_inplace(phi, y)
+                if self._est is not None:
+                    self._est.active_error(self._err_log[k], rls)
         x_hat = dc.predict(j, k, rls.Theta.T)
         s = self.samples[k]
         du = self._act(k, s, x_hat, s.u_n)
         self._check(k, du)
-        return s.u_n.copy(), du
+        return du

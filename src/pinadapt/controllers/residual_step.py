@@ -81,7 +81,7 @@ class ResidualSteps:
     _v_prev: np.ndarray
     _m_log: np.ndarray
     _estimate: Any
-    _compute_delayed: Any
+    _step_delayed: Any
 
     def run_logs(self, N: int) -> Iterator[np.ndarray]:
         """The per-step records of a run of N steps, not yet written (NaN; ``_guarded`` False), one by one."""
@@ -139,10 +139,29 @@ class ResidualSteps:
                                               gated=self.preview_gated)  # fmt: skip
 
     def compute(self, k, q, v):
+        if self._est is not None or self._dc is not None:  # (the delay-aware steps read the stacked [q; v])
+            x = np.concatenate((q, v))
+            if self._est is not None:
+                self._estimate(k, x)
+            if self._dc is not None:
+                du = self._step_delayed(k, x)
+                return self.samples[k].u_n.copy(), du
+        return self._compute_plain(k, q, v)
+
+    def compute_into(self, k: int, x: np.ndarray, ff_out: np.ndarray, fb_out: np.ndarray) -> None:
+        """:meth:`compute` from the stacked measured state x = [q; v], u_n(k) and du(k) written into ``ff_out`` and
+        ``fb_out`` (the same numbers)."""
         if self._est is not None:
-            self._estimate(k, q, v)
+            self._estimate(k, x)
         if self._dc is not None:
-            return self._compute_delayed(k, q, v)
+            fb_out[...] = self._step_delayed(k, x)
+            ff_out[...] = self.samples[k].u_n
+            return
+        nq = len(x) - self.n
+        ff_out[...], fb_out[...] = self._compute_plain(k, x[:nq], x[nq:])
+
+    def _compute_plain(self, k, q, v):
+        """The step without a delay: (u_n(k) (+ the payload's feed-forward), du(k))."""
         s = self.samples[k]
         x, u_n = self._x, s.u_n  # x(k) = D [q (-) q_d(k); v - v_d(k)], (2n,) controller units
         if self._same_space:
