@@ -88,21 +88,39 @@ def time_replan(setup, old: Reference, new: Reference, *, hold: bool,
         tracker.close()
 
 
+def period_timer(tracker: Tracker, plant, T: float, clocks: tuple[Callable[[], float], ...]):
+    """A function of k that runs the control period k (``torque()``, the plant's step, ``applied()``) and returns
+    the time [s] of the tracker's two calls on each clock of ``clocks`` (the plant's step not counted)."""
+
+    def period(k: int) -> tuple[float, ...]:
+        c0 = [c() for c in clocks]
+        tau = tracker.torque(k * T, plant.q, plant.v)
+        c1 = [c() for c in clocks]
+        applied, _ = plant.step(tau)
+        c2 = [c() for c in clocks]
+        tracker.applied(applied)
+        return tuple((b - a) + (c() - d) for a, b, d, c in zip(c0, c1, c2, clocks, strict=True))
+
+    return period
+
+
+def repeated(run: Callable[[], tuple], repeat: int) -> list[tuple]:
+    """``run()`` ``repeat`` times after one warm-up, with the garbage collector off; the results of the timed runs."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return [run() for _ in range(repeat + 1)][1:]
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def _time_replan(tracker, setup, old, new, *, hold: bool, paced: bool) -> tuple[float, np.ndarray, dict[str, list]]:
     plant, T = setup.plant, old.period
     plant.reset(old.q[0], old.v[0])
-    wall, cpu = time.perf_counter, time.thread_time
+    wall = time.perf_counter
     half = old.steps if hold else old.steps // 2
-
-    def period(k: int) -> tuple[float, float]:
-        w0, c0 = wall(), cpu()
-        tau = tracker.torque(k * T, plant.q, plant.v)
-        w1, c1 = wall(), cpu()
-        applied, _ = plant.step(tau)
-        w2, c2 = wall(), cpu()
-        tracker.applied(applied)
-        return (w1 - w0) + (wall() - w2), (c1 - c0) + (cpu() - c2)
-
+    period = period_timer(tracker, plant, T, (wall, time.thread_time))
     normal = np.array([period(k) for k in range(half)])
     k = half - 1
     while hold and (k < old.steps or tracker.replanning):  # holding past the end, its own transition done
@@ -140,16 +158,10 @@ def time_announced(setup, old: Reference, new: Reference, *, planner: str = "loo
         plant.reset(old.q[0], old.v[0])
         half = old.steps // 2
         lead = max(1, min(tracker.lead_needed(new), half - 1))
-        cpu = time.thread_time
+        timed = period_timer(tracker, plant, T, (time.thread_time,))
 
         def period(k: int) -> float:
-            c0 = cpu()
-            tau = tracker.torque(k * T, plant.q, plant.v)
-            c1 = cpu()
-            applied, _ = plant.step(tau)
-            c2 = cpu()
-            tracker.applied(applied)
-            return (c1 - c0) + (cpu() - c2)
+            return timed(k)[0]
 
         deadline = time.perf_counter()
 
@@ -182,22 +194,14 @@ def announced_figures(setup, new: Reference, repeat: int, label: str, planner: s
     a warm-up (the median of the worst periods; the floor the median normal period)."""
     worst, normals, switch = [], [], []
     per_kind: dict[str, list[float]] = {}
-    lead = 0
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for i in range(repeat + 1):
-            lead, normal, phases = time_announced(setup, setup.reference, new, planner=planner)
-            if not i:
-                continue
-            normals.append(normal)
-            worst.append(max(max(ts) for ts in phases.values()))
-            switch += phases.get("switch", [])
-            for p, ts in phases.items():
-                per_kind.setdefault(p, []).append(max(ts))
-    finally:
-        if enabled:
-            gc.enable()
+    runs = repeated(lambda: time_announced(setup, setup.reference, new, planner=planner), repeat)
+    lead = runs[-1][0]
+    for _, normal, phases in runs:
+        normals.append(normal)
+        worst.append(max(max(ts) for ts in phases.values()))
+        switch += phases.get("switch", [])
+        for p, ts in phases.items():
+            per_kind.setdefault(p, []).append(max(ts))
     floor = float(np.median(normals))
     kinds = ", ".join(f"{p} {np.median(ts) * 1e6:.0f}" for p, ts in per_kind.items())
     note = (
@@ -244,25 +248,17 @@ def replan_figures(setup, kind: str, new: Reference, repeat: int, label: str, pl
     calls, normals, worst, worst_wall, terminal = [], [], [], [], []
     per_phase: dict[str, list[float]] = {}
     length = 0
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for i in range(repeat + 1):  # the first is a warm-up
-            call, normal, phases = time_replan(setup, old, new, hold=kind == "replan-hold", planner=planner)
-            if not i:
-                continue
-            calls.append(call)
-            normals.append(normal)
-            rest = np.array([t for p, ts in phases.items() if p != "terminal" for t in ts]).reshape(-1, 2)
-            worst_wall.append(rest[:, 0].max(initial=0.0))
-            worst.append(rest[:, 1].max(initial=0.0))
-            terminal += [t[1] for t in phases.get("terminal", [])]
-            for p, ts in phases.items():
-                per_phase.setdefault(p, []).append(max(t[1] for t in ts))
-            length = sum(map(len, phases.values()))
-    finally:
-        if enabled:
-            gc.enable()
+    runs = repeated(lambda: time_replan(setup, old, new, hold=kind == "replan-hold", planner=planner), repeat)
+    for call, normal, phases in runs:
+        calls.append(call)
+        normals.append(normal)
+        rest = np.array([t for p, ts in phases.items() if p != "terminal" for t in ts]).reshape(-1, 2)
+        worst_wall.append(rest[:, 0].max(initial=0.0))
+        worst.append(rest[:, 1].max(initial=0.0))
+        terminal += [t[1] for t in phases.get("terminal", [])]
+        for p, ts in phases.items():
+            per_phase.setdefault(p, []).append(max(t[1] for t in ts))
+        length = sum(map(len, phases.values()))
     floor_wall, floor_cpu = np.median(normals, axis=0) * 1e6
     n, steps = setup.nominal.nv, f"{new.steps} steps"
     out = [summarize(f"{kind}{tag}/{label}", calls, n=n, note=steps).with_floor(float(floor_wall))]
