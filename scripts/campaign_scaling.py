@@ -29,30 +29,25 @@ import os
 import statistics
 
 from pinadapt.campaign import batch_size, ceiling, scaling
-from pinadapt.campaign.cluster import config_env, dask_cluster
+from pinadapt.campaign.cluster import QUIET_CONFIG, config_env, dask_cluster
 
 PROFILE = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"
 SPEC = scaling.BENCH_SPEC
-#: Dask's own values of the timers that ``dask_cluster`` slows (distributed 2026.11).
-DASK_DEFAULT_TIMERS = {
-    "distributed.admin.tick.interval": "20ms",
-    "distributed.worker.memory.monitor-interval": "100ms",
-    "distributed.admin.system-monitor.interval": "500ms",
-}
 
 
 def _cluster(stack: contextlib.ExitStack, env: dict[str, str]):
-    """A 2-worker cluster started with ``env`` set (what ``dask_cluster`` does not find set, it sets itself)."""
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        return stack.enter_context(dask_cluster(2))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k)
-            else:
-                os.environ[k] = v
+    """A 2-worker cluster with ``env`` in its processes' environment (what it does not name, ``dask_cluster``
+    sets itself)."""
+    return stack.enter_context(dask_cluster(2, env=env))
+
+
+def dask_default_timers() -> dict[str, str]:
+    """The environment that gives the cluster Dask's own values of the timers that ``dask_cluster`` slows (read
+    from the installed distributed's configuration in this process, which sets none of them)."""
+    import dask.config
+    import distributed  # noqa: F401  (registers distributed's configuration)
+
+    return config_env({k: str(dask.config.get(k)) for k in QUIET_CONFIG})
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -78,7 +73,7 @@ def main(argv: list[str] | None = None) -> None:
         clusters = {}
         if not args.no_dask:
             clusters["dask"] = _cluster(stack, {})
-            clusters["dask, default timers"] = _cluster(stack, config_env(DASK_DEFAULT_TIMERS))
+            clusters["dask, default timers"] = _cluster(stack, dask_default_timers())
             clusters["dask, profiler on"] = _cluster(stack, {PROFILE: "True"})
         scaling.throughput(SPEC, workers=1, cases=2)  # warm-up: imports, caches
         for c in clusters.values():
@@ -134,7 +129,7 @@ def idle_cpu(seconds: float) -> None:
         return [sum(p.cpu_times()[:2]) for p in procs]
 
     with contextlib.ExitStack() as stack:
-        clusters = {"default timers": _cluster(stack, config_env(DASK_DEFAULT_TIMERS)), "slowed": _cluster(stack, {})}
+        clusters = {"default timers": _cluster(stack, dask_default_timers()), "slowed": _cluster(stack, {})}
         procs = {k: [psutil.Process(p.pid) for p in (c.scheduler, *c.workers)] for k, c in clusters.items()}
         time.sleep(2)
         before = {k: cpu(v) for k, v in procs.items()}

@@ -19,7 +19,7 @@ import pytest
 
 from pinadapt import InvalidParameterError, campaign
 from pinadapt.campaign import report
-from pinadapt.campaign.cluster import dask_cluster
+from pinadapt.campaign.cluster import config_env, dask_cluster
 
 SPEC = {
     "name": "tiny",
@@ -127,8 +127,13 @@ def test_a_dask_cluster_gives_the_same_files_and_survives_a_lost_worker(referenc
 
     import psutil
 
-    with dask_cluster(2) as cluster:
+    tick = config_env({"distributed.admin.tick.interval": "2s"})
+    with dask_cluster(2, env=tick) as cluster:
         assert cluster.address.startswith("tcp://127.0.0.1:")
+        for p in (cluster.scheduler, *cluster.workers):  # the environment asked for, the profiler still off
+            env = psutil.Process(p.pid).environ()
+            assert env["DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL"] == "2s"
+            assert env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] == "False"
         for p in (cluster.scheduler, *cluster.workers):  # nothing listens beyond loopback
             listening = [c for c in psutil.Process(p.pid).net_connections("inet") if c.status == psutil.CONN_LISTEN]
             assert listening and all(c.laddr.ip == "127.0.0.1" for c in listening), listening

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,18 +71,22 @@ def _stop(procs: list[subprocess.Popen], timeout: float = 10.0) -> None:
 
 
 @contextmanager
-def dask_cluster(workers: int = 2, *, timeout: float = 120.0) -> Iterator[DaskCluster]:
+def dask_cluster(
+    workers: int = 2, *, timeout: float = 120.0, env: Mapping[str, str] | None = None
+) -> Iterator[DaskCluster]:
     """Start ``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1; stop them on exit.
 
     Parameters
     ----------
     workers : worker processes (one thread each).
     timeout : seconds to wait for the scheduler and every worker to be up [s].
+    env : variables set in the processes' environment over this process's (e.g. :func:`config_env` of Dask
+        settings); the profiler and the timers below are set only where neither names them.
     """
     tmp = Path(tempfile.mkdtemp(prefix="pinadapt-dask-"))
     sched_file = tmp / "scheduler.json"
     out = subprocess.DEVNULL
-    env = dict(os.environ)
+    env = {**os.environ, **(env or {})}
     # Dask's statistical profiler samples a worker's task thread every 10 ms: on the campaign benchmark it cost up
     # to a quarter of 2 workers' throughput on a 2-core machine (docs/campaigns.md). Off unless the environment says.
     env.setdefault("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "False")
