@@ -29,6 +29,11 @@ P = M_11 - M_12 K, :func:`riccati_reference`) in double and in 80-bit long doubl
 ``tvlqr-analytic`` and ``adaptive-residual`` (SI and degrees) on the PUMA (2.3 kg), the UR5 and the Panda (1 kg) at
 T = 1 and 5 ms, and prints the largest difference of K and P(k+1), per sample relative to its largest entry.
 
+``ab OLD/src`` times the resets of ``tvlqr-analytic`` and ``adaptive-residual`` on the three arms for this tree and
+for an older one (its Riccati pass, ZOH, linearization and ``adaptive-residual``'s ``plan_rows``, loaded beside this
+tree's as ``scripts/speed_ab.py`` loads them), alternated in one process with the linearization floor, in CPU time:
+the least and the median of the rounds.
+
 ``nudge`` compares with the same runs whose start configuration is moved by 1 ulp per nonzero entry: how
 rounding-sensitive each run is in the tree it is run on, whatever the change.
 
@@ -39,6 +44,7 @@ Run: python scripts/reset_comparison.py record before.npz   (on the tree before 
      python scripts/reset_comparison.py parts               (on either tree)
      python scripts/reset_comparison.py scan
      python scripts/reset_comparison.py accuracy
+     python scripts/reset_comparison.py ab OLD/src [rounds]   (OLD from git archive <commit> src | tar -x -C OLD)
 """
 
 from __future__ import annotations
@@ -359,6 +365,46 @@ def accuracy() -> None:
                           f"K {off(K, K_std):.1e}", flush=True)  # fmt: skip
 
 
+def ab(old_src: str, rounds: int) -> None:
+    """The resets of this tree and of the tree at ``old_src``, alternated (see the module's docstring)."""
+    import importlib.util
+    from pathlib import Path
+
+    import pinadapt.controllers.residual as residual
+    from pinadapt.bench import floor_functions
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from speed_ab import OldWorld, load_old
+
+    src = Path(old_src)
+    world = OldWorld(load_old(src))
+    name = "pinadapt.controllers._old_residual_plan"
+    spec = importlib.util.spec_from_file_location(name, src / "pinadapt" / "controllers" / "residual_plan.py")
+    assert spec is not None and spec.loader is not None
+    plan = importlib.util.module_from_spec(spec)
+    plan.__package__ = "pinadapt.controllers"
+    sys.modules[name] = plan
+    spec.loader.exec_module(plan)
+    world.swaps.append((residual, "plan_rows", plan.plan_rows))
+    for robot in ("puma3", "ur5", "panda"):
+        for controller in ("tvlqr-analytic", "adaptive-residual"):
+            payload = 2.3 if robot == "puma3" else 0.0
+            setup = pinadapt.build(pinadapt.SimulationSettings(robot=robot, controller=controller, payload=payload))
+            floor = floor_functions(setup)["linearize"]
+            old = world.run(lambda c=setup.controller, ref=setup.reference: c.reset(ref))
+            new = lambda c=setup.controller, ref=setup.reference: c.reset(ref)  # noqa: E731
+            T: dict[str, list[float]] = {"floor": [], "old": [], "new": []}
+            for _ in range(rounds):
+                T["floor"].append(cpu_seconds(floor, 500) * len(setup.reference.t))
+                T["old"].append(cpu_seconds(old, 2))
+                T["new"].append(cpu_seconds(new, 2))
+            for how, f in (("least", min), ("median", np.median)):
+                m = {k: float(f(v)) for k, v in T.items()}
+                print(f"reset/{controller}/{robot} ({how} of {rounds}): {m['old'] * 1e3:.1f} -> "
+                      f"{m['new'] * 1e3:.1f} ms CPU, floor {m['floor'] * 1e3:.1f} ms; ratio "
+                      f"{m['old'] / m['floor']:.2f} -> {m['new'] / m['floor']:.2f}", flush=True)  # fmt: skip
+
+
 def main() -> None:
     pinadapt.limit_blas_threads(1)
     if sys.argv[1] == "cpu":
@@ -372,6 +418,9 @@ def main() -> None:
         return
     if sys.argv[1] == "accuracy":
         accuracy()
+        return
+    if sys.argv[1] == "ab":
+        ab(sys.argv[2], int(sys.argv[3]) if len(sys.argv) > 3 else 7)
         return
     what, path = sys.argv[1], sys.argv[2]
     if what == "record":

@@ -254,8 +254,8 @@ def riccati_pass(
 
     A step is four BLAS/LAPACK calls (scipy's f2py wrappers, on Fortran-ordered work arrays allocated once, so
     nothing is copied but one block): with the input first, H = [B A] and
-    M = H' P(k+1) H + diag(R, Q) = [[R + B'PB, B'PA], [A'PB, A'PA + Q]] (``dsymm`` for P H, which reads the upper
-    triangle of P; ``dgemm`` adding H' (P H) onto diag(R, Q) in place), then one Cholesky factorization of M in place
+    M = H' P(k+1) H + diag(R, Q) = [[R + B'PB, B'PA], [A'PB, A'PA + Q]] (``dsymm`` for H' P, which reads the upper
+    triangle of P; ``dgemm`` adding (H' P) H onto diag(R, Q) in place), then one Cholesky factorization of M in place
     (``dpotrf``), M = U'U with U = [[U1, U12], [0, U2]]: U1'U1 = R + B'PB and U1'U12 = B'PA, so
     K = U1^-1 U12 (Eq. 18), and U2'U2 = A'PA + Q - A'PB (R + B'PB)^-1 B'PA = P(k) (Eq. 19, the Schur complement),
     formed by ``dsyrk`` (the upper triangle, so P(k) is symmetric by construction). The gains are one back
@@ -272,24 +272,27 @@ def riccati_pass(
     symm, gemm, syrk, potrf = linalg.blas.dsymm, linalg.blas.dgemm, linalg.blas.dsyrk, linalg.lapack.dpotrf
     N1, p, n = B.shape
     w = n + p
-    Ht = np.empty((N1, w, p))  # Ht[k] = H(k)': its transpose, H(k) = [B A], is Fortran-contiguous
-    Ht[:, :n], Ht[:, n:] = np.swapaxes(B, 1, 2), np.swapaxes(A, 1, 2)
-    Mt = np.zeros((N1, w, w))  # M(k)' (Fortran order), diag(R, Q) until the step writes M(k) and its factor there
-    Mt[:, :n, :n], Mt[:, n:, n:] = R, Q  # (symmetric)
+    H = np.concatenate((B, A), axis=2)  # (N+1, p, w): H(k) = [B A], so H(k).T is H(k)' in Fortran order
+    RQ = np.zeros((w, w))
+    RQ[:n, :n], RQ[n:, n:] = R, Q  # diag(R, Q) (symmetric, so its own Fortran order)
+    Mt = np.empty((N1, w, w))  # Mt[k] = M(k)' in C order: M(k) in Fortran order, diag(R, Q) until the step
+    Mt[...] = RQ
     Pt = np.zeros((N1 + 1, p, p))  # P(k) in Fortran order, its upper triangle (lower zeros)
     Pt[N1] = P_end
-    H, M, P_out = np.swapaxes(Ht, 1, 2), np.swapaxes(Mt, 1, 2), np.swapaxes(Pt, 1, 2)
+    Ht, M, P_out = np.swapaxes(H, 1, 2), np.swapaxes(Mt, 1, 2), np.swapaxes(Pt, 1, 2)
     P = P_out[N1]
-    for H_k, M_k, P_k in zip(H[::-1], M[::-1], P_out[-2::-1], strict=True):
+    for Ht_k, M_k, P_k in zip(Ht[::-1], M[::-1], P_out[-2::-1], strict=True):
         # (positional flags: f2py parses keywords more slowly)
-        PH = symm(1.0, P, H_k)  # P(k+1) H
-        gemm(1.0, H_k, PH, 1.0, M_k, 1, 0, 1)  # M = H' (P H) + diag(R, Q) in place (trans_a, overwrite_c)
+        HP = symm(1.0, P, Ht_k, 0.0, None, 1)  # H' P(k+1) (side: right)
+        gemm(1.0, HP, Ht_k, 1.0, M_k, 0, 1, 1)  # M = (H' P) H + diag(R, Q) in place (trans_b, overwrite_c)
         _, info = potrf(M_k, 0, 1, 1)  # M = U'U in place, the strict lower triangle zeroed (upper, clean)
         if info:
             what = "R + B' P(k+1) B" if info <= n else "P(k)"
             raise np.linalg.LinAlgError(f"{what} is not positive definite (LAPACK dpotrf info {info})")
         P = syrk(1.0, M_k[n:, n:], 0.0, P_k, 1, 0, 1)  # P(k) = U2' U2 (Eq. 19), its upper triangle, in place
-    K = upper_solve(M[:, :n, :n], M[:, :n, n:])  # Eq. (18): K = U1^-1 U12
+    # The first n rows of every factor, [U1 U12], gathered once with the samples innermost: (n, w, N+1)
+    rows = np.ascontiguousarray(Mt[:, :, :n].transpose(2, 1, 0))
+    K = _back_substitution(rows[:, :n], np.ascontiguousarray(rows[:, n:]))  # Eq. (18): K = U1^-1 U12
     P_sym = P_out + Pt  # upper + its transpose (zeros below), the diagonal doubled (exactly) ...
     diagonal = np.einsum("kii->ki", P_sym)
     diagonal[...] = np.einsum("kii->ki", P_out)  # ... and set back

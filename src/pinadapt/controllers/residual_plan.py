@@ -48,13 +48,14 @@ def frame_rows(reference, u_n: np.ndarray, A: np.ndarray, B: np.ndarray, same_sp
         x_ref = list(np.concatenate((reference.q[lo:hi], reference.v[lo:hi]), axis=1))
     else:
         x_ref = [None] * M
-    eye = np.broadcast_to(np.eye(p), A.shape)
-    return [
-        list(u_n),
-        x_ref,
-        list(np.concatenate((B, np.zeros((M, p, 1))), axis=2)),
-        list(np.concatenate((eye, -A, -B), axis=2)),
-    ]
+    n = B.shape[2]
+    B0 = np.zeros((M, p, n + 1))
+    B0[:, :, :n] = B
+    IAB = np.empty((M, p, 2 * p + n))  # [I -A -B], written in place (negation is exact)
+    IAB[:, :, :p] = np.eye(p)
+    np.negative(A, out=IAB[:, :, p : 2 * p])
+    np.negative(B, out=IAB[:, :, 2 * p :])
+    return [list(u_n), x_ref, list(B0), list(IAB)]
 
 
 def plan_rows(
