@@ -112,6 +112,38 @@ def test_save_figure_is_a_valid_png_and_leaves_no_temporary(tmp_path, make_resul
     assert [p.name for p in path.parent.iterdir()] == ["e.png"]
 
 
+def _pixels(data: bytes) -> np.ndarray:
+    with Image.open(io.BytesIO(data)) as im:
+        return np.asarray(im.convert("RGBA"))
+
+
+def test_figure_png_has_matplotlibs_pixels_on_a_shared_renderer(make_result, short_runs):
+    """Figures of one size drawn one after the other on the renderer they share, and a log axis's math labels laid
+    out once for both: every pixel as matplotlib's own PNG of each figure (exact)."""
+    e = np.column_stack([np.linspace(0, 1, 11), np.linspace(0, -2, 11), np.zeros(11)])
+    res = make_result(e, np.zeros((10, 3)), settings={"controller": "pd", "payload": 0.0})
+    figs = [plots.plot_errors([res], ["a"]), plots.plot_trace_P([short_runs[1]]), plots.plot_errors([res], ["b"])]
+    ours = [plots.figure_png(f) for f in figs]
+    for f, png in zip(figs, ours, strict=True):
+        buf = io.BytesIO()
+        f.savefig(buf, format="png", dpi=plots.DPI)
+        np.testing.assert_array_equal(_pixels(png), _pixels(buf.getvalue()))
+    assert not np.array_equal(_pixels(ours[0]), _pixels(ours[2]))  # the second figure is not the first's pixels
+
+
+def test_png_bytes_round_trip_opaque_and_transparent():
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, size=(7, 5, 4), dtype=np.uint8)
+    opaque = img.copy()
+    opaque[..., 3] = 255
+    for a, mode in ((opaque, "RGB"), (img, "RGBA")):
+        data = plots.png_bytes(a, dpi=100)
+        with Image.open(io.BytesIO(data)) as im:
+            assert im.mode == mode and im.size == (5, 7)
+            assert round(im.info["dpi"][0]) == 100
+        np.testing.assert_array_equal(_pixels(data), a)
+
+
 def test_plot_run_writes_the_adaptive_figures(tmp_path, short_runs):
     res = short_runs[1]
     A, B = res.diagnostics["A_hat"], res.diagnostics["B_hat"]

@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import io
 import math
+import struct
+import threading
+import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -23,7 +26,7 @@ import numpy as np
 from .extras import require
 
 require("matplotlib", "pinadapt's figures")
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402 - after the install hint
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg  # noqa: E402 - after the install hint
 from matplotlib.figure import Figure  # noqa: E402
 
 from .io import atomic_write_bytes  # noqa: E402
@@ -40,7 +43,7 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height: fl
     """A figure on an Agg canvas and its (nrows, ncols) array of axes; ``height`` is per row [in]."""
     H = max(height * nrows, 3.0)  # [in]
     fig = Figure(figsize=(width, H))  # fixed margins: a layout engine costs more than drawing the figure
-    FigureCanvasAgg(fig)
+    _Canvas(fig)
     axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
     fig.subplots_adjust(
         left=0.9 / width, right=1 - 0.2 / width, bottom=0.5 / H, top=1 - 0.45 / H, hspace=0.55, wspace=0.3
@@ -61,16 +64,84 @@ def _suptitle(fig: Figure, text: str) -> None:
     fig.subplots_adjust(top=1 - 0.75 / fig.get_figheight())
 
 
-#: zlib level of the PNG files: 1 instead of Pillow's 6 encodes the paper's figures in 0.6 s instead of 0.8-1.0 s
-#: of CPU for 10% larger files (the same pixels).
+#: zlib level of the PNG files: 1 instead of 6 (Pillow's default) encodes the paper's figures in about half the CPU
+#: for 10% larger files (the same pixels).
 PNG_COMPRESS_LEVEL = 1
+
+_SHARED = threading.local()  # .renderers: (width, height, dpi) -> RendererAgg while figure_png draws, else unset
+
+
+class _Canvas(FigureCanvasAgg):
+    """An Agg canvas that, while :func:`figure_png` draws in this thread, draws on a renderer shared by every figure
+    of its pixel size and resolution drawn so in this thread (else on its own, as matplotlib's).
+
+    Matplotlib caches the layout of each text (its extent, and the parse of a math label such as a log axis's
+    10^-3) per renderer: a figure drawn on a renderer of its own lays out again every tick label and title that
+    the previous figures had laid out already. The renderer's pixels are cleared at the start of each draw, and the
+    PNG is encoded before :func:`figure_png` returns, so the shared renderer changes no pixel (the paper's 22
+    figures are the same pixels either way)."""
+
+    def get_renderer(self):
+        w, h = self.get_width_height(physical=True)
+        key = (w, h, self.figure.dpi)
+        shared = getattr(_SHARED, "renderers", None)
+        if shared is None:
+            own = self.__dict__.get("_own")
+            if own is None or own[0] != key:
+                own = self._own = (key, RendererAgg(w, h, self.figure.dpi))
+            self.renderer = own[1]
+        else:
+            if key not in shared:
+                if len(shared) >= 8:  # a few sizes recur; bounded (each holds a w x h x 4 buffer)
+                    shared.pop(next(iter(shared)))
+                shared[key] = RendererAgg(w, h, self.figure.dpi)
+            self.renderer = shared[key]
+        return self.renderer
 
 
 def figure_png(fig: Figure, dpi: int = DPI) -> bytes:
-    """The figure as PNG bytes."""
+    """The figure as PNG bytes (RGB when every pixel is opaque, else RGBA; 8 bits per channel).
+
+    Matplotlib draws the pixels (``savefig`` to raw RGBA, with its handling of the resolution and the face colour)
+    and :func:`png_bytes` encodes them: unfiltered rows, zlib level :data:`PNG_COMPRESS_LEVEL`, in 0.4 s of CPU for
+    the paper's 22 figures against 0.9 s for Pillow's RGBA encoder at the same level (the same pixels, files of
+    about the same size)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
-    return buf.getvalue()
+    _SHARED.renderers = getattr(_SHARED, "cache", None) or {}
+    try:
+        fig.savefig(buf, format="rgba", dpi=dpi)
+    finally:
+        _SHARED.cache, _SHARED.renderers = _SHARED.renderers, None
+    w = int(fig.get_figwidth() * dpi)
+    rgba = np.frombuffer(buf.getbuffer(), dtype=np.uint8)
+    if w <= 0 or rgba.size % (4 * w):
+        raise RuntimeError(f"matplotlib drew {rgba.size} bytes, not rows of {w} RGBA pixels")
+    return png_bytes(rgba.reshape(-1, w, 4), dpi)
+
+
+def png_bytes(rgba: np.ndarray, dpi: float = DPI) -> bytes:
+    """An (h, w, 4) uint8 RGBA image as PNG bytes: RGB when its alpha is 255 everywhere, else RGBA; its resolution
+    recorded (pHYs, pixels per metre)."""
+    h, w, _ = rgba.shape
+    opaque = bool(rgba[..., 3].min() == 255) if rgba.size else True
+    px = rgba[..., :3] if opaque else rgba
+    rows = np.empty((h, 1 + w * px.shape[2]), dtype=np.uint8)
+    rows[:, 0] = 0  # filter type 0 (none) on every row
+    rows[:, 1:] = px.reshape(h, -1)
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+    ppm = round(dpi / 0.0254)
+    return b"".join(
+        (
+            b"\x89PNG\r\n\x1a\n",
+            chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2 if opaque else 6, 0, 0, 0)),
+            chunk(b"pHYs", struct.pack(">IIB", ppm, ppm, 1)),
+            chunk(b"IDAT", zlib.compress(rows.tobytes(), PNG_COMPRESS_LEVEL)),
+            chunk(b"IEND", b""),
+        )
+    )
 
 
 def render_png(draw: Callable[[], Figure], dpi: int = DPI) -> bytes:

@@ -36,14 +36,21 @@ def mismatch_torque(true_robot: RobotModel, nominal: RobotModel, reference: Refe
 
 
 def pd_error_prediction(
-    true_robot: RobotModel, nominal: RobotModel, reference: Reference, Kp: float = 100.0, Kv: float = 20.0
+    true_robot: RobotModel,
+    nominal: RobotModel,
+    reference: Reference,
+    Kp: float = 100.0,
+    Kv: float = 20.0,
+    dtau: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Predicted PD tracking error q - q_d along the reference, (N+1, n) [rad], and the disturbance d (N+1, n).
 
     The error system e'' + Kv e' + Kp e = d with d(k) = D^(q_d(k))^-1 dtau(k) held over each period (ZOH, exact
     discretization of the 2x2 system per joint), from e(0) = e'(0) = 0 (the plant starts on the reference).
+    ``dtau``: :func:`mismatch_torque` of the same models and reference when already computed, (N+1, n) [N m].
     """
-    dtau = mismatch_torque(true_robot, nominal, reference)
+    if dtau is None:
+        dtau = mismatch_torque(true_robot, nominal, reference)
     d = np.array([np.linalg.solve(nominal.mass_matrix(reference.q[k]), dtau[k]) for k in range(len(reference.t))])
     T = reference.period
     Ac = np.array([[0.0, 1.0], [-Kp, -Kv]])  # z = [e, e']
@@ -80,8 +87,8 @@ def pd_explanation(
     out: dict = {"loads": []}
     pred: dict[float, np.ndarray] = {}
     for p, s in sorted(setups.items()):
-        e, _ = pd_error_prediction(s.true_robot, s.nominal, s.reference)
         dtau = mismatch_torque(s.true_robot, s.nominal, s.reference)
+        e, _ = pd_error_prediction(s.true_robot, s.nominal, s.reference, dtau=dtau)
         pred[p] = np.degrees(np.abs(e).max(axis=0))
         out["loads"].append(
             {

@@ -18,7 +18,9 @@ import numpy as np
 
 from ..blas import limit_blas_threads
 from ..controllers import CONTROLLERS, make_controller
+from ..loading import load_robot
 from ..metrics import compute_metrics
+from ..model import RobotModel
 from ..progress import Progress
 from ..result import SimulationResult
 from ..runs import Setup, SimulationSettings, build, run_setup
@@ -188,6 +190,7 @@ def default_jobs() -> int:
 
 
 _SETUPS: dict[tuple, Setup] = {}
+_ROBOTS: dict[str | None, RobotModel] = {}  # the loaded PUMA per payload frame, copied for each set-up
 
 
 def _setup_for(case: Case) -> Setup:
@@ -195,7 +198,11 @@ def _setup_for(case: Case) -> Setup:
     if key not in _SETUPS:
         if len(_SETUPS) > 64:  # bounded: a sweep visits each plant once or twice
             _SETUPS.clear()
-        _SETUPS[key] = build(replace(case, spec=ALL_SPECS[0], extra=()).settings())  # built with the PD
+        s = replace(case, spec=ALL_SPECS[0], extra=()).settings()  # built with the PD
+        if s.payload_frame not in _ROBOTS:
+            _ROBOTS[s.payload_frame] = load_robot(s.robot, package_dirs=s.package_dirs, payload_frame=s.payload_frame)
+        # a copy of the loaded model instead of reading the URDF again (the same model: 18 of a build's 28 ms)
+        _SETUPS[key] = build(s, robot=_ROBOTS[s.payload_frame].copy())
     return _SETUPS[key]
 
 
