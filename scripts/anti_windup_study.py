@@ -30,14 +30,15 @@ PUBLISHED = ROOT / "docs" / "campaign_puma" / "summary.json"
 
 #: (label, options, options without a delay) of the variants compared (each also told the case's delay). The
 #: previous default had no bounded residual and, without a delay, no rank guard (``rank_guard=0``); with a delay
-#: its guard was on from the start, as now.
+#: its guard was on from the start, as now. With a delay every variant runs without the saturation preview (the
+#: default there since, studied by ``scripts/preview_study.py``): this study is the anti-windup's alone.
 VARIANTS = (
-    ("default", {}, {}),
-    ("no anti-windup", {"anti_windup": False}, {"anti_windup": False}),
-    ("previous default", {"bounded_residual": False}, {"bounded_residual": False, "rank_guard": 0.0}),
+    ("default", {"preview": False}, {}),
+    ("no anti-windup", {"anti_windup": False, "preview": False}, {"anti_windup": False}),
+    ("previous default", {"bounded_residual": False, "preview": False}, {"bounded_residual": False, "rank_guard": 0.0}),
     (
         "previous, no anti-windup",
-        {"anti_windup": False, "bounded_residual": False},
+        {"anti_windup": False, "bounded_residual": False, "preview": False},
         {"anti_windup": False, "bounded_residual": False, "rank_guard": 0.0},
     ),
 )

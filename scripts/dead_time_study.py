@@ -10,6 +10,8 @@ reference's q), smallest over the motion's second half, and the nominal model's 
 sensitivity: per delayed case (5 and 10 ms, D = 1, 2, both effects, both plants) PD's saturation allowance
 (1.1 x PD's saturated steps + 2), then per tau_0 the saturated steps (a case over the allowance marked) and the
 max error per joint [deg] (a joint at or above PD / 5 marked).
+Every run is without the saturation preview (``preview=False``; on by default with a delay, studied by
+``scripts/preview_study.py``): this study is the bandwidth rule's alone.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ def drift_table(period: float = 5e-3, delays=(0, 1, 2)) -> str:
     rows = []
     for D in delays:
         setup = build(SimulationSettings(controller="adaptive-residual", payload=2.3, period=period, delay=D,
-                                         effects="puma560", options={"dead_time": None}))  # fmt: skip
+                                         effects="puma560", options={"dead_time": None, "preview": False}))  # fmt: skip
         run_setup(setup, compare=False)
         c, n = setup.controller, setup.controller.n
         state = c._state_log  # [Theta | P] after each step's update: Theta = [c'; dB']
@@ -65,7 +67,7 @@ def sensitivity_table(periods=(5e-3, 1e-2)) -> str:
         allow = 1.1 * pd.saturated_steps + 2
         cells = []
         for tau0 in DEAD_TIMES:
-            o = rl.run_case(c, "adaptive-residual", {"dead_time": tau0})
+            o = rl.run_case(c, "adaptive-residual", {"dead_time": tau0, "preview": False})
             over = " **over**" if o.saturated_steps > allow else ""
             if o.diverged:
                 cells.append(f"{o.saturated_steps}{over}; diverged")

@@ -5,13 +5,15 @@ PD's allowance and the best peer (``slotine-li`` either form and body set, ``dob
     PYTHONPATH=src python scripts/preview_study.py --campaign [--subset 100] [--seed 0] [--workers 2]
     PYTHONPATH=src python scripts/preview_study.py --mismatch
 
-Prints a markdown table: per case, the worst joint and the max error per joint of ``adaptive-residual`` without
-and with ``preview=True``, their saturated steps against PD's allowance (1.1 x PD's + 2), the best peer and whether
-each form is at most every peer's worst joint. ``--stretch`` adds the 10 ms cases with ``puma560``.
+Prints a markdown table: per case, the worst joint and the max error per joint of ``adaptive-residual`` with
+``preview=False`` and ``preview=True`` (the default: on with a delay D >= 1), their saturated steps against PD's
+allowance (1.1 x PD's + 2), the best peer and whether each form is at most every peer's worst joint.
+``--stretch`` adds the 10 ms cases with ``puma560``.
 
 ``--campaign`` prints instead the PUMA campaign's comparison (``scripts/anti_windup_study.py``'s tables): without
-the preview, with it, and with it ungated (``preview_gated=False``, a plan wherever clipping is forecast), on the
-cases the published campaign names for any form of ``adaptive-residual`` and on a seeded random subset.
+the preview (``preview=False``), with it, and with it ungated (``preview_gated=False``, a plan wherever clipping
+is forecast), on the cases the published campaign names for any form of ``adaptive-residual`` and on a seeded
+random subset.
 ``--mismatch``: the assumed delay one period off, with the preview (``--mechanism CASE``: one campaign case's plans
 and gates).
 """
@@ -35,7 +37,7 @@ def row(case: rl.LoopCase) -> str:
     best = min(peers, key=lambda o: o.worst_deg)
     allow = 1.1 * pd.saturated_steps + 2
     cells = []
-    for opts in ({}, {"preview": True}):
+    for opts in ({"preview": False}, {"preview": True}):
         o = rl.run_case(case, "adaptive-residual", opts)
         err = "diverged" if o.diverged else fmt(o.max_error_deg)
         below = not o.diverged and all(a < p / 5 for a, p in zip(o.max_error_deg, pd.max_error_deg, strict=True))
@@ -48,7 +50,7 @@ def row(case: rl.LoopCase) -> str:
 
 #: (label, options with a delay, options without) of the campaign comparison.
 CAMPAIGN_VARIANTS = (
-    ("default", {}, {}),
+    ("without the preview", {"preview": False}, {"preview": False}),
     ("preview", {"preview": True}, {"preview": True}),
     ("preview ungated", {"preview": True, "preview_gated": False}, {"preview": True, "preview_gated": False}),
 )

@@ -197,3 +197,21 @@ def test_a_rejected_plan_latches_the_preview_until_a_forecast_without_clipping()
     assert pv.solves == 1 and pv.skipped == 30 and pv.X is None
     pv.shape(131, np.zeros(2), lim, Theta, tau_s)  # the window is behind: nothing forecast
     assert not pv.latched and pv.solves == 1
+
+
+def test_the_preview_is_the_default_with_a_delay_and_off_without_one(puma):
+    """``preview=None`` (the default): on with a delay D >= 1, off with D = 0 (today's controller) and with the
+    payload prior; an explicit value wins; anything but True, False or None is refused."""
+    from pinadapt.controllers import AdaptiveResidual
+    from pinadapt.exceptions import InvalidParameterError
+
+    arm = puma.copy()
+    assert AdaptiveResidual(arm, delay=1).preview is True
+    assert AdaptiveResidual(arm, delay=2).settings()["preview"] is True
+    assert AdaptiveResidual(arm).preview is False
+    assert "preview" not in AdaptiveResidual(arm).settings()
+    assert AdaptiveResidual(arm, prior="payload-mass").preview is False
+    assert AdaptiveResidual(arm, delay=1, preview=False).preview is False
+    assert AdaptiveResidual(arm, preview=True).preview is True
+    with pytest.raises(InvalidParameterError, match="preview"):
+        AdaptiveResidual(arm, delay=1, preview="yes")

@@ -109,11 +109,12 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
     bounded_residual : evaluate the identified residual at the torque the actuator can apply, u_n + du_fb clipped
         to the limits the applied torques have revealed (:class:`~pinadapt.controllers.anti_windup.ObservedLimits`),
         not at an unclipped command (default True; not with the payload prior). Without clipping: no change.
-    preview : the saturation preview (:mod:`~pinadapt.controllers.preview`; default False): where the torque
-        forecast online exceeds the limits the torques revealed, the deviation from the reference is planned over
-        ``preview_horizon`` [s] (default 0.4) and tracked. ``preview_gated`` (default True): a new plan starts only
-        ahead of the window, through a positive definite identified input matrix and not after a rejected plan of
-        the same window (False: wherever clipping is forecast, the preview as first built).
+    preview : the saturation preview (:mod:`~pinadapt.controllers.preview`; default: on with a delay D >= 1, off
+        with D = 0 or the payload prior): where the torque forecast online exceeds the limits the torques revealed,
+        the deviation from the reference is planned over ``preview_horizon`` [s] (default 0.4) and tracked.
+        ``preview_gated`` (default True): a new plan starts only ahead of the window, through a positive definite
+        identified input matrix and not after a rejected plan of the same window (False: wherever clipping is
+        forecast, the preview as first built).
     dead_time : tau_0 [s] (default 2.5e-3), with a delay D >= 1: the LQ is designed with R scaled by
         max(1, ((D + 1/2) T / tau_0)^4), which keeps its bandwidth times the loop's dead time at most what it is at
         tau_0 (:func:`~pinadapt.controllers.residual_delay.delay_input_weight`; measured at 5 ms with ``puma560``:
@@ -167,7 +168,7 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
         brake_time: float = BRAKE_TIME,
         estimate_delay: bool | None = None,
         bounded_residual: bool = True,
-        preview: bool = False,
+        preview: bool | None = None,
         preview_horizon: float = HORIZON,
         preview_gated: bool = True,
         dead_time: float | None = DEAD_TIME,
@@ -194,7 +195,9 @@ class AdaptiveResidual(DelayedSteps, ResidualSteps, Controller):
         self.return_time = val.positive("return_time", return_time)
         self.brake_time = val.positive("brake_time", brake_time)
         self.bounded_residual = bool(bounded_residual)
-        self.preview = bool(preview)
+        if preview is not None and not isinstance(preview, (bool, np.bool_)):
+            raise InvalidParameterError("preview", preview, "must be True, False or None (the default)")
+        self.preview = (self.delay > 0 and prior == "none") if preview is None else bool(preview)
         if self.preview and prior != "none":
             raise InvalidParameterError("preview", preview, "is not combined with prior='payload-mass'")
         self.preview_horizon = val.positive("preview_horizon", preview_horizon)
