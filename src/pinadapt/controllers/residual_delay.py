@@ -82,8 +82,10 @@ class DelayCompensation:
     def __init__(self, delay: int, steps: int, A: np.ndarray, B: np.ndarray, u_n: np.ndarray, inv_tau_s, inputs: int):
         self.delay = delay
         N1, p, n = B.shape
-        self._x = np.zeros((steps + 1, p))  # x(i), deviation of instant i from the reference at i
-        self._tau = np.zeros((steps + 1, n))  # tau(i), applied
+        # [x(i) tau(i)] per instant, so that [A(i) B(i)] [x(i); tau(i)] reads a row: x(i) the deviation of instant i
+        # from the reference at i (measured, or predicted beyond the last measurement), tau(i) the torque applied
+        self._xtau = np.zeros((steps + 1, p + n))
+        self._x, self._tau = self._xtau[:, :p], self._xtau[:, p:]
         self._phi = np.ones((steps + 1, 1 + n))  # [1; tau(i) / tau_s]
         self._d = 1 + inputs  # the regressor's length: [1; tau / tau_s] or [1]
         self._inv_tau_s = np.asarray(inv_tau_s, dtype=float)
@@ -92,14 +94,13 @@ class DelayCompensation:
         self._AB = list(np.concatenate((A, B), axis=2))
         self._Bu = list(np.einsum("kij,kj->ki", B, u_n))
         self._u_n = u_n
-        self._xt = np.zeros(p + n)
         self.last_j = -1
         # The views a step uses, made once (a list's row is cheaper to reach than an array's, and a view of a
-        # buffer than a new slice): rows of the histories, the regressors phi(i) (1 + m,), the parts of xz and xt.
-        self._x_rows, self._tau_rows, self._u_n_rows = list(self._x), list(self._tau), list(u_n)
+        # buffer than a new slice): rows of the histories, the regressors phi(i) (1 + m,), the parts of xz.
+        self._xtau_rows, self._x_rows, self._tau_rows = list(self._xtau), list(self._x), list(self._tau)
+        self._u_n_rows = list(u_n)
         self._phi_rows, self._phi_u_rows = list(self._phi[:, : self._d]), list(self._phi[:, 1:])
         self._xz_x, self._xz_prev, self._xz_du = self._xz[:p], self._xz[p : 2 * p], self._xz[2 * p :]
-        self._xt_x, self._xt_tau = self._xt[:p], self._xt[p:]
 
     def instant(self, k: int) -> int:
         """j = max(k - D, 0): the instant the measurement received at step k describes."""
@@ -134,18 +135,18 @@ class DelayCompensation:
         return IAB_prev.dot(self._xz), self._phi_rows[j - 1]
 
     def predict(self, j: int, k: int, Theta_T: np.ndarray) -> np.ndarray:
-        """x_hat(k) from x(j) through tau(j), ..., tau(k-1) with the identified residual ``Theta_T`` = [c dB]."""
-        x = self._x_rows[j]
+        """x_hat(k) from x(j) through tau(j), ..., tau(k-1) with the identified residual ``Theta_T`` = [c dB] (a new
+        array; x_hat(j+1), ..., x_hat(k-1) are written into the history's rows, which the measurements overwrite)."""
+        x_rows, xtau, phi, AB, Bu = self._x_rows, self._xtau_rows, self._phi_rows, self._AB, self._Bu
         if k == j:
-            return x.copy()
-        xt, xt_x, xt_tau = self._xt, self._xt_x, self._xt_tau
-        tau, phi, AB, Bu = self._tau_rows, self._phi_rows, self._AB, self._Bu
-        for i in range(j, k):
-            xt_x[...] = x
-            xt_tau[...] = tau[i]
-            x = AB[i].dot(xt)
+            return x_rows[j].copy()
+        for i in range(j, k - 1):
+            x = AB[i].dot(xtau[i], out=x_rows[i + 1])
             x -= Bu[i]
             x += Theta_T.dot(phi[i])
+        x = AB[k - 1].dot(xtau[k - 1])
+        x -= Bu[k - 1]
+        x += Theta_T.dot(phi[k - 1])
         return x
 
 
@@ -484,9 +485,9 @@ class DelayedSteps:
             new = dc.new_measurement(j, row, self.samples[j - 1].IAB if j else None)
             if new is not None:
                 y, phi = new  # the residual of period j - 1, with the torque applied then
-                self._err_log[k] = rls.update_inplace(phi, y)
+                self._err_log[k] = err = rls.update_inplace(phi, y)
                 if self._est is not None:
-                    self._est.active_error(self._err_log[k], rls)
+                    self._est.active_error(err, rls)
         x_hat = dc.predict(j, k, rls.Theta.T)
         s = self.samples[k]
         du = self._act(k, s, x_hat, s.u_n)
