@@ -15,13 +15,14 @@ none after a rejected plan until a forecast without clipping.
 from __future__ import annotations
 
 import itertools
+import warnings
 
 import numpy as np
 import pytest
 
 from doc_blocks import run_block
 from pinadapt import SimulationSettings, build, run_setup
-from pinadapt.controllers.preview import box, fit_offset, plan_deviation
+from pinadapt.controllers.preview import box, column_median, fit_offset, plan_deviation
 from pinadapt.experiments import real_loop as rl
 from pinadapt.metrics import compute_metrics
 
@@ -197,3 +198,26 @@ def test_a_rejected_plan_latches_the_preview_until_a_forecast_without_clipping()
     assert pv.solves == 1 and pv.skipped == 30 and pv.X is None
     pv.shape(131, np.zeros(2), lim, Theta, tau_s)  # the window is behind: nothing forecast
     assert not pv.latched and pv.solves == 1
+
+
+def test_column_median_is_nanmedian_to_the_bit():
+    """column_median(r, used) equals np.nanmedian(np.where(used, r, nan), axis=0) exactly: odd and even counts,
+    ties, NaN and inf entries, a column with nothing used (NaN, as nanmedian, with its warning)."""
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        M, n = int(rng.integers(1, 120)), int(rng.integers(1, 5))
+        r = np.abs(rng.standard_normal((M, n))) * 10.0 ** rng.integers(-3, 3)
+        if trial % 3 == 0:
+            r = np.round(r, 1)  # ties
+        if trial % 7 == 0:
+            r[rng.integers(0, M)] = np.nan
+        if trial % 11 == 0:
+            r[rng.integers(0, M), 0] = np.inf
+        used = rng.random((M, n)) < 0.7
+        if trial % 13 == 0:
+            used[:, -1] = False
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            expected = np.nanmedian(np.where(used, r, np.nan), axis=0)
+            got = column_median(r, used)
+        assert got.tobytes() == expected.tobytes(), (trial, got, expected)

@@ -133,6 +133,22 @@ def _line(d, v, w, ridge):
     return dm - b * vm, b
 
 
+def column_median(r: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """Per column of r (M, n) (>= 0, e.g. absolute residuals: no -0 to tie with +0), the median of its entries
+    ``used`` (M, n) and not NaN: the numbers of
+    ``np.nanmedian(np.where(used, r, np.nan), axis=0)`` (the mean (lo + hi) / 2 of the two middle sorted values, lo = hi
+    for an odd count, as numpy's masked median) at a tenth of its cost; a column without such entries: nanmedian's."""
+    valid = used & ~np.isnan(r)
+    counts = valid.sum(axis=0)
+    if not counts.all():
+        return np.nanmedian(np.where(used, r, np.nan), axis=0)
+    s = np.sort(np.where(valid, r, np.inf), axis=0)  # (the entries left out sort last, beyond the counts)
+    hi = counts // 2
+    lo = np.where(counts % 2 == 1, hi, hi - 1)
+    cols = np.arange(r.shape[1])
+    return (s[lo, cols] + s[hi, cols]) / 2.0
+
+
 def fit_offset(d, v, used, ridge) -> tuple[np.ndarray, np.ndarray] | None:
     """(a, b) (n,): per joint, d ~ a + b v by least squares over the samples ``used`` (M, n) of the history d, v
     (M, n), refitted once without the samples whose residual exceeds 3 x the median absolute one (the
@@ -143,7 +159,7 @@ def fit_offset(d, v, used, ridge) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     a, b = _line(d, v, w, ridge)
     r = np.abs(d - a - b * v)
-    mad = np.nanmedian(np.where(used, r, np.nan), axis=0)
+    mad = column_median(r, used)
     w = w * (r <= 3.0 * mad + 1e-12)
     return _line(d, v, w, ridge)
 
@@ -302,4 +318,4 @@ class SaturationPreview:
         self.X, self.W, self.start = X, W, k
 
 
-__all__ = ["BLOCK", "HORIZON", "MEMORY", "SaturationPreview", "box", "fit_offset", "plan_deviation"]
+__all__ = ["BLOCK", "HORIZON", "MEMORY", "SaturationPreview", "box", "column_median", "fit_offset", "plan_deviation"]
