@@ -179,19 +179,19 @@ def riccati_calls(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) ->
     linalg = scipy_linalg()
     symm, gemm, syrk, potrf = linalg.blas.dsymm, linalg.blas.dgemm, linalg.blas.dsyrk, linalg.lapack.dpotrf
     p, n = B.shape
-    H = np.asfortranarray(np.concatenate((B, A), axis=1))
+    Ht = np.concatenate((B, A), axis=1).T  # H' in Fortran order, as the loop has it
     P = np.asfortranarray(linalg.solve_discrete_are(A, B, Q, R))
     RQ = np.asfortranarray(np.block([[R, np.zeros((n, p))], [np.zeros((p, n)), Q]]))
-    PH = symm(1.0, P, H)
-    M = gemm(1.0, H, PH, 1.0, RQ, trans_a=1)
-    U = potrf(M, clean=1)[0]
+    HP = symm(1.0, P, Ht, 0.0, None, 1)
+    M = gemm(1.0, HP, Ht, 1.0, RQ, 0, 1)
+    U = potrf(M, 0, 1)[0]
     out = np.zeros((p, p), order="F")
     number = 20000
     return {
-        "dsymm P H": cpu_seconds(lambda: symm(1.0, P, H), number),
-        "dgemm H' (P H) + diag(R, Q)": cpu_seconds(lambda: gemm(1.0, H, PH, 1.0, RQ, trans_a=1), number),
-        "dpotrf M": cpu_seconds(lambda: potrf(M, clean=1), number),
-        "dsyrk U2' U2": cpu_seconds(lambda: syrk(1.0, U[n:, n:], 0.0, out, trans=1, overwrite_c=1), number),
+        "dsymm H' P": cpu_seconds(lambda: symm(1.0, P, Ht, 0.0, None, 1), number),
+        "dgemm (H' P) H + diag(R, Q)": cpu_seconds(lambda: gemm(1.0, HP, Ht, 1.0, RQ, 0, 1), number),
+        "dpotrf M": cpu_seconds(lambda: potrf(M, 0, 1), number),
+        "dsyrk U2' U2": cpu_seconds(lambda: syrk(1.0, U[n:, n:], 0.0, out, 1, 0, 1), number),
     }
 
 

@@ -319,10 +319,11 @@ def _back_substitution(U_rows: np.ndarray, X: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(X.transpose(2, 0, 1))
 
 
-def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """X = S^-1 Y for a stack of symmetric positive definite S (N, n, n) and Y (N, n, m): S = L L' (Cholesky,
-    from the lower triangle of S), L z = Y, L' X = z, each operation on all N matrices at once (the stack innermost;
-    a few n^2 numpy calls instead of one LAPACK call per matrix). A non-positive pivot raises."""
+def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """X = S^-1 Y for a stack of symmetric positive definite S (N, n, n) and Y (N, n, m), and det(S) (N,): S = L L'
+    (Cholesky, from the lower triangle of S), L z = Y, L' X = z, each operation on all N matrices at once (the stack
+    innermost; a few n^2 numpy calls instead of one LAPACK call per matrix); det(S) = (prod_j L_jj)^2. A
+    non-positive pivot raises."""
     n = S.shape[1]
     S_rows = np.ascontiguousarray(S.transpose(1, 2, 0))  # [i, j]: the (N,) entries (i, j)
     L = np.zeros_like(S_rows)  # [i, j]: the (N,) entries (i, j) of L
@@ -341,7 +342,11 @@ def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> np.ndarray:
         for j in range(i):
             np.subtract(row, np.multiply(L[i, j], Z[j], out=term), out=row)
         np.divide(row, L[i, i], out=row)
-    return _back_substitution(np.ascontiguousarray(L.transpose(1, 0, 2)), Z)  # L' X = z (L'[i, j] = L[j, i])
+    root_det = L[0, 0].copy()
+    for j in range(1, n):
+        root_det *= L[j, j]
+    X = _back_substitution(np.ascontiguousarray(L.transpose(1, 0, 2)), Z)  # L' X = z (L'[i, j] = L[j, i])
+    return X, np.square(root_det)
 
 
 def riccati_reference(

@@ -74,10 +74,9 @@ def plan_rows(
     """The plan of the samples lo..lo+M-1 from their u_n, A, B, K, P(k+1) (each (M, ...), controller units)."""
     PB = P_next @ B  # (M, 2n, n)
     BPB = np.swapaxes(B, 1, 2) @ PB
-    G = cholesky_solve(BPB, np.swapaxes(PB, 1, 2))  # (M, n, 2n), all rows at once
-
+    G, det = cholesky_solve(BPB, np.swapaxes(PB, 1, 2))  # (M, n, 2n) and det(B' P B), all rows at once
     u, x_ref, B0, IAB = frame_rows(reference, u_n, A, B, same_space, lo)
     columns = (u, x_ref, list(-K), list(-G), B0, list(P_next), IAB)
     samples = list(map(Sample._make, zip(*columns, strict=True)))
-    det_n = list(np.linalg.det(BPB)) if dets else []
+    det_n = list(det) if dets else []
     return PlanRows(PB, G, K * scale[None, None, :], det_n, samples)
