@@ -281,7 +281,7 @@ def riccati_pass(
     Pt[N1] = P_end
     Ht, M, P_out = np.swapaxes(H, 1, 2), np.swapaxes(Mt, 1, 2), np.swapaxes(Pt, 1, 2)
     P = P_out[N1]
-    for Ht_k, M_k, P_k in zip(Ht[::-1], M[::-1], P_out[-2::-1], strict=True):
+    for Ht_k, M_k, U2_k, P_k in zip(Ht[::-1], M[::-1], M[::-1, n:, n:], P_out[-2::-1], strict=True):
         # (positional flags: f2py parses keywords more slowly)
         HP = symm(1.0, P, Ht_k, 0.0, None, 1)  # H' P(k+1) (side: right)
         gemm(1.0, HP, Ht_k, 1.0, M_k, 0, 1, 1)  # M = (H' P) H + diag(R, Q) in place (trans_b, overwrite_c)
@@ -289,7 +289,7 @@ def riccati_pass(
         if info:
             what = "R + B' P(k+1) B" if info <= n else "P(k)"
             raise np.linalg.LinAlgError(f"{what} is not positive definite (LAPACK dpotrf info {info})")
-        P = syrk(1.0, M_k[n:, n:], 0.0, P_k, 1, 0, 1)  # P(k) = U2' U2 (Eq. 19), its upper triangle, in place
+        P = syrk(1.0, U2_k, 0.0, P_k, 1, 0, 1)  # P(k) = U2' U2 (Eq. 19), its upper triangle, in place
     # The first n rows of every factor, [U1 U12], gathered once with the samples innermost: (n, w, N+1)
     rows = np.ascontiguousarray(Mt[:, :, :n].transpose(2, 1, 0))
     K = _back_substitution(rows[:, :n], np.ascontiguousarray(rows[:, n:]))  # Eq. (18): K = U1^-1 U12
