@@ -48,13 +48,14 @@ def frame_rows(reference, u_n: np.ndarray, A: np.ndarray, B: np.ndarray, same_sp
         x_ref = list(np.concatenate((reference.q[lo:hi], reference.v[lo:hi]), axis=1))
     else:
         x_ref = [None] * M
-    eye = np.broadcast_to(np.eye(p), A.shape)
-    return [
-        list(u_n),
-        x_ref,
-        list(np.concatenate((B, np.zeros((M, p, 1))), axis=2)),
-        list(np.concatenate((eye, -A, -B), axis=2)),
-    ]
+    n = B.shape[2]
+    B0 = np.zeros((M, p, n + 1))
+    B0[:, :, :n] = B
+    IAB = np.empty((M, p, 2 * p + n))  # [I -A -B], written in place (negation is exact)
+    IAB[:, :, :p] = np.eye(p)
+    np.negative(A, out=IAB[:, :, p : 2 * p])
+    np.negative(B, out=IAB[:, :, 2 * p :])
+    return [list(u_n), x_ref, list(B0), list(IAB)]
 
 
 def plan_rows(
@@ -73,10 +74,9 @@ def plan_rows(
     """The plan of the samples lo..lo+M-1 from their u_n, A, B, K, P(k+1) (each (M, ...), controller units)."""
     PB = P_next @ B  # (M, 2n, n)
     BPB = np.swapaxes(B, 1, 2) @ PB
-    G = cholesky_solve(BPB, np.swapaxes(PB, 1, 2))  # (M, n, 2n), all rows at once
-
+    G, det = cholesky_solve(BPB, np.swapaxes(PB, 1, 2))  # (M, n, 2n) and det(B' P B), all rows at once
     u, x_ref, B0, IAB = frame_rows(reference, u_n, A, B, same_space, lo)
     columns = (u, x_ref, list(-K), list(-G), B0, list(P_next), IAB)
     samples = list(map(Sample._make, zip(*columns, strict=True)))
-    det_n = list(np.linalg.det(BPB)) if dets else []
+    det_n = list(det) if dets else []
     return PlanRows(PB, G, K * scale[None, None, :], det_n, samples)
