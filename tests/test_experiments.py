@@ -410,3 +410,21 @@ def test_equal_cases_run_once_and_get_what_their_own_run_gives():
     alone = run_case(same)
     assert repr(untimed(out[1].metrics)) == repr(untimed(alone.metrics))
     assert out[1].settings == alone.settings and out[0].settings != alone.settings  # its own options recorded
+
+
+def test_figure_weights_put_the_many_panel_figures_first():
+    """The paper's figures are submitted heaviest first: the ten-panel identified A, B before a run's six panels,
+    those before one panel (the weights are panel counts, a log axis as three)."""
+    import functools
+
+    from pinadapt import plots
+    from pinadapt.experiments.reproduce import _figure_weight
+
+    P = functools.partial
+    weights = [
+        _figure_weight(P(plots.plot_identified, None)),
+        _figure_weight(P(plots.plot_torque_joint, [None] * 6, 0)),
+        _figure_weight(P(plots.plot_errors, [None] * 3)),
+        _figure_weight(P(plots.plot_linearization, None, None, None)),
+    ]
+    assert weights == [10, 6, 3, 1]

@@ -198,7 +198,11 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
         timings["analyses"] = time.perf_counter() - t_start
 
         figures = _table1_figures(t1_res, validity, comparisons, settings, plots)
-        pending = [(name, caption, pool.submit(_render, draw)) for name, caption, draw in figures]
+        # submitted heaviest first (written in report order below): the workers' last tasks are one-panel figures,
+        # not a ten-panel one that one worker draws while the other has nothing left
+        order = sorted(range(len(figures)), key=lambda i: -_figure_weight(figures[i][2]))
+        rendered = {i: pool.submit(_render, figures[i][2]) for i in order}
+        pending = [(name, caption, rendered[i]) for i, (name, caption, _) in enumerate(figures)]
 
         s_res = batch.results()[len(t1_cases) :]
         timings["sweep runs"] = time.perf_counter() - t_start
@@ -263,6 +267,17 @@ def _children_cpu() -> float:
 
 def _value(v):
     return v
+
+
+def _figure_weight(draw) -> int:
+    """About how long ``draw`` takes, in one-panel figures: its panels (a run or a controller each), a log axis as
+    three (its minor ticks and math labels)."""
+    from .. import plots
+
+    fn, args = getattr(draw, "func", None), getattr(draw, "args", ())
+    if fn in (plots.plot_errors, plots.plot_torque_joint) and args:
+        return len(args[0])
+    return {plots.plot_identified: 10, plots.plot_trace_P: 3}.get(fn, 1)
 
 
 def _render(draw) -> tuple[bytes, float]:
