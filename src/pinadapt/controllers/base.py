@@ -281,7 +281,7 @@ def riccati_pass(
     Pt[N1] = P_end
     Ht, M, P_out = np.swapaxes(H, 1, 2), np.swapaxes(Mt, 1, 2), np.swapaxes(Pt, 1, 2)
     P = P_out[N1]
-    for Ht_k, M_k, P_k in zip(Ht[::-1], M[::-1], P_out[-2::-1], strict=True):
+    for Ht_k, M_k, U2_k, P_k in zip(Ht[::-1], M[::-1], M[::-1, n:, n:], P_out[-2::-1], strict=True):
         # (positional flags: f2py parses keywords more slowly)
         HP = symm(1.0, P, Ht_k, 0.0, None, 1)  # H' P(k+1) (side: right)
         gemm(1.0, HP, Ht_k, 1.0, M_k, 0, 1, 1)  # M = (H' P) H + diag(R, Q) in place (trans_b, overwrite_c)
@@ -289,7 +289,7 @@ def riccati_pass(
         if info:
             what = "R + B' P(k+1) B" if info <= n else "P(k)"
             raise np.linalg.LinAlgError(f"{what} is not positive definite (LAPACK dpotrf info {info})")
-        P = syrk(1.0, M_k[n:, n:], 0.0, P_k, 1, 0, 1)  # P(k) = U2' U2 (Eq. 19), its upper triangle, in place
+        P = syrk(1.0, U2_k, 0.0, P_k, 1, 0, 1)  # P(k) = U2' U2 (Eq. 19), its upper triangle, in place
     # The first n rows of every factor, [U1 U12], gathered once with the samples innermost: (n, w, N+1)
     rows = np.ascontiguousarray(Mt[:, :, :n].transpose(2, 1, 0))
     K = _back_substitution(rows[:, :n], np.ascontiguousarray(rows[:, n:]))  # Eq. (18): K = U1^-1 U12
@@ -319,10 +319,11 @@ def _back_substitution(U_rows: np.ndarray, X: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(X.transpose(2, 0, 1))
 
 
-def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """X = S^-1 Y for a stack of symmetric positive definite S (N, n, n) and Y (N, n, m): S = L L' (Cholesky,
-    from the lower triangle of S), L z = Y, L' X = z, each operation on all N matrices at once (the stack innermost;
-    a few n^2 numpy calls instead of one LAPACK call per matrix). A non-positive pivot raises."""
+def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """X = S^-1 Y for a stack of symmetric positive definite S (N, n, n) and Y (N, n, m), and det(S) (N,): S = L L'
+    (Cholesky, from the lower triangle of S), L z = Y, L' X = z, each operation on all N matrices at once (the stack
+    innermost; a few n^2 numpy calls instead of one LAPACK call per matrix); det(S) = (prod_j L_jj)^2. A
+    non-positive pivot raises."""
     n = S.shape[1]
     S_rows = np.ascontiguousarray(S.transpose(1, 2, 0))  # [i, j]: the (N,) entries (i, j)
     L = np.zeros_like(S_rows)  # [i, j]: the (N,) entries (i, j) of L
@@ -341,7 +342,11 @@ def cholesky_solve(S: np.ndarray, Y: np.ndarray) -> np.ndarray:
         for j in range(i):
             np.subtract(row, np.multiply(L[i, j], Z[j], out=term), out=row)
         np.divide(row, L[i, i], out=row)
-    return _back_substitution(np.ascontiguousarray(L.transpose(1, 0, 2)), Z)  # L' X = z (L'[i, j] = L[j, i])
+    root_det = L[0, 0].copy()
+    for j in range(1, n):
+        root_det *= L[j, j]
+    X = _back_substitution(np.ascontiguousarray(L.transpose(1, 0, 2)), Z)  # L' X = z (L'[i, j] = L[j, i])
+    return X, np.square(root_det)
 
 
 def riccati_reference(
