@@ -200,6 +200,24 @@ def test_a_rejected_plan_latches_the_preview_until_a_forecast_without_clipping()
     assert not pv.latched and pv.solves == 1
 
 
+def test_the_preview_is_the_default_with_a_delay_and_off_without_one(puma):
+    """``preview=None`` (the default): on with a delay D >= 1, off with D = 0 (today's controller) and with the
+    payload prior; an explicit value wins; anything but True, False or None is refused."""
+    from pinadapt.controllers import AdaptiveResidual
+    from pinadapt.exceptions import InvalidParameterError
+
+    arm = puma.copy()
+    assert AdaptiveResidual(arm, delay=1).preview is True
+    assert AdaptiveResidual(arm, delay=2).settings()["preview"] is True
+    assert AdaptiveResidual(arm).preview is False
+    assert "preview" not in AdaptiveResidual(arm).settings()
+    assert AdaptiveResidual(arm, prior="payload-mass").preview is False
+    assert AdaptiveResidual(arm, delay=1, preview=False).preview is False
+    assert AdaptiveResidual(arm, preview=True).preview is True
+    with pytest.raises(InvalidParameterError, match="preview"):
+        AdaptiveResidual(arm, delay=1, preview="yes")
+
+
 def test_column_median_is_nanmedian_to_the_bit():
     """column_median(r, used) equals np.nanmedian(np.where(used, r, nan), axis=0) exactly: odd and even counts,
     ties, NaN and inf entries, a column with nothing used (NaN, as nanmedian, with its warning)."""
