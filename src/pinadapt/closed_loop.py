@@ -100,7 +100,7 @@ def simulate(
     tau_ff = np.full((N, nv), np.nan)
     tau_fb = np.full((N, nv), np.nan)
     sat = np.zeros((N, nv), dtype=bool)
-    step_time = np.full(N, np.nan)
+    times = [math.nan] * N  # per-step compute times [s], a list (a float into a list costs less than into an array)
     err = np.full((N + 1, nv), np.nan)  # of the true state
     # Without noise or quantization the measurement is the true state: the controller is handed read-only views of
     # the rows of X_true, and q, v are their copies at the end; otherwise a copy of the measurement recorded.
@@ -218,7 +218,7 @@ def simulate(
                     xm = X_seen[j] if exact else X_meas[j].copy()
                 t0 = perf()
                 fill(k, xm, ff, fb)
-                step_time[k] = perf() - t0
+                times[k] = perf() - t0
                 add(ff, fb, cmd)
                 if into:  # tau[k], sat[k] written only if clipped; None (nothing done) for a non-finite torque
                     applied = step_into(cmd, x_next, tau, sat, k)
@@ -242,6 +242,7 @@ def simulate(
     except np.linalg.LinAlgError as exc:
         failed = k
         diverged, reason = True, f"step {k} (t = {k * reference.period:.4f} s): linear algebra failed: {exc}"
+    step_time = np.array(times)
     if 0 <= failed < k:  # steps failed..k ran on states not yet checked: undone
         undone = slice(failed, k + 1)
         X_true[failed + 1 : k + 2] = np.nan
