@@ -8,7 +8,11 @@ their ratio is the delay-aware step's cost relative to the plain step of the sam
 ``delay-step/adaptive-residual/D<d>-estimate/<robot>`` (d = 0, 1) is the step with the online delay estimate
 (``estimate_delay``: the candidates d -+ 1 identified next to it while the evidence is open), against the same
 floor; its note gives the steps at which the evidence was open and the mean step (the median is a closed step's).
-``D1-fixed`` is the D = 1 step with the estimate off, whatever the default.
+``D1-fixed`` is the D = 1 step with the estimate off, whatever the default. ``D1-preview-puma560`` is the D = 1
+step with the saturation preview (``preview=True``) on a plant with the ``puma560`` effects, whose torque limits
+clip (without them the preview never acts), ``D1-puma560`` the same without the preview: their medians are an
+ordinary step's (their ratios are to the D = 0 step without effects, not targets); the preview's note gives the
+largest step, which its plans make, and the plans per replay.
 """
 
 from __future__ import annotations
@@ -24,20 +28,25 @@ from .harness import BenchConfig, Timing, missing, summarize
 #: The delays [periods] timed; the first is the plain step, the others' floor.
 DELAYS = (0, 1, 2)
 
-#: The variants timed: (name, delay, estimate_delay, None: the default); the first is the floor.
-VARIANTS: tuple[tuple[str, int, bool | None], ...] = (
-    ("D0", 0, False), ("D1", 1, None), ("D2", 2, None), ("D1-fixed", 1, False), ("D1-estimate", 1, True),
-    ("D0-estimate", 0, True),
+#: The variants timed: (name, delay, options beyond the default's); the first is the floor; ``effects`` of the
+#: plant: :data:`EFFECTS`.
+VARIANTS: tuple[tuple[str, int, dict], ...] = (
+    ("D0", 0, {"estimate_delay": False}), ("D1", 1, {}), ("D2", 2, {}), ("D1-fixed", 1, {"estimate_delay": False}),
+    ("D1-estimate", 1, {"estimate_delay": True}), ("D0-estimate", 0, {"estimate_delay": True}),
+    ("D1-puma560", 1, {}), ("D1-preview-puma560", 1, {"preview": True}),
 )  # fmt: skip
+
+#: The plant effects of a variant (:func:`pinadapt.effects.presets`), by name; the others have none.
+EFFECTS = {"D1-puma560": "puma560", "D1-preview-puma560": "puma560"}
 
 
 def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) -> list[Timing]:
     """The step of ``adaptive-residual`` with D = 0, 1, 2 on ``robot``, replays alternating."""
     runs = {}
-    for key, D, estimate in VARIANTS:
+    for key, D, options in VARIANTS:
         s = SimulationSettings(
             robot=robot, controller="adaptive-residual", payload=payload, duration=cfg.duration, delay=D,
-            options={} if estimate is None else {"estimate_delay": estimate},
+            options=dict(options), effects=EFFECTS.get(key),
         )  # fmt: skip
         try:
             setup = build(s)
@@ -61,6 +70,12 @@ def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) ->
         if opened is not None:  # (the last replay's controller state: the same steps as every replay)
             share = f"{int(np.sum(opened))} of {len(opened)}"
             note += f"; evidence open at {share} steps, mean {np.mean(times) * 1e6:.3g} us"
+        if key in EFFECTS:
+            note = note.replace("(target ratio <= 1.5)", "without effects (no target)")
+        preview = getattr(setup.controller, "_preview", None)
+        if preview is not None:  # (the last replay's: the same plans as every replay)
+            mean = "" if "mean" in note else f", mean {np.mean(times) * 1e6:.3g} us"
+            note += f"{mean}; largest step {np.max(times) * 1e3:.3g} ms, {preview.solves} plans per replay"
         name = f"delay-step/adaptive-residual/{key}/{robot}"
         out.append(summarize(name, times, n=setup.nominal.nv, note=note))
     plain = out[0].median_us
@@ -70,8 +85,8 @@ def bench_delay(cfg: BenchConfig, robot: str = "puma3", payload: float = 2.3) ->
 @entry("delay")
 def bench_delay_entry(cfg: BenchConfig, log: Log) -> list[Timing]:
     """:func:`bench_delay` on the PUMA with 2.3 kg."""
-    log("delay: adaptive-residual with D = 0, 1, 2, D = 1 fixed and D = 0, 1 estimated")
+    log("delay: adaptive-residual with D = 0, 1, 2, D = 1 fixed, D = 0, 1 estimated, D = 1 with effects and preview")
     return bench_delay(cfg)
 
 
-__all__ = ["DELAYS", "VARIANTS", "bench_delay"]
+__all__ = ["DELAYS", "EFFECTS", "VARIANTS", "bench_delay"]
