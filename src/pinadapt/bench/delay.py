@@ -33,7 +33,7 @@ DELAYS = (0, 1, 2)
 VARIANTS: tuple[tuple[str, int, dict], ...] = (
     ("D0", 0, {"estimate_delay": False}), ("D1", 1, {}), ("D2", 2, {}), ("D1-fixed", 1, {"estimate_delay": False}),
     ("D1-estimate", 1, {"estimate_delay": True}), ("D0-estimate", 0, {"estimate_delay": True}),
-    ("D1-puma560", 1, {}), ("D1-preview-puma560", 1, {"preview": True}),
+    ("D1-puma560", 1, {"preview": False}), ("D1-preview-puma560", 1, {"preview": True}),
 )  # fmt: skip
 
 #: The plant effects of a variant (:func:`pinadapt.effects.presets`), by name; the others have none.
