@@ -3,9 +3,10 @@
 Every case is one :func:`pinadapt.run` (PUMA, 2.3 kg) on a plant with delay D and the controller's assumed delay
 and options; its hash is the SHA-256 of the run's states, torques (applied, commanded, both parts), saturation
 flags and every diagnostic array (the lazy ones too). The cases: D = 0, 1, 2 with the delay estimate on and off,
-without plant effects and with ``puma560``, without the preview; the saturation preview at D = 0, 1, 2 (and fixed at D = 1); an assumed
-delay one period off from the plant's, both directions (the estimate's switch); T = 5 ms with the preview; and
-D = 1, 2 through ``compute(k, q, v)`` (a wrapper that hides the controller's ``compute_into`` from the loop).
+without plant effects and with ``puma560``, without the preview; the saturation preview at D = 0, 1, 2 (and fixed
+at D = 1); an assumed delay one period off from the plant's, both directions (the estimate's switch); T = 5 ms
+with the preview; and D = 1, 2 (the default options) through ``compute(k, q, v)`` (a wrapper that hides the
+controller's ``compute_into`` from the loop).
 
 Run: python scripts/delay_step_check.py --save /tmp/new.json                  (this tree)
      PYTHONPATH=/tmp/old/src python scripts/delay_step_check.py --save /tmp/old.json   (an older tree's src)
