@@ -239,3 +239,21 @@ def test_column_median_is_nanmedian_to_the_bit():
             expected = np.nanmedian(np.where(used, r, np.nan), axis=0)
             got = column_median(r, used)
         assert got.tobytes() == expected.tobytes(), (trial, got, expected)
+
+
+def test_applied_torques_that_no_box_explains_start_no_plan():
+    """Limits learned as low 0.5 > high 0.4 N m (applied torques off the command on both sides, as a torque
+    quantizer or a mismatched replay reports them): no plan and an event, not an exception; the plan itself
+    refuses an empty box with the blocks named. (Ungated: the gates stop a new plan there; a plan being followed
+    is re-solved without them.)"""
+    from pinadapt.exceptions import InvalidParameterError
+
+    pv, lim, _ = _window_preview(gated=False)
+    lim.low[:], lim.high[:] = 0.5, 0.4
+    e, w = pv.shape(100, np.zeros(2), lim, np.zeros((2, 2)), np.ones(1))
+    assert w is None and pv.solves == 0 and pv.X is None
+    assert pv.events == [(100, "no torque box", pytest.approx(np.nan, nan_ok=True))]
+    A, B = _double_integrator(4)
+    with pytest.raises(InvalidParameterError, match=r"empty torque box in blocks \[0\]"):
+        plan_deviation(A, B, np.eye(2), np.eye(2), np.eye(1), np.zeros(2), np.array([[-1.0], [1.0], [-1.0], [-1.0]]),
+                       np.array([[1.0], [0.5], [1.0], [1.0]]), block=2)  # fmt: skip

@@ -47,6 +47,8 @@ import math
 
 import numpy as np
 
+from ..exceptions import InvalidParameterError
+
 #: Defaults: horizon [s] (the window plus the lead before it and the return after it), block [s] of the plan's
 #: piecewise-constant torque, memory [s] of the residual torque's fit on the velocity.
 HORIZON, BLOCK, MEMORY = 0.4, 0.01, 0.1
@@ -106,7 +108,8 @@ def plan_deviation(A, B, P_end, Q, R, x0, low, high, block: int = 1):
     lo = np.array([low[b * block : (b + 1) * block].max(axis=0) for b in range(nb)]).ravel()
     hi = np.array([high[b * block : (b + 1) * block].min(axis=0) for b in range(nb)]).ravel()
     if not np.all(lo < hi):
-        raise ValueError(f"an empty torque box in blocks {np.flatnonzero(~(lo < hi)).tolist()}: {lo=} {hi=}")
+        empty = np.flatnonzero(~(lo < hi)).tolist()
+        raise InvalidParameterError("low, high", (lo, hi), f"an empty torque box in blocks {empty}: need low < high")
     L = np.linalg.cholesky(hess)
     # 1/2 w' H w + g' w = 1/2 |L' w + L^-1 g|^2 + const
     target = -np.linalg.solve(L, grad)
@@ -305,8 +308,13 @@ class SaturationPreview:
         self._seen = (limits.low.tolist(), limits.high.tolist())
         H = len(u_req)
         B_e = self.B[k : k + H] + self.dB  # the identified input matrix
-        X, W, _ = plan_deviation(self.A[k : k + H], B_e, self.P_next[k + H - 1], self.Q, self.R,
-                                 x0, low, high, self.block)  # fmt: skip
+        try:
+            X, W, _ = plan_deviation(self.A[k : k + H], B_e, self.P_next[k + H - 1], self.Q, self.R,
+                                     x0, low, high, self.block)  # fmt: skip
+        except InvalidParameterError:  # (no torque of a block within the box: applied torques that no limits
+            self.X = self.W = self.fit = None  # explain, or a block's need spanning more than the box: no plan)
+            self.events.append((k, "no torque box", math.nan))
+            return
         self.solves += 1
         if not np.all(np.abs(X[:, : self.n]) <= self.max_deviation):  # (not a plan to follow: none)
             self.X = self.W = self.fit = None

@@ -221,8 +221,8 @@ def _run_paper(out: Path, final: Path, *, quick, jobs, progress, controllers, st
         pending += [(name, caption, functools.partial(_value, _render(draw))) for name, caption, draw in figures]
         figs = []
         figures_cpu = 0.0
-        for name, caption, rendered in pending:
-            png, cpu = rendered()
+        for name, caption, render in pending:
+            png, cpu = render()
             atomic_write_bytes(out / "figures" / name, png)
             figures_cpu += cpu
             figs.append((f"figures/{name}", caption))
@@ -277,7 +277,8 @@ def _figure_weight(draw) -> int:
     fn, args = getattr(draw, "func", None), getattr(draw, "args", ())
     if fn in (plots.plot_errors, plots.plot_torque_joint) and args:
         return len(args[0])
-    return {plots.plot_identified: 10, plots.plot_trace_P: 3}.get(fn, 1)
+    weights: dict[object, int] = {plots.plot_identified: 10, plots.plot_trace_P: 3}
+    return weights.get(fn, 1)
 
 
 def _render(draw) -> tuple[bytes, float]:
