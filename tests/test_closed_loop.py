@@ -230,38 +230,3 @@ def test_a_non_positive_or_nan_error_bound_is_refused(bound):
     setup = build(SimulationSettings(controller="pd"))
     with pytest.raises(InvalidParameterError, match="error_bound"):
         simulate(setup.controller, setup.plant, setup.reference, error_bound=bound)
-
-
-def _per_step(controller):
-    """The same controller as an instance of a subclass that does not declare ``pure``: checked at every step."""
-    impure = type("PerStep" + type(controller).__name__, (type(controller),), {})
-    c = impure.__new__(impure)
-    c.__dict__.update(controller.__dict__)
-    return c
-
-
-@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
-@pytest.mark.parametrize(
-    "settings, bound",
-    [
-        (dict(controller="pd", options={"Kp": 1e8, "Kv": 1e4}, saturate=False), None),  # beyond the bound
-        (dict(controller="pd", options={"Kp": 1e8, "Kv": 1e4}, saturate=False), np.inf),  # until not finite
-        (dict(controller="pd", payload=30.0), None),  # clipped from step 178, beyond the bound at 604 (in a block)
-        (dict(controller="onestep-analytic"), 2e-4),
-        (dict(controller="tvlqr-analytic", delay=2), 1e-4),
-    ],
-)
-def test_block_checks_stop_where_per_step_checks_stop(settings, bound):
-    """A pure controller's states are checked a block of steps at a time; a run that fails within a block is
-    rewound to its first failing step: every array, the reason, the plant's state and its count of clipped steps
-    are those of the per-step checks, bit for bit."""
-    s = build(SimulationSettings(**settings))
-    kw = {"delay": settings.get("delay", 0), **({} if bound is None else {"error_bound": bound})}
-    a = simulate(_per_step(s.controller), s.plant, s.reference, **kw)
-    state_a, clipped_a = s.plant.state.copy(), s.plant.saturated_steps
-    b = simulate(s.controller, s.plant, s.reference, **kw)
-    assert a.diverged and b.diverged and a.reason == b.reason and a.steps == b.steps
-    for name in ("q", "v", "q_true", "v_true", "tau", "tau_cmd", "tau_ff", "tau_fb", "saturated", "error"):
-        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
-    assert (np.isnan(a.step_time_s) == np.isnan(b.step_time_s)).all()  # timed: the same steps
-    assert s.plant.state.tobytes() == state_a.tobytes() and s.plant.saturated_steps == clipped_a

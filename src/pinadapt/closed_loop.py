@@ -22,8 +22,6 @@ from .trajectory import Reference, check_reference
 
 #: A run stops as diverged when a joint error exceeds this [rad] (90 deg: far outside any linearization).
 ERROR_BOUND = math.pi / 2
-#: Steps whose states are checked at once when the controller is pure (see :func:`simulate`).
-CHECK_BLOCK = 32
 
 
 def simulate(
@@ -147,27 +145,6 @@ def simulate(
                     f"{math.degrees(error_bound):.1f} deg",
                 )
 
-    # A pure controller (its own class declares ``pure``: compute writes its two torques and changes nothing else, no
-    # observe) may be handed states not checked yet, which are then checked CHECK_BLOCK at a time, in one vectorized
-    # pass (the same quick test per row, the same exact checks where it fails). On a failure at step k* the steps
-    # after it are undone (their rows NaN again, the plant's state that of k*, its clipped steps recounted), which
-    # leaves what the per-step checks leave. Once a block has a row the quick test flags, every later step is
-    # checked alone, so that a run beyond the bound is not carried on for a block.
-    pure = vars(type(controller)).get("pure", False) is True and type(controller).observe is Controller.observe
-    deferred = into and exact and same and pure
-    check_at = CHECK_BLOCK if deferred else -1  # the step at which the rows from `checked` on are checked
-    checked = 0  # the states before this row are checked
-
-    def check_rows(lo: int, hi: int) -> None:
-        """Check the states of rows lo..hi (the quick test on all at once): raises at the first that fails."""
-        nonlocal check_at
-        D = subtract(X_true[lo : hi + 1], X_ref[lo : hi + 1])
-        flagged = np.flatnonzero(~(np.einsum("ij,ij->i", D, D) <= bound2))
-        for i in flagged:
-            check_state(lo + int(i), X_true[lo + i], D[i, :nq])
-        if len(flagged):
-            check_at = -1  # every step alone from here on
-
     isfinite = math.isfinite
     step, measure, step_into = plant.step, plant.measure, plant.step_into
     # the default observe ignores the torque: not called
@@ -183,74 +160,54 @@ def simulate(
         [(N, X_true[N], None, None, None, None, X_ref[N], None)],
     )
     t_start = perf()
-    failed = -1  # the step at which the run stopped
     try:
-        try:
-            for k, x, x_next, ff, fb, cmd, x_ref, xm in periods:
-                if not into:
-                    if stacked:
-                        x[...] = plant.state
-                    else:
-                        x[:nq], x[nq:] = plant.q, plant.v
-                if not exact:
-                    m = X_meas[k]
-                    m[:nq], m[nq:] = measure()
-                    if same:
-                        subtract(m[:nq], q_ref[k], err_m[k])
-                    else:
-                        err_m[k] = robot.difference(q_ref[k], m[:nq])
-                if check_at >= 0:  # a pure controller's states, a block at a time
-                    if k == check_at or k == N:  # the rows since the last block's, at once
-                        check_rows(checked, k)
-                        checked, check_at = k + 1, (k + CHECK_BLOCK if check_at >= 0 else -1)
-                elif same:  # the error rows are written after the loop: err = q_true - q_d
-                    subtract(x, x_ref, d)
-                    if not d.dot(d) <= bound2:
-                        check_state(k, x, d[:nq])
+        for k, x, x_next, ff, fb, cmd, x_ref, xm in periods:
+            if not into:
+                if stacked:
+                    x[...] = plant.state
                 else:
-                    e = err[k]
-                    e[...] = robot.difference(q_ref[k], x[:nq])
-                    check_state(k, x, e)
-                if k == N:
-                    break
-                if xm is None:  # the step whose measurement the controller gets
-                    j = k - delay if k > delay else 0
-                    xm = X_seen[j] if exact else X_meas[j].copy()
-                t0 = perf()
-                fill(k, xm, ff, fb)
-                times[k] = perf() - t0
-                add(ff, fb, cmd)
-                if into:  # tau[k], sat[k] written only if clipped; None (nothing done) for a non-finite torque
-                    applied = step_into(cmd, x_next, tau, sat, k)
-                    if applied is None:
-                        raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
+                    x[:nq], x[nq:] = plant.q, plant.v
+            if not exact:
+                m = X_meas[k]
+                m[:nq], m[nq:] = measure()
+                if same:
+                    subtract(m[:nq], q_ref[k], err_m[k])
                 else:
-                    if not isfinite(cmd.dot(zv)):
-                        raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
-                    applied, s = step(cmd)
-                    tau[k], sat[k] = applied, s
-                stepped = k + 1
-                if observe is not None:
-                    observe(k, applied)
-        except Exception:
-            if check_at >= 0 and checked <= k:  # a failure among the states not checked yet comes first
-                check_rows(checked, k)
-            raise
+                    err_m[k] = robot.difference(q_ref[k], m[:nq])
+            if same:  # the error rows are written after the loop: err = q_true - q_d
+                subtract(x, x_ref, d)
+                if not d.dot(d) <= bound2:
+                    check_state(k, x, d[:nq])
+            else:
+                e = err[k]
+                e[...] = robot.difference(q_ref[k], x[:nq])
+                check_state(k, x, e)
+            if k == N:
+                break
+            if xm is None:  # the step whose measurement the controller gets
+                j = k - delay if k > delay else 0
+                xm = X_seen[j] if exact else X_meas[j].copy()
+            t0 = perf()
+            fill(k, xm, ff, fb)
+            times[k] = perf() - t0
+            add(ff, fb, cmd)
+            if into:  # tau[k], sat[k] written only if clipped; None (nothing done) for a non-finite torque
+                applied = step_into(cmd, x_next, tau, sat, k)
+                if applied is None:
+                    raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
+            else:
+                if not isfinite(cmd.dot(zv)):
+                    raise DivergenceError(k, f"the controller returned a non-finite torque {cmd}")
+                applied, s = step(cmd)
+                tau[k], sat[k] = applied, s
+            stepped = k + 1
+            if observe is not None:
+                observe(k, applied)
     except DivergenceError as exc:
-        failed = exc.step
         diverged, reason = True, f"step {exc.step} (t = {exc.step * reference.period:.4f} s): {exc.reason}"
     except np.linalg.LinAlgError as exc:
-        failed = k
         diverged, reason = True, f"step {k} (t = {k * reference.period:.4f} s): linear algebra failed: {exc}"
     step_time = np.array(times)
-    if 0 <= failed < k:  # steps failed..k ran on states not yet checked: undone
-        undone = slice(failed, k + 1)
-        X_true[failed + 1 : k + 2] = np.nan
-        tau_cmd[undone] = tau_ff[undone] = tau_fb[undone] = tau[undone] = step_time[undone] = np.nan
-        plant.saturated_steps -= int(np.count_nonzero(sat[undone].any(axis=1)))
-        sat[undone] = False
-        plant.hold_state(X_true[failed])
-        k = stepped = failed
     if into:  # the rows the plant did not clip: the applied torque is the command
         kept = ~sat[:stepped].any(axis=1)
         tau[:stepped][kept] = tau_cmd[:stepped][kept]

@@ -229,13 +229,6 @@ class Plant:
         self._zq, self._zv = self.q, self.v
         return applied
 
-    def hold_state(self, z: np.ndarray) -> None:
-        """Make ``z`` = [q; v] (nq + nv,) the plant's state array, q and v its views, as :meth:`step_into` leaves it
-        (the closed loop's rewind of steps it undoes)."""
-        nq = self.robot.nq
-        self._z, self.q, self.v = z, z[:nq], z[nq:]
-        self._zq, self._zv = self.q, self.v
-
     def _limits(self, lim: np.ndarray) -> None:
         self._lim, self._neg_lim = lim, -lim
         with np.errstate(divide="ignore"):

@@ -269,7 +269,6 @@ class OneStepAnalytic(_AnalyticBase):
     """The paper's one-step gain (Eq. 23) on the nominal model's analytic A(k), B(k)."""
 
     name = "onestep-analytic"
-    pure = True  # the torques depend on (k, q, v) only: gains precomputed in reset
 
     def _inverted(self, B, P_next):
         return self.R[None] + np.einsum("kji,jl,klm->kim", B, self.Q, B)  # R + B' Q B
@@ -280,7 +279,6 @@ class TVLQRAnalytic(_AnalyticBase):
 
     name = "tvlqr-analytic"
     riccati = True
-    pure = True  # the torques depend on (k, q, v) only: gains precomputed in reset
 
     def _inverted(self, B, P_next):
         return self.R + np.swapaxes(B, 1, 2) @ P_next @ B  # R + B' P(k+1) B

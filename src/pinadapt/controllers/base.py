@@ -40,10 +40,6 @@ class Controller(ABC):
 
     #: Registry name (``--controller``).
     name: ClassVar[str] = ""
-    #: Whether ``compute`` has no effect but its two torques (nothing carried from step to step, ``observe`` not
-    #: overridden): the closed loop may then hand it states checked a block of steps later (``pinadapt.simulate``).
-    #: Read from the class's own namespace: a subclass declares it again or is not pure.
-    pure: ClassVar[bool] = False
     #: The LQ weights and the state units, for the controllers that have them (set by their constructors).
     Q: np.ndarray
     R: np.ndarray

@@ -24,7 +24,6 @@ class PDComputedTorque(Controller):
     """
 
     name = "pd"
-    pure = True  # the torques depend on (k, q, v) only
 
     def __init__(self, model: RobotModel, Kp=100.0, Kv=20.0):
         super().__init__(model)
