@@ -300,12 +300,6 @@ def riccati_pass(
     return K, P_sym[1:], P_sym[0]
 
 
-def upper_solve(U: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """X = U^-1 Y for a stack of upper-triangular U (N, n, n) and Y (N, n, m): back substitution, row by row, each
-    operation on all N matrices at once (the stack innermost)."""
-    return _back_substitution(np.ascontiguousarray(U.transpose(1, 2, 0)), np.ascontiguousarray(Y.transpose(1, 2, 0)))
-
-
 def _back_substitution(U_rows: np.ndarray, X: np.ndarray) -> np.ndarray:
     """U^-1 X with U_rows[i, j] the (N,) entries (i, j) of the upper-triangular U and X (n, m, N), solved in place
     from the last row up; returned as (N, n, m)."""
